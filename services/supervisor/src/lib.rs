@@ -1,0 +1,15 @@
+//! The supervisor CLI's logic, as plain functions; `main.rs` only parses arguments and prints.
+
+pub mod robot_cli;
+
+/// Unusable user input (a file, a field, an argument): the CLI reports it and exits with code 2.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InputError(pub String);
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for InputError {}

@@ -1,0 +1,177 @@
+//! `homearm`: the supervisor CLI.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+use homearm_supervisor::robot_cli::{self, ChainSpec, RobotSource};
+use homearm_supervisor::InputError;
+
+#[derive(Parser)]
+#[command(name = "homearm", version, about = "Motion planning for a low-cost home robot")]
+struct Cli {
+    /// Configuration folder (default: $HOMEARM_CONFIG, else ./config or a parent's, else the source tree's).
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe the robot model, forward kinematics, kinematics benchmark.
+    #[command(subcommand)]
+    Robot(RobotCommand),
+}
+
+#[derive(Args)]
+struct RobotArg {
+    /// A URDF file to use instead of our robot (config/robot.toml).
+    #[arg(long)]
+    urdf: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct ChainArgs {
+    /// A joint group (see `homearm robot info`).
+    #[arg(long, conflicts_with_all = ["base", "tip"])]
+    group: Option<String>,
+    /// Base link of the chain (with --tip).
+    #[arg(long, requires = "tip")]
+    base: Option<String>,
+    /// Tip link of the chain (with --base).
+    #[arg(long, requires = "base")]
+    tip: Option<String>,
+}
+
+impl ChainArgs {
+    fn spec(&self) -> Option<ChainSpec> {
+        match (&self.group, &self.base, &self.tip) {
+            (Some(g), _, _) => Some(ChainSpec::Group(g.clone())),
+            (None, Some(b), Some(t)) => Some(ChainSpec::Links {
+                base: b.clone(),
+                tip: t.clone(),
+            }),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum RobotCommand {
+    /// Links, joints (with limits and axes), groups and named configurations.
+    Info {
+        #[command(flatten)]
+        robot: RobotArg,
+        /// JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The pose of a chain's tip in its base frame.
+    Fk {
+        #[command(flatten)]
+        robot: RobotArg,
+        #[command(flatten)]
+        chain: ChainArgs,
+        /// Joint values, comma-separated, in chain order (radians or metres).
+        #[arg(long, allow_hyphen_values = true)]
+        q: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Time forward kinematics of every chain link plus the tip Jacobian.
+    Bench {
+        #[command(flatten)]
+        robot: RobotArg,
+        #[command(flatten)]
+        chain: ChainArgs,
+        /// Rounds; the median of the per-round means is reported.
+        #[arg(long, default_value_t = 300)]
+        rounds: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn robot_source(cli_config: Option<&std::path::Path>, arg: &RobotArg) -> RobotSource {
+    match &arg.urdf {
+        Some(p) => RobotSource::Urdf(p.clone()),
+        None => RobotSource::Settings(robot_cli::config_dir(cli_config).join("robot.toml")),
+    }
+}
+
+fn print_json(v: &serde_json::Value) {
+    println!("{}", serde_json::to_string_pretty(v).expect("JSON values serialise"));
+}
+
+fn run(cli: Cli) -> Result<(), InputError> {
+    let cfg = cli.config.as_deref();
+    match cli.command {
+        Command::Robot(RobotCommand::Info { robot, json }) => {
+            let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
+            if json {
+                print_json(&robot_cli::info_json(&r));
+            } else {
+                print!("{}", robot_cli::info_text(&r));
+            }
+        }
+        Command::Robot(RobotCommand::Fk { robot, chain, q, json }) => {
+            let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
+            let (_, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
+            let q = robot_cli::parse_q(&q, &c)?;
+            let v = robot_cli::fk_json(&r, &c, &q);
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "{} in {}: position {} quaternion_xyzw {}",
+                    v["tip"], v["base"], v["position"], v["quaternion_xyzw"]
+                );
+            }
+        }
+        Command::Robot(RobotCommand::Bench { robot, chain, rounds, json }) => {
+            if rounds == 0 {
+                return Err(InputError("--rounds must be at least 1".into()));
+            }
+            let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
+            let (name, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
+            let (median, p99) = robot_cli::bench_fk_jacobian(&c, rounds, 1000, 1);
+            let v = serde_json::json!({
+                "robot": r.model.name,
+                "chain": name,
+                "dof": c.dof(),
+                "moving_links": c.moving_links(),
+                "rounds": rounds,
+                "evaluations_per_round": 1000,
+                "fk_jacobian_ns": median,
+                "fk_jacobian_ns_p99_round": p99,
+            });
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "{} chain '{}' ({} dof): FK of {} links + tip Jacobian: median {:.0} ns (p99 round {:.0} ns)",
+                    r.model.name,
+                    name,
+                    c.dof(),
+                    c.moving_links(),
+                    median,
+                    p99
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("homearm: error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
