@@ -6,10 +6,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::Pose;
 use crate::error::ModelError;
 use crate::geometry::to_parry_pose;
 use crate::model::RobotModel;
-use crate::Pose;
 
 /// Why a pair of links is allowed to touch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -73,10 +73,20 @@ fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
 pub fn model_fingerprint(model: &RobotModel, options: &AcmOptions) -> u64 {
     let mut text = format!("{}|{}|{}|", model.name, options.samples, options.seed);
     for l in &model.links {
-        text.push_str(&format!("{}:{:?};", l.name, l.collision.iter().map(|c| format!("{:?}{:?}", c.link_from_shape, c.geometry_key())).collect::<Vec<_>>()));
+        text.push_str(&format!(
+            "{}:{:?};",
+            l.name,
+            l.collision
+                .iter()
+                .map(|c| format!("{:?}{:?}", c.link_from_shape, c.geometry_key()))
+                .collect::<Vec<_>>()
+        ));
     }
     for j in &model.joints {
-        text.push_str(&format!("{}:{:?}{:?}{:?}{:?};", j.name, j.parent_from_joint, j.axis, j.limits, j.mimic));
+        text.push_str(&format!(
+            "{}:{:?}{:?}{:?}{:?};",
+            j.name, j.parent_from_joint, j.axis, j.limits, j.mimic
+        ));
     }
     fnv1a(text.as_bytes(), 0xcbf2_9ce4_8422_2325)
 }
@@ -133,7 +143,11 @@ impl AllowedCollisionMatrix {
         let mut poses = vec![Pose::identity(); n];
         for _ in 0..options.samples {
             for (v, l) in q.iter_mut().zip(&limits) {
-                let (lo, hi) = if l.lower.is_finite() { (l.lower, l.upper) } else { (-std::f64::consts::PI, std::f64::consts::PI) };
+                let (lo, hi) = if l.lower.is_finite() {
+                    (l.lower, l.upper)
+                } else {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                };
                 *v = if hi > lo { rng.random_range(lo..=hi) } else { lo };
             }
             model.forward_kinematics(&q, &mut poses);
@@ -176,8 +190,12 @@ impl AllowedCollisionMatrix {
 
     fn rebuild_index(&mut self) -> Result<(), String> {
         let n = self.links.len();
-        let index: std::collections::HashMap<&str, usize> =
-            self.links.iter().enumerate().map(|(i, l)| (l.as_str(), i)).collect();
+        let index: std::collections::HashMap<&str, usize> = self
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.as_str(), i))
+            .collect();
         self.allowed = vec![false; n * n];
         for p in &self.pairs {
             let (Some(&a), Some(&b)) = (index.get(p.a.as_str()), index.get(p.b.as_str())) else {
@@ -193,15 +211,20 @@ impl AllowedCollisionMatrix {
     ///
     /// The cache file is written atomically (temporary file, then rename); an unreadable or stale
     /// cache is recomputed, never trusted.
-    pub fn load_or_compute(model: &RobotModel, options: &AcmOptions, cache_dir: &Path) -> Result<Self, ModelError> {
+    pub fn load_or_compute(
+        model: &RobotModel,
+        options: &AcmOptions,
+        cache_dir: &Path,
+    ) -> Result<Self, ModelError> {
         let fp = model_fingerprint(model, options);
         let file = cache_dir.join(format!("acm-{}-{fp:016x}.json", sanitize(&model.name)));
-        if let Ok(text) = std::fs::read_to_string(&file) {
-            if let Ok(mut m) = serde_json::from_str::<Self>(&text) {
-                if m.fingerprint == fp && m.links.len() == model.links.len() && m.rebuild_index().is_ok() {
-                    return Ok(m);
-                }
-            }
+        if let Ok(text) = std::fs::read_to_string(&file)
+            && let Ok(mut m) = serde_json::from_str::<Self>(&text)
+            && m.fingerprint == fp
+            && m.links.len() == model.links.len()
+            && m.rebuild_index().is_ok()
+        {
+            return Ok(m);
         }
         let m = Self::compute(model, options);
         let io = |e: std::io::Error| ModelError::Settings {
@@ -224,7 +247,9 @@ impl AllowedCollisionMatrix {
 }
 
 fn sanitize(name: &str) -> String {
-    name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect()
+    name.chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect()
 }
 
 /// Whether any collision shape of link `a` intersects any of link `b` at the given link poses.

@@ -2,15 +2,18 @@
 
 use nalgebra::{Matrix6xX, Rotation3, Vector3};
 
+use crate::Pose;
 use crate::error::ModelError;
 use crate::model::{JointKind, Limits, RobotModel};
-use crate::Pose;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Motion {
     /// Rotation about a coordinate axis (0 = x, 1 = y, 2 = z) with a sign: the common URDF case,
     /// composed with two columns of work instead of a full matrix product.
-    RevoluteAxis { axis: usize, sign: f64 },
+    RevoluteAxis {
+        axis: usize,
+        sign: f64,
+    },
     Revolute,
     Prismatic,
 }
@@ -19,7 +22,11 @@ enum Motion {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Source {
     /// `multiplier * q_chain[dof] + offset`.
-    Dof { dof: usize, multiplier: f64, offset: f64 },
+    Dof {
+        dof: usize,
+        multiplier: f64,
+        offset: f64,
+    },
     /// A joint on the path that is not a chain variable, held at a value (see `set_held`).
     Held { joint: usize },
 }
@@ -84,7 +91,12 @@ impl Chain {
     }
 
     /// The chain from `base` to `tip` whose variables are the named joints, in path order.
-    pub fn with_joints(model: &RobotModel, base: &str, tip: &str, joint_names: &[String]) -> Result<Self, ModelError> {
+    pub fn with_joints(
+        model: &RobotModel,
+        base: &str,
+        tip: &str,
+        joint_names: &[String],
+    ) -> Result<Self, ModelError> {
         let b = model.require_link(base)?;
         let t = model.require_link(tip)?;
         let path = model.path(b, t)?;
@@ -120,7 +132,10 @@ impl Chain {
                 continue;
             }
             let leader = joint.mimic.map(|m| m.leader).unwrap_or(j);
-            let (multiplier, offset) = joint.mimic.map(|m| (m.multiplier, m.offset)).unwrap_or((1.0, 0.0));
+            let (multiplier, offset) = joint
+                .mimic
+                .map(|m| (m.multiplier, m.offset))
+                .unwrap_or((1.0, 0.0));
             let source = match joints.iter().position(|&x| x == leader) {
                 Some(dof) => Source::Dof {
                     dof,
@@ -151,7 +166,10 @@ impl Chain {
             base: b,
             tip: t,
             joint_names: joint_names.to_vec(),
-            model_variables: joints.iter().map(|&j| model.joints[j].variable.unwrap_or(0)).collect(),
+            model_variables: joints
+                .iter()
+                .map(|&j| model.joints[j].variable.unwrap_or(0))
+                .collect(),
             limits: joints.iter().map(|&j| model.joints[j].limits).collect(),
             joints,
             held: vec![0.0; model.joints.len()],
@@ -197,7 +215,11 @@ impl Chain {
     #[inline]
     fn value(&self, s: &Segment, q: &[f64]) -> f64 {
         match s.source {
-            Source::Dof { dof, multiplier, offset } => multiplier * q[dof] + offset,
+            Source::Dof {
+                dof,
+                multiplier,
+                offset,
+            } => multiplier * q[dof] + offset,
             Source::Held { joint } => self.held[joint],
         }
     }
@@ -243,7 +265,10 @@ impl Chain {
                     t * a.y * a.z + sn * a.x,
                     t * a.z * a.z + c,
                 );
-                Pose::from_parts(nalgebra::Translation3::identity(), Rotation3::from_matrix_unchecked(m))
+                Pose::from_parts(
+                    nalgebra::Translation3::identity(),
+                    Rotation3::from_matrix_unchecked(m),
+                )
             }
             Motion::Prismatic => Pose::from_parts((s.axis * v).into(), Rotation3::identity()),
         }

@@ -6,22 +6,35 @@ use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::math as pm;
 use parry3d_f64::shape::SharedShape;
 
+use crate::Pose;
 use crate::error::ModelError;
 use crate::model::LoadOptions;
-use crate::Pose;
 
 /// The collision primitive of one `<collision>` element, in its own frame.
 #[derive(Debug, Clone)]
 pub enum Geometry {
-    Sphere { radius: f64 },
+    Sphere {
+        radius: f64,
+    },
     /// A box centred on its frame.
-    Box { half_extents: Vector3<f64> },
+    Box {
+        half_extents: Vector3<f64>,
+    },
     /// A capsule along z: the end-sphere centres at `±half_length`.
-    Capsule { radius: f64, half_length: f64 },
+    Capsule {
+        radius: f64,
+        half_length: f64,
+    },
     /// A cylinder along z, from `-half_length` to `half_length`.
-    Cylinder { radius: f64, half_length: f64 },
+    Cylinder {
+        radius: f64,
+        half_length: f64,
+    },
     /// The convex hull of a mesh's (scaled) vertices.
-    ConvexHull { points: Vec<Point3<f64>>, mesh: PathBuf },
+    ConvexHull {
+        points: Vec<Point3<f64>>,
+        mesh: PathBuf,
+    },
 }
 
 /// One collision shape of a link.
@@ -75,9 +88,10 @@ impl CollisionShape {
         let (parry, bounding_radius) = match &geometry {
             Geometry::Sphere { radius } => (SharedShape::ball(*radius), *radius),
             Geometry::Box { half_extents: h } => (SharedShape::cuboid(h.x, h.y, h.z), h.norm()),
-            Geometry::Capsule { radius, half_length } => {
-                (SharedShape::capsule_z(*half_length, *radius), half_length + radius)
-            }
+            Geometry::Capsule { radius, half_length } => (
+                SharedShape::capsule_z(*half_length, *radius),
+                half_length + radius,
+            ),
             Geometry::Cylinder { radius, half_length } => (
                 SharedShape::cylinder(*half_length, *radius),
                 (radius * radius + half_length * half_length).sqrt(),
@@ -109,7 +123,11 @@ impl CollisionShape {
 }
 
 /// Where a mesh URI points, trying `package://` search folders in order.
-pub fn resolve_mesh_path(uri: &str, urdf_path: &Path, options: &LoadOptions) -> Result<PathBuf, Vec<PathBuf>> {
+pub fn resolve_mesh_path(
+    uri: &str,
+    urdf_path: &Path,
+    options: &LoadOptions,
+) -> Result<PathBuf, Vec<PathBuf>> {
     let urdf_dir = urdf_path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut tried = Vec::new();
     if let Some(rest) = uri.strip_prefix("package://") {
@@ -136,12 +154,12 @@ pub fn resolve_mesh_path(uri: &str, urdf_path: &Path, options: &LoadOptions) -> 
     }
     let plain = uri.strip_prefix("file://").unwrap_or(uri);
     let p = Path::new(plain);
-    let p = if p.is_absolute() { p.to_path_buf() } else { urdf_dir.join(p) };
-    if p.is_file() {
-        Ok(p)
+    let p = if p.is_absolute() {
+        p.to_path_buf()
     } else {
-        Err(vec![p])
-    }
+        urdf_dir.join(p)
+    };
+    if p.is_file() { Ok(p) } else { Err(vec![p]) }
 }
 
 /// Reads the vertices of an OBJ or STL file.
@@ -218,7 +236,9 @@ pub(crate) fn load_collision(
         message,
     };
     let origin = pose_from_origin(&c.origin);
-    if !origin.translation.vector.iter().all(|v| v.is_finite()) || !origin.rotation.matrix().iter().all(|v| v.is_finite()) {
+    if !origin.translation.vector.iter().all(|v| v.is_finite())
+        || !origin.rotation.matrix().iter().all(|v| v.is_finite())
+    {
         return Err(bad("<origin> must hold finite numbers".into()));
     }
     let positive = |v: f64| v.is_finite() && v >= 0.0;
@@ -240,7 +260,9 @@ pub(crate) fn load_collision(
             if s.min() == 0.0 {
                 return Ok(None);
             }
-            Geometry::Box { half_extents: s / 2.0 }
+            Geometry::Box {
+                half_extents: s / 2.0,
+            }
         }
         urdf_rs::Geometry::Capsule { radius, length } | urdf_rs::Geometry::Cylinder { radius, length } => {
             if !positive(*radius) || !positive(*length) {
@@ -276,12 +298,19 @@ pub(crate) fn load_collision(
             let file = resolve_mesh_path(filename, urdf_path, options).map_err(|tried| {
                 mesh_err(format!(
                     "file not found; tried: {}",
-                    tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+                    tried
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ))
             })?;
             let scale = Vector3::from(scale.as_ref().map(|s| s.0).unwrap_or([1.0, 1.0, 1.0]));
             if !scale.iter().all(|v| v.is_finite() && *v != 0.0) {
-                return Err(mesh_err(format!("scale {:?} must be finite and non-zero", scale.as_slice())));
+                return Err(mesh_err(format!(
+                    "scale {:?} must be finite and non-zero",
+                    scale.as_slice()
+                )));
             }
             let points: Vec<Point3<f64>> = read_mesh_vertices(&file)
                 .map_err(|m| mesh_err(format!("{}: {m}", file.display())))?
@@ -292,7 +321,10 @@ pub(crate) fn load_collision(
                 return Err(mesh_err(format!("{}: the mesh has no vertices", file.display())));
             }
             if !points.iter().all(|p| p.coords.iter().all(|v| v.is_finite())) {
-                return Err(mesh_err(format!("{}: the mesh has non-finite vertices", file.display())));
+                return Err(mesh_err(format!(
+                    "{}: the mesh has non-finite vertices",
+                    file.display()
+                )));
             }
             if !spans_volume(&points) {
                 return Err(mesh_err(format!(
@@ -301,7 +333,10 @@ pub(crate) fn load_collision(
                     file.display()
                 )));
             }
-            let geometry = Geometry::ConvexHull { points, mesh: file.clone() };
+            let geometry = Geometry::ConvexHull {
+                points,
+                mesh: file.clone(),
+            };
             return CollisionShape::new(origin, geometry).map(Some).ok_or_else(|| {
                 mesh_err(format!(
                     "{}: the vertices are degenerate (flat or a single point): no convex hull",

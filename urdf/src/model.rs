@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Rotation3, Translation3, Unit, Vector3};
 
+use crate::Pose;
 use crate::error::ModelError;
 use crate::geometry::{self, CollisionShape};
-use crate::Pose;
 
 /// How a joint moves its child link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -140,10 +140,7 @@ pub struct RobotModel {
 fn pose_from_urdf(origin: &urdf_rs::Pose) -> Pose {
     let [x, y, z] = origin.xyz.0;
     let [r, p, yw] = origin.rpy.0;
-    Pose::from_parts(
-        Translation3::new(x, y, z),
-        Rotation3::from_euler_angles(r, p, yw),
-    )
+    Pose::from_parts(Translation3::new(x, y, z), Rotation3::from_euler_angles(r, p, yw))
 }
 
 fn all_finite(values: &[f64]) -> bool {
@@ -193,7 +190,10 @@ impl RobotModel {
         let mut seen_joints = HashMap::new();
         for (ji, j) in robot.joints.iter().enumerate() {
             if seen_joints.insert(j.name.clone(), ji).is_some() {
-                return Err(structure(format!("joint '{}'", j.name), "is defined twice".into()));
+                return Err(structure(
+                    format!("joint '{}'", j.name),
+                    "is defined twice".into(),
+                ));
             }
             let known = |name: &str, role: &str| {
                 urdf_link_index.get(name).copied().ok_or_else(|| {
@@ -222,7 +222,9 @@ impl RobotModel {
             }
             parent_of[c] = Some(ji);
         }
-        let roots: Vec<usize> = (0..robot.links.len()).filter(|&i| parent_of[i].is_none()).collect();
+        let roots: Vec<usize> = (0..robot.links.len())
+            .filter(|&i| parent_of[i].is_none())
+            .collect();
         if roots.is_empty() {
             return Err(structure(
                 "robot".into(),
@@ -233,7 +235,10 @@ impl RobotModel {
             let names: Vec<&str> = roots.iter().map(|&i| robot.links[i].name.as_str()).collect();
             return Err(structure(
                 "robot".into(),
-                format!("has several root links ({}); a URDF must form one tree", names.join(", ")),
+                format!(
+                    "has several root links ({}); a URDF must form one tree",
+                    names.join(", ")
+                ),
             ));
         }
         // Depth-first from the root gives a parents-first order in which each branch (an arm,
@@ -319,7 +324,10 @@ impl RobotModel {
                 Vector3::z_axis()
             } else {
                 if !all_finite(axis_v.as_slice()) || axis_v.norm() < 1e-9 {
-                    return Err(value(element, "<axis xyz> must be a finite, non-zero vector".into()));
+                    return Err(value(
+                        element,
+                        "<axis xyz> must be a finite, non-zero vector".into(),
+                    ));
                 }
                 Unit::new_normalize(axis_v)
             };
@@ -338,7 +346,8 @@ impl RobotModel {
                     effort: 0.0,
                 },
                 _ => {
-                    if !all_finite(&[lim.lower, lim.upper, lim.velocity, lim.effort]) || lim.lower > lim.upper {
+                    if !all_finite(&[lim.lower, lim.upper, lim.velocity, lim.effort]) || lim.lower > lim.upper
+                    {
                         return Err(value(
                             element,
                             format!(
@@ -370,8 +379,11 @@ impl RobotModel {
             });
         }
         // Mimic joints: resolve each to a leader that is itself free, detecting cycles.
-        let joint_by_name: HashMap<String, usize> =
-            joints.iter().enumerate().map(|(i, j)| (j.name.clone(), i)).collect();
+        let joint_by_name: HashMap<String, usize> = joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| (j.name.clone(), i))
+            .collect();
         let mut direct: Vec<Option<(usize, f64, f64)>> = vec![None; joints.len()];
         for &ji in &joint_order {
             let j = &robot.joints[ji];
@@ -408,7 +420,7 @@ impl RobotModel {
             let mut steps = 0;
             while let Some((l2, m2, o2)) = direct[leader] {
                 leader = l2;
-                off = mult * o2 + off;
+                off += mult * o2;
                 mult *= m2;
                 steps += 1;
                 if steps > joints.len() {
@@ -435,7 +447,11 @@ impl RobotModel {
             links[j.child].parent_joint = Some(i);
             links[j.parent].child_joints.push(i);
         }
-        let link_by_name = links.iter().enumerate().map(|(i, l)| (l.name.clone(), i)).collect();
+        let link_by_name = links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.clone(), i))
+            .collect();
         Ok(Self {
             name: robot.name.clone(),
             source: path.to_path_buf(),
@@ -471,7 +487,11 @@ impl RobotModel {
             ModelError::lookup(format!(
                 "robot '{}' has no link '{name}'; links: {}",
                 self.name,
-                self.links.iter().map(|l| l.name.as_str()).collect::<Vec<_>>().join(", ")
+                self.links
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ))
         })
     }
@@ -482,7 +502,11 @@ impl RobotModel {
             ModelError::lookup(format!(
                 "robot '{}' has no joint '{name}'; joints: {}",
                 self.name,
-                self.joints.iter().map(|j| j.name.as_str()).collect::<Vec<_>>().join(", ")
+                self.joints
+                    .iter()
+                    .map(|j| j.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ))
         })
     }
@@ -494,7 +518,9 @@ impl RobotModel {
         if let Some(v) = joint.variable {
             q[v]
         } else if let Some(m) = joint.mimic {
-            let lv = self.joints[m.leader].variable.expect("a mimic leader is a free joint");
+            let lv = self.joints[m.leader]
+                .variable
+                .expect("a mimic leader is a free joint");
             m.multiplier * q[lv] + m.offset
         } else {
             0.0

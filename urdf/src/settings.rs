@@ -61,9 +61,10 @@ impl Robot {
             field: field.to_string(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| settings_err("file", format!("cannot read: {e}")))?;
-        let settings: RobotSettings =
-            toml::from_str(&text).map_err(|e| settings_err("toml", e.to_string().trim_end().replace('\n', " ")))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| settings_err("file", format!("cannot read: {e}")))?;
+        let settings: RobotSettings = toml::from_str(&text)
+            .map_err(|e| settings_err("toml", e.to_string().trim_end().replace('\n', " ")))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let options = LoadOptions {
             package_paths: settings.package_paths.iter().map(|p| dir.join(p)).collect(),
@@ -71,7 +72,10 @@ impl Robot {
         let model = RobotModel::from_urdf_file(&dir.join(&settings.urdf), &options)?;
         let mut groups = BTreeMap::new();
         for (name, g) in &settings.groups {
-            let base = g.base.clone().unwrap_or_else(|| model.links[model.root()].name.clone());
+            let base = g
+                .base
+                .clone()
+                .unwrap_or_else(|| model.links[model.root()].name.clone());
             let chain = Chain::with_joints(&model, &base, &g.tip, &g.joints)
                 .map_err(|e| settings_err(&format!("groups.{name}"), e.to_string()))?;
             groups.insert(name.clone(), chain);
@@ -80,7 +84,10 @@ impl Robot {
             let chain = groups.get(group).ok_or_else(|| {
                 settings_err(
                     &format!("configs.{group}"),
-                    format!("names no group; groups: {}", groups.keys().cloned().collect::<Vec<_>>().join(", ")),
+                    format!(
+                        "names no group; groups: {}",
+                        groups.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
                 )
             })?;
             for (cname, q) in named {
@@ -88,7 +95,11 @@ impl Robot {
                 if q.len() != chain.dof() {
                     return Err(settings_err(
                         &field,
-                        format!("has {} values; group '{group}' has {} joints", q.len(), chain.dof()),
+                        format!(
+                            "has {} values; group '{group}' has {} joints",
+                            q.len(),
+                            chain.dof()
+                        ),
                     ));
                 }
                 for (i, v) in q.iter().enumerate() {
@@ -152,7 +163,9 @@ impl Robot {
         named.and_then(|m| m.get(name)).map(Vec::as_slice).ok_or_else(|| {
             ModelError::lookup(format!(
                 "group '{group}' has no named configuration '{name}'; it has: {}",
-                named.map(|m| m.keys().cloned().collect::<Vec<_>>().join(", ")).unwrap_or_default()
+                named
+                    .map(|m| m.keys().cloned().collect::<Vec<_>>().join(", "))
+                    .unwrap_or_default()
             ))
         })
     }
@@ -183,13 +196,20 @@ pub fn joint_weights(model: &RobotModel, chain: &Chain) -> Vec<f64> {
         .joints
         .iter()
         .map(|&j| {
-            let k = links.iter().position(|&l| l == model.joints[j].child).unwrap_or(0);
+            let k = links
+                .iter()
+                .position(|&l| l == model.joints[j].child)
+                .unwrap_or(0);
             poses.link_poses[k].translation.vector
         })
         .collect();
     origins.push(poses.tip_pose.translation.vector);
     let distal: Vec<f64> = (0..chain.dof())
-        .map(|i| (i..chain.dof()).map(|k| (origins[k + 1] - origins[k]).norm()).sum())
+        .map(|i| {
+            (i..chain.dof())
+                .map(|k| (origins[k + 1] - origins[k]).norm())
+                .sum()
+        })
         .collect();
     let first = distal.first().copied().unwrap_or(1.0).max(1e-9);
     distal.iter().map(|d| (d / first).max(0.05)).collect()

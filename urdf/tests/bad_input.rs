@@ -58,9 +58,15 @@ fn malformed_xml() {
 #[test]
 fn joint_naming_an_unknown_link() {
     let s = Scratch::new("unknown");
-    let p = s.write("r.urdf", &format!(r#"{HEADER}<link name="a"/>{}</robot>"#, joint("j", "a", "ghost")));
+    let p = s.write(
+        "r.urdf",
+        &format!(r#"{HEADER}<link name="a"/>{}</robot>"#, joint("j", "a", "ghost")),
+    );
     let e = load(&p).to_string();
-    assert!(e.contains("r.urdf") && e.contains("joint 'j'") && e.contains("'ghost'"), "{e}");
+    assert!(
+        e.contains("r.urdf") && e.contains("joint 'j'") && e.contains("'ghost'"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -80,7 +86,11 @@ fn kinematic_cycle() {
     // A pure cycle with no root at all.
     let p = s.write(
         "c.urdf",
-        &format!(r#"{HEADER}<link name="a"/><link name="b"/>{}{}</robot>"#, joint("a_b", "a", "b"), joint("b_a", "b", "a")),
+        &format!(
+            r#"{HEADER}<link name="a"/><link name="b"/>{}{}</robot>"#,
+            joint("a_b", "a", "b"),
+            joint("b_a", "b", "a")
+        ),
     );
     let e = load(&p).to_string();
     assert!(e.contains("c.urdf") && e.contains("cycle"), "{e}");
@@ -97,12 +107,18 @@ fn missing_unreadable_and_empty_meshes() {
     let s = Scratch::new("mesh");
     let p = s.write("missing.urdf", &mesh_robot("package://pkg/none.stl"));
     let e = load(&p).to_string();
-    assert!(e.contains("missing.urdf") && e.contains("link 'a'") && e.contains("not found"), "{e}");
+    assert!(
+        e.contains("missing.urdf") && e.contains("link 'a'") && e.contains("not found"),
+        "{e}"
+    );
 
     s.write("garbage.stl", "this is not an STL file");
     let p = s.write("garbage.urdf", &mesh_robot("garbage.stl"));
     let e = load(&p).to_string();
-    assert!(e.contains("garbage.urdf") && e.contains("garbage.stl") && e.contains("STL"), "{e}");
+    assert!(
+        e.contains("garbage.urdf") && e.contains("garbage.stl") && e.contains("STL"),
+        "{e}"
+    );
 
     s.write("empty.obj", "# no vertices\n");
     let p = s.write("empty.urdf", &mesh_robot("empty.obj"));
@@ -174,9 +190,15 @@ fn settings_with(s: &Scratch, extra: &str) -> PathBuf {
 #[test]
 fn named_config_outside_limits() {
     let s = Scratch::new("cfg");
-    let p = settings_with(&s, "[configs.right_arm]\nwing = [0.0, 0.0, 0.0, 3.5, 0.0, 0.0, 0.0]\n");
+    let p = settings_with(
+        &s,
+        "[configs.right_arm]\nwing = [0.0, 0.0, 0.0, 3.5, 0.0, 0.0, 0.0]\n",
+    );
     let e = Robot::from_settings(&p).unwrap_err().to_string();
-    assert!(e.contains("robot.toml") && e.contains("configs.right_arm.wing[3]") && e.contains("right_j4"), "{e}");
+    assert!(
+        e.contains("robot.toml") && e.contains("configs.right_arm.wing[3]") && e.contains("right_j4"),
+        "{e}"
+    );
     let p = settings_with(&s, "[configs.right_arm]\nwing = [0.0, 0.0]\n");
     let e = Robot::from_settings(&p).unwrap_err().to_string();
     assert!(e.contains("has 2 values"), "{e}");
@@ -188,11 +210,17 @@ fn settings_unknown_keys_groups_and_joints() {
     let p = settings_with(&s, "colour = \"red\"\n");
     let e = Robot::from_settings(&p).unwrap_err().to_string();
     assert!(e.contains("robot.toml") && e.contains("colour"), "{e}");
-    let p = settings_with(&s, "[groups.bad]\ntip = \"right_tool_link\"\njoints = [\"left_j1\"]\n");
+    let p = settings_with(
+        &s,
+        "[groups.bad]\ntip = \"right_tool_link\"\njoints = [\"left_j1\"]\n",
+    );
     let e = Robot::from_settings(&p).unwrap_err().to_string();
     assert!(e.contains("groups.bad") && e.contains("left_j1"), "{e}");
     let p = settings_with(&s, "");
     let r = Robot::from_settings(&p).unwrap();
     let e = r.group("elbow_only").unwrap_err().to_string();
-    assert!(e.contains("unknown group 'elbow_only'") && e.contains("right_arm"), "{e}");
+    assert!(
+        e.contains("unknown group 'elbow_only'") && e.contains("right_arm"),
+        "{e}"
+    );
 }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use approx::assert_relative_eq;
-use homearm_urdf::acm::{self_collisions, AllowedReason};
+use homearm_urdf::acm::{AllowedReason, self_collisions};
 use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Chain, Geometry, LoadOptions, Robot, RobotModel};
 use nalgebra::{Vector3, Vector6};
 use rand::{Rng, SeedableRng};
@@ -37,7 +37,11 @@ fn iiwa() -> Robot {
 }
 
 fn random_q(chain: &Chain, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    chain.limits.iter().map(|l| rng.random_range(l.lower..=l.upper)).collect()
+    chain
+        .limits
+        .iter()
+        .map(|l| rng.random_range(l.lower..=l.upper))
+        .collect()
 }
 
 /// A planar RRP test chain whose poses are easy to compute by hand.
@@ -71,13 +75,18 @@ const TEST_CHAIN: &str = r#"<?xml version="1.0"?>
 
 #[test]
 fn fk_matches_hand_computed_poses_of_a_small_chain() {
-    let model = RobotModel::from_urdf_str(TEST_CHAIN, Path::new("rrp.urdf"), &LoadOptions::default()).unwrap();
+    let model =
+        RobotModel::from_urdf_str(TEST_CHAIN, Path::new("rrp.urdf"), &LoadOptions::default()).unwrap();
     let chain = Chain::new(&model, "base", "tool").unwrap();
     assert_eq!(chain.joint_names, ["j1", "j2", "j3"]);
     let cases = [
         // (q, expected position, expected yaw of the tool)
         ([0.0, 0.0, 0.0], [1.5, 0.0, 0.6], std::f64::consts::FRAC_PI_2),
-        ([std::f64::consts::FRAC_PI_2, 0.0, 0.2], [0.0, 1.7, 0.6], std::f64::consts::PI),
+        (
+            [std::f64::consts::FRAC_PI_2, 0.0, 0.2],
+            [0.0, 1.7, 0.6],
+            std::f64::consts::PI,
+        ),
         (
             [std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2, 0.1],
             [0.6, 1.0, 0.6],
@@ -91,7 +100,11 @@ fn fk_matches_hand_computed_poses_of_a_small_chain() {
         assert_relative_eq!(x, Vector3::new(yaw.cos(), yaw.sin(), 0.0), epsilon = FK_TOL);
         // The tree-wide FK agrees.
         let all = model.link_poses(&q);
-        assert_relative_eq!(all[chain.tip].translation.vector, Vector3::from(p), epsilon = FK_TOL);
+        assert_relative_eq!(
+            all[chain.tip].translation.vector,
+            Vector3::from(p),
+            epsilon = FK_TOL
+        );
     }
 }
 
@@ -111,11 +124,15 @@ fn check_jacobian(chain: &Chain, seed: u64) {
             qp[k] += FD_STEP;
             qm[k] -= FD_STEP;
             let (pp, pm) = (chain.fk(&qp), chain.fk(&qm));
-            let lin = ((pp * nalgebra::Point3::from(point)) - (pm * nalgebra::Point3::from(point))) / (2.0 * FD_STEP);
+            let lin = ((pp * nalgebra::Point3::from(point)) - (pm * nalgebra::Point3::from(point)))
+                / (2.0 * FD_STEP);
             // Angular velocity from the rotation difference: R+ R-^T ~ I + [w] 2h.
             let dr = (pp.rotation * pm.rotation.inverse()).into_inner();
-            let ang = Vector3::new(dr[(2, 1)] - dr[(1, 2)], dr[(0, 2)] - dr[(2, 0)], dr[(1, 0)] - dr[(0, 1)])
-                / (4.0 * FD_STEP);
+            let ang = Vector3::new(
+                dr[(2, 1)] - dr[(1, 2)],
+                dr[(0, 2)] - dr[(2, 0)],
+                dr[(1, 0)] - dr[(0, 1)],
+            ) / (4.0 * FD_STEP);
             let fd = Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z);
             let col: Vector6<f64> = j.column(k).into_owned();
             assert_relative_eq!(col, fd, epsilon = JAC_TOL, max_relative = JAC_TOL);
@@ -139,7 +156,10 @@ fn chain_fk_agrees_with_tree_fk() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let limits = r.model.variable_limits();
     for _ in 0..50 {
-        let q: Vec<f64> = limits.iter().map(|l| rng.random_range(l.lower..=l.upper)).collect();
+        let q: Vec<f64> = limits
+            .iter()
+            .map(|l| rng.random_range(l.lower..=l.upper))
+            .collect();
         let all = r.model.link_poses(&q);
         for chain in r.groups.values() {
             let mut c = chain.clone();
@@ -156,11 +176,18 @@ fn panda_flange_at_zero_configuration() {
     let p = panda();
     assert_eq!(p.model.links[0].name, "panda_link0");
     let arm = p.group("arm").unwrap();
-    assert_eq!(arm.joint_names, (1..=7).map(|i| format!("panda_joint{i}")).collect::<Vec<_>>());
+    assert_eq!(
+        arm.joint_names,
+        (1..=7).map(|i| format!("panda_joint{i}")).collect::<Vec<_>>()
+    );
     let flange = Chain::new(&p.model, "panda_link0", "panda_link8").unwrap();
     let pose = flange.fk(&[0.0; 7]);
     // Franka's documented flange position at q = 0: a7 = 0.088 forward, d1 + d3 + d5 - d_F... up.
-    assert_relative_eq!(pose.translation.vector, Vector3::new(0.088, 0.0, 0.926), epsilon = 1e-9);
+    assert_relative_eq!(
+        pose.translation.vector,
+        Vector3::new(0.088, 0.0, 0.926),
+        epsilon = 1e-9
+    );
     // The flange z axis points down at q = 0.
     assert_relative_eq!(pose.rotation * Vector3::z(), -Vector3::z(), epsilon = 1e-9);
     // Joint 4's upper limit in this file is 0.0 rad.
@@ -181,8 +208,12 @@ fn panda_mimic_finger_and_meshes() {
     q[m.joints[f1].variable.unwrap()] = 0.03;
     assert_eq!(m.joint_value(f2, &q), 0.03);
     let poses = m.link_poses(&q);
-    let left = poses[m.link_index("panda_leftfinger").unwrap()].translation.vector;
-    let right = poses[m.link_index("panda_rightfinger").unwrap()].translation.vector;
+    let left = poses[m.link_index("panda_leftfinger").unwrap()]
+        .translation
+        .vector;
+    let right = poses[m.link_index("panda_rightfinger").unwrap()]
+        .translation
+        .vector;
     assert_relative_eq!((left - right).norm(), 0.06, epsilon = 1e-9);
     // OBJ collision meshes became convex hulls, one per mesh.
     let hulls = m
@@ -216,7 +247,11 @@ fn our_robot_has_the_papers_layout_and_limits() {
     }
     let efforts: Vec<f64> = arm.limits.iter().map(|l| l.effort).collect();
     assert_eq!(&efforts[..5], &[46.32, 46.32, 33.33, 33.33, 9.04]);
-    assert!(arm.limits.iter().all(|l| (l.velocity - 120f64.to_radians()).abs() < 1e-4));
+    assert!(
+        arm.limits
+            .iter()
+            .all(|l| (l.velocity - 120f64.to_radians()).abs() < 1e-4)
+    );
     // Roll-Pitch-Roll-Pitch-Roll-Pitch-Yaw: at q = 0 the arm hangs along -z, so roll axes are
     // vertical and pitch/yaw axes horizontal.
     let axes: Vec<Vector3<f64>> = arm.joints.iter().map(|&j| m.axis_in_base_at_zero(j)).collect();
@@ -229,9 +264,17 @@ fn our_robot_has_the_papers_layout_and_limits() {
     // The hand wedge: at q = 0 the approach axis leans 30 degrees from the forearm (-z), inward.
     let tool = arm.fk(&[0.0; 7]);
     let approach = tool.rotation * Vector3::z();
-    assert_relative_eq!(approach.dot(&-Vector3::z()).acos().to_degrees(), 30.0, epsilon = 1e-9);
+    assert_relative_eq!(
+        approach.dot(&-Vector3::z()).acos().to_degrees(),
+        30.0,
+        epsilon = 1e-9
+    );
     assert!(approach.y > 0.0, "the right palm faces the body (+y)");
-    for f in ["right_palm_range_link", "right_bottom_range_link", "camera_optical_frame"] {
+    for f in [
+        "right_palm_range_link",
+        "right_bottom_range_link",
+        "camera_optical_frame",
+    ] {
         m.require_link(f).unwrap();
     }
 }
@@ -256,20 +299,42 @@ fn named_configurations_round_trip_and_are_sensible() {
         assert_eq!(q, from_file.as_slice());
         // Well inside the limits: at least 0.1 rad from each.
         for (v, l) in q.iter().zip(&right.limits) {
-            assert!(*v > l.lower + 0.1 && *v < l.upper - 0.1, "{name}: {v} near a limit");
+            assert!(
+                *v > l.lower + 0.1 && *v < l.upper - 0.1,
+                "{name}: {v} near a limit"
+            );
         }
         // The left arm's mirrored axes give the mirror-image pose.
         let pr = right.fk(q).translation.vector;
-        let pl = left.fk(r.named_config("left_arm", name).unwrap()).translation.vector;
+        let pl = left
+            .fk(r.named_config("left_arm", name).unwrap())
+            .translation
+            .vector;
         assert_relative_eq!(pr, Vector3::new(pl.x, -pl.y, pl.z), epsilon = 1e-12);
         // Both arms in the configuration are free of self-collision.
         right.scatter(q, &mut full);
         left.scatter(q, &mut full);
-        assert_eq!(self_collisions(&r.model, &acm, &full), Vec::<(String, String)>::new(), "{name}");
+        assert_eq!(
+            self_collisions(&r.model, &acm, &full),
+            Vec::<(String, String)>::new(),
+            "{name}"
+        );
     }
     const TABLE_TOP_Z: f64 = 0.74;
-    assert!(right.fk(r.named_config("right_arm", "hang").unwrap()).translation.z < TABLE_TOP_Z - 0.2);
-    assert!(right.fk(r.named_config("right_arm", "wing").unwrap()).translation.z > TABLE_TOP_Z + 0.1);
+    assert!(
+        right
+            .fk(r.named_config("right_arm", "hang").unwrap())
+            .translation
+            .z
+            < TABLE_TOP_Z - 0.2
+    );
+    assert!(
+        right
+            .fk(r.named_config("right_arm", "wing").unwrap())
+            .translation
+            .z
+            > TABLE_TOP_Z + 0.1
+    );
 }
 
 #[test]

@@ -5,11 +5,15 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
-use homearm_supervisor::robot_cli::{self, ChainSpec, RobotSource};
 use homearm_supervisor::InputError;
+use homearm_supervisor::robot_cli::{self, ChainSpec, RobotSource};
 
 #[derive(Parser)]
-#[command(name = "homearm", version, about = "Motion planning for a low-cost home robot")]
+#[command(
+    name = "homearm",
+    version,
+    about = "Motion planning for a low-cost home robot"
+)]
 struct Cli {
     /// Configuration folder (default: $HOMEARM_CONFIG, else ./config or a parent's, else the source tree's).
     #[arg(long, global = true)]
@@ -102,7 +106,10 @@ fn robot_source(cli_config: Option<&std::path::Path>, arg: &RobotArg) -> RobotSo
 }
 
 fn print_json(v: &serde_json::Value) {
-    println!("{}", serde_json::to_string_pretty(v).expect("JSON values serialise"));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(v).expect("JSON values serialise")
+    );
 }
 
 fn run(cli: Cli) -> Result<(), InputError> {
@@ -116,7 +123,12 @@ fn run(cli: Cli) -> Result<(), InputError> {
                 print!("{}", robot_cli::info_text(&r));
             }
         }
-        Command::Robot(RobotCommand::Fk { robot, chain, q, json }) => {
+        Command::Robot(RobotCommand::Fk {
+            robot,
+            chain,
+            q,
+            json,
+        }) => {
             let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
             let (_, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
             let q = robot_cli::parse_q(&q, &c)?;
@@ -130,7 +142,12 @@ fn run(cli: Cli) -> Result<(), InputError> {
                 );
             }
         }
-        Command::Robot(RobotCommand::Bench { robot, chain, rounds, json }) => {
+        Command::Robot(RobotCommand::Bench {
+            robot,
+            chain,
+            rounds,
+            json,
+        }) => {
             if rounds == 0 {
                 return Err(InputError("--rounds must be at least 1".into()));
             }

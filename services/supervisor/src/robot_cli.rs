@@ -6,7 +6,7 @@ use std::time::Instant;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 
 use homearm_urdf::{Chain, LoadOptions, Robot};
 
@@ -40,9 +40,10 @@ pub fn resolve_chain(robot: &Robot, spec: Option<&ChainSpec>) -> Result<(String,
     let err = |e: homearm_urdf::ModelError| InputError(e.to_string());
     match spec {
         Some(ChainSpec::Group(g)) => Ok((g.clone(), robot.group(g).map_err(err)?.clone())),
-        Some(ChainSpec::Links { base, tip }) => {
-            Ok((format!("{base}->{tip}"), Chain::new(&robot.model, base, tip).map_err(err)?))
-        }
+        Some(ChainSpec::Links { base, tip }) => Ok((
+            format!("{base}->{tip}"),
+            Chain::new(&robot.model, base, tip).map_err(err)?,
+        )),
         None => {
             let name = if robot.groups.contains_key("right_arm") {
                 "right_arm"
@@ -55,11 +56,7 @@ pub fn resolve_chain(robot: &Robot, spec: Option<&ChainSpec>) -> Result<(String,
 }
 
 fn finite_or_null(v: f64) -> Value {
-    if v.is_finite() {
-        json!(v)
-    } else {
-        Value::Null
-    }
+    if v.is_finite() { json!(v) } else { Value::Null }
 }
 
 /// The `robot info` JSON document.
@@ -134,7 +131,9 @@ pub fn info_text(robot: &Robot) -> String {
             j.limits.upper,
             j.limits.velocity,
             j.limits.effort,
-            j.mimic.map(|mm| format!("  mimics {} x{}", m.joints[mm.leader].name, mm.multiplier)).unwrap_or_default()
+            j.mimic
+                .map(|mm| format!("  mimics {} x{}", m.joints[mm.leader].name, mm.multiplier))
+                .unwrap_or_default()
         ));
     }
     for (g, c) in &robot.groups {
@@ -157,7 +156,9 @@ pub fn info_text(robot: &Robot) -> String {
 pub fn parse_q(text: &str, chain: &Chain) -> Result<Vec<f64>, InputError> {
     let values: Result<Vec<f64>, _> = text.split(',').map(|v| v.trim().parse::<f64>()).collect();
     let values = values.map_err(|_| {
-        InputError(format!("--q '{text}': expected comma-separated numbers (radians or metres)"))
+        InputError(format!(
+            "--q '{text}': expected comma-separated numbers (radians or metres)"
+        ))
     })?;
     if values.len() != chain.dof() {
         return Err(InputError(format!(
@@ -168,7 +169,9 @@ pub fn parse_q(text: &str, chain: &Chain) -> Result<Vec<f64>, InputError> {
         )));
     }
     if let Some(v) = values.iter().find(|v| !v.is_finite()) {
-        return Err(InputError(format!("--q holds {v}; every value must be a finite number")));
+        return Err(InputError(format!(
+            "--q holds {v}; every value must be a finite number"
+        )));
     }
     Ok(values)
 }
