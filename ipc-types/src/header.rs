@@ -1,0 +1,62 @@
+//! The header every message carries.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Which process produced a message.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    Unknown = 0,
+    Sim = 1,
+    Perception = 2,
+    GraspIk = 3,
+    Planner = 4,
+    Supervisor = 5,
+    /// A tool (recorder, replay, latency probe, test stand-in).
+    Tool = 6,
+}
+
+impl Source {
+    pub const MAX: u32 = 6;
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        Some(match code {
+            0 => Self::Unknown,
+            1 => Self::Sim,
+            2 => Self::Perception,
+            3 => Self::GraspIk,
+            4 => Self::Planner,
+            5 => Self::Supervisor,
+            6 => Self::Tool,
+            _ => return None,
+        })
+    }
+}
+
+/// First field of every payload.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("homearm::Header::v1")]
+pub struct Header {
+    /// Per-publisher sequence number, starting at 1.
+    pub seq: u64,
+    /// When the message was produced, nanoseconds of the system clock (sim clock in simulation).
+    pub stamp_ns: u64,
+    /// Stamp of the sensor data this message derives from (its own stamp for sensor data), so a
+    /// chain of hops gives the end-to-end latency.
+    pub source_stamp_ns: u64,
+    /// A [`Source`] code.
+    pub source: u32,
+    /// Which instance of the source (the planner seed index, say).
+    pub instance: u32,
+}
+
+impl Header {
+    pub fn new(source: Source, instance: u32) -> Self {
+        Self {
+            source: source as u32,
+            instance,
+            ..Self::default()
+        }
+    }
+}

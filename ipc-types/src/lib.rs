@@ -1,0 +1,28 @@
+//! Wire types: every payload that crosses a process boundary, and the service names.
+//!
+//! Rules (see `design.md`): `#[repr(C)]`, [`ZeroCopySend`] with an explicit versioned type name,
+//! only fixed-size numbers and arrays (capacities are named constants with a `len` beside them),
+//! a [`Header`] first in every payload, and a `validate()` used by receivers. Messages are grouped
+//! by direction: what the simulator publishes ([`sim`]), commands to it ([`command`]), perception's
+//! outputs ([`perception`]), grasp/IK ([`grasp`]), planning ([`plan`]) and the system's own
+//! messages ([`system`]).
+//!
+//! Joint vectors in [`sim::JointState`] follow the robot model's variable order (tree order of the
+//! URDF's free joints); `model_fingerprint` lets receivers check that both sides loaded the same model.
+
+pub mod command;
+pub mod grasp;
+pub mod header;
+pub mod names;
+pub mod perception;
+pub mod plan;
+pub mod sim;
+pub mod system;
+pub mod wire;
+
+pub use header::{Header, Source};
+pub use names::ServiceNames;
+pub use wire::{Label, Payload, Quat, ValidationError, Vec3};
+
+/// The derive used by every payload; re-exported so service crates need not name iceoryx2 for it.
+pub use iceoryx2::prelude::ZeroCopySend;

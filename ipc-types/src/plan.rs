@@ -1,0 +1,121 @@
+//! Planning: the request broadcast to the planner pool, and each member's result.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::command::{MAX_TRAJ_JOINTS, MAX_TRAJ_POINTS};
+use crate::grasp::{MAX_GOAL_JOINTS, MAX_IK_GOALS};
+use crate::header::Header;
+use crate::wire::payload;
+
+/// Which planner to run.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlannerKind {
+    TrajOpt = 0,
+    BiRrt = 1,
+    /// TrajOpt seeds and BiRRT racing.
+    Portfolio = 2,
+}
+
+impl PlannerKind {
+    pub const MAX: u32 = 2;
+}
+
+/// Plan from `start` to the first reachable of the ranked `goals` before the deadline.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("homearm::PlanRequest::v1")]
+pub struct PlanRequest {
+    pub header: Header,
+    pub request_id: u64,
+    /// Time allowed from receipt, nanoseconds.
+    pub deadline_ns: u64,
+    /// Sequence number of the scene estimate to plan in (0: the latest).
+    pub scene_seq: u64,
+    pub start: [f64; MAX_GOAL_JOINTS],
+    pub goals: [[f64; MAX_GOAL_JOINTS]; MAX_IK_GOALS],
+    /// A [`crate::command::Group`] code.
+    pub group: u32,
+    pub n_joints: u32,
+    pub n_goals: u32,
+    /// A [`PlannerKind`] code.
+    pub planner: u32,
+    /// The grasp target, left out of the collision world ([`crate::perception::NO_OBJECT`]: none).
+    pub target_object_id: u32,
+    pub _pad: u32,
+}
+
+payload!(PlanRequest, "homearm::PlanRequest::v1", |s, c| {
+    c.code("group", s.group, crate::command::Group::MAX)?;
+    c.code("planner", s.planner, PlannerKind::MAX)?;
+    let j = c.len("n_joints", s.n_joints, MAX_GOAL_JOINTS)?;
+    let n = c.len("n_goals", s.n_goals, MAX_IK_GOALS)?;
+    c.finite("start", &s.start[..j])?;
+    for (i, g) in s.goals[..n].iter().enumerate() {
+        c.finite(&format!("goals[{i}]"), &g[..j])?;
+    }
+    Ok(())
+});
+
+/// What a planning attempt ended with.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanOutcome {
+    Success = 0,
+    NoIkSolution = 1,
+    StartInCollision = 2,
+    GoalInCollision = 3,
+    Infeasible = 4,
+    Timeout = 5,
+    Cancelled = 6,
+}
+
+impl PlanOutcome {
+    pub const MAX: u32 = 6;
+}
+
+/// One pool member's result: the outcome and, on success, a validated, time-parameterised trajectory.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("homearm::PlanResult::v1")]
+pub struct PlanResult {
+    pub header: Header,
+    pub request_id: u64,
+    /// Planning time from receipt of the request, nanoseconds.
+    pub plan_ns: u64,
+    pub max_joint_velocity: f64,
+    pub min_clearance_m: f64,
+    /// A [`PlanOutcome`] code.
+    pub outcome: u32,
+    /// A [`PlannerKind`] code.
+    pub planner: u32,
+    /// The seed index within the pool.
+    pub seed: u32,
+    pub iterations: u32,
+    /// Index into the request's goals of the goal reached.
+    pub goal_index: u32,
+    pub n_joints: u32,
+    pub n_points: u32,
+    /// 1 if dense validation passed.
+    pub valid: u32,
+    pub time_s: [f64; MAX_TRAJ_POINTS],
+    pub positions: [[f64; MAX_TRAJ_JOINTS]; MAX_TRAJ_POINTS],
+    pub velocities: [[f64; MAX_TRAJ_JOINTS]; MAX_TRAJ_POINTS],
+}
+
+payload!(PlanResult, "homearm::PlanResult::v1", |s, c| {
+    c.code("outcome", s.outcome, PlanOutcome::MAX)?;
+    c.code("planner", s.planner, PlannerKind::MAX)?;
+    c.code("valid", s.valid, 1)?;
+    if s.outcome == PlanOutcome::Success as u32 && s.valid != 1 {
+        return Err(c.err("valid", "a Success must carry a validated trajectory"));
+    }
+    let j = c.len("n_joints", s.n_joints, MAX_TRAJ_JOINTS)?;
+    let n = c.len("n_points", s.n_points, MAX_TRAJ_POINTS)?;
+    c.finite("time_s", &s.time_s[..n])?;
+    for i in 0..n {
+        c.finite(&format!("positions[{i}]"), &s.positions[i][..j])?;
+        c.finite(&format!("velocities[{i}]"), &s.velocities[i][..j])?;
+    }
+    c.finite("checks", &[s.max_joint_velocity, s.min_clearance_m])
+});

@@ -1,0 +1,132 @@
+//! `validate()` accepts well-formed payloads and names the field of malformed ones.
+
+use homearm_ipc_types::command::*;
+use homearm_ipc_types::grasp::*;
+use homearm_ipc_types::perception::*;
+use homearm_ipc_types::plan::*;
+use homearm_ipc_types::sim::*;
+use homearm_ipc_types::system::*;
+use homearm_ipc_types::{Label, Payload, ServiceNames};
+
+fn field_of<T: Payload>(p: &T) -> String {
+    p.validate().expect_err("must be rejected").field
+}
+
+#[test]
+fn zeroed_payloads_are_valid_where_zero_means_empty() {
+    assert!(JointState::boxed_zeroed().validate().is_ok());
+    assert!(JointTrajectory::boxed_zeroed().validate().is_ok());
+    assert!(ObstacleMesh::boxed_zeroed().validate().is_ok());
+    assert!(Heartbeat::boxed_zeroed().validate().is_ok());
+    // A depth frame needs intrinsics and a rigid camera pose.
+    assert_eq!(field_of(&*DepthFrame::boxed_zeroed()), "fx/fy");
+}
+
+#[test]
+fn joint_state_rejects_nan_and_overlong() {
+    let mut s = JointState::boxed_zeroed();
+    s.len = 3;
+    s.velocity[2] = f64::NAN;
+    assert_eq!(field_of(&*s), "velocity[2]");
+    s.velocity[2] = 0.0;
+    s.len = 33;
+    assert_eq!(field_of(&*s), "len");
+    // Values past len are not looked at.
+    s.len = 2;
+    assert!(s.validate().is_ok());
+}
+
+#[test]
+fn depth_frame_checks_the_quaternion_and_size() {
+    let mut f = DepthFrame::boxed_zeroed();
+    f.fx = 500.0;
+    f.fy = 500.0;
+    f.width = 640;
+    f.height = 480;
+    f.base_from_camera_quat = [0.0, 0.0, 0.0, 1.0];
+    assert!(f.validate().is_ok());
+    f.base_from_camera_quat = [0.0, 0.0, 0.5, 1.0];
+    assert_eq!(field_of(&*f), "base_from_camera_quat");
+    f.base_from_camera_quat = [0.0, 0.0, 0.0, 1.0];
+    f.width = 641;
+    assert_eq!(field_of(&*f), "width");
+}
+
+#[test]
+fn enum_codes_and_boxes() {
+    let mut t = JointTrajectory::boxed_zeroed();
+    t.group = 99;
+    assert_eq!(field_of(&*t), "group");
+    let mut d = Detections::boxed_zeroed();
+    d.len = 1;
+    d.items[0].label = Label::new("bottle");
+    d.items[0].u_min = 10.0;
+    d.items[0].u_max = 5.0;
+    assert_eq!(field_of(&*d), "items[0]");
+    let mut h = Heartbeat::boxed_zeroed();
+    h.header.source = 42;
+    assert_eq!(field_of(&*h), "header.source");
+    let mut m = ObstacleMesh::boxed_zeroed();
+    m.n_vertices = 2;
+    m.n_triangles = 1;
+    m.triangles[0] = [0, 1, 2];
+    assert_eq!(field_of(&*m), "triangles[0]");
+}
+
+#[test]
+fn success_needs_a_valid_trajectory() {
+    let mut r = PlanResult::boxed_zeroed();
+    r.outcome = PlanOutcome::Success as u32;
+    assert_eq!(field_of(&*r), "valid");
+    r.valid = 1;
+    assert!(r.validate().is_ok());
+    let mut g = GraspRequest::boxed_zeroed();
+    g.target_kind = TargetKind::Pose as u32;
+    assert_eq!(field_of(&*g), "target_quat");
+    let mut s = SceneEstimate::boxed_zeroed();
+    s.n_objects = 1;
+    assert_eq!(field_of(&*s), "objects[0].quat");
+    let mut hc = HandCommand::boxed_zeroed();
+    hc.mode = 3;
+    assert_eq!(field_of(&*hc), "mode");
+}
+
+#[test]
+fn bytes_round_trip() {
+    let mut s = JointState::boxed_zeroed();
+    s.len = 18;
+    s.position[5] = 1.25;
+    s.header.seq = 7;
+    let back = JointState::from_bytes(s.as_bytes()).unwrap();
+    assert_eq!(back.as_bytes(), s.as_bytes());
+    assert!(JointState::from_bytes(&s.as_bytes()[1..]).is_none());
+}
+
+#[test]
+fn labels_and_fault_text() {
+    assert_eq!(Label::new("beer_bottle").as_str(), Some("beer_bottle"));
+    let long = "é".repeat(40);
+    assert!(Label::new(&long).as_str().unwrap().len() <= Label::CAPACITY);
+    let mut f = Fault::boxed_zeroed();
+    f.set_text("trajectory rejected: point 3 exceeds the velocity limit of right_j2");
+    assert!(f.text().starts_with("trajectory rejected"));
+    assert!(f.validate().is_ok());
+}
+
+#[test]
+fn service_names_live_under_the_prefix() {
+    let n = ServiceNames::new("test_1");
+    assert_eq!(n.joint_state(), "test_1/sim/joint_state");
+    let all = n.all();
+    assert!(all.iter().all(|t| t.name.starts_with("test_1/")));
+    let mut names: Vec<_> = all.iter().map(|t| t.name.clone()).collect();
+    names.sort();
+    names.dedup();
+    assert_eq!(names.len(), all.len(), "names are unique");
+    assert_eq!(
+        n.find("joint_state").unwrap().type_name,
+        "homearm::JointState::v1"
+    );
+    assert!(ServiceNames::valid_prefix("homearm-test_3"));
+    assert!(!ServiceNames::valid_prefix("a/b") && !ServiceNames::valid_prefix(""));
+}
