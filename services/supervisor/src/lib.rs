@@ -1,6 +1,10 @@
 //! The supervisor CLI's logic, as plain functions; `main.rs` only parses arguments and prints.
 
+pub mod cleanup;
+pub mod lifecycle;
 pub mod robot_cli;
+pub mod supervise;
+pub mod system_config;
 
 /// Unusable user input (a file, a field, an argument): the CLI reports it and exits with code 2.
 #[derive(Debug, Clone, PartialEq, Eq)]

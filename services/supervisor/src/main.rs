@@ -6,7 +6,9 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 
 use homearm_supervisor::InputError;
+use homearm_supervisor::lifecycle::{self, LifecycleError};
 use homearm_supervisor::robot_cli::{self, ChainSpec, RobotSource};
+use homearm_supervisor::system_config::System;
 
 #[derive(Parser)]
 #[command(
@@ -27,6 +29,53 @@ enum Command {
     /// Describe the robot model, forward kinematics, kinematics benchmark.
     #[command(subcommand)]
     Robot(RobotCommand),
+    /// Start every process of config/system.toml and supervise them (Ctrl-C stops all).
+    Up {
+        #[command(flatten)]
+        system: SystemArg,
+        /// Run the supervisor in the background and return once every service is alive.
+        #[arg(long)]
+        detach: bool,
+        /// With --detach: how long to wait for every service to be alive, ms.
+        #[arg(long, default_value_t = 15000)]
+        wait_ms: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stop a running system and remove its IPC residue.
+    Down {
+        #[command(flatten)]
+        system: SystemArg,
+        /// How long the supervisor may take to stop before it is killed, ms.
+        #[arg(long, default_value_t = 10000)]
+        timeout_ms: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The services of a running system: pid, alive, restarts, heartbeat age, invalid messages.
+    Status {
+        #[command(flatten)]
+        system: SystemArg,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args)]
+struct SystemArg {
+    /// The system file (default: system.toml in the config folder).
+    #[arg(long = "system")]
+    path: Option<PathBuf>,
+}
+
+impl SystemArg {
+    fn load(&self, cfg: Option<&std::path::Path>) -> Result<System, InputError> {
+        let path = match &self.path {
+            Some(p) => p.clone(),
+            None => robot_cli::config_dir(cfg).join("system.toml"),
+        };
+        System::load(&path)
+    }
 }
 
 #[derive(Args)]
@@ -112,9 +161,73 @@ fn print_json(v: &serde_json::Value) {
     );
 }
 
-fn run(cli: Cli) -> Result<(), InputError> {
+/// How a command failed: bad input exits 2, anything else 1.
+enum Failure {
+    Input(InputError),
+    Failed(String),
+}
+
+impl From<InputError> for Failure {
+    fn from(e: InputError) -> Self {
+        Self::Input(e)
+    }
+}
+
+impl From<LifecycleError> for Failure {
+    fn from(e: LifecycleError) -> Self {
+        match e {
+            LifecycleError::Input(i) => Self::Input(i),
+            LifecycleError::Failed(m) => Self::Failed(m),
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
     let cfg = cli.config.as_deref();
     match cli.command {
+        Command::Up {
+            system,
+            detach,
+            wait_ms,
+            json,
+        } => {
+            let sys = system.load(cfg)?;
+            if detach {
+                let dir = robot_cli::config_dir(cfg);
+                let v = lifecycle::up_detached(&sys, &dir, std::time::Duration::from_millis(wait_ms))?;
+                if json {
+                    print_json(&v);
+                } else {
+                    print!("{}", lifecycle::status_text(&v));
+                }
+            } else {
+                lifecycle::up_foreground(sys)?;
+            }
+        }
+        Command::Down {
+            system,
+            timeout_ms,
+            json,
+        } => {
+            let sys = system.load(cfg)?;
+            let v = lifecycle::down(&sys, std::time::Duration::from_millis(timeout_ms))?;
+            if json {
+                print_json(&v);
+            } else if v["was_running"] == serde_json::json!(true) {
+                println!("stopped; removed {} iceoryx2 files", v["removed_files"]);
+            } else {
+                println!("not running; removed {} iceoryx2 files", v["removed_files"]);
+            }
+        }
+        Command::Status { system, json } => {
+            let sys = system.load(cfg)?;
+            let v = lifecycle::status_json(&sys);
+            if json {
+                print_json(&v);
+            } else {
+                print!("{}", lifecycle::status_text(&v));
+            }
+        }
         Command::Robot(RobotCommand::Info { robot, json }) => {
             let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
             if json {
@@ -149,7 +262,7 @@ fn run(cli: Cli) -> Result<(), InputError> {
             json,
         }) => {
             if rounds == 0 {
-                return Err(InputError("--rounds must be at least 1".into()));
+                return Err(InputError("--rounds must be at least 1".into()).into());
             }
             let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
             let (name, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
@@ -186,9 +299,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+        Err(Failure::Input(e)) => {
             eprintln!("homearm: error: {e}");
             ExitCode::from(2)
+        }
+        Err(Failure::Failed(e)) => {
+            eprintln!("homearm: {e}");
+            ExitCode::from(1)
         }
     }
 }

@@ -1,0 +1,179 @@
+//! The runtime every homearm service shares, around iceoryx2.
+//!
+//! A [`Runtime`] owns the service's node (under the system's prefix and root path), a [`Clock`],
+//! the count of invalid messages dropped, and its heartbeat. [`Publisher`] and [`Subscriber`] pair
+//! a publish-subscribe service with an event service of the same name, so subscribers can sleep in
+//! a WaitSet until data arrives ([`run_loop`]); [`LoopMode::BusyPoll`] spins instead, for
+//! latency-critical paths. SIGTERM and SIGINT end the loop; dropping the runtime and its ports
+//! releases every iceoryx2 resource. Algorithms never see this crate: services call plain library
+//! functions from inside the loop.
+
+mod clock;
+mod config;
+mod error;
+mod ports;
+mod runloop;
+
+pub use clock::Clock;
+pub use config::{ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig};
+pub use error::RuntimeError;
+pub use ports::{Publisher, Subscriber};
+pub use runloop::{Control, LoopMode, StopReason, run_loop};
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use homearm_ipc_types::system::{Heartbeat, ServiceState};
+use homearm_ipc_types::{Label, ServiceNames, Source};
+use iceoryx2::prelude::*;
+
+/// Removes the resources of dead nodes (processes killed with -9) of this system: creating a node
+/// cleans them up, and so does the explicit call for any left over.
+pub fn cleanup_dead_nodes(ipc: &IpcConfig) -> Result<(), RuntimeError> {
+    let config = ipc.iceoryx2_config()?;
+    let node = NodeBuilder::new()
+        .config(&config)
+        .create::<ipc::Service>()
+        .map_err(|e| RuntimeError::Node(format!("{e:?}")))?;
+    let _ = node.try_cleanup_dead_nodes();
+    Ok(())
+}
+
+/// How often every service publishes its heartbeat.
+pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(20);
+
+/// Counters shared by a runtime's ports.
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub dropped_invalid: AtomicU64,
+    pub messages_in: AtomicU64,
+    pub messages_out: AtomicU64,
+}
+
+/// One service's connection to the system.
+pub struct Runtime {
+    node: Node<ipc::Service>,
+    pub names: ServiceNames,
+    pub clock: Clock,
+    pub source: Source,
+    pub instance: u32,
+    /// The service's name as the supervisor knows it.
+    pub service_name: String,
+    counters: Arc<Counters>,
+    heartbeat: Publisher<Heartbeat>,
+    started_ns: u64,
+    last_heartbeat_ns: AtomicU64,
+}
+
+impl Runtime {
+    /// Creates the node `service_name` under `ipc`'s prefix and root path, and its heartbeat port.
+    pub fn new(
+        ipc: &IpcConfig,
+        service_name: &str,
+        source: Source,
+        instance: u32,
+    ) -> Result<Self, RuntimeError> {
+        let config = ipc.iceoryx2_config()?;
+        let node_name = NodeName::new(service_name).map_err(|e| RuntimeError::Config {
+            field: "service name".into(),
+            message: format!("'{service_name}' cannot name a node: {e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(|e| RuntimeError::Node(format!("{e:?}")))?;
+        let names = ServiceNames::new(&ipc.prefix);
+        let counters = Arc::new(Counters::default());
+        let heartbeat = Publisher::new(&node, &names.heartbeat(), source, instance, counters.clone())?;
+        let clock = Clock::wall();
+        let started_ns = clock.now_ns();
+        Ok(Self {
+            node,
+            names,
+            clock,
+            source,
+            instance,
+            service_name: service_name.to_string(),
+            counters,
+            heartbeat,
+            started_ns,
+            last_heartbeat_ns: AtomicU64::new(0),
+        })
+    }
+
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// A publisher of `T` on `service` (a name from [`Runtime::names`]).
+    pub fn publisher<T: homearm_ipc_types::Payload>(
+        &self,
+        service: &str,
+    ) -> Result<Publisher<T>, RuntimeError> {
+        Publisher::new(
+            &self.node,
+            service,
+            self.source,
+            self.instance,
+            self.counters.clone(),
+        )
+    }
+
+    /// A subscriber of `T` on `service`; invalid messages are dropped and counted.
+    pub fn subscriber<T: homearm_ipc_types::Payload>(
+        &self,
+        service: &str,
+    ) -> Result<Subscriber<T>, RuntimeError> {
+        Subscriber::new(&self.node, service, self.counters.clone())
+    }
+
+    /// Messages dropped so far because they failed `validate()`.
+    pub fn dropped_invalid(&self) -> u64 {
+        self.counters.dropped_invalid.load(Ordering::Relaxed)
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Publishes a heartbeat now.
+    pub fn send_heartbeat(&self, state: ServiceState) -> Result<(), RuntimeError> {
+        let now = self.clock.now_ns();
+        self.last_heartbeat_ns.store(now, Ordering::Relaxed);
+        let c = &self.counters;
+        let uptime = now.saturating_sub(self.started_ns);
+        let (dropped, inn, out) = (
+            c.dropped_invalid.load(Ordering::Relaxed),
+            c.messages_in.load(Ordering::Relaxed),
+            c.messages_out.load(Ordering::Relaxed),
+        );
+        let name = Label::new(&self.service_name);
+        self.heartbeat.publish(&self.clock, now, |h| {
+            h.uptime_ns = uptime;
+            h.dropped_invalid = dropped;
+            h.messages_in = inn;
+            h.messages_out = out;
+            h.pid = std::process::id();
+            h.state = state as u32;
+            h.name = name;
+        })
+    }
+
+    /// Publishes a heartbeat if [`HEARTBEAT_PERIOD`] has passed since the last one.
+    pub fn heartbeat_if_due(&self) -> Result<(), RuntimeError> {
+        let now = self.clock.now_ns();
+        if now.saturating_sub(self.last_heartbeat_ns.load(Ordering::Relaxed))
+            >= HEARTBEAT_PERIOD.as_nanos() as u64
+        {
+            self.send_heartbeat(ServiceState::Running)?;
+        }
+        Ok(())
+    }
+
+    /// Whether SIGTERM or SIGINT has been received.
+    pub fn termination_requested(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+}

@@ -1,0 +1,228 @@
+//! The supervisor end to end: `up --detach`, `status --json`, a service killed with -9 is restarted
+//! while its peers carry on, `down` leaves no iceoryx2 residue, and bad system files exit 2.
+
+use std::path::Path;
+use std::time::Duration;
+
+use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use serde_json::Value;
+
+const WATCHDOG: Duration = Duration::from_secs(20);
+
+fn write_system(dir: &Path, prefix: &str, body: &str) -> String {
+    let p = dir.join("system.toml");
+    std::fs::write(
+        &p,
+        format!("[ipc]\nprefix = \"{prefix}\"\n\n[supervisor]\nstate_dir = \"state\"\n\n{body}"),
+    )
+    .unwrap();
+    p.display().to_string()
+}
+
+fn status(system: &str) -> Value {
+    let out = homearm(&["status", "--system", system, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("status --json prints JSON")
+}
+
+fn service<'a>(v: &'a Value, name: &str) -> &'a Value {
+    v["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("{name} in {v}"))
+}
+
+/// Files of the system left in /dev/shm or under the iceoryx2 root.
+fn residue(prefix: &str) -> Vec<String> {
+    let pat = format!("hma_{prefix}_");
+    let mut out = Vec::new();
+    let mut stack = vec![
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from("/tmp/iceoryx2"),
+    ];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.file_name().unwrap().to_string_lossy().starts_with(&pat) {
+                out.push(p.display().to_string());
+            }
+        }
+    }
+    out
+}
+
+const PROCESSES: &str = r#"
+[[process]]
+name = "talker"
+binary = "homearm-standin"
+args = ["talk", "--invalid-every", "5", "--rate-hz", "200"]
+
+[[process]]
+name = "listener"
+binary = "homearm-standin"
+args = ["listen"]
+
+[[process]]
+name = "once"
+binary = "homearm-standin"
+args = ["listen"]
+restart = "never"
+
+[[process]]
+name = "pool"
+binary = "homearm-standin"
+args = ["listen"]
+seeds = ["straight", "wing"]
+"#;
+
+#[test]
+fn up_kill_restart_down_leaves_no_residue() {
+    let prefix = unique_prefix("life");
+    let dir = Scratch::new(&prefix);
+    let system = write_system(&dir.0, &prefix, PROCESSES);
+
+    let out = homearm(&["up", "--detach", "--system", &system, "--json"]);
+    assert!(
+        out.status.success(),
+        "up: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let up: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = up["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        ["talker", "listener", "once", "pool-straight", "pool-wing"]
+    );
+
+    // Everyone alive, heartbeating; the listener counts the talker's invalid pings.
+    let v = wait_for("heartbeats and dropped invalid messages", WATCHDOG, || {
+        let v = status(&system);
+        let ok = v["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["alive"] == true && s["last_heartbeat_ms_ago"].is_u64())
+            && service(&v, "listener")["dropped_invalid"].as_u64().unwrap() > 0;
+        ok.then_some(v)
+    });
+    for s in v["services"].as_array().unwrap() {
+        for k in [
+            "name",
+            "pid",
+            "alive",
+            "restarts",
+            "last_heartbeat_ms_ago",
+            "dropped_invalid",
+        ] {
+            assert!(s.get(k).is_some(), "status lacks {k}");
+        }
+    }
+    let talker_pid = service(&v, "talker")["pid"].as_u64().unwrap();
+    let listener_pid = service(&v, "listener")["pid"].as_u64().unwrap();
+    let dropped_before = service(&v, "listener")["dropped_invalid"].as_u64().unwrap();
+
+    // kill -9 the talker: restarted with a new pid; the listener is not restarted and keeps
+    // receiving from the new talker.
+    // SAFETY: kill(2) on a pid this test started through the supervisor.
+    unsafe { libc::kill(talker_pid as i32, libc::SIGKILL) };
+    wait_for(
+        "the talker restarted and the listener hearing it",
+        WATCHDOG,
+        || {
+            let v = status(&system);
+            let t = service(&v, "talker");
+            let l = service(&v, "listener");
+            (t["restarts"] == 1
+                && t["alive"] == true
+                && t["pid"].as_u64() != Some(talker_pid)
+                && l["pid"].as_u64() == Some(listener_pid)
+                && l["restarts"] == 0
+                && l["dropped_invalid"].as_u64().unwrap() > dropped_before + 2)
+                .then_some(())
+        },
+    );
+
+    // kill -9 the one that is never restarted: it stays dead, its node is left behind.
+    let v = status(&system);
+    let once_pid = service(&v, "once")["pid"].as_u64().unwrap();
+    // SAFETY: as above.
+    unsafe { libc::kill(once_pid as i32, libc::SIGKILL) };
+    wait_for("'once' seen dead and not restarted", WATCHDOG, || {
+        let v = status(&system);
+        let o = service(&v, "once");
+        (o["alive"] == false && o["restarts"] == 0).then_some(())
+    });
+
+    let out = homearm(&["down", "--system", &system, "--json"]);
+    assert!(
+        out.status.success(),
+        "down: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let down: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(down["was_running"], true);
+    assert_eq!(down["residue"], serde_json::json!([]));
+    assert_eq!(residue(&prefix), Vec::<String>::new());
+    let v = status(&system);
+    assert_eq!(v["running"], false);
+    assert_eq!(v["services"], serde_json::json!([]));
+    // down twice is harmless.
+    assert!(homearm(&["down", "--system", &system]).status.success());
+}
+
+#[test]
+fn bad_system_files_exit_2_naming_the_field() {
+    let prefix = unique_prefix("bad");
+    let dir = Scratch::new(&prefix);
+    let cases: [(&str, &[&str]); 6] = [
+        (
+            "[[process]]\nname = \"x\"\nbinary = \"homearm-no-such-binary\"\n",
+            &["process[0] ('x').binary", "not found"],
+        ),
+        ("colour = 3\n", &["colour"]),
+        (
+            "[[process]]\nname = \"x\"\nbinary = \"homearm-standin\"\nrestart = \"sometimes\"\n",
+            &["restart", "sometimes"],
+        ),
+        (
+            "[[process]]\nname = \"x\"\nbinary = \"homearm-standin\"\ncount = 0\n",
+            &["count", "1..=32"],
+        ),
+        (
+            "[[process]]\nname = \"x\"\nbinary = \"homearm-standin\"\n[[process]]\nname = \"x\"\nbinary = \"homearm-standin\"\n",
+            &["used twice"],
+        ),
+        (
+            "[[process]]\nname = \"x\"\nbinary = \"homearm-standin\"\nrate_hz = -5\n",
+            &["rate_hz"],
+        ),
+    ];
+    for (body, needles) in cases {
+        let system = write_system(&dir.0, &prefix, body);
+        for cmd in ["up", "status"] {
+            let out = homearm(&[cmd, "--system", &system]);
+            assert_eq!(out.status.code(), Some(2), "{cmd} with {body}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains("system.toml"), "{err}");
+            for n in needles {
+                assert!(err.contains(n), "'{n}' missing in: {err}");
+            }
+        }
+    }
+    let bad_prefix = dir.0.join("p.toml");
+    std::fs::write(&bad_prefix, "[ipc]\nprefix = \"a/b\"\n").unwrap();
+    let out = homearm(&["status", "--system", bad_prefix.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("prefix"));
+    let out = homearm(&["status", "--system", "/no/such/system.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+}
