@@ -99,4 +99,8 @@ topics! {
     ping => "tool/ping": crate::system::Ping,
     /// Latency probe, back.
     pong => "tool/pong": crate::system::Ping,
+    /// Latency probe with a full depth frame, out.
+    ping_depth => "tool/ping_depth": crate::sim::DepthFrame,
+    /// Latency probe with a full depth frame, back.
+    pong_depth => "tool/pong_depth": crate::sim::DepthFrame,
 }

@@ -140,31 +140,21 @@ impl<T: Payload> Publisher<T> {
         &self.service
     }
 
-    /// Loans a zeroed sample in shared memory, fills the header (sequence, stamp from `clock`,
-    /// `source_stamp_ns`, source), lets `fill` write the payload in place, sends it and wakes the
-    /// subscribers. Large payloads are never copied.
-    pub fn publish(
+    fn err(&self, m: String) -> RuntimeError {
+        RuntimeError::Transfer {
+            service: self.service.clone(),
+            message: m,
+        }
+    }
+
+    /// Fills the header, lets `fill` write the payload, sends and wakes the subscribers.
+    fn send_filled(
         &self,
+        mut sample: iceoryx2::sample_mut::SampleMut<ipc::Service, T, ()>,
         clock: &Clock,
         source_stamp_ns: u64,
         fill: impl FnOnce(&mut T),
     ) -> Result<(), RuntimeError> {
-        let err = |m: String| RuntimeError::Transfer {
-            service: self.service.clone(),
-            message: m,
-        };
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| err(format!("loan failed: {e:?}")))?;
-        let ptr = sample.payload_mut().as_mut_ptr();
-        // SAFETY: `T: Payload` guarantees the all-zero bit pattern is a valid `T`; `ptr` points to
-        // a loaned, exclusively owned, properly aligned sample of `T`.
-        let sample = unsafe {
-            core::ptr::write_bytes(ptr, 0, 1);
-            sample.assume_init()
-        };
-        let mut sample = sample;
         let payload = sample.payload_mut();
         let seq = self.seq.get() + 1;
         self.seq.set(seq);
@@ -175,12 +165,58 @@ impl<T: Payload> Publisher<T> {
         h.source = self.source as u32;
         h.instance = self.instance;
         fill(payload);
-        sample.send().map_err(|e| err(format!("send failed: {e:?}")))?;
+        sample
+            .send()
+            .map_err(|e| self.err(format!("send failed: {e:?}")))?;
         self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
         self.notifier
             .notify()
-            .map_err(|e| err(format!("notify failed: {e:?}")))?;
+            .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
         Ok(())
+    }
+
+    /// Loans a zeroed sample in shared memory, fills the header (sequence, stamp from `clock`,
+    /// `source_stamp_ns`, source), lets `fill` write the payload in place, sends it and wakes the
+    /// subscribers. Large payloads are never copied.
+    pub fn publish(
+        &self,
+        clock: &Clock,
+        source_stamp_ns: u64,
+        fill: impl FnOnce(&mut T),
+    ) -> Result<(), RuntimeError> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.err(format!("loan failed: {e:?}")))?;
+        let ptr = sample.payload_mut().as_mut_ptr();
+        // SAFETY: `T: Payload` guarantees the all-zero bit pattern is a valid `T`; `ptr` points to
+        // a loaned, exclusively owned, properly aligned sample of `T`.
+        let sample = unsafe {
+            core::ptr::write_bytes(ptr, 0, 1);
+            sample.assume_init()
+        };
+        self.send_filled(sample, clock, source_stamp_ns, fill)
+    }
+
+    /// Like [`publish`](Self::publish) but without zeroing the loaned sample first: `fill` sees
+    /// whatever the chunk held before and must write every field it means to send. For large
+    /// payloads whose producer writes everything anyway (a rendered depth frame), this saves a
+    /// memset of the whole payload per message. The chunk always holds initialised plain data:
+    /// iceoryx2's shared memory is zero-filled by the kernel when created, and `T: Payload` is
+    /// valid for any bit pattern of its numbers.
+    pub fn publish_reusing(
+        &self,
+        clock: &Clock,
+        source_stamp_ns: u64,
+        fill: impl FnOnce(&mut T),
+    ) -> Result<(), RuntimeError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.err(format!("loan failed: {e:?}")))?;
+        // SAFETY: the chunk's bytes are initialised (see above) and any bit pattern is a valid `T`.
+        let sample = unsafe { sample.assume_init() };
+        self.send_filled(sample, clock, source_stamp_ns, fill)
     }
 
     /// Publishes a copy of `value` with a fresh header (keeping `value`'s `source_stamp_ns`).
@@ -196,35 +232,31 @@ impl<T: Payload> Publisher<T> {
 
     /// Publishes recorded payload bytes as they are (header included), for replay.
     pub fn publish_raw(&self, bytes: &[u8]) -> Result<(), RuntimeError> {
-        let value = T::from_bytes(bytes).ok_or_else(|| RuntimeError::Transfer {
-            service: self.service.clone(),
-            message: format!(
+        let value = T::from_bytes(bytes).ok_or_else(|| {
+            self.err(format!(
                 "{} bytes are not a {} ({} bytes)",
                 bytes.len(),
                 T::TYPE_NAME,
                 std::mem::size_of::<T>()
-            ),
+            ))
         })?;
-        let err = |m: String| RuntimeError::Transfer {
-            service: self.service.clone(),
-            message: m,
-        };
-        let sample = self
+        let mut sample = self
             .publisher
             .loan_uninit()
-            .map_err(|e| err(format!("loan failed: {e:?}")))?;
-        let mut sample = sample;
+            .map_err(|e| self.err(format!("loan failed: {e:?}")))?;
         let ptr = sample.payload_mut().as_mut_ptr();
         // SAFETY: `value` is a valid `T` (length checked by `from_bytes`), copied into the loan.
         let sample = unsafe {
             core::ptr::copy_nonoverlapping(&*value as *const T, ptr, 1);
             sample.assume_init()
         };
-        sample.send().map_err(|e| err(format!("send failed: {e:?}")))?;
+        sample
+            .send()
+            .map_err(|e| self.err(format!("send failed: {e:?}")))?;
         self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
         self.notifier
             .notify()
-            .map_err(|e| err(format!("notify failed: {e:?}")))?;
+            .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
         Ok(())
     }
 }

@@ -1,6 +1,7 @@
 //! The supervisor CLI's logic, as plain functions; `main.rs` only parses arguments and prints.
 
 pub mod cleanup;
+pub mod latency;
 pub mod lifecycle;
 pub mod robot_cli;
 pub mod supervise;

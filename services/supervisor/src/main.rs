@@ -42,6 +42,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Transport and live latency measurements.
+    #[command(subcommand)]
+    Latency(LatencyCommand),
     /// Stop a running system and remove its IPC residue.
     Down {
         #[command(flatten)]
@@ -58,6 +61,37 @@ enum Command {
         system: SystemArg,
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum LatencyCommand {
+    /// Ping-pong between two processes: small payload and depth frame, busy poll and WaitSet.
+    Transport {
+        /// Round trips per small-payload case.
+        #[arg(long, default_value_t = 20000)]
+        n: usize,
+        /// Round trips per depth-frame case.
+        #[arg(long, default_value_t = 5000)]
+        n_depth: usize,
+        /// Measure one case only (small_busy, small_waitset, depth_busy, depth_waitset,
+        /// small_waitset_cross_core).
+        #[arg(long)]
+        case: Option<String>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The echo side of `transport` (started by it).
+    #[command(hide = true)]
+    Pong {
+        #[arg(long)]
+        prefix: String,
+        #[arg(long)]
+        probe: String,
+        #[arg(long)]
+        mode: String,
+        #[arg(long)]
+        cpu: usize,
     },
 }
 
@@ -203,6 +237,54 @@ fn run(cli: Cli) -> Result<(), Failure> {
             } else {
                 lifecycle::up_foreground(sys)?;
             }
+        }
+        Command::Latency(LatencyCommand::Transport {
+            n,
+            n_depth,
+            case,
+            json,
+        }) => {
+            if n == 0 || n_depth == 0 {
+                return Err(InputError("--n and --n-depth must be at least 1".into()).into());
+            }
+            if let Some(c) = &case
+                && !homearm_supervisor::latency::CASES.iter().any(|k| k.key == c)
+            {
+                let keys: Vec<&str> = homearm_supervisor::latency::CASES.iter().map(|k| k.key).collect();
+                return Err(InputError(format!("--case '{c}': accepted {}", keys.join(", "))).into());
+            }
+            let (v, rows) = homearm_supervisor::latency::transport(n, n_depth, case.as_deref(), |k| {
+                eprintln!("measuring {k} ...")
+            })
+            .map_err(Failure::Failed)?;
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "{:26} {:>9} {:>9} {:>9} {:>9}",
+                    "round trip (us)", "p50", "p90", "p99", "max"
+                );
+                for (k, s) in rows {
+                    println!(
+                        "{k:26} {:9.2} {:9.2} {:9.2} {:9.2}",
+                        s.p50_us, s.p90_us, s.p99_us, s.max_us
+                    );
+                }
+            }
+        }
+        Command::Latency(LatencyCommand::Pong {
+            prefix,
+            probe,
+            mode,
+            cpu,
+        }) => {
+            let probe = homearm_supervisor::latency::Probe::parse(&probe)
+                .ok_or_else(|| InputError(format!("--probe '{probe}': accepted small, depth")))?;
+            let mode = homearm_supervisor::latency::parse_mode(&mode)
+                .ok_or_else(|| InputError(format!("--mode '{mode}': accepted busy, waitset")))?;
+            homearm_supervisor::latency::pin_to_cpu(cpu);
+            homearm_supervisor::latency::pong(&homearm_runtime::IpcConfig::new(&prefix), probe, mode)
+                .map_err(Failure::Failed)?;
         }
         Command::Down {
             system,

@@ -1,0 +1,326 @@
+//! `homearm latency transport`: ping-pong between two processes over iceoryx2, small payload and a
+//! full depth frame, busy-poll and WaitSet, round trips in an HDR histogram.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use homearm_ipc_types::sim::DepthFrame;
+use homearm_ipc_types::system::Ping;
+use homearm_ipc_types::{Payload, Source};
+use homearm_runtime::{Control, IpcConfig, LoopMode, Publisher, Runtime, Subscriber, run_loop};
+use serde_json::{Value, json};
+
+/// Which payload travels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Probe {
+    Small,
+    Depth,
+}
+
+impl Probe {
+    pub fn name(self) -> &'static str {
+        match self {
+            Probe::Small => "small",
+            Probe::Depth => "depth",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "small" => Some(Probe::Small),
+            "depth" => Some(Probe::Depth),
+            _ => None,
+        }
+    }
+}
+
+pub fn mode_name(m: LoopMode) -> &'static str {
+    match m {
+        LoopMode::BusyPoll => "busy",
+        LoopMode::WaitSet => "waitset",
+    }
+}
+
+pub fn parse_mode(s: &str) -> Option<LoopMode> {
+    match s {
+        "busy" => Some(LoopMode::BusyPoll),
+        "waitset" => Some(LoopMode::WaitSet),
+        _ => None,
+    }
+}
+
+/// Pins the calling process to one CPU.
+pub fn pin_to_cpu(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes within it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// A probe payload: what the pinger writes besides the header so the message validates. Only a few
+/// fields are written; the depth pixels stay as they are in shared memory (zero-copy).
+trait ProbePayload: Payload {
+    fn prepare(&mut self);
+}
+
+impl ProbePayload for Ping {
+    fn prepare(&mut self) {}
+}
+
+impl ProbePayload for DepthFrame {
+    fn prepare(&mut self) {
+        self.fx = 554.0;
+        self.fy = 554.0;
+        self.cx = 320.0;
+        self.cy = 240.0;
+        self.width = homearm_ipc_types::sim::DEPTH_WIDTH as u32;
+        self.height = homearm_ipc_types::sim::DEPTH_HEIGHT as u32;
+        self.base_from_camera_position = [0.0; 3];
+        self.base_from_camera_quat = [0.0, 0.0, 0.0, 1.0];
+    }
+}
+
+/// Round-trip percentiles in microseconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RttStats {
+    pub n: u64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+impl RttStats {
+    fn from(h: &Histogram<u64>) -> Self {
+        let us = |q: f64| h.value_at_quantile(q) as f64 / 1000.0;
+        Self {
+            n: h.len(),
+            p50_us: us(0.5),
+            p90_us: us(0.9),
+            p99_us: us(0.99),
+            max_us: h.max() as f64 / 1000.0,
+        }
+    }
+
+    pub fn json(&self) -> Value {
+        json!({"p50_us": self.p50_us, "p90_us": self.p90_us, "p99_us": self.p99_us, "max_us": self.max_us, "n": self.n})
+    }
+}
+
+/// The echo side: answers every ping with a pong carrying the ping's stamp as its source stamp.
+/// Runs until SIGTERM/SIGINT.
+pub fn pong(ipc: &IpcConfig, probe: Probe, mode: LoopMode) -> Result<(), String> {
+    let rt = Runtime::new(ipc, "latency-pong", Source::Tool, 0).map_err(|e| e.to_string())?;
+    match probe {
+        Probe::Small => echo::<Ping>(&rt, &rt.names.ping(), &rt.names.pong(), mode),
+        Probe::Depth => echo::<DepthFrame>(&rt, &rt.names.ping_depth(), &rt.names.pong_depth(), mode),
+    }
+}
+
+fn echo<T: ProbePayload>(rt: &Runtime, ping: &str, pong: &str, mode: LoopMode) -> Result<(), String> {
+    let sub: Subscriber<T> = rt.subscriber(ping).map_err(|e| e.to_string())?;
+    let publ: Publisher<T> = rt.publisher(pong).map_err(|e| e.to_string())?;
+    run_loop(rt, &[&sub], None, mode, |_| {
+        let mut stamps = Vec::new();
+        sub.receive(|p| stamps.push(p.header().stamp_ns))?;
+        for s in stamps {
+            // The frame is not rewritten: zero-copy, only the header changes.
+            publ.publish_reusing(&rt.clock, s, T::prepare)?;
+        }
+        Ok(Control::Continue)
+    })
+    .map(|_| ())
+    .map_err(|e| e.to_string())
+}
+
+/// The timing side, in this process: `n` round trips after a warm-up. A round trip runs from just
+/// before the ping's loan to the pong's arrival.
+fn ping_run<T: ProbePayload>(
+    rt: &Runtime,
+    ping: &str,
+    pong: &str,
+    mode: LoopMode,
+    n: usize,
+) -> Result<RttStats, String> {
+    let publ: Publisher<T> = rt.publisher(ping).map_err(|e| e.to_string())?;
+    let sub: Subscriber<T> = rt.subscriber(pong).map_err(|e| e.to_string())?;
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).map_err(|e| e.to_string())?;
+    // Warm-up: until the echo process answers, then a few hundred more round trips.
+    let t0 = Instant::now();
+    let mut answered = 0;
+    while answered < 200 {
+        publ.publish_reusing(&rt.clock, 0, T::prepare)
+            .map_err(|e| e.to_string())?;
+        if wait_for_any(&sub, mode, Duration::from_millis(20))? {
+            answered += 1;
+        }
+        if t0.elapsed() > Duration::from_secs(10) {
+            return Err("the echo process did not answer within 10 s".into());
+        }
+    }
+    for _ in 0..n {
+        let before = rt.clock.now_ns();
+        publ.publish_reusing(&rt.clock, 0, T::prepare)
+            .map_err(|e| e.to_string())?;
+        if !wait_for_any(&sub, mode, Duration::from_secs(1))? {
+            return Err("a ping got no pong within 1 s".into());
+        }
+        let rtt = rt.clock.now_ns() - before;
+        hist.record(rtt.max(1)).map_err(|e| e.to_string())?;
+    }
+    Ok(RttStats::from(&hist))
+}
+
+/// Waits until at least one message arrives (consuming everything queued).
+fn wait_for_any<T: Payload>(sub: &Subscriber<T>, mode: LoopMode, limit: Duration) -> Result<bool, String> {
+    let t0 = Instant::now();
+    loop {
+        if sub.receive(|_| {}).map_err(|e| e.to_string())? > 0 {
+            return Ok(true);
+        }
+        if t0.elapsed() > limit {
+            return Ok(false);
+        }
+        if mode == LoopMode::WaitSet {
+            let _ = sub.listener().timed_wait(|_| {}, Duration::from_millis(5));
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// One measured case: the payload, the loop mode, and the CPUs of the two processes.
+#[derive(Debug, Clone, Copy)]
+pub struct Case {
+    pub key: &'static str,
+    pub probe: Probe,
+    pub mode: LoopMode,
+    pub ping_cpu: usize,
+    pub pong_cpu: usize,
+}
+
+/// The cases `latency transport` reports: busy poll across the two CPUs, WaitSet on one CPU (the
+/// design target) and, for comparison, across CPUs.
+pub const CASES: [Case; 5] = [
+    Case {
+        key: "small_busy",
+        probe: Probe::Small,
+        mode: LoopMode::BusyPoll,
+        ping_cpu: 0,
+        pong_cpu: 1,
+    },
+    Case {
+        key: "small_waitset",
+        probe: Probe::Small,
+        mode: LoopMode::WaitSet,
+        ping_cpu: 0,
+        pong_cpu: 0,
+    },
+    Case {
+        key: "depth_busy",
+        probe: Probe::Depth,
+        mode: LoopMode::BusyPoll,
+        ping_cpu: 0,
+        pong_cpu: 1,
+    },
+    Case {
+        key: "depth_waitset",
+        probe: Probe::Depth,
+        mode: LoopMode::WaitSet,
+        ping_cpu: 0,
+        pong_cpu: 0,
+    },
+    Case {
+        key: "small_waitset_cross_core",
+        probe: Probe::Small,
+        mode: LoopMode::WaitSet,
+        ping_cpu: 0,
+        pong_cpu: 1,
+    },
+];
+
+struct EchoProcess(Child);
+
+impl Drop for EchoProcess {
+    fn drop(&mut self) {
+        crate::supervise::signal(self.0.id(), libc::SIGTERM);
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(2) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Measures one case with a fresh echo process under its own prefix; returns the statistics.
+pub fn measure(case: &Case, n: usize) -> Result<RttStats, String> {
+    // Online CPUs, not `available_parallelism` (which shrinks to 1 once this process is pinned).
+    // SAFETY: sysconf has no preconditions.
+    let cpus = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let (ping_cpu, pong_cpu) = (case.ping_cpu % cpus, case.pong_cpu % cpus);
+    let prefix = format!("lat{}_{}", std::process::id(), case.key);
+    let ipc = IpcConfig::new(&prefix);
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let child = Command::new(exe)
+        .args([
+            "latency",
+            "pong",
+            "--prefix",
+            &prefix,
+            "--probe",
+            case.probe.name(),
+            "--mode",
+            mode_name(case.mode),
+            "--cpu",
+            &pong_cpu.to_string(),
+        ])
+        .stdin(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot start the echo process: {e}"))?;
+    let echo = EchoProcess(child);
+    pin_to_cpu(ping_cpu);
+    let result = {
+        let rt = Runtime::new(&ipc, "latency-ping", Source::Tool, 0).map_err(|e| e.to_string())?;
+        match case.probe {
+            Probe::Small => ping_run::<Ping>(&rt, &rt.names.ping(), &rt.names.pong(), case.mode, n),
+            Probe::Depth => {
+                ping_run::<DepthFrame>(&rt, &rt.names.ping_depth(), &rt.names.pong_depth(), case.mode, n)
+            }
+        }
+    };
+    drop(echo);
+    crate::cleanup::remove_residue(&ipc);
+    result
+}
+
+/// The `latency transport` JSON over all [`CASES`].
+pub fn transport(
+    n_small: usize,
+    n_depth: usize,
+    only: Option<&str>,
+    mut progress: impl FnMut(&str),
+) -> Result<(Value, Vec<(String, RttStats)>), String> {
+    let mut obj = serde_json::Map::new();
+    let mut all = Vec::new();
+    for c in CASES.iter().filter(|c| only.is_none_or(|o| o == c.key)) {
+        progress(c.key);
+        let n = if c.probe == Probe::Depth { n_depth } else { n_small };
+        let s = measure(c, n)?;
+        obj.insert(c.key.to_string(), s.json());
+        all.push((c.key.to_string(), s));
+    }
+    obj.insert(
+        "setup".into(),
+        json!({
+            "payload_bytes": {"small": std::mem::size_of::<Ping>(), "depth": std::mem::size_of::<DepthFrame>()},
+            "cpus": {"busy": "ping on CPU 0, echo on CPU 1", "waitset": "both on CPU 0", "small_waitset_cross_core": "ping on CPU 0, echo on CPU 1"},
+        }),
+    );
+    Ok((Value::Object(obj), all))
+}
