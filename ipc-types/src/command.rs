@@ -58,7 +58,7 @@ impl Group {
 /// and velocities of the group's joints (in group order).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::JointTrajectory::v1")]
+#[type_name("homearm::JointTrajectory::v2")]
 pub struct JointTrajectory {
     pub header: Header,
     pub trajectory_id: u64,
@@ -72,7 +72,7 @@ pub struct JointTrajectory {
     pub velocities: [[f64; MAX_TRAJ_JOINTS]; MAX_TRAJ_POINTS],
 }
 
-payload!(JointTrajectory, "homearm::JointTrajectory::v1", |s, c| {
+payload!(JointTrajectory, "homearm::JointTrajectory::v2", |s, c| {
     c.code("group", s.group, Group::MAX)?;
     let j = c.len("n_joints", s.n_joints, MAX_TRAJ_JOINTS)?;
     let n = c.len("n_points", s.n_points, MAX_TRAJ_POINTS)?;
@@ -103,7 +103,7 @@ impl HandMode {
 /// A command to one hand.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::HandCommand::v1")]
+#[type_name("homearm::HandCommand::v2")]
 pub struct HandCommand {
     pub header: Header,
     pub closure_rad: f64,
@@ -114,7 +114,7 @@ pub struct HandCommand {
     pub mode: u32,
 }
 
-payload!(HandCommand, "homearm::HandCommand::v1", |s, c| {
+payload!(HandCommand, "homearm::HandCommand::v2", |s, c| {
     c.finite("closure_rad", &[s.closure_rad, s.max_effort_nm])?;
     c.code("arm", s.arm, crate::sim::Arm::MAX)?;
     c.code("mode", s.mode, HandMode::MAX)

@@ -38,7 +38,7 @@ impl GoalChoice {
 /// Ask grasp/IK for ranked goal configurations.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::GraspRequest::v1")]
+#[type_name("homearm::GraspRequest::v2")]
 pub struct GraspRequest {
     pub header: Header,
     pub request_id: u64,
@@ -62,7 +62,7 @@ pub const MAX_IK_GOALS: usize = 16;
 /// Capacity of joints in a goal configuration.
 pub const MAX_GOAL_JOINTS: usize = 8;
 
-payload!(GraspRequest, "homearm::GraspRequest::v1", |s, c| {
+payload!(GraspRequest, "homearm::GraspRequest::v2", |s, c| {
     c.code("target_kind", s.target_kind, TargetKind::MAX)?;
     c.code("arm", s.arm, crate::sim::Arm::MAX)?;
     c.code("goal_choice", s.goal_choice, GoalChoice::MAX)?;
@@ -108,7 +108,7 @@ pub struct IkGoal {
 /// Ranked IK goals answering a [`GraspRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::IkGoals::v1")]
+#[type_name("homearm::IkGoals::v2")]
 pub struct IkGoals {
     pub header: Header,
     pub request_id: u64,
@@ -119,7 +119,7 @@ pub struct IkGoals {
     pub goals: [IkGoal; MAX_IK_GOALS],
 }
 
-payload!(IkGoals, "homearm::IkGoals::v1", |s, c| {
+payload!(IkGoals, "homearm::IkGoals::v2", |s, c| {
     c.code("status", s.status, GraspStatus::MAX)?;
     let n = c.len("n_goals", s.n_goals, MAX_IK_GOALS)?;
     c.finite("theta_best_rad", &[s.theta_best_rad])?;

@@ -36,7 +36,7 @@ impl Source {
 /// First field of every payload.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("homearm::Header::v1")]
+#[type_name("homearm::Header::v2")]
 pub struct Header {
     /// Per-publisher sequence number, starting at 1.
     pub seq: u64,
@@ -49,6 +49,9 @@ pub struct Header {
     pub source: u32,
     /// Which instance of the source (the planner seed index, say).
     pub instance: u32,
+    /// Process id of the publisher, so streams of one topic from several publishers separate.
+    pub publisher_pid: u32,
+    pub _pad: u32,
 }
 
 impl Header {

@@ -16,6 +16,7 @@ pub mod header;
 pub mod names;
 pub mod perception;
 pub mod plan;
+pub mod replay;
 pub mod sim;
 pub mod system;
 pub mod wire;
@@ -26,3 +27,29 @@ pub use wire::{Label, Payload, Quat, ValidationError, Vec3};
 
 /// The derive used by every payload; re-exported so service crates need not name iceoryx2 for it.
 pub use iceoryx2::prelude::ZeroCopySend;
+
+/// Calls macro `$m` with the path of every payload type, so code that dispatches on type names
+/// (recorder, replay) lists them once.
+#[macro_export]
+macro_rules! with_all_payloads {
+    ($m:ident) => {
+        $m!(
+            $crate::sim::JointState,
+            $crate::sim::HandRange,
+            $crate::sim::DepthFrame,
+            $crate::sim::Detections,
+            $crate::sim::TrajectoryStatus,
+            $crate::command::JointTrajectory,
+            $crate::command::HandCommand,
+            $crate::perception::SceneEstimate,
+            $crate::perception::ObstacleMesh,
+            $crate::grasp::GraspRequest,
+            $crate::grasp::IkGoals,
+            $crate::plan::PlanRequest,
+            $crate::plan::PlanResult,
+            $crate::system::Heartbeat,
+            $crate::system::Fault,
+            $crate::system::Ping
+        )
+    };
+}

@@ -88,7 +88,7 @@ pub struct Track {
 /// What perception knows of the scene after one depth frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::SceneEstimate::v1")]
+#[type_name("homearm::SceneEstimate::v2")]
 pub struct SceneEstimate {
     pub header: Header,
     /// Sequence number of the depth frame this estimate comes from.
@@ -103,7 +103,7 @@ pub struct SceneEstimate {
     pub tracks: [Track; MAX_OBJECTS],
 }
 
-payload!(SceneEstimate, "homearm::SceneEstimate::v1", |s, c| {
+payload!(SceneEstimate, "homearm::SceneEstimate::v2", |s, c| {
     c.code("status", s.status, SceneStatus::MAX)?;
     let n = c.len("n_objects", s.n_objects, MAX_OBJECTS)?;
     let nt = c.len("n_tracks", s.n_tracks, MAX_OBJECTS)?;
@@ -151,7 +151,7 @@ pub const NO_OBJECT: u32 = u32::MAX;
 /// The obstacle mesh of everything within graspable range, base frame, metres.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::ObstacleMesh::v1")]
+#[type_name("homearm::ObstacleMesh::v2")]
 pub struct ObstacleMesh {
     pub header: Header,
     /// Sequence number of the scene estimate the mesh belongs to.
@@ -165,7 +165,7 @@ pub struct ObstacleMesh {
     pub triangles: [[u32; 3]; MAX_MESH_TRIANGLES],
 }
 
-payload!(ObstacleMesh, "homearm::ObstacleMesh::v1", |s, c| {
+payload!(ObstacleMesh, "homearm::ObstacleMesh::v2", |s, c| {
     let nv = c.len("n_vertices", s.n_vertices, MAX_MESH_VERTICES)?;
     let nt = c.len("n_triangles", s.n_triangles, MAX_MESH_TRIANGLES)?;
     for (i, v) in s.vertices[..nv].iter().enumerate() {

@@ -24,7 +24,7 @@ impl PlannerKind {
 /// Plan from `start` to the first reachable of the ranked `goals` before the deadline.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::PlanRequest::v1")]
+#[type_name("homearm::PlanRequest::v2")]
 pub struct PlanRequest {
     pub header: Header,
     pub request_id: u64,
@@ -45,7 +45,7 @@ pub struct PlanRequest {
     pub _pad: u32,
 }
 
-payload!(PlanRequest, "homearm::PlanRequest::v1", |s, c| {
+payload!(PlanRequest, "homearm::PlanRequest::v2", |s, c| {
     c.code("group", s.group, crate::command::Group::MAX)?;
     c.code("planner", s.planner, PlannerKind::MAX)?;
     let j = c.len("n_joints", s.n_joints, MAX_GOAL_JOINTS)?;
@@ -77,7 +77,7 @@ impl PlanOutcome {
 /// One pool member's result: the outcome and, on success, a validated, time-parameterised trajectory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::PlanResult::v1")]
+#[type_name("homearm::PlanResult::v2")]
 pub struct PlanResult {
     pub header: Header,
     pub request_id: u64,
@@ -103,7 +103,7 @@ pub struct PlanResult {
     pub velocities: [[f64; MAX_TRAJ_JOINTS]; MAX_TRAJ_POINTS],
 }
 
-payload!(PlanResult, "homearm::PlanResult::v1", |s, c| {
+payload!(PlanResult, "homearm::PlanResult::v2", |s, c| {
     c.code("outcome", s.outcome, PlanOutcome::MAX)?;
     c.code("planner", s.planner, PlannerKind::MAX)?;
     c.code("valid", s.valid, 1)?;

@@ -13,7 +13,7 @@ pub const MAX_JOINTS: usize = 32;
 /// model's variable order.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::JointState::v1")]
+#[type_name("homearm::JointState::v2")]
 pub struct JointState {
     pub header: Header,
     /// Fingerprint of the robot model whose variable order the vectors follow.
@@ -25,7 +25,7 @@ pub struct JointState {
     pub _pad: u32,
 }
 
-payload!(JointState, "homearm::JointState::v1", |s, c| {
+payload!(JointState, "homearm::JointState::v2", |s, c| {
     let n = c.len("len", s.len, MAX_JOINTS)?;
     c.finite("position", &s.position[..n])?;
     c.finite("velocity", &s.velocity[..n])?;
@@ -47,7 +47,7 @@ impl Arm {
 /// Range readings of the palm and bottom-of-hand sensors of both hands (index: [`Arm`]).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::HandRange::v1")]
+#[type_name("homearm::HandRange::v2")]
 pub struct HandRange {
     pub header: Header,
     /// Palm sensor distance along the approach axis, metres.
@@ -62,7 +62,7 @@ pub struct HandRange {
     pub holding: [u8; 4],
 }
 
-payload!(HandRange, "homearm::HandRange::v1", |s, c| {
+payload!(HandRange, "homearm::HandRange::v2", |s, c| {
     c.finite("palm_m", &s.palm_m)?;
     c.finite("bottom_m", &s.bottom_m)?;
     c.finite("closure_rad", &s.closure_rad)?;
@@ -83,7 +83,7 @@ pub const DEPTH_HEIGHT: usize = 480;
 /// camera's optical frame (z forward, x right, y down) in the robot base frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::DepthFrame::v1")]
+#[type_name("homearm::DepthFrame::v2")]
 pub struct DepthFrame {
     pub header: Header,
     pub fx: f64,
@@ -98,7 +98,7 @@ pub struct DepthFrame {
     pub depth_mm: [u16; DEPTH_WIDTH * DEPTH_HEIGHT],
 }
 
-payload!(DepthFrame, "homearm::DepthFrame::v1", |s, c| {
+payload!(DepthFrame, "homearm::DepthFrame::v2", |s, c| {
     c.len("width", s.width, DEPTH_WIDTH)?;
     c.len("height", s.height, DEPTH_HEIGHT)?;
     c.finite("intrinsics", &[s.fx, s.fy, s.cx, s.cy])?;
@@ -129,7 +129,7 @@ pub struct Detection {
 /// The 2D detections of one camera frame (the paper's RGB detector stands behind these).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::Detections::v1")]
+#[type_name("homearm::Detections::v2")]
 pub struct Detections {
     pub header: Header,
     /// Sequence number of the depth frame the detections belong to.
@@ -139,7 +139,7 @@ pub struct Detections {
     pub items: [Detection; MAX_DETECTIONS],
 }
 
-payload!(Detections, "homearm::Detections::v1", |s, c| {
+payload!(Detections, "homearm::Detections::v2", |s, c| {
     let n = c.len("len", s.len, MAX_DETECTIONS)?;
     for (i, d) in s.items[..n].iter().enumerate() {
         c.label(&format!("items[{i}].label"), &d.label)?;
@@ -180,7 +180,7 @@ impl ExecutionState {
 /// Progress of the trajectory being executed.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::TrajectoryStatus::v1")]
+#[type_name("homearm::TrajectoryStatus::v2")]
 pub struct TrajectoryStatus {
     pub header: Header,
     pub trajectory_id: u64,
@@ -193,7 +193,7 @@ pub struct TrajectoryStatus {
     pub _pad: u32,
 }
 
-payload!(TrajectoryStatus, "homearm::TrajectoryStatus::v1", |s, c| {
+payload!(TrajectoryStatus, "homearm::TrajectoryStatus::v2", |s, c| {
     c.finite("progress", &[s.progress, s.tracking_error_rad])?;
     c.code("state", s.state, ExecutionState::MAX)
 });

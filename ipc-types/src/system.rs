@@ -21,7 +21,7 @@ impl ServiceState {
 /// Published by every service at a fixed rate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::Heartbeat::v1")]
+#[type_name("homearm::Heartbeat::v2")]
 pub struct Heartbeat {
     pub header: Header,
     pub uptime_ns: u64,
@@ -36,7 +36,7 @@ pub struct Heartbeat {
     pub name: Label,
 }
 
-payload!(Heartbeat, "homearm::Heartbeat::v1", |s, c| {
+payload!(Heartbeat, "homearm::Heartbeat::v2", |s, c| {
     c.code("state", s.state, ServiceState::MAX)?;
     c.label("name", &s.name)
 });
@@ -60,7 +60,7 @@ pub const FAULT_TEXT_CAPACITY: usize = 192;
 /// Something went wrong, said in words (a rejected trajectory, a watchdog stop, ...).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::Fault::v1")]
+#[type_name("homearm::Fault::v2")]
 pub struct Fault {
     pub header: Header,
     /// Service-specific code.
@@ -92,7 +92,7 @@ impl Fault {
     }
 }
 
-payload!(Fault, "homearm::Fault::v1", |s, c| {
+payload!(Fault, "homearm::Fault::v2", |s, c| {
     c.code("severity", s.severity, Severity::MAX)?;
     c.label("origin", &s.origin)?;
     let end = s.text.iter().position(|&b| b == 0).unwrap_or(FAULT_TEXT_CAPACITY);
@@ -104,10 +104,10 @@ payload!(Fault, "homearm::Fault::v1", |s, c| {
 /// A small latency probe message (ping-pong).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::Ping::v1")]
+#[type_name("homearm::Ping::v2")]
 pub struct Ping {
     pub header: Header,
     pub payload: [u64; 4],
 }
 
-payload!(Ping, "homearm::Ping::v1", |_s, _c| { Ok(()) });
+payload!(Ping, "homearm::Ping::v2", |_s, _c| { Ok(()) });

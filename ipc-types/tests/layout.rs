@@ -24,7 +24,12 @@ macro_rules! layout {
 
 #[test]
 fn building_blocks() {
-    let _ = layout!(Header, "homearm::Header::v1", 8, [u64, u64, u64, u32, u32]);
+    let _ = layout!(
+        Header,
+        "homearm::Header::v2",
+        8,
+        [u64, u64, u64, u32, u32, u32, u32]
+    );
     let _ = layout!(Label, "homearm::Label::v1", 1, [[u8; 32]]);
     let _ = layout!(
         Detection,
@@ -73,20 +78,20 @@ fn type_name_matches<T: Payload>() {
 fn sim_payloads() {
     let n = layout!(
         JointState,
-        "homearm::JointState::v1",
+        "homearm::JointState::v2",
         8,
         [Header, u64, [f64; 32], [f64; 32], [f64; 32], u32, u32]
     );
-    assert_eq!(n, 32 + 8 + 3 * 256 + 8);
+    assert_eq!(n, 40 + 8 + 3 * 256 + 8);
     let _ = layout!(
         HandRange,
-        "homearm::HandRange::v1",
+        "homearm::HandRange::v2",
         8,
         [Header, [f64; 2], [f64; 2], [f64; 2], [u8; 4], [u8; 4]]
     );
     let n = layout!(
         DepthFrame,
-        "homearm::DepthFrame::v1",
+        "homearm::DepthFrame::v2",
         8,
         [
             Header,
@@ -104,13 +109,13 @@ fn sim_payloads() {
     assert!(n > 640 * 480 * 2);
     let _ = layout!(
         Detections,
-        "homearm::Detections::v1",
+        "homearm::Detections::v2",
         8,
         [Header, u64, u32, u32, [Detection; MAX_DETECTIONS]]
     );
     let _ = layout!(
         TrajectoryStatus,
-        "homearm::TrajectoryStatus::v1",
+        "homearm::TrajectoryStatus::v2",
         8,
         [Header, u64, f64, f64, u32, u32]
     );
@@ -122,7 +127,7 @@ fn sim_payloads() {
 fn command_payloads() {
     let _ = layout!(
         JointTrajectory,
-        "homearm::JointTrajectory::v1",
+        "homearm::JointTrajectory::v2",
         8,
         [
             Header,
@@ -138,7 +143,7 @@ fn command_payloads() {
     );
     let _ = layout!(
         HandCommand,
-        "homearm::HandCommand::v1",
+        "homearm::HandCommand::v2",
         8,
         [Header, f64, f64, u32, u32]
     );
@@ -149,7 +154,7 @@ fn command_payloads() {
 fn perception_payloads() {
     let _ = layout!(
         SceneEstimate,
-        "homearm::SceneEstimate::v1",
+        "homearm::SceneEstimate::v2",
         8,
         [
             Header,
@@ -165,7 +170,7 @@ fn perception_payloads() {
     );
     let _ = layout!(
         ObstacleMesh,
-        "homearm::ObstacleMesh::v1",
+        "homearm::ObstacleMesh::v2",
         8,
         [
             Header,
@@ -185,19 +190,19 @@ fn perception_payloads() {
 fn grasp_and_plan_payloads() {
     let _ = layout!(
         GraspRequest,
-        "homearm::GraspRequest::v1",
+        "homearm::GraspRequest::v2",
         8,
         [Header, u64, Vec3, Quat, u32, u32, u32, u32, u32, u32]
     );
     let _ = layout!(
         IkGoals,
-        "homearm::IkGoals::v1",
+        "homearm::IkGoals::v2",
         8,
         [Header, u64, u32, u32, f64, [IkGoal; MAX_IK_GOALS]]
     );
     let _ = layout!(
         PlanRequest,
-        "homearm::PlanRequest::v1",
+        "homearm::PlanRequest::v2",
         8,
         [
             Header,
@@ -216,7 +221,7 @@ fn grasp_and_plan_payloads() {
     );
     let _ = layout!(
         PlanResult,
-        "homearm::PlanResult::v1",
+        "homearm::PlanResult::v2",
         8,
         [
             Header,
@@ -244,16 +249,16 @@ fn grasp_and_plan_payloads() {
 fn system_payloads() {
     let _ = layout!(
         Heartbeat,
-        "homearm::Heartbeat::v1",
+        "homearm::Heartbeat::v2",
         8,
         [Header, u64, u64, u64, u64, u32, u32, Label]
     );
     let _ = layout!(
         Fault,
-        "homearm::Fault::v1",
+        "homearm::Fault::v2",
         8,
         [Header, u32, u32, Label, [u8; FAULT_TEXT_CAPACITY]]
     );
-    let _ = layout!(Ping, "homearm::Ping::v1", 8, [Header, [u64; 4]]);
+    let _ = layout!(Ping, "homearm::Ping::v2", 8, [Header, [u64; 4]]);
     type_name_matches::<Heartbeat>();
 }

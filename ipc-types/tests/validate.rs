@@ -125,7 +125,7 @@ fn service_names_live_under_the_prefix() {
     assert_eq!(names.len(), all.len(), "names are unique");
     assert_eq!(
         n.find("joint_state").unwrap().type_name,
-        "homearm::JointState::v1"
+        "homearm::JointState::v2"
     );
     assert!(ServiceNames::valid_prefix("homearm-test_3"));
     assert!(!ServiceNames::valid_prefix("a/b") && !ServiceNames::valid_prefix(""));

@@ -150,7 +150,7 @@ impl Runtime {
             c.messages_out.load(Ordering::Relaxed),
         );
         let name = Label::new(&self.service_name);
-        self.heartbeat.publish(&self.clock, now, |h| {
+        self.heartbeat.publish(&self.clock, 0, |h| {
             h.uptime_ns = uptime;
             h.dropped_invalid = dropped;
             h.messages_in = inn;
@@ -164,8 +164,9 @@ impl Runtime {
     /// Publishes a heartbeat if [`HEARTBEAT_PERIOD`] has passed since the last one.
     pub fn heartbeat_if_due(&self) -> Result<(), RuntimeError> {
         let now = self.clock.now_ns();
+        // 90%: the WaitSet interval that calls this fires at about the period, never exactly.
         if now.saturating_sub(self.last_heartbeat_ns.load(Ordering::Relaxed))
-            >= HEARTBEAT_PERIOD.as_nanos() as u64
+            >= HEARTBEAT_PERIOD.as_nanos() as u64 * 9 / 10
         {
             self.send_heartbeat(ServiceState::Running)?;
         }

@@ -148,6 +148,7 @@ impl<T: Payload> Publisher<T> {
     }
 
     /// Fills the header, lets `fill` write the payload, sends and wakes the subscribers.
+    /// A `source_stamp_ns` of 0 means the message is its own source: the stamp is used.
     fn send_filled(
         &self,
         mut sample: iceoryx2::sample_mut::SampleMut<ipc::Service, T, ()>,
@@ -161,9 +162,16 @@ impl<T: Payload> Publisher<T> {
         let h = payload.header_mut();
         h.seq = seq;
         h.stamp_ns = clock.now_ns();
-        h.source_stamp_ns = source_stamp_ns;
+        // 0: the message is its own source (sensor data, heartbeats).
+        h.source_stamp_ns = if source_stamp_ns == 0 {
+            h.stamp_ns
+        } else {
+            source_stamp_ns
+        };
         h.source = self.source as u32;
         h.instance = self.instance;
+        h.publisher_pid = std::process::id();
+        h._pad = 0;
         fill(payload);
         sample
             .send()

@@ -3,9 +3,11 @@
 pub mod cleanup;
 pub mod latency;
 pub mod lifecycle;
+pub mod recording;
 pub mod robot_cli;
 pub mod supervise;
 pub mod system_config;
+pub mod traffic;
 
 /// Unusable user input (a file, a field, an argument): the CLI reports it and exits with code 2.
 #[derive(Debug, Clone, PartialEq, Eq)]

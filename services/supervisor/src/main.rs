@@ -45,6 +45,35 @@ enum Command {
     /// Transport and live latency measurements.
     #[command(subcommand)]
     Latency(LatencyCommand),
+    /// Record a running system's traffic to MCAP.
+    Record {
+        #[command(flatten)]
+        system: SystemArg,
+        /// The MCAP file to write (written complete or not at all).
+        #[arg(long)]
+        out: PathBuf,
+        /// Seconds to record (default: until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Topics to record, by name without the prefix (default: all), e.g. sim/joint_state,heartbeat.
+        #[arg(long, value_delimiter = ',')]
+        topics: Vec<String>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Feed one service's recorded inputs to it and (with --check) compare its outputs.
+    Replay {
+        /// The MCAP recording.
+        file: PathBuf,
+        /// The service to replay.
+        #[arg(long)]
+        service: String,
+        /// Compare the outputs with the recorded ones; exit 1 with a diff on mismatch.
+        #[arg(long)]
+        check: bool,
+        #[arg(long)]
+        json: bool,
+    },
     /// Stop a running system and remove its IPC residue.
     Down {
         #[command(flatten)]
@@ -65,7 +94,21 @@ enum Command {
 }
 
 #[derive(Subcommand)]
+#[command(allow_external_subcommands = true)]
 enum LatencyCommand {
+    /// Per-topic rate and period jitter, per-hop latency of a running system.
+    Live {
+        #[command(flatten)]
+        system: SystemArg,
+        /// Seconds to observe.
+        #[arg(long, default_value_t = 5.0)]
+        duration: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// `homearm latency FILE.mcap [--json]`: the same from a recording.
+    #[command(external_subcommand)]
+    File(Vec<String>),
     /// Ping-pong between two processes: small payload and depth frame, busy poll and WaitSet.
     Transport {
         /// Round trips per small-payload case.
@@ -285,6 +328,122 @@ fn run(cli: Cli) -> Result<(), Failure> {
             homearm_supervisor::latency::pin_to_cpu(cpu);
             homearm_supervisor::latency::pong(&homearm_runtime::IpcConfig::new(&prefix), probe, mode)
                 .map_err(Failure::Failed)?;
+        }
+        Command::Latency(LatencyCommand::Live {
+            system,
+            duration,
+            json,
+        }) => {
+            let sys = system.load(cfg)?;
+            if !(duration.is_finite() && duration > 0.0) {
+                return Err(
+                    InputError(format!("--duration {duration}: a positive number of seconds")).into(),
+                );
+            }
+            let obs = homearm_supervisor::recording::observe(
+                &sys.config.ipc,
+                std::time::Duration::from_secs_f64(duration),
+            )
+            .map_err(Failure::Failed)?;
+            let v = homearm_supervisor::traffic::analyze(&obs);
+            if json {
+                print_json(&v);
+            } else {
+                print!("{}", homearm_supervisor::traffic::text(&v));
+            }
+        }
+        Command::Latency(LatencyCommand::File(args)) => {
+            let file = PathBuf::from(&args[0]);
+            let json = match &args[1..] {
+                [] => false,
+                [j] if j == "--json" => true,
+                other => {
+                    return Err(InputError(format!(
+                        "latency FILE.mcap: unexpected arguments {other:?}; accepted: --json"
+                    ))
+                    .into());
+                }
+            };
+            let rec = homearm_supervisor::recording::read_recording(&file)?;
+            let v = homearm_supervisor::traffic::analyze(&homearm_supervisor::recording::observations(&rec));
+            if json {
+                print_json(&v);
+            } else {
+                print!("{}", homearm_supervisor::traffic::text(&v));
+            }
+        }
+        Command::Record {
+            system,
+            out,
+            duration,
+            topics,
+            json,
+        } => {
+            let sys = system.load(cfg)?;
+            if let Some(d) = duration
+                && !(d.is_finite() && d > 0.0)
+            {
+                return Err(InputError(format!("--duration {d}: a positive number of seconds")).into());
+            }
+            let all = homearm_ipc_types::ServiceNames::new(&sys.config.ipc.prefix).all();
+            homearm_supervisor::recording::select_topics(all, &topics)?;
+            let summary = homearm_supervisor::recording::record(
+                &sys.config.ipc,
+                &out,
+                duration.map(std::time::Duration::from_secs_f64),
+                &topics,
+                |_, _, _| {},
+            )
+            .map_err(Failure::Failed)?;
+            if json {
+                print_json(&serde_json::to_value(&summary).expect("serialisable"));
+            } else {
+                let total: u64 = summary.messages.values().sum();
+                println!(
+                    "recorded {total} messages on {} topics to {}",
+                    summary.messages.len(),
+                    out.display()
+                );
+            }
+        }
+        Command::Replay {
+            file,
+            service,
+            check,
+            json,
+        } => {
+            let mut registry = homearm_supervisor::recording::registry();
+            let names: Vec<&str> = registry.iter().map(|s| s.name()).collect();
+            let names = if names.is_empty() {
+                "none yet".to_string()
+            } else {
+                names.join(", ")
+            };
+            let Some(svc) = registry.iter_mut().find(|s| s.name() == service) else {
+                return Err(
+                    InputError(format!("--service '{service}': services with a replay: {names}")).into(),
+                );
+            };
+            let rec = homearm_supervisor::recording::read_recording(&file)?;
+            let report =
+                homearm_supervisor::recording::replay(svc.as_mut(), &rec, check).map_err(Failure::Failed)?;
+            if json {
+                print_json(&serde_json::to_value(&report).expect("serialisable"));
+            } else {
+                println!(
+                    "replayed {} inputs to {}: produced {:?}",
+                    report.inputs, report.service, report.produced
+                );
+                for d in &report.differences {
+                    println!("  {d}");
+                }
+            }
+            if check && !report.differences.is_empty() {
+                return Err(Failure::Failed(format!(
+                    "{} differences between replayed and recorded outputs",
+                    report.differences.len()
+                )));
+            }
         }
         Command::Down {
             system,

@@ -45,8 +45,7 @@ fn main() -> std::process::ExitCode {
                 |ticked| {
                     if ticked {
                         n += 1;
-                        let now = rt.clock.now_ns();
-                        publisher.publish(&rt.clock, now, |p| {
+                        publisher.publish(&rt.clock, 0, |p| {
                             p.payload[0] = n;
                             if every > 0 && n.is_multiple_of(every) {
                                 p.header.source = 99;

@@ -1,0 +1,111 @@
+//! The runtime in one process: config validation, publish/subscribe with headers, invalid messages
+//! dropped and counted, the WaitSet loop waking on data, the sim clock.
+
+use std::time::Duration;
+
+use homearm_ipc_types::system::Ping;
+use homearm_ipc_types::{Payload, Source};
+use homearm_runtime::{Clock, Control, IpcConfig, LoopMode, Runtime, StopReason, run_loop};
+
+fn prefix(tag: &str) -> String {
+    format!("rt{tag}{}", std::process::id())
+}
+
+#[test]
+fn ipc_config_validation() {
+    assert!(IpcConfig::new("ok_1-2").validate().is_ok());
+    for bad in ["", "a/b", "sp ace", &"x".repeat(41)] {
+        let e = IpcConfig::new(bad).validate().unwrap_err().to_string();
+        assert!(e.contains("prefix"), "{e}");
+    }
+    let mut c = IpcConfig::new("ok");
+    c.root_path = Some("relative/dir".into());
+    assert!(c.validate().unwrap_err().to_string().contains("absolute"));
+}
+
+#[test]
+fn publish_subscribe_stamps_headers_and_drops_invalid() {
+    let ipc = IpcConfig::new(&prefix("ps"));
+    let rt = Runtime::new(&ipc, "pubsub-test", Source::Tool, 3).unwrap();
+    let topic = rt.names.ping();
+    let sub = rt.subscriber::<Ping>(&topic).unwrap();
+    let publ = rt.publisher::<Ping>(&topic).unwrap();
+    publ.publish(&rt.clock, 0, |p| p.payload[0] = 7).unwrap();
+    publ.publish(&rt.clock, 0, |p| p.header.source = 99).unwrap();
+    publ.publish(&rt.clock, 1234, |p| p.payload[0] = 9).unwrap();
+    let mut got = Vec::new();
+    assert_eq!(sub.receive(|p| got.push(*p)).unwrap(), 2);
+    assert_eq!(rt.dropped_invalid(), 1);
+    assert_eq!(sub.last_invalid().unwrap().field, "header.source");
+    assert_eq!(got[0].payload[0], 7);
+    assert_eq!(got[0].header.seq, 1);
+    assert_eq!(got[0].header.instance, 3);
+    assert_eq!(got[0].header.publisher_pid, std::process::id());
+    assert_eq!(
+        got[0].header.source_stamp_ns, got[0].header.stamp_ns,
+        "0 means self-sourced"
+    );
+    assert_eq!(got[1].header.seq, 3);
+    assert_eq!(got[1].header.source_stamp_ns, 1234);
+    // Raw bytes round trip for replay.
+    let bytes = got[1].as_bytes().to_vec();
+    publ.publish_raw(&bytes).unwrap();
+    let back = sub.latest().unwrap().unwrap();
+    assert_eq!(back.as_bytes(), &bytes[..]);
+    assert!(publ.publish_raw(&bytes[1..]).is_err());
+}
+
+#[test]
+fn waitset_loop_wakes_on_data_and_ticks() {
+    let ipc = IpcConfig::new(&prefix("ws"));
+    let rt = Runtime::new(&ipc, "loop-test", Source::Tool, 0).unwrap();
+    let topic = rt.names.ping();
+    let sub = rt.subscriber::<Ping>(&topic).unwrap();
+    let publ = rt.publisher::<Ping>(&topic).unwrap();
+    let mut ticks = 0;
+    let mut received = 0;
+    let r = run_loop(
+        &rt,
+        &[&sub],
+        Some(Duration::from_millis(1)),
+        LoopMode::WaitSet,
+        |ticked| {
+            if ticked {
+                ticks += 1;
+                publ.publish(&rt.clock, 0, |p| p.payload[0] = ticks)?;
+            }
+            received += sub.receive(|_| {})?;
+            Ok(if received >= 5 {
+                Control::Stop
+            } else {
+                Control::Continue
+            })
+        },
+    )
+    .unwrap();
+    assert_eq!(r, StopReason::Requested);
+    assert!(received >= 5 && ticks >= 5);
+    let mut spins = 0;
+    let r = run_loop(&rt, &[&sub], None, LoopMode::BusyPoll, |_| {
+        spins += 1;
+        Ok(if spins == 100 {
+            Control::Stop
+        } else {
+            Control::Continue
+        })
+    })
+    .unwrap();
+    assert_eq!(r, StopReason::Requested);
+}
+
+#[test]
+fn sim_clock_only_moves_forward() {
+    let c = Clock::sim(100);
+    assert_eq!(c.now_ns(), 100);
+    c.advance_to(250);
+    c.advance_to(200);
+    assert_eq!(c.now_ns(), 250);
+    let w = Clock::wall();
+    let a = w.now_ns();
+    assert!(w.now_ns() >= a);
+}

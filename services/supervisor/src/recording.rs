@@ -1,0 +1,441 @@
+//! `homearm record` and `homearm replay`: MCAP recordings of a running system's traffic, and the
+//! replay engine that feeds a service's recorded inputs to its logic and checks its outputs.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use homearm_ipc_types::names::Topic;
+use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::{Header, Payload, Source};
+use homearm_runtime::{IpcConfig, Runtime, RuntimeError, Subscriber};
+
+use crate::InputError;
+
+/// Message encoding of every channel: the payload's `#[repr(C)]` bytes, little endian.
+pub const MESSAGE_ENCODING: &str = "homearm-repr-c";
+
+/// A subscriber of any payload type, handing out raw bytes.
+pub trait Tap {
+    /// Calls `f(bytes, valid)` for every queued message.
+    fn drain(&self, f: &mut dyn FnMut(&[u8], bool)) -> Result<usize, RuntimeError>;
+    fn topic(&self) -> &Topic;
+}
+
+struct TypedTap<T: Payload> {
+    sub: Subscriber<T>,
+    topic: Topic,
+}
+
+impl<T: Payload> Tap for TypedTap<T> {
+    fn drain(&self, f: &mut dyn FnMut(&[u8], bool)) -> Result<usize, RuntimeError> {
+        self.sub.receive_raw(|m, ok| f(m.as_bytes(), ok))
+    }
+    fn topic(&self) -> &Topic {
+        &self.topic
+    }
+}
+
+fn typed<T: Payload>(rt: &Runtime, topic: &Topic) -> Result<Box<dyn Tap>, RuntimeError> {
+    Ok(Box::new(TypedTap::<T> {
+        sub: rt.subscriber::<T>(&topic.name)?,
+        topic: topic.clone(),
+    }))
+}
+
+/// A raw subscriber for one of the system's topics, by its payload type name.
+pub fn tap(rt: &Runtime, topic: &Topic) -> Result<Box<dyn Tap>, RuntimeError> {
+    macro_rules! by_type {
+        ($($t:ty),*) => {
+            $(if topic.type_name == <$t as Payload>::TYPE_NAME { return typed::<$t>(rt, topic); })*
+        };
+    }
+    homearm_ipc_types::with_all_payloads!(by_type);
+    Err(RuntimeError::Service {
+        service: topic.name.clone(),
+        message: format!("no payload type {}", topic.type_name),
+    })
+}
+
+/// Resolves `--topics` short names (`joint_state`, `sim/joint_state`) against the system's topics.
+pub fn select_topics(all: Vec<Topic>, wanted: &[String]) -> Result<Vec<Topic>, InputError> {
+    if wanted.is_empty() {
+        return Ok(all);
+    }
+    wanted
+        .iter()
+        .map(|w| {
+            all.iter()
+                .find(|t| t.name.ends_with(&format!("/{w}")))
+                .cloned()
+                .ok_or_else(|| {
+                    InputError(format!(
+                        "--topics: '{w}' is not a topic; topics: {}",
+                        all.iter()
+                            .map(|t| t.name.split_once('/').map(|x| x.1).unwrap_or(&t.name).to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ))
+                })
+        })
+        .collect()
+}
+
+/// What a recording holds, per topic.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RecordSummary {
+    pub messages: BTreeMap<String, u64>,
+    pub invalid: BTreeMap<String, u64>,
+    pub file: PathBuf,
+}
+
+/// The first bytes of every payload are its [`Header`].
+pub fn header_of(bytes: &[u8]) -> Option<Header> {
+    if bytes.len() < std::mem::size_of::<Header>() {
+        return None;
+    }
+    let u64_at = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
+    let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
+    Some(Header {
+        seq: u64_at(0),
+        stamp_ns: u64_at(8),
+        source_stamp_ns: u64_at(16),
+        source: u32_at(24),
+        instance: u32_at(28),
+        publisher_pid: u32_at(32),
+        _pad: u32_at(36),
+    })
+}
+
+/// Records `topics` of the system under `ipc` into `out` until `duration` passes or SIGINT /
+/// SIGTERM arrives. The file is written under a temporary name and renamed when complete, so an
+/// interrupted or failed recording never leaves a half-written file under `out`.
+pub fn record(
+    ipc: &IpcConfig,
+    out: &Path,
+    duration: Option<Duration>,
+    topics: &[String],
+    mut on_message: impl FnMut(&str, u64, &[u8]),
+) -> Result<RecordSummary, String> {
+    let rt = Runtime::new(ipc, &format!("recorder-{}", std::process::id()), Source::Tool, 0)
+        .map_err(|e| e.to_string())?;
+    let chosen = select_topics(rt.names.all(), topics).map_err(|e| e.0)?;
+    let taps: Vec<Box<dyn Tap>> = chosen
+        .iter()
+        .map(|t| tap(&rt, t))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    let tmp = out.with_extension("mcap.partial");
+    let file = std::fs::File::create(&tmp).map_err(|e| format!("{}: cannot create: {e}", tmp.display()))?;
+    let mut w = mcap::WriteOptions::new()
+        .profile("homearm")
+        .library(concat!("homearm ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::new(file))
+        .map_err(|e| e.to_string())?;
+    let mut channels = Vec::new();
+    for t in &chosen {
+        let schema_text = format!(
+            "{} ({} bytes, #[repr(C)], little endian; see ipc-types)",
+            t.type_name,
+            payload_size(t.type_name)
+        );
+        let sid = w
+            .add_schema(t.type_name, MESSAGE_ENCODING, schema_text.as_bytes())
+            .map_err(|e| e.to_string())?;
+        let mut meta = BTreeMap::new();
+        meta.insert("prefix".to_string(), ipc.prefix.clone());
+        channels.push(
+            w.add_channel(sid, &t.name, MESSAGE_ENCODING, &meta)
+                .map_err(|e| e.to_string())?,
+        );
+    }
+    let mut summary = RecordSummary {
+        file: out.to_path_buf(),
+        ..Default::default()
+    };
+    let t0 = Instant::now();
+    let mut seq = 0u32;
+    let result: Result<(), String> = (|| {
+        // `node.wait` errs on SIGINT/SIGTERM: the end of the recording.
+        while rt.node().wait(Duration::from_micros(200)).is_ok() {
+            if duration.is_some_and(|d| t0.elapsed() >= d) {
+                break;
+            }
+            for (k, tp) in taps.iter().enumerate() {
+                let mut err = None;
+                tp.drain(&mut |bytes, ok| {
+                    let now = rt.clock.now_ns();
+                    let h = header_of(bytes).unwrap_or_default();
+                    seq = seq.wrapping_add(1);
+                    let header = mcap::records::MessageHeader {
+                        channel_id: channels[k],
+                        sequence: seq,
+                        log_time: now,
+                        publish_time: h.stamp_ns,
+                    };
+                    if let Err(e) = w.write_to_known_channel(&header, bytes) {
+                        err = Some(e.to_string());
+                    }
+                    let name = &tp.topic().name;
+                    *summary.messages.entry(name.clone()).or_default() += 1;
+                    if !ok {
+                        *summary.invalid.entry(name.clone()).or_default() += 1;
+                    }
+                    on_message(name, now, bytes);
+                })
+                .map_err(|e| e.to_string())?;
+                if let Some(e) = err {
+                    return Err(e);
+                }
+            }
+        }
+        Ok(())
+    })();
+    let finished = result.and_then(|()| w.finish().map(|_| ()).map_err(|e| e.to_string()));
+    drop(w);
+    match finished {
+        Ok(()) => {
+            std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))?;
+            Ok(summary)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn payload_size(type_name: &str) -> usize {
+    macro_rules! size {
+        ($($t:ty),*) => {
+            $(if type_name == <$t as Payload>::TYPE_NAME { return std::mem::size_of::<$t>(); })*
+        };
+    }
+    homearm_ipc_types::with_all_payloads!(size);
+    0
+}
+
+/// One recorded message.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recorded {
+    pub topic: String,
+    pub type_name: String,
+    pub log_time: u64,
+    pub publish_time: u64,
+    pub data: Vec<u8>,
+}
+
+/// Reads a whole recording, checking it fully first: a corrupt or truncated file is an error
+/// naming the file, and nothing is returned from it.
+pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
+    let fail = |m: String| InputError(format!("{}: {m}", path.display()));
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    let stream =
+        mcap::MessageStream::new(&bytes).map_err(|e| fail(format!("not a readable MCAP file: {e}")))?;
+    let mut out = Vec::new();
+    for m in stream {
+        let m = m.map_err(|e| {
+            fail(format!(
+                "corrupt or truncated MCAP ({} messages read before the fault): {e}",
+                out.len()
+            ))
+        })?;
+        let type_name = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        let size = payload_size(&type_name);
+        if size == 0 {
+            return Err(fail(format!(
+                "channel '{}' has schema '{type_name}', not a homearm payload type",
+                m.channel.topic
+            )));
+        }
+        if m.data.len() != size {
+            return Err(fail(format!(
+                "message {} on '{}' has {} bytes; a {type_name} has {size}",
+                out.len(),
+                m.channel.topic,
+                m.data.len()
+            )));
+        }
+        out.push(Recorded {
+            topic: m.channel.topic.clone(),
+            type_name,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: m.data.into_owned(),
+        });
+    }
+    Ok(out)
+}
+
+/// The topic without its system prefix: `p/sim/joint_state` -> `sim/joint_state`.
+pub fn strip_prefix(topic: &str) -> &str {
+    topic.split_once('/').map(|x| x.1).unwrap_or(topic)
+}
+
+/// The outcome of a replay.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ReplayReport {
+    pub service: String,
+    pub inputs: u64,
+    /// Produced messages per output topic.
+    pub produced: BTreeMap<String, u64>,
+    /// Recorded messages per output topic.
+    pub recorded: BTreeMap<String, u64>,
+    /// Human-readable differences (empty: outputs match byte for byte).
+    pub differences: Vec<String>,
+}
+
+fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> String {
+    let at = got
+        .iter()
+        .zip(want)
+        .position(|(a, b)| a != b)
+        .unwrap_or(got.len().min(want.len()));
+    let (hg, hw) = (header_of(got), header_of(want));
+    let field = if at < std::mem::size_of::<Header>() {
+        format!("in the header (replayed {hg:?}, recorded {hw:?})")
+    } else {
+        format!(
+            "at byte {at} of the payload (replayed {:02x?}, recorded {:02x?})",
+            &got[at..(at + 8).min(got.len())],
+            &want[at..(at + 8).min(want.len())]
+        )
+    };
+    format!("{topic} message #{index}: differs {field}")
+}
+
+/// Feeds `recording`'s messages on the service's input topics to it, in order, and (with
+/// `check`) compares its outputs with the recorded outputs.
+pub fn replay(
+    service: &mut dyn ReplayService,
+    recording: &[Recorded],
+    check: bool,
+) -> Result<ReplayReport, String> {
+    let inputs = service.inputs();
+    let outputs = service.outputs();
+    let mut produced: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    let mut recorded: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    let mut n_inputs = 0;
+    for m in recording {
+        let topic = strip_prefix(&m.topic);
+        if outputs.contains(&topic) {
+            recorded
+                .entry(topic.to_string())
+                .or_default()
+                .push(m.data.clone());
+        }
+        if inputs.contains(&topic) {
+            n_inputs += 1;
+            let msg = ReplayMessage {
+                topic: topic.to_string(),
+                time_ns: m.log_time,
+                data: m.data.clone(),
+            };
+            for out in service.handle(&msg)? {
+                produced.entry(out.topic).or_default().push(out.data);
+            }
+        }
+    }
+    let mut differences = Vec::new();
+    if check {
+        for o in &outputs {
+            let got = produced.get(*o).map(Vec::as_slice).unwrap_or(&[]);
+            let want = recorded.get(*o).map(Vec::as_slice).unwrap_or(&[]);
+            if got.len() != want.len() {
+                differences.push(format!(
+                    "{o}: replay produced {} messages, the recording holds {}",
+                    got.len(),
+                    want.len()
+                ));
+            }
+            for (i, (g, w)) in got.iter().zip(want).enumerate() {
+                if g != w {
+                    differences.push(describe_difference(o, i, g, w));
+                    if differences.len() >= 20 {
+                        differences.push("(further differences not shown)".into());
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    Ok(ReplayReport {
+        service: service.name().to_string(),
+        inputs: n_inputs,
+        produced: produced
+            .iter()
+            .map(|(k, v)| (k.clone(), v.len() as u64))
+            .collect(),
+        recorded: recorded
+            .iter()
+            .map(|(k, v)| (k.clone(), v.len() as u64))
+            .collect(),
+        differences,
+    })
+}
+
+/// The services `homearm replay --service` knows. Each service issue adds its own.
+pub fn registry() -> Vec<Box<dyn ReplayService>> {
+    Vec::new()
+}
+
+/// Observes every topic of a running system for `duration` (or until SIGINT): the input of
+/// `latency live`.
+pub fn observe(
+    ipc: &IpcConfig,
+    duration: Duration,
+) -> Result<BTreeMap<String, Vec<crate::traffic::Observation>>, String> {
+    let rt = Runtime::new(
+        ipc,
+        &format!("latency-live-{}", std::process::id()),
+        Source::Tool,
+        0,
+    )
+    .map_err(|e| e.to_string())?;
+    let taps: Vec<Box<dyn Tap>> = rt
+        .names
+        .all()
+        .iter()
+        .map(|t| tap(&rt, t))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    let mut out: BTreeMap<String, Vec<crate::traffic::Observation>> = BTreeMap::new();
+    let t0 = Instant::now();
+    // Busy-ish polling keeps receive stamps close to arrival; `wait` also catches SIGINT.
+    while t0.elapsed() < duration && rt.node().wait(Duration::from_micros(50)).is_ok() {
+        for tp in &taps {
+            tp.drain(&mut |bytes, _| {
+                let recv_ns = rt.clock.now_ns();
+                if let Some(header) = header_of(bytes) {
+                    out.entry(tp.topic().name.clone())
+                        .or_default()
+                        .push(crate::traffic::Observation { recv_ns, header });
+                }
+            })
+            .map_err(|e| e.to_string())?;
+        }
+    }
+    Ok(out)
+}
+
+/// Observations from a recording: receive time is the log time, the header is in the payload.
+pub fn observations(recording: &[Recorded]) -> BTreeMap<String, Vec<crate::traffic::Observation>> {
+    let mut out: BTreeMap<String, Vec<crate::traffic::Observation>> = BTreeMap::new();
+    for m in recording {
+        if let Some(header) = header_of(&m.data) {
+            out.entry(m.topic.clone())
+                .or_default()
+                .push(crate::traffic::Observation {
+                    recv_ns: m.log_time,
+                    header,
+                });
+        }
+    }
+    out
+}

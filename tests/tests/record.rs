@@ -1,0 +1,113 @@
+//! Recording a running system: one channel per topic, schemas named by type name, chunked and
+//! indexed; the recording reads back with `homearm latency FILE.mcap`, bad recordings exit 2.
+
+use homearm_e2e::{Scratch, homearm, unique_prefix};
+use serde_json::Value;
+
+#[test]
+fn record_a_running_system_and_read_it_back() {
+    let prefix = unique_prefix("rec");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"talker\"\nbinary = \"homearm-standin\"\nargs = [\"talk\", \"--rate-hz\", \"200\"]\n"
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    let out = homearm(&["up", "--detach", "--system", system]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let file = dir.0.join("rec.mcap");
+    let out = homearm(&[
+        "record",
+        "--system",
+        system,
+        "--out",
+        file.to_str().unwrap(),
+        "--duration",
+        "0.5",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ping_topic = format!("{prefix}/tool/ping");
+    assert!(
+        summary["messages"][&ping_topic].as_u64().unwrap() > 10,
+        "{summary}"
+    );
+    assert!(!dir.0.join("rec.mcap.partial").exists());
+
+    // Standard MCAP structure: summary with chunk indexes, statistics, schema named by type.
+    let bytes = std::fs::read(&file).unwrap();
+    let s = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+    assert!(!s.chunk_indexes.is_empty(), "chunked and indexed");
+    assert!(s.stats.as_ref().unwrap().message_count > 10);
+    let ch = s
+        .channels
+        .values()
+        .find(|c| c.topic == ping_topic)
+        .expect("a channel per topic");
+    assert_eq!(ch.schema.as_ref().unwrap().name, "homearm::Ping::v2");
+    for m in mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .take(5)
+    {
+        assert!(
+            m.log_time >= m.publish_time,
+            "log time is the receive time, publish time the stamp"
+        );
+    }
+
+    let out = homearm(&["latency", file.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let t = &v["topics"][&ping_topic];
+    assert!(t["rate_hz"].as_f64().unwrap() > 50.0, "{v}");
+    assert!(
+        v["hops"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|h| h["to"].as_str().unwrap().contains("tool/ping"))
+    );
+
+    // Live latency of the running system names the topics the same way.
+    let out = homearm(&[
+        "latency",
+        "live",
+        "--system",
+        system,
+        "--duration",
+        "0.3",
+        "--json",
+    ]);
+    assert!(out.status.success());
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["topics"][&ping_topic]["messages"].as_u64().unwrap() > 0, "{v}");
+
+    // A truncated recording: exit 2, nothing replayed.
+    let trunc = dir.0.join("trunc.mcap");
+    std::fs::write(&trunc, &bytes[..bytes.len() / 2]).unwrap();
+    let out = homearm(&["latency", trunc.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(out.stdout.is_empty());
+    let out = homearm(&["replay", trunc.to_str().unwrap(), "--service", "nope", "--check"]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = homearm(&[
+        "record",
+        "--system",
+        system,
+        "--out",
+        "/tmp/x.mcap",
+        "--topics",
+        "no_such_topic",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no_such_topic"));
+
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
