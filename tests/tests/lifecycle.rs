@@ -226,3 +226,43 @@ fn bad_system_files_exit_2_naming_the_field() {
     let out = homearm(&["status", "--system", "/no/such/system.toml"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn foreground_up_stops_everything_on_ctrl_c() {
+    let prefix = unique_prefix("fg");
+    let dir = Scratch::new(&prefix);
+    let system = write_system(
+        &dir.0,
+        &prefix,
+        "[[process]]\nname = \"talker\"\nbinary = \"homearm-standin\"\nargs = [\"talk\"]\n\
+         [[process]]\nname = \"listener\"\nbinary = \"homearm-standin\"\nargs = [\"listen\"]\n",
+    );
+    let mut sup = std::process::Command::new(homearm_e2e::bin_dir().join("homearm"))
+        .args(["up", "--system", &system])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pids: Vec<u64> = wait_for("both services heartbeating", WATCHDOG, || {
+        let v = status(&system);
+        let s = v["services"].as_array()?;
+        (s.len() == 2 && s.iter().all(|x| x["last_heartbeat_ms_ago"].is_u64()))
+            .then(|| s.iter().map(|x| x["pid"].as_u64().unwrap()).collect())
+    });
+    // SAFETY: SIGINT to the supervisor this test started, as a terminal's Ctrl-C would.
+    unsafe { libc::kill(sup.id() as i32, libc::SIGINT) };
+    let code = wait_for("the supervisor to exit", WATCHDOG, || sup.try_wait().unwrap());
+    assert!(code.success(), "exit status {code:?}");
+    let mut err = String::new();
+    std::io::Read::read_to_string(sup.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(err.contains("stopped"), "{err}");
+    for p in pids {
+        assert!(
+            !std::path::Path::new(&format!("/proc/{p}")).exists(),
+            "service {p} still runs"
+        );
+    }
+    // The services shut down cleanly on SIGTERM (exit 0), as their logs say.
+    let log = std::fs::read_to_string(dir.0.join("state/logs/talker.log")).unwrap();
+    assert!(log.contains("stopped (Signal)"), "{log}");
+    assert_eq!(residue(&prefix), Vec::<String>::new());
+}

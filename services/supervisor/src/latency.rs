@@ -324,3 +324,34 @@ pub fn transport(
     );
     Ok((Value::Object(obj), all))
 }
+
+/// Draws p50/p90/p99/max per case, log scale.
+pub fn plot(path: &std::path::Path, rows: &[(String, RttStats)]) -> Result<(), String> {
+    use crate::plots::{Series, grouped_bars_log};
+    let cats: Vec<String> = rows.iter().map(|(k, _)| k.clone()).collect();
+    let pick = |f: fn(&RttStats) -> f64| rows.iter().map(|(_, s)| f(s)).collect();
+    grouped_bars_log(
+        path,
+        "iceoryx2 round trip between two processes",
+        "round trip (us)",
+        &cats,
+        &[
+            Series {
+                name: "p50",
+                values: pick(|s| s.p50_us),
+            },
+            Series {
+                name: "p90",
+                values: pick(|s| s.p90_us),
+            },
+            Series {
+                name: "p99",
+                values: pick(|s| s.p99_us),
+            },
+            Series {
+                name: "max",
+                values: pick(|s| s.max_us),
+            },
+        ],
+    )
+}

@@ -3,6 +3,7 @@
 pub mod cleanup;
 pub mod latency;
 pub mod lifecycle;
+pub mod plots;
 pub mod recording;
 pub mod robot_cli;
 pub mod supervise;

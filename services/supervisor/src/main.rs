@@ -121,6 +121,9 @@ enum LatencyCommand {
         /// small_waitset_cross_core).
         #[arg(long)]
         case: Option<String>,
+        /// Also draw the percentiles per case to this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -285,6 +288,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             n,
             n_depth,
             case,
+            plot,
             json,
         }) => {
             if n == 0 || n_depth == 0 {
@@ -300,6 +304,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 eprintln!("measuring {k} ...")
             })
             .map_err(Failure::Failed)?;
+            if let Some(p) = &plot {
+                homearm_supervisor::latency::plot(p, &rows).map_err(Failure::Failed)?;
+            }
             if json {
                 print_json(&v);
             } else {
