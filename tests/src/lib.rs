@@ -1,6 +1,10 @@
 //! Helpers for end-to-end tests: unique prefixes, scratch folders, the `homearm` binary, watchdogs.
 
 use std::path::{Path, PathBuf};
+
+use homearm_ipc_types::Payload;
+use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::system::Ping;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
@@ -65,5 +69,65 @@ pub fn wait_for<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>
             "watchdog: {what} did not happen within {limit:?}"
         );
         std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The stand-in relay's logic: a pong whose payload is the ping's, with element 1 set to the sum
+/// of the ping's elements. Plain function, used by the live stand-in and by replay alike.
+pub fn relay_step(ping: &Ping, pong: &mut Ping) {
+    pong.payload = ping.payload;
+    pong.payload[1] = ping.payload.iter().fold(0u64, |a, b| a.wrapping_add(*b));
+}
+
+/// The relay as a replayable service: `tool/ping` in, `tool/pong` out, stamped with the sim clock
+/// (the ping's stamp), as the live relay does.
+pub struct RelayReplay {
+    seq: u64,
+}
+
+impl RelayReplay {
+    pub fn new() -> Self {
+        Self { seq: 0 }
+    }
+}
+
+impl Default for RelayReplay {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ReplayService for RelayReplay {
+    fn name(&self) -> &'static str {
+        "standin-relay"
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        vec!["tool/ping"]
+    }
+    fn outputs(&self) -> Vec<&'static str> {
+        vec!["tool/pong"]
+    }
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+        let ping = Ping::from_bytes(&input.data).ok_or("not a ping")?;
+        if ping.validate().is_err() {
+            return Ok(Vec::new());
+        }
+        let mut pong = Ping::boxed_zeroed();
+        self.seq += 1;
+        pong.header = homearm_ipc_types::Header {
+            seq: self.seq,
+            stamp_ns: ping.header.stamp_ns,
+            source_stamp_ns: ping.header.stamp_ns,
+            source: homearm_ipc_types::Source::Tool as u32,
+            instance: 0,
+            publisher_pid: 0,
+            _pad: 0,
+        };
+        relay_step(&ping, &mut pong);
+        Ok(vec![ReplayMessage {
+            topic: "tool/pong".into(),
+            time_ns: input.time_ns,
+            data: pong.as_bytes().to_vec(),
+        }])
     }
 }

@@ -111,3 +111,69 @@ fn record_a_running_system_and_read_it_back() {
 
     assert!(homearm(&["down", "--system", system]).status.success());
 }
+
+#[test]
+fn record_then_replay_a_service_byte_for_byte() {
+    const PINGS: u64 = 200;
+    const INVALID_EVERY: u64 = 7;
+    let prefix = unique_prefix("rr");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"relay\"\nbinary = \"homearm-standin\"\nargs = [\"relay\"]\n"
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+
+    // Record from before the first ping to the last pong: the talker starts once the recorder
+    // is subscribed, and the recording ends when every valid ping has its pong.
+    let file = dir.0.join("rr.mcap");
+    let ipc = homearm_runtime::IpcConfig::new(&prefix);
+    let expected_pongs = PINGS - PINGS / INVALID_EVERY;
+    let mut talker: Option<std::process::Child> = None;
+    let mut pongs = 0;
+    let t0 = std::time::Instant::now();
+    let topics = ["tool/ping".to_string(), "tool/pong".to_string()];
+    let summary = homearm_supervisor::recording::record(&ipc, &file, &topics, |m| {
+        if talker.is_none() {
+            talker = Some(
+                std::process::Command::new(homearm_e2e::bin_dir().join("homearm-standin"))
+                    .args(["talk", "--rate-hz", "400", "--count", &PINGS.to_string()])
+                    .args(["--invalid-every", &INVALID_EVERY.to_string()])
+                    .env(homearm_runtime::ENV_PREFIX, &prefix)
+                    .spawn()
+                    .unwrap(),
+            );
+        }
+        if let Some((topic, _)) = m
+            && topic.ends_with("tool/pong")
+        {
+            pongs += 1;
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(20),
+            "watchdog: {pongs} pongs"
+        );
+        pongs >= expected_pongs
+    })
+    .unwrap();
+    talker.unwrap().wait().unwrap();
+    assert!(homearm(&["down", "--system", system]).status.success());
+    assert_eq!(summary.messages[&format!("{prefix}/tool/ping")], PINGS);
+    assert_eq!(
+        summary.invalid[&format!("{prefix}/tool/ping")],
+        PINGS / INVALID_EVERY
+    );
+
+    let rec = homearm_supervisor::recording::read_recording(&file).unwrap();
+    let report =
+        homearm_supervisor::recording::replay(&mut homearm_e2e::RelayReplay::new(), &rec, true).unwrap();
+    assert_eq!(report.inputs, PINGS);
+    assert_eq!(report.produced["tool/pong"], expected_pongs);
+    assert_eq!(report.differences, Vec::<String>::new(), "byte for byte");
+}

@@ -100,9 +100,16 @@ pub struct Publisher<T: Payload> {
     instance: u32,
     seq: Cell<u64>,
     counters: Arc<Counters>,
+    notify: Cell<bool>,
 }
 
 impl<T: Payload> Publisher<T> {
+    /// Whether sends wake WaitSet subscribers (default true). A latency-critical pair whose
+    /// subscribers busy-poll can turn it off and save the notification's system call per message.
+    pub fn set_notify(&self, on: bool) {
+        self.notify.set(on);
+    }
+
     pub(crate) fn new(
         node: &Node<ipc::Service>,
         service: &str,
@@ -132,6 +139,7 @@ impl<T: Payload> Publisher<T> {
             instance,
             seq: Cell::new(0),
             counters,
+            notify: Cell::new(true),
         })
     }
 
@@ -177,9 +185,11 @@ impl<T: Payload> Publisher<T> {
             .send()
             .map_err(|e| self.err(format!("send failed: {e:?}")))?;
         self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
+        if self.notify.get() {
+            self.notifier
+                .notify()
+                .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
+        }
         Ok(())
     }
 
@@ -262,9 +272,11 @@ impl<T: Payload> Publisher<T> {
             .send()
             .map_err(|e| self.err(format!("send failed: {e:?}")))?;
         self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
+        if self.notify.get() {
+            self.notifier
+                .notify()
+                .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
+        }
         Ok(())
     }
 }

@@ -122,6 +122,7 @@ pub fn pong(ipc: &IpcConfig, probe: Probe, mode: LoopMode) -> Result<(), String>
 fn echo<T: ProbePayload>(rt: &Runtime, ping: &str, pong: &str, mode: LoopMode) -> Result<(), String> {
     let sub: Subscriber<T> = rt.subscriber(ping).map_err(|e| e.to_string())?;
     let publ: Publisher<T> = rt.publisher(pong).map_err(|e| e.to_string())?;
+    publ.set_notify(mode == LoopMode::WaitSet);
     run_loop(rt, &[&sub], None, mode, |_| {
         let mut stamps = Vec::new();
         sub.receive(|p| stamps.push(p.header().stamp_ns))?;
@@ -145,6 +146,8 @@ fn ping_run<T: ProbePayload>(
     n: usize,
 ) -> Result<RttStats, String> {
     let publ: Publisher<T> = rt.publisher(ping).map_err(|e| e.to_string())?;
+    // Busy-polling peers need no wake-up: skip the notification's system call.
+    publ.set_notify(mode == LoopMode::WaitSet);
     let sub: Subscriber<T> = rt.subscriber(pong).map_err(|e| e.to_string())?;
     let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).map_err(|e| e.to_string())?;
     // Warm-up: until the echo process answers, then a few hundred more round trips.

@@ -42,6 +42,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Scene files: check, show, generate.
+    #[command(subcommand)]
+    Scene(SceneCommand),
     /// Transport and live latency measurements.
     #[command(subcommand)]
     Latency(LatencyCommand),
@@ -90,6 +93,28 @@ enum Command {
         system: SystemArg,
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum SceneCommand {
+    /// Validate a scene file (exit 0, or the error and exit 2).
+    Check { file: PathBuf },
+    /// Objects, surfaces and the base pose in the robot's base frame.
+    Show {
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// A random cluttered tabletop scene, reproducible from the seed.
+    Generate {
+        #[arg(long)]
+        seed: u64,
+        #[arg(long, default_value_t = 8)]
+        objects: usize,
+        /// Write it here (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -394,13 +419,16 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
             let all = homearm_ipc_types::ServiceNames::new(&sys.config.ipc.prefix).all();
             homearm_supervisor::recording::select_topics(all, &topics)?;
-            let summary = homearm_supervisor::recording::record(
-                &sys.config.ipc,
-                &out,
-                duration.map(std::time::Duration::from_secs_f64),
-                &topics,
-                |_, _, _| {},
-            )
+            let deadline =
+                duration.map(|d| std::time::Instant::now() + std::time::Duration::from_secs_f64(d));
+            let mut announced = false;
+            let summary = homearm_supervisor::recording::record(&sys.config.ipc, &out, &topics, |m| {
+                if !announced && m.is_none() {
+                    eprintln!("recording to {} (Ctrl-C ends it)", out.display());
+                    announced = true;
+                }
+                deadline.is_some_and(|d| std::time::Instant::now() >= d)
+            })
             .map_err(Failure::Failed)?;
             if json {
                 print_json(&serde_json::to_value(&summary).expect("serialisable"));
@@ -450,6 +478,48 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     "{} differences between replayed and recorded outputs",
                     report.differences.len()
                 )));
+            }
+        }
+        Command::Scene(SceneCommand::Check { file }) => {
+            let scene = homearm_scene::Scene::load(&file).map_err(|e| InputError(e.to_string()))?;
+            println!(
+                "{}: ok ({} surfaces, {} objects)",
+                file.display(),
+                scene.file.surfaces.len(),
+                scene.objects.len()
+            );
+        }
+        Command::Scene(SceneCommand::Show { file, json }) => {
+            let scene = homearm_scene::Scene::load(&file).map_err(|e| InputError(e.to_string()))?;
+            let v = scene.show_json();
+            if json {
+                print_json(&v);
+            } else {
+                for o in &scene.objects {
+                    let t = o.base_from_object.translation.vector;
+                    println!(
+                        "{:3} {:12} {:?} at ({:.3}, {:.3}, {:.3}) dims {:?} on {}",
+                        o.id, o.label, o.kind, t.x, t.y, t.z, o.dimensions, o.surface
+                    );
+                }
+            }
+        }
+        Command::Scene(SceneCommand::Generate { seed, objects, out }) => {
+            if objects == 0 || objects > 30 {
+                return Err(InputError(format!("--objects {objects}: accepted 1..=30")).into());
+            }
+            let scene = homearm_scene::generate(seed, objects).map_err(|e| Failure::Failed(e.to_string()))?;
+            let text = format!(
+                "# homearm scene generate --seed {seed} --objects {objects}\n{}",
+                scene.to_toml()
+            );
+            match out {
+                Some(p) => {
+                    homearm_supervisor::supervise::write_atomic(&p, text.as_bytes())
+                        .map_err(|e| Failure::Failed(format!("{}: {e}", p.display())))?;
+                    eprintln!("wrote {}", p.display());
+                }
+                None => print!("{text}"),
             }
         }
         Command::Down {

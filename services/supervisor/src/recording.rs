@@ -108,15 +108,17 @@ pub fn header_of(bytes: &[u8]) -> Option<Header> {
     })
 }
 
-/// Records `topics` of the system under `ipc` into `out` until `duration` passes or SIGINT /
-/// SIGTERM arrives. The file is written under a temporary name and renamed when complete, so an
-/// interrupted or failed recording never leaves a half-written file under `out`.
+/// Records `topics` of the system under `ipc` into `out` until `stop` says so or SIGINT /
+/// SIGTERM arrives. `stop` is called once per poll cycle with `None` (the first call comes once
+/// every topic is subscribed) and once per recorded message with its topic and bytes. Whatever is
+/// queued when recording ends is drained into the file. The file is written under a temporary
+/// name and renamed when complete, so an interrupted or failed recording never leaves a
+/// half-written file under `out`.
 pub fn record(
     ipc: &IpcConfig,
     out: &Path,
-    duration: Option<Duration>,
     topics: &[String],
-    mut on_message: impl FnMut(&str, u64, &[u8]),
+    mut stop: impl FnMut(Option<(&str, &[u8])>) -> bool,
 ) -> Result<RecordSummary, String> {
     let rt = Runtime::new(ipc, &format!("recorder-{}", std::process::id()), Source::Tool, 0)
         .map_err(|e| e.to_string())?;
@@ -154,14 +156,20 @@ pub fn record(
         file: out.to_path_buf(),
         ..Default::default()
     };
-    let t0 = Instant::now();
     let mut seq = 0u32;
     let result: Result<(), String> = (|| {
-        // `node.wait` errs on SIGINT/SIGTERM: the end of the recording.
-        while rt.node().wait(Duration::from_micros(200)).is_ok() {
-            if duration.is_some_and(|d| t0.elapsed() >= d) {
+        let mut done = false;
+        let mut last_pass = false;
+        loop {
+            // `node.wait` errs on SIGINT/SIGTERM: the end of the recording.
+            if !done && (stop(None) || rt.node().wait(Duration::from_micros(200)).is_err()) {
+                done = true;
+            }
+            if last_pass {
                 break;
             }
+            // One more drain after the end, so nothing already delivered is lost.
+            last_pass = done;
             for (k, tp) in taps.iter().enumerate() {
                 let mut err = None;
                 tp.drain(&mut |bytes, ok| {
@@ -182,7 +190,9 @@ pub fn record(
                     if !ok {
                         *summary.invalid.entry(name.clone()).or_default() += 1;
                     }
-                    on_message(name, now, bytes);
+                    if stop(Some((name, bytes))) {
+                        done = true;
+                    }
                 })
                 .map_err(|e| e.to_string())?;
                 if let Some(e) = err {
@@ -310,8 +320,19 @@ fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> St
     format!("{topic} message #{index}: differs {field}")
 }
 
+/// The bytes compared by replay: the payload with the header's `publisher_pid` zeroed (a process
+/// id is not part of a service's output contract).
+fn comparable(bytes: &[u8]) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    if b.len() >= 36 {
+        b[32..36].fill(0);
+    }
+    b
+}
+
 /// Feeds `recording`'s messages on the service's input topics to it, in order, and (with
-/// `check`) compares its outputs with the recorded outputs.
+/// `check`) compares its outputs with the recorded outputs, byte for byte but for the publisher's
+/// pid.
 pub fn replay(
     service: &mut dyn ReplayService,
     recording: &[Recorded],
@@ -328,7 +349,7 @@ pub fn replay(
             recorded
                 .entry(topic.to_string())
                 .or_default()
-                .push(m.data.clone());
+                .push(comparable(&m.data));
         }
         if inputs.contains(&topic) {
             n_inputs += 1;
@@ -338,7 +359,7 @@ pub fn replay(
                 data: m.data.clone(),
             };
             for out in service.handle(&msg)? {
-                produced.entry(out.topic).or_default().push(out.data);
+                produced.entry(out.topic).or_default().push(comparable(&out.data));
             }
         }
     }

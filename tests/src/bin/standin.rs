@@ -1,7 +1,8 @@
 //! A stand-in service for tests: publishes pings (some deliberately invalid) or listens to them,
 //! with the real runtime (heartbeat, WaitSet loop, signal handling, invalid-message counting).
 //!
-//! `homearm-standin talk [--invalid-every N] [--rate-hz R]` or `homearm-standin listen`.
+//! `homearm-standin talk [--invalid-every N] [--rate-hz R] [--count N]`, `homearm-standin listen` or
+//! `homearm-standin relay` (answers each ping with `relay_step`, deterministically).
 
 use std::time::Duration;
 
@@ -35,6 +36,9 @@ fn main() -> std::process::ExitCode {
             let rate: f64 = arg(&args, "--rate-hz")
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(100.0);
+            let count: u64 = arg(&args, "--count")
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(u64::MAX);
             let publisher = rt.publisher::<Ping>(&rt.names.ping()).expect("ping publisher");
             let mut n = 0u64;
             run_loop(
@@ -52,9 +56,31 @@ fn main() -> std::process::ExitCode {
                             }
                         })?;
                     }
-                    Ok(Control::Continue)
+                    Ok(if n >= count {
+                        Control::Stop
+                    } else {
+                        Control::Continue
+                    })
                 },
             )
+        }
+        "relay" => {
+            // Deterministic: stamps come from a sim clock set to each ping's stamp, so replaying
+            // the recorded pings reproduces the pongs.
+            let sim = homearm_runtime::Clock::sim(0);
+            let sub = rt.subscriber::<Ping>(&rt.names.ping()).expect("ping subscriber");
+            let publisher = rt.publisher::<Ping>(&rt.names.pong()).expect("pong publisher");
+            run_loop(&rt, &[&sub], None, LoopMode::WaitSet, |_| {
+                let mut pings = Vec::new();
+                sub.receive(|p| pings.push(*p))?;
+                for ping in pings {
+                    sim.advance_to(ping.header.stamp_ns);
+                    publisher.publish(&sim, ping.header.stamp_ns, |pong| {
+                        homearm_e2e::relay_step(&ping, pong)
+                    })?;
+                }
+                Ok(Control::Continue)
+            })
         }
         "listen" => {
             let sub = rt.subscriber::<Ping>(&rt.names.ping()).expect("ping subscriber");
@@ -64,7 +90,7 @@ fn main() -> std::process::ExitCode {
             })
         }
         other => {
-            eprintln!("unknown role '{other}': talk | listen");
+            eprintln!("unknown role '{other}': talk | listen | relay");
             return std::process::ExitCode::from(2);
         }
     };

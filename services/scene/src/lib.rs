@@ -1,0 +1,807 @@
+//! Scenes (`config/scenes/*.toml`): tables, counters, shelves, walls and the objects on them, and
+//! the robot's base pose. Parsing with validation (every error names the file and the field),
+//! random cluttered tabletop scenes reproducible from a seed, and the geometry in the robot's base
+//! frame for the simulator, the collision world and grasping.
+//!
+//! Units: metres; angles in degrees where a field says `_deg`. The scene's own frame ("world") has
+//! z up; an object's `position` is the centre of its bottom face.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// A scene that failed to load or validate: the file, the field, what was wrong and what is accepted.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{file}: {field}: {message}")]
+pub struct SceneError {
+    pub file: String,
+    pub field: String,
+    pub message: String,
+}
+
+/// The robot's base in the scene frame: a position on the floor and a heading.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BasePose {
+    pub position: [f64; 3],
+    #[serde(default)]
+    pub yaw_deg: f64,
+}
+
+impl Default for BasePose {
+    fn default() -> Self {
+        Self {
+            position: [0.0; 3],
+            yaw_deg: 0.0,
+        }
+    }
+}
+
+/// What a surface is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceKind {
+    /// A top slab on four legs.
+    Table,
+    /// A solid block from the floor to its top.
+    Counter,
+    /// Two side panels with boards at `levels` (the top board at `height`).
+    Shelf,
+    /// A thin vertical slab from the floor to `height`; objects cannot stand on it.
+    Wall,
+}
+
+/// A supporting surface or an obstacle, axis-aligned in its own yawed frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Surface {
+    pub name: String,
+    pub kind: SurfaceKind,
+    /// Centre of the footprint, scene frame `[x, y]`.
+    pub center: [f64; 2],
+    /// Footprint `[x, y]` extent (a wall: `[thickness, length]`).
+    pub size: [f64; 2],
+    /// Height of the top surface above the floor (a wall: its height).
+    pub height: f64,
+    /// Thickness of the top slab or boards. Default 0.04.
+    #[serde(default = "default_thickness")]
+    pub thickness: f64,
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Heights of the lower boards of a shelf (the top board is at `height`).
+    #[serde(default)]
+    pub levels: Vec<f64>,
+}
+
+fn default_thickness() -> f64 {
+    0.04
+}
+
+/// The primitive of an object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectKind {
+    Cylinder,
+    Box,
+}
+
+/// An object standing on a surface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Object {
+    pub id: u32,
+    pub label: String,
+    pub kind: ObjectKind,
+    /// Bottom centre, scene frame: `[x, y]` (standing on `surface`) or `[x, y, z]`.
+    pub position: Vec<f64>,
+    /// The surface it stands on (default: the one under it).
+    #[serde(default)]
+    pub surface: Option<String>,
+    /// For a shelf: which board (0 = lowest level listed, `levels.len()` = the top).
+    #[serde(default)]
+    pub level: Option<usize>,
+    /// Cylinder radius.
+    #[serde(default)]
+    pub radius: Option<f64>,
+    /// Cylinder height, or box height.
+    #[serde(default)]
+    pub height: Option<f64>,
+    /// Box footprint `[x, y]`.
+    #[serde(default)]
+    pub size: Option<[f64; 2]>,
+    #[serde(default)]
+    pub yaw_deg: f64,
+}
+
+/// A scene file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    pub name: String,
+    #[serde(default)]
+    pub base_pose: BasePose,
+    #[serde(default, rename = "surface")]
+    pub surfaces: Vec<Surface>,
+    #[serde(default, rename = "object")]
+    pub objects: Vec<Object>,
+}
+
+/// An oriented box in the robot's base frame: a pose of its centre and half extents.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxShape {
+    pub base_from_box: Isometry3<f64>,
+    pub half_extents: Vector3<f64>,
+}
+
+/// An object resolved into the robot's base frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacedObject {
+    pub id: u32,
+    pub label: String,
+    pub kind: ObjectKind,
+    /// Pose of the object's centre (not its bottom), base frame; z along the object's axis.
+    pub base_from_object: Isometry3<f64>,
+    /// Cylinder: `[radius, height, 0]`; box: `[x, y, z]` full sizes.
+    pub dimensions: [f64; 3],
+    /// The surface it stands on.
+    pub surface: String,
+    /// Height of that surface's top, base frame z.
+    pub support_z: f64,
+}
+
+/// A validated scene with its geometry in the robot's base frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub file: SceneFile,
+    /// The robot base in the scene frame.
+    pub world_from_base: Isometry3<f64>,
+    /// Static geometry (slabs, legs, panels, walls) as boxes, base frame, with the surface name.
+    pub boxes: Vec<(String, BoxShape)>,
+    pub objects: Vec<PlacedObject>,
+}
+
+/// Plausible ranges, so that millimetres or centimetres given by mistake are caught.
+const OBJECT_RADIUS_M: (f64, f64) = (0.005, 0.3);
+const OBJECT_SIZE_M: (f64, f64) = (0.01, 1.0);
+const SURFACE_SIZE_M: (f64, f64) = (0.02, 6.0);
+const SURFACE_HEIGHT_M: (f64, f64) = (0.05, 3.0);
+/// An object's bottom must be within this of its surface's top.
+const SUPPORT_TOL_M: f64 = 1e-3;
+/// Radius of the robot's base footprint (`urdf/robots/homearm.urdf`'s base cylinder).
+pub const ROBOT_BASE_RADIUS_M: f64 = 0.25;
+
+fn yaw(deg: f64) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians())
+}
+
+/// A 2D footprint for overlap tests.
+#[derive(Debug, Clone, Copy)]
+enum Footprint {
+    Circle {
+        c: Point2<f64>,
+        r: f64,
+    },
+    Rect {
+        c: Point2<f64>,
+        half: Vector2<f64>,
+        yaw: f64,
+    },
+}
+
+impl Footprint {
+    fn rect_corners(c: Point2<f64>, half: Vector2<f64>, yaw: f64) -> [Point2<f64>; 4] {
+        let (s, co) = yaw.sin_cos();
+        let rot = |v: Vector2<f64>| Vector2::new(co * v.x - s * v.y, s * v.x + co * v.y);
+        [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)]
+            .map(|(a, b)| c + rot(Vector2::new(a * half.x, b * half.y)))
+    }
+
+    /// The point of the rectangle nearest to `p`.
+    fn rect_nearest(c: Point2<f64>, half: Vector2<f64>, yaw: f64, p: Point2<f64>) -> Point2<f64> {
+        let (s, co) = yaw.sin_cos();
+        let d = p - c;
+        let local = Vector2::new(co * d.x + s * d.y, -s * d.x + co * d.y);
+        let cl = Vector2::new(local.x.clamp(-half.x, half.x), local.y.clamp(-half.y, half.y));
+        c + Vector2::new(co * cl.x - s * cl.y, s * cl.x + co * cl.y)
+    }
+
+    /// Whether two footprints overlap by more than `clearance` (negative: must be apart by it).
+    fn overlaps(&self, other: &Footprint, clearance: f64) -> bool {
+        match (*self, *other) {
+            (Footprint::Circle { c: a, r: ra }, Footprint::Circle { c: b, r: rb }) => {
+                (a - b).norm() < ra + rb + clearance
+            }
+            (Footprint::Circle { c, r }, Footprint::Rect { c: rc, half, yaw })
+            | (Footprint::Rect { c: rc, half, yaw }, Footprint::Circle { c, r }) => {
+                (Self::rect_nearest(rc, half, yaw, c) - c).norm() < r + clearance
+            }
+            (
+                Footprint::Rect {
+                    c: a,
+                    half: ha,
+                    yaw: ya,
+                },
+                Footprint::Rect {
+                    c: b,
+                    half: hb,
+                    yaw: yb,
+                },
+            ) => {
+                // Separating axis test on the four edge normals, with the clearance as margin.
+                let ca = Self::rect_corners(a, ha, ya);
+                let cb = Self::rect_corners(b, hb, yb);
+                for angle in [
+                    ya,
+                    ya + std::f64::consts::FRAC_PI_2,
+                    yb,
+                    yb + std::f64::consts::FRAC_PI_2,
+                ] {
+                    let n = Vector2::new(angle.cos(), angle.sin());
+                    let pa = ca.iter().map(|p| p.coords.dot(&n));
+                    let pb = cb.iter().map(|p| p.coords.dot(&n));
+                    let (amin, amax) = pa.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                    let (bmin, bmax) = pb.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                    if amax + clearance <= bmin || bmax + clearance <= amin {
+                        return false;
+                    }
+                }
+                true
+            }
+        }
+    }
+
+    /// Whether the footprint lies within the rectangle (c, half, yaw), shrunk by `margin`.
+    fn inside_rect(&self, c: Point2<f64>, half: Vector2<f64>, yaw: f64, margin: f64) -> bool {
+        let (s, co) = yaw.sin_cos();
+        let local = |p: Point2<f64>| {
+            let d = p - c;
+            Vector2::new(co * d.x + s * d.y, -s * d.x + co * d.y)
+        };
+        let within = |v: Vector2<f64>, r: f64| {
+            v.x.abs() + r <= half.x - margin + 1e-9 && v.y.abs() + r <= half.y - margin + 1e-9
+        };
+        match *self {
+            Footprint::Circle { c: p, r } => within(local(p), r),
+            Footprint::Rect {
+                c: rc,
+                half: h,
+                yaw: y,
+            } => Self::rect_corners(rc, h, y)
+                .iter()
+                .all(|p| within(local(*p), 0.0)),
+        }
+    }
+}
+
+impl Scene {
+    /// Reads and validates a scene file.
+    pub fn load(path: &Path) -> Result<Self, SceneError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+            file: file.clone(),
+            field: "file".into(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, &file)
+    }
+
+    /// Parses and validates scene TOML; `file` names the source in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self, SceneError> {
+        let parsed: SceneFile = toml::from_str(text).map_err(|e| SceneError {
+            file: file.to_string(),
+            field: "toml".into(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        Self::from_file(parsed, file)
+    }
+
+    /// Validates a parsed scene and resolves its geometry into the robot's base frame.
+    pub fn from_file(f: SceneFile, file: &str) -> Result<Self, SceneError> {
+        let err = |field: String, message: String| SceneError {
+            file: file.to_string(),
+            field,
+            message,
+        };
+        let finite = |field: String, v: &[f64]| -> Result<(), SceneError> {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(err(field, format!("{v:?} must be finite numbers")))
+            }
+        };
+        let range = |field: String, v: f64, (lo, hi): (f64, f64)| -> Result<(), SceneError> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(err(
+                    field,
+                    format!("{v} is outside {lo}..={hi} m (lengths are in metres)"),
+                ))
+            }
+        };
+        finite("base_pose.position".into(), &f.base_pose.position)?;
+        finite("base_pose.yaw_deg".into(), &[f.base_pose.yaw_deg])?;
+        if f.base_pose.position[2].abs() > SUPPORT_TOL_M {
+            return Err(err(
+                "base_pose.position[2]".into(),
+                "the base stands on the floor: z must be 0".into(),
+            ));
+        }
+        let world_from_base = Isometry3::from_parts(
+            Translation3::from(Vector3::from(f.base_pose.position)),
+            yaw(f.base_pose.yaw_deg),
+        );
+        let base_from_world = world_from_base.inverse();
+        let mut names = BTreeSet::new();
+        let mut boxes = Vec::new();
+        let mut footprints: Vec<(String, Footprint)> = Vec::new();
+        for (i, s) in f.surfaces.iter().enumerate() {
+            let field = |x: &str| format!("surface[{i}] ('{}').{x}", s.name);
+            if s.name.is_empty() || !names.insert(s.name.clone()) {
+                return Err(err(field("name"), "must be non-empty and unique".into()));
+            }
+            finite(field("center"), &s.center)?;
+            finite(field("yaw_deg"), &[s.yaw_deg])?;
+            for (k, v) in s.size.iter().enumerate() {
+                range(field(&format!("size[{k}]")), *v, SURFACE_SIZE_M)?;
+            }
+            range(field("height"), s.height, SURFACE_HEIGHT_M)?;
+            range(field("thickness"), s.thickness, (0.005, 0.2))?;
+            if s.thickness >= s.height {
+                return Err(err(
+                    field("thickness"),
+                    format!("{} must be below the height {}", s.thickness, s.height),
+                ));
+            }
+            for (k, l) in s.levels.iter().enumerate() {
+                if s.kind != SurfaceKind::Shelf {
+                    return Err(err(field("levels"), "only a shelf has levels".into()));
+                }
+                range(
+                    field(&format!("levels[{k}]")),
+                    *l,
+                    (s.thickness, s.height - s.thickness),
+                )?;
+            }
+            let c = Point2::new(s.center[0], s.center[1]);
+            let half = Vector2::new(s.size[0] / 2.0, s.size[1] / 2.0);
+            let fp = Footprint::Rect {
+                c,
+                half,
+                yaw: s.yaw_deg.to_radians(),
+            };
+            let base_c = Point2::new(f.base_pose.position[0], f.base_pose.position[1]);
+            if fp.overlaps(
+                &Footprint::Circle {
+                    c: base_c,
+                    r: ROBOT_BASE_RADIUS_M,
+                },
+                0.0,
+            ) && s.kind != SurfaceKind::Table
+            {
+                return Err(err(field("center"), "overlaps the robot's base footprint".into()));
+            }
+            footprints.push((s.name.clone(), fp));
+            let world_from_surface = Isometry3::from_parts(Translation3::new(c.x, c.y, 0.0), yaw(s.yaw_deg));
+            let mut add = |x: f64, y: f64, z: f64, hx: f64, hy: f64, hz: f64| {
+                let pose = base_from_world * world_from_surface * Isometry3::translation(x, y, z);
+                boxes.push((
+                    s.name.clone(),
+                    BoxShape {
+                        base_from_box: pose,
+                        half_extents: Vector3::new(hx, hy, hz),
+                    },
+                ));
+            };
+            let t = s.thickness;
+            match s.kind {
+                SurfaceKind::Table => {
+                    add(0.0, 0.0, s.height - t / 2.0, half.x, half.y, t / 2.0);
+                    let leg = 0.02_f64.min(half.x / 4.0).min(half.y / 4.0);
+                    let leg_h = (s.height - t) / 2.0;
+                    for (sx, sy) in [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)] {
+                        add(
+                            sx * (half.x - leg * 2.0),
+                            sy * (half.y - leg * 2.0),
+                            leg_h,
+                            leg,
+                            leg,
+                            leg_h,
+                        );
+                    }
+                }
+                SurfaceKind::Counter => add(0.0, 0.0, s.height / 2.0, half.x, half.y, s.height / 2.0),
+                SurfaceKind::Shelf => {
+                    let side = t / 2.0;
+                    add(0.0, half.y - side, s.height / 2.0, half.x, side, s.height / 2.0);
+                    add(0.0, -half.y + side, s.height / 2.0, half.x, side, s.height / 2.0);
+                    for z in s.levels.iter().chain(std::iter::once(&s.height)) {
+                        add(0.0, 0.0, z - t / 2.0, half.x, half.y - t, t / 2.0);
+                    }
+                }
+                SurfaceKind::Wall => add(0.0, 0.0, s.height / 2.0, half.x, half.y, s.height / 2.0),
+            }
+        }
+        let mut ids = BTreeSet::new();
+        let mut objects: Vec<PlacedObject> = Vec::new();
+        let mut object_fps: Vec<(u32, String, f64, Footprint)> = Vec::new();
+        for (i, o) in f.objects.iter().enumerate() {
+            let field = |x: &str| format!("object[{i}] (id {}).{x}", o.id);
+            if !ids.insert(o.id) {
+                return Err(err(field("id"), "is used by another object".into()));
+            }
+            if o.label.is_empty() || o.label.len() > 31 || !o.label.bytes().all(|b| b.is_ascii_graphic()) {
+                return Err(err(
+                    field("label"),
+                    "must be 1-31 printable ASCII characters".into(),
+                ));
+            }
+            if o.position.len() != 2 && o.position.len() != 3 {
+                return Err(err(
+                    field("position"),
+                    format!("has {} values; accepted [x, y] or [x, y, z]", o.position.len()),
+                ));
+            }
+            finite(field("position"), &o.position)?;
+            finite(field("yaw_deg"), &[o.yaw_deg])?;
+            let (fp, dims, height) = match o.kind {
+                ObjectKind::Cylinder => {
+                    let r = o
+                        .radius
+                        .ok_or_else(|| err(field("radius"), "a cylinder needs a radius".into()))?;
+                    let h = o
+                        .height
+                        .ok_or_else(|| err(field("height"), "a cylinder needs a height".into()))?;
+                    if o.size.is_some() {
+                        return Err(err(
+                            field("size"),
+                            "a cylinder takes radius and height, not size".into(),
+                        ));
+                    }
+                    range(field("radius"), r, OBJECT_RADIUS_M)?;
+                    range(field("height"), h, OBJECT_SIZE_M)?;
+                    (
+                        Footprint::Circle {
+                            c: Point2::new(o.position[0], o.position[1]),
+                            r,
+                        },
+                        [r, h, 0.0],
+                        h,
+                    )
+                }
+                ObjectKind::Box => {
+                    let s = o
+                        .size
+                        .ok_or_else(|| err(field("size"), "a box needs a size [x, y]".into()))?;
+                    let h = o
+                        .height
+                        .ok_or_else(|| err(field("height"), "a box needs a height".into()))?;
+                    if o.radius.is_some() {
+                        return Err(err(
+                            field("radius"),
+                            "a box takes size and height, not radius".into(),
+                        ));
+                    }
+                    range(field("size[0]"), s[0], OBJECT_SIZE_M)?;
+                    range(field("size[1]"), s[1], OBJECT_SIZE_M)?;
+                    range(field("height"), h, OBJECT_SIZE_M)?;
+                    (
+                        Footprint::Rect {
+                            c: Point2::new(o.position[0], o.position[1]),
+                            half: Vector2::new(s[0] / 2.0, s[1] / 2.0),
+                            yaw: o.yaw_deg.to_radians(),
+                        },
+                        [s[0], s[1], h],
+                        h,
+                    )
+                }
+            };
+            // The supporting surface: named, or the one whose footprint holds the object.
+            let support =
+                match &o.surface {
+                    Some(n) => f.surfaces.iter().position(|s| &s.name == n).ok_or_else(|| {
+                        err(field("surface"), format!("'{n}' is not a surface of this scene"))
+                    })?,
+                    None => footprints
+                        .iter()
+                        .position(|(_, sfp)| match *sfp {
+                            Footprint::Rect { c, half, yaw } => fp.inside_rect(c, half, yaw, 0.0),
+                            Footprint::Circle { .. } => false,
+                        })
+                        .ok_or_else(|| {
+                            err(
+                                field("position"),
+                                "is not over any surface: the object would float".into(),
+                            )
+                        })?,
+                };
+            let s = &f.surfaces[support];
+            if s.kind == SurfaceKind::Wall {
+                return Err(err(
+                    field("surface"),
+                    format!("'{}' is a wall: nothing stands on it", s.name),
+                ));
+            }
+            let Footprint::Rect { c, half, yaw: syaw } = footprints[support].1 else {
+                unreachable!("surface footprints are rectangles")
+            };
+            // A shelf's boards end at its side panels.
+            let inset = if s.kind == SurfaceKind::Shelf {
+                Vector2::new(half.x, half.y - s.thickness)
+            } else {
+                half
+            };
+            if !fp.inside_rect(c, inset, syaw, 0.0) {
+                return Err(err(
+                    field("position"),
+                    format!("the object overhangs the edge of '{}'", s.name),
+                ));
+            }
+            let top = match (s.kind, o.level) {
+                (SurfaceKind::Shelf, Some(l)) => {
+                    if l > s.levels.len() {
+                        return Err(err(
+                            field("level"),
+                            format!("{l} is not a level of shelf '{}': 0..={}", s.name, s.levels.len()),
+                        ));
+                    }
+                    s.levels.get(l).copied().unwrap_or(s.height)
+                }
+                (SurfaceKind::Shelf, None) => s.height,
+                (_, Some(_)) => {
+                    return Err(err(field("level"), "only objects on a shelf have a level".into()));
+                }
+                (_, None) => s.height,
+            };
+            if o.position.len() == 3 {
+                let dz = o.position[2] - top;
+                if dz > SUPPORT_TOL_M {
+                    return Err(err(
+                        field("position[2]"),
+                        format!(
+                            "the object floats {:.1} mm above '{}' (top at {top} m)",
+                            dz * 1000.0,
+                            s.name
+                        ),
+                    ));
+                }
+                if dz < -SUPPORT_TOL_M {
+                    return Err(err(
+                        field("position[2]"),
+                        format!(
+                            "the object is {:.1} mm inside '{}' (top at {top} m)",
+                            -dz * 1000.0,
+                            s.name
+                        ),
+                    ));
+                }
+            }
+            if s.kind == SurfaceKind::Shelf {
+                let above = s
+                    .levels
+                    .iter()
+                    .chain(std::iter::once(&s.height))
+                    .filter(|z| **z > top + 1e-9)
+                    .fold(f64::INFINITY, |a, b| a.min(*b));
+                if top + height > above - s.thickness {
+                    return Err(err(
+                        field("height"),
+                        format!("the object does not fit under the next board of '{}'", s.name),
+                    ));
+                }
+            }
+            for (oid, osurf, otop, ofp) in &object_fps {
+                if *osurf == s.name && (otop - top).abs() < 1e-9 && fp.overlaps(ofp, 0.0) {
+                    return Err(err(field("position"), format!("overlaps object {oid}")));
+                }
+            }
+            for (sname, sfp) in &footprints {
+                let sk = f.surfaces.iter().find(|x| &x.name == sname).map(|x| x.kind);
+                if sname != &s.name
+                    && matches!(
+                        sk,
+                        Some(SurfaceKind::Wall | SurfaceKind::Counter | SurfaceKind::Shelf)
+                    )
+                    && fp.overlaps(sfp, 0.0)
+                {
+                    let sh = f
+                        .surfaces
+                        .iter()
+                        .find(|x| &x.name == sname)
+                        .map(|x| x.height)
+                        .unwrap_or(0.0);
+                    if sh > top {
+                        return Err(err(field("position"), format!("the object is inside '{sname}'")));
+                    }
+                }
+            }
+            let world_from_object = Isometry3::from_parts(
+                Translation3::new(o.position[0], o.position[1], top + height / 2.0),
+                yaw(o.yaw_deg),
+            );
+            let base_from_object = base_from_world * world_from_object;
+            object_fps.push((o.id, s.name.clone(), top, fp));
+            objects.push(PlacedObject {
+                id: o.id,
+                label: o.label.clone(),
+                kind: o.kind,
+                base_from_object,
+                dimensions: dims,
+                surface: s.name.clone(),
+                support_z: (base_from_world * nalgebra::Point3::new(0.0, 0.0, top)).z,
+            });
+        }
+        Ok(Self {
+            file: f,
+            world_from_base,
+            boxes,
+            objects,
+        })
+    }
+
+    /// An object by id.
+    pub fn object(&self, id: u32) -> Option<&PlacedObject> {
+        self.objects.iter().find(|o| o.id == id)
+    }
+
+    /// The scene as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(&self.file).expect("scene files serialise")
+    }
+
+    /// The `scene show --json` document: objects, surfaces and the base pose, base frame.
+    pub fn show_json(&self) -> serde_json::Value {
+        let pos = |i: &Isometry3<f64>| {
+            let t = i.translation.vector;
+            [t.x, t.y, t.z]
+        };
+        let quat = |i: &Isometry3<f64>| {
+            let q = i.rotation;
+            [q.i, q.j, q.k, q.w]
+        };
+        serde_json::json!({
+            "name": self.file.name,
+            "frame": "robot base",
+            "objects": self.objects.iter().map(|o| serde_json::json!({
+                "id": o.id,
+                "label": o.label,
+                "kind": match o.kind { ObjectKind::Cylinder => "cylinder", ObjectKind::Box => "box" },
+                "position": pos(&o.base_from_object),
+                "quaternion_xyzw": quat(&o.base_from_object),
+                "dimensions": o.dimensions,
+                "surface": o.surface,
+            })).collect::<Vec<_>>(),
+            "surfaces": self.file.surfaces.iter().map(|s| {
+                let parts: Vec<_> = self.boxes.iter().filter(|(n, _)| n == &s.name).map(|(_, b)| serde_json::json!({
+                    "position": pos(&b.base_from_box),
+                    "quaternion_xyzw": quat(&b.base_from_box),
+                    "half_extents": [b.half_extents.x, b.half_extents.y, b.half_extents.z],
+                })).collect();
+                serde_json::json!({"name": s.name, "kind": s.kind, "height": s.height, "boxes": parts})
+            }).collect::<Vec<_>>(),
+            "base_pose": {"position": self.file.base_pose.position, "yaw_deg": self.file.base_pose.yaw_deg},
+        })
+    }
+}
+
+/// A kind of generated object: label, primitive, range of radius (or footprint x), range of height.
+type Template = (&'static str, ObjectKind, (f64, f64), (f64, f64));
+
+/// Labels of generated objects, with their kind and size ranges (radius or footprint, height).
+const GENERATED: [Template; 7] = [
+    ("bottle", ObjectKind::Cylinder, (0.030, 0.040), (0.20, 0.28)),
+    ("can", ObjectKind::Cylinder, (0.032, 0.034), (0.11, 0.13)),
+    ("cup", ObjectKind::Cylinder, (0.035, 0.045), (0.08, 0.11)),
+    ("jar", ObjectKind::Cylinder, (0.040, 0.050), (0.10, 0.16)),
+    ("glass", ObjectKind::Cylinder, (0.030, 0.037), (0.10, 0.14)),
+    ("cereal_box", ObjectKind::Box, (0.06, 0.20), (0.15, 0.30)),
+    ("tea_box", ObjectKind::Box, (0.06, 0.12), (0.05, 0.10)),
+];
+
+/// Minimum gap between generated objects, so a hand fits between them.
+pub const GENERATED_GAP_M: f64 = 0.03;
+
+/// A random cluttered tabletop scene: a table in front of the robot with `objects` objects in the
+/// region the arms reach, reproducible from `seed`.
+pub fn generate(seed: u64, objects: usize) -> Result<Scene, SceneError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let table_x = rng.random_range(0.72..0.80);
+    let table = Surface {
+        name: "table".into(),
+        kind: SurfaceKind::Table,
+        center: [table_x, 0.0],
+        size: [0.8, 1.4],
+        height: rng.random_range(0.72..0.76),
+        thickness: 0.04,
+        yaw_deg: 0.0,
+        levels: Vec::new(),
+    };
+    let front = table_x - 0.4;
+    let mut placed: Vec<Object> = Vec::new();
+    let mut fps: Vec<Footprint> = Vec::new();
+    let mut attempts = 0;
+    while placed.len() < objects {
+        attempts += 1;
+        if attempts > 20_000 {
+            return Err(SceneError {
+                file: format!("generated (seed {seed})"),
+                field: "objects".into(),
+                message: format!(
+                    "could place only {} of {objects} objects without overlap",
+                    placed.len()
+                ),
+            });
+        }
+        let (label, kind, wr, hr) = GENERATED[rng.random_range(0..GENERATED.len())];
+        let x = rng.random_range(front + 0.08..front + 0.45);
+        let y = rng.random_range(-0.50..0.40);
+        let h = rng.random_range(hr.0..hr.1);
+        let (fp, o) = match kind {
+            ObjectKind::Cylinder => {
+                let r = rng.random_range(wr.0..wr.1);
+                (
+                    Footprint::Circle {
+                        c: Point2::new(x, y),
+                        r,
+                    },
+                    Object {
+                        id: 0,
+                        label: label.into(),
+                        kind,
+                        position: vec![x, y],
+                        surface: Some("table".into()),
+                        level: None,
+                        radius: Some(r),
+                        height: Some(h),
+                        size: None,
+                        yaw_deg: 0.0,
+                    },
+                )
+            }
+            ObjectKind::Box => {
+                let sx = rng.random_range(wr.0..wr.1);
+                let sy = rng.random_range(0.05..0.08_f64.max(sx * 0.5));
+                let yaw_deg = rng.random_range(-45.0..45.0);
+                (
+                    Footprint::Rect {
+                        c: Point2::new(x, y),
+                        half: Vector2::new(sx / 2.0, sy / 2.0),
+                        yaw: f64::to_radians(yaw_deg),
+                    },
+                    Object {
+                        id: 0,
+                        label: label.into(),
+                        kind,
+                        position: vec![x, y],
+                        surface: Some("table".into()),
+                        level: None,
+                        radius: None,
+                        height: Some(h),
+                        size: Some([sx, sy]),
+                        yaw_deg,
+                    },
+                )
+            }
+        };
+        if !fp.inside_rect(Point2::new(table_x, 0.0), Vector2::new(0.4, 0.7), 0.0, 0.02)
+            || fps.iter().any(|f| f.overlaps(&fp, GENERATED_GAP_M))
+        {
+            continue;
+        }
+        let mut o = o;
+        o.id = placed.len() as u32 + 1;
+        fps.push(fp);
+        placed.push(o);
+    }
+    let file = SceneFile {
+        name: format!("generated_seed{seed}_objects{objects}"),
+        base_pose: BasePose::default(),
+        surfaces: vec![table],
+        objects: placed,
+    };
+    Scene::from_file(file, &format!("generated (seed {seed})"))
+}

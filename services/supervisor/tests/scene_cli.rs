@@ -1,0 +1,79 @@
+//! `homearm scene check / show / generate` through the binary.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn homearm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_homearm"))
+        .args(args)
+        .output()
+        .expect("homearm runs")
+}
+
+fn scene(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenes")
+        .join(name)
+}
+
+#[test]
+fn show_json_interface() {
+    let out = homearm(&[
+        "scene",
+        "show",
+        scene("kitchen_table.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for o in v["objects"].as_array().unwrap() {
+        for k in ["id", "label", "kind", "position", "dimensions"] {
+            assert!(o.get(k).is_some(), "object lacks {k}");
+        }
+    }
+    assert!(v["surfaces"].is_array() && v["base_pose"].is_object());
+}
+
+#[test]
+fn check_and_generate() {
+    assert!(
+        homearm(&["scene", "check", scene("table2.toml").to_str().unwrap()])
+            .status
+            .success()
+    );
+    let a = homearm(&["scene", "generate", "--seed", "5", "--objects", "6"]);
+    let b = homearm(&["scene", "generate", "--seed", "5", "--objects", "6"]);
+    assert!(a.status.success());
+    assert_eq!(a.stdout, b.stdout, "reproducible from the seed");
+    let dir = std::env::temp_dir().join(format!("homearm-scene-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("g.toml");
+    assert!(
+        homearm(&[
+            "scene",
+            "generate",
+            "--seed",
+            "5",
+            "--objects",
+            "6",
+            "--out",
+            f.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    assert!(homearm(&["scene", "check", f.to_str().unwrap()]).status.success());
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "name = \"x\"\n[[object]]\nid = 1\nlabel = \"a\"\nkind = \"cylinder\"\nposition = [0.5, 0]\nradius = 0.03\nheight = 0.1\n").unwrap();
+    let out = homearm(&["scene", "check", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("object[0]"), "{err}");
+    assert_eq!(
+        homearm(&["scene", "generate", "--seed", "1", "--objects", "0"])
+            .status
+            .code(),
+        Some(2)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
