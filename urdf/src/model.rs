@@ -546,6 +546,56 @@ impl RobotModel {
         out
     }
 
+    /// Joint torques (forces for prismatic joints) that hold the robot against gravity at the
+    /// link poses `world_from_link` (from [`forward_kinematics`](Self::forward_kinematics)), per
+    /// configuration variable; `gravity` is the acceleration in the root frame (e.g. `[0, 0, -9.81]`).
+    /// Mimic joints add their share to their leader's variable.
+    pub fn gravity_torques(&self, world_from_link: &[Pose], gravity: &Vector3<f64>) -> Vec<f64> {
+        // Mass and mass-weighted centre of each subtree, accumulated leaves-first.
+        let n = self.links.len();
+        let mut mass = vec![0.0; n];
+        let mut moment = vec![Vector3::zeros(); n];
+        for (i, l) in self.links.iter().enumerate() {
+            mass[i] = l.mass;
+            moment[i] = (world_from_link[i] * nalgebra::Point3::from(l.com)).coords * l.mass;
+        }
+        for j in self.joints.iter().rev() {
+            mass[j.parent] += mass[j.child];
+            let m = moment[j.child];
+            moment[j.parent] += m;
+        }
+        let mut tau = vec![0.0; self.dof()];
+        for j in &self.joints {
+            if !j.is_movable() {
+                continue;
+            }
+            let (var, mult) = match (j.variable, j.mimic) {
+                (Some(v), _) => (v, 1.0),
+                (None, Some(m)) => (
+                    self.joints[m.leader].variable.expect("leader is free"),
+                    m.multiplier,
+                ),
+                _ => continue,
+            };
+            let frame = world_from_link[j.parent] * j.parent_from_joint;
+            let axis = frame.rotation * j.axis.into_inner();
+            let force = gravity * mass[j.child];
+            let t = match j.kind {
+                JointKind::Prismatic => -axis.dot(&force),
+                _ => {
+                    let com = if mass[j.child] > 0.0 {
+                        moment[j.child] / mass[j.child]
+                    } else {
+                        frame.translation.vector
+                    };
+                    -axis.dot(&(com - frame.translation.vector).cross(&force))
+                }
+            };
+            tau[var] += mult * t;
+        }
+        tau
+    }
+
     /// The joint axis in the root frame at the all-zero configuration.
     pub fn axis_in_base_at_zero(&self, j: usize) -> Vector3<f64> {
         let poses = self.link_poses(&vec![0.0; self.dof()]);

@@ -373,3 +373,49 @@ fn joint_weights_fall_from_shoulder_to_wrist() {
     }
     assert!(w[6] >= 0.05);
 }
+
+#[test]
+fn gravity_torques_match_the_virtual_work_of_the_potential_energy() {
+    // tau_i = dV/dq_i with V = -sum m g . com: check against central differences.
+    let r = ours();
+    let m = &r.model;
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    let potential = |q: &[f64]| -> f64 {
+        let poses = m.link_poses(q);
+        m.links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| -l.mass * g.dot(&(poses[i] * nalgebra::Point3::from(l.com)).coords))
+            .sum()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let limits = m.variable_limits();
+    for _ in 0..10 {
+        let q: Vec<f64> = limits
+            .iter()
+            .map(|l| rng.random_range(l.lower..=l.upper))
+            .collect();
+        let tau = m.gravity_torques(&m.link_poses(&q), &g);
+        for k in 0..m.dof() {
+            let (mut qp, mut qm) = (q.clone(), q.clone());
+            qp[k] += 1e-6;
+            qm[k] -= 1e-6;
+            let fd = (potential(&qp) - potential(&qm)) / 2e-6;
+            assert!(
+                (tau[k] - fd).abs() < 1e-5 * (1.0 + fd.abs()),
+                "joint {k}: {} vs {fd}",
+                tau[k]
+            );
+        }
+    }
+    // Holding the arm straight out forward with nothing in the hand loads j1 with ~11 Nm.
+    let arm = r.group("right_arm").unwrap();
+    let mut q = vec![0.0; m.dof()];
+    arm.scatter(
+        &[std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        &mut q,
+    );
+    let tau = m.gravity_torques(&m.link_poses(&q), &g);
+    let j1 = m.joints[arm.joints[0]].variable.unwrap();
+    assert!(tau[j1].abs() > 8.0 && tau[j1].abs() < 15.0, "{}", tau[j1]);
+}
