@@ -14,7 +14,7 @@ mod error;
 mod ports;
 mod runloop;
 
-pub use clock::Clock;
+pub use clock::{Clock, monotonic_ns};
 pub use config::{ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig};
 pub use error::RuntimeError;
 pub use ports::{Publisher, Subscriber};

@@ -169,6 +169,14 @@ impl<T: Payload> Publisher<T> {
         self.seq.set(seq);
         let h = payload.header_mut();
         h.seq = seq;
+        h.source = self.source as u32;
+        h.instance = self.instance;
+        h.publisher_pid = std::process::id();
+        h._pad = 0;
+        fill(payload);
+        // Stamped last: the moment of sending, after however long `fill` took (rendering a
+        // depth frame, say).
+        let h = payload.header_mut();
         h.stamp_ns = clock.now_ns();
         // 0: the message is its own source (sensor data, heartbeats).
         h.source_stamp_ns = if source_stamp_ns == 0 {
@@ -176,11 +184,6 @@ impl<T: Payload> Publisher<T> {
         } else {
             source_stamp_ns
         };
-        h.source = self.source as u32;
-        h.instance = self.instance;
-        h.publisher_pid = std::process::id();
-        h._pad = 0;
-        fill(payload);
         sample
             .send()
             .map_err(|e| self.err(format!("send failed: {e:?}")))?;

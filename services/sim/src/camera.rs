@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH};
 
-use crate::world::{WorldShape, cast_all};
+use crate::world::{PreparedShape, WorldShape};
 
 /// Camera model and noise settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,6 +59,35 @@ impl CameraParams {
     }
 }
 
+/// Standard normal samples, drawn once: per-pixel noise then costs a table lookup, not a
+/// logarithm and a cosine.
+fn normal_table() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x6e6f697365);
+        (0..NORMAL_TABLE_LEN / 2)
+            .flat_map(|_| {
+                let (a, b): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random::<f64>());
+                let r = (-2.0 * a.ln()).sqrt();
+                let (s, c) = (std::f64::consts::TAU * b).sin_cos();
+                [(r * c) as f32, (r * s) as f32]
+            })
+            .collect()
+    })
+}
+
+const NORMAL_TABLE_LEN: usize = 1 << 16;
+
+/// SplitMix64: a fast, seedable generator for per-pixel decisions (64 bits per pixel).
+#[inline]
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
 /// Side of the square tiles used to cull shapes per pixel.
 const TILE: usize = 16;
 
@@ -84,24 +113,17 @@ pub fn render(
         if c.z + r < p.min_range_m * 0.5 {
             continue;
         }
-        // Screen rectangle of the sphere's bounding box: the extremes of x/z and y/z over its
-        // corners (the whole image if the box reaches behind the camera).
-        let (u0, u1, v0, v1) = if c.z - r <= 0.05 {
+        // Screen rectangle of the shape's box corners (the whole image if a corner is behind
+        // or at the camera).
+        let corners = s.corners().map(|k| cam_from_base * nalgebra::Point3::from(k));
+        let (u0, u1, v0, v1) = if corners.iter().any(|k| k.z <= 0.05) {
             (0.0, w as f64, 0.0, h as f64)
         } else {
-            let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
-            for z in [c.z - r, c.z + r] {
-                for (x, y) in [(c.x - r, c.y - r), (c.x + r, c.y + r)] {
-                    lo = (lo.0.min(x / z), lo.1.min(y / z));
-                    hi = (hi.0.max(x / z), hi.1.max(y / z));
-                }
-            }
-            (
-                fx * lo.0 + cx - 1.0,
-                fx * hi.0 + cx + 1.0,
-                fy * lo.1 + cy - 1.0,
-                fy * hi.1 + cy + 1.0,
-            )
+            let us = corners.iter().map(|k| fx * k.x / k.z + cx);
+            let vs = corners.iter().map(|k| fy * k.y / k.z + cy);
+            let (ulo, uhi) = us.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+            let (vlo, vhi) = vs.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+            (ulo - 1.0, uhi + 1.0, vlo - 1.0, vhi + 1.0)
         };
         if u1 < 0.0 || v1 < 0.0 || u0 > w as f64 || v0 > h as f64 {
             continue;
@@ -116,15 +138,29 @@ pub fn render(
             }
         }
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut state = seed;
+    let normals = normal_table();
+    let dropout_threshold = (p.random_dropout * u32::MAX as f64) as u64;
     let origin = base_from_camera.translation.vector;
     let rot = base_from_camera.rotation.to_rotation_matrix();
-    let mut local: Vec<WorldShape> = Vec::with_capacity(shapes.len());
+    let prepared: Vec<PreparedShape> = shapes
+        .iter()
+        .enumerate()
+        .map(|(i, s)| PreparedShape::new(i, s, &origin))
+        .collect();
+    let mut local: Vec<PreparedShape> = Vec::with_capacity(shapes.len());
     for ty in 0..tiles_y {
         for tx in 0..tiles_x {
             local.clear();
-            local.extend(tile_shapes[ty * tiles_x + tx].iter().map(|&i| shapes[i]));
-            let ids: Vec<usize> = tile_shapes[ty * tiles_x + tx].clone();
+            local.extend(tile_shapes[ty * tiles_x + tx].iter().map(|&i| prepared[i]));
+            // Nearest first, so the first hits shorten the search for the others.
+            local.sort_by(|a, b| {
+                let da = (shapes[a.index].base_from_shape.translation.vector - origin).norm()
+                    - shapes[a.index].bounding_radius;
+                let db = (shapes[b.index].base_from_shape.translation.vector - origin).norm()
+                    - shapes[b.index].bounding_radius;
+                da.total_cmp(&db)
+            });
             for v in ty * TILE..((ty + 1) * TILE).min(h) {
                 for u in tx * TILE..((tx + 1) * TILE).min(w) {
                     let k = v * w + u;
@@ -133,24 +169,31 @@ pub fn render(
                     let dir = rot * (d_cam / norm);
                     depth_mm[k] = 0;
                     object_of_pixel[k] = 0;
-                    let Some((t, n, si)) = cast_all(&local, &origin, &dir, p.max_range_m * norm) else {
-                        continue;
-                    };
+                    let mut best: Option<(f64, Vector3<f64>, usize)> = None;
+                    for ps in &local {
+                        let limit = best.map(|b| b.0).unwrap_or(p.max_range_m * norm);
+                        if let Some((t, n)) = ps.cast(&origin, &dir, limit)
+                            && t < limit
+                        {
+                            best = Some((t, n, ps.index));
+                        }
+                    }
+                    let Some((t, n, si)) = best else { continue };
                     let z = t / norm;
-                    if shapes[ids[si]].object.is_some() {
-                        object_of_pixel[k] = (ids[si] + 1).min(255) as u8;
+                    if shapes[si].object.is_some() {
+                        object_of_pixel[k] = (si + 1).min(255) as u8;
                     }
                     let cos = n.dot(&dir).abs();
+                    let r = splitmix(&mut state);
                     if z < p.min_range_m
                         || z > p.max_range_m
                         || cos < p.grazing_cos
-                        || rng.random::<f64>() < p.random_dropout
+                        || (r >> 32) < dropout_threshold
                     {
                         continue;
                     }
-                    // Gaussian noise (Box-Muller) with sigma = k z^2.
-                    let (a, b): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random::<f64>());
-                    let g = (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos();
+                    // Gaussian noise with sigma = k z^2.
+                    let g = normals[(r as usize) & (NORMAL_TABLE_LEN - 1)] as f64;
                     let zn = z + g * p.noise_k * z * z;
                     if (p.min_range_m..=p.max_range_m).contains(&zn) {
                         depth_mm[k] = (zn * 1000.0).round() as u16;

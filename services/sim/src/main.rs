@@ -1,1 +1,439 @@
-fn main() {}
+//! `homearm-sim`: the simulator as a process. Joint state at 1 kHz, hand range readings at
+//! 100 Hz, trajectory status at 50 Hz, depth frames and detections at 30 Hz; executes joint
+//! trajectory and hand commands. In real time (the sim clock locked to the wall clock) by
+//! default, or as fast as possible and deterministic with `--realtime false`.
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
+use homearm_ipc_types::sim::{
+    Arm, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, HandRange, JointState, MAX_DETECTIONS,
+    TrajectoryStatus,
+};
+use homearm_ipc_types::system::{Fault, Severity};
+use homearm_ipc_types::{Label, Source};
+use homearm_runtime::{Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime};
+use homearm_sim::camera::{self, CameraParams, DetectorParams};
+use homearm_sim::world::WorldShape;
+use homearm_sim::{Sim, SimParams};
+
+#[derive(Parser)]
+#[command(name = "homearm-sim", about = "The homearm hardware simulator")]
+struct Args {
+    /// Scene file (default: config/scenes/kitchen_table.toml).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Lock the sim clock to the wall clock (true) or run as fast as possible (false).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    realtime: bool,
+    /// Named start configuration of both arms.
+    #[arg(long, default_value = "hang")]
+    start: String,
+    /// Neck tilt at start, rad (positive looks down).
+    #[arg(long, default_value_t = 0.75)]
+    neck: f64,
+    /// Joint-state rate, Hz (the physics always steps at 1 kHz).
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Seed of sensor noise and detector errors.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Stop after this many simulated seconds (default: run until SIGTERM).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Configuration folder (robot.toml, scenes/).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+fn config_dir(flag: Option<PathBuf>) -> PathBuf {
+    flag.or_else(|| std::env::var_os("HOMEARM_CONFIG").map(PathBuf::from))
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
+}
+
+/// What the camera thread needs for one frame.
+struct RenderJob {
+    base_from_camera: nalgebra::Isometry3<f64>,
+    shapes: Vec<WorldShape>,
+    labels: Vec<String>,
+    stamp_ns: u64,
+    seed: u64,
+}
+
+/// Renders a frame into a depth message and a detection message.
+fn render_into(
+    job: &RenderJob,
+    cam: &CameraParams,
+    ids: &mut [u8],
+    depth: &mut DepthFrame,
+    dets: &mut Detections,
+    frame_seq: u64,
+) {
+    let (fx, fy, cx, cy) = cam.intrinsics();
+    depth.fx = fx;
+    depth.fy = fy;
+    depth.cx = cx;
+    depth.cy = cy;
+    depth.width = DEPTH_WIDTH as u32;
+    depth.height = DEPTH_HEIGHT as u32;
+    let t = job.base_from_camera.translation.vector;
+    let q = job.base_from_camera.rotation;
+    depth.base_from_camera_position = [t.x, t.y, t.z];
+    depth.base_from_camera_quat = [q.i, q.j, q.k, q.w];
+    camera::render(
+        cam,
+        &job.base_from_camera,
+        &job.shapes,
+        job.seed,
+        &mut depth.depth_mm,
+        ids,
+    );
+    let found = camera::detect(
+        &DetectorParams::default(),
+        cam.width,
+        ids,
+        &|i| job.labels[i].clone(),
+        &["bottle", "cup", "can"],
+        job.seed ^ 0x5eed,
+    );
+    dets.frame_seq = frame_seq;
+    dets.len = found.len().min(MAX_DETECTIONS) as u32;
+    for (k, d) in found.iter().take(MAX_DETECTIONS).enumerate() {
+        let it = &mut dets.items[k];
+        it.label = Label::new(&d.label);
+        it.u_min = d.u_min;
+        it.v_min = d.v_min;
+        it.u_max = d.u_max;
+        it.v_max = d.v_max;
+        it.score = d.score;
+        it._pad = 0;
+    }
+}
+
+/// Copies detections into a loaned message, keeping its header.
+fn copy_detections(to: &mut Detections, from: &Detections) {
+    to.frame_seq = from.frame_seq;
+    to.len = from.len;
+    to.items = from.items;
+}
+
+fn publish_fault(
+    faults: &Publisher<Fault>,
+    clock: &Clock,
+    code: u32,
+    text: &str,
+) -> Result<(), homearm_runtime::RuntimeError> {
+    faults.publish(clock, 0, |f| {
+        f.code = code;
+        f.severity = Severity::Error as u32;
+        f.origin = Label::new("sim");
+        f.set_text(text);
+    })
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("homearm-sim: {e}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), String> {
+    if !(args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 1000.0) {
+        return Err(format!("--rate-hz {}: accepted (0, 1000]", args.rate_hz));
+    }
+    let dir = config_dir(args.config);
+    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
+    // A relative scene path is taken from the working directory, else from the config folder.
+    let scene_path = match args.scene {
+        Some(p) if p.is_relative() && !p.exists() => dir.join(p),
+        Some(p) => p,
+        None => dir.join("scenes/kitchen_table.toml"),
+    };
+    let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
+    let mut q0 = vec![0.0; robot.model.dof()];
+    for arm in ["right_arm", "left_arm"] {
+        let q = robot
+            .named_config(arm, &args.start)
+            .map_err(|e| format!("--start: {e}"))?;
+        robot.group(arm).map_err(|e| e.to_string())?.scatter(q, &mut q0);
+    }
+    robot
+        .group("neck")
+        .map_err(|e| e.to_string())?
+        .scatter(&[args.neck], &mut q0);
+    let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
+
+    let ipc = IpcConfig::from_env("homearm");
+    let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
+    let rt = Runtime::new(&ipc, &name, Source::Sim, 0).map_err(|e| e.to_string())?;
+    let e = |x: homearm_runtime::RuntimeError| x.to_string();
+    let joint_state = rt.publisher::<JointState>(&rt.names.joint_state()).map_err(e)?;
+    let hand_range = rt.publisher::<HandRange>(&rt.names.hand_range()).map_err(e)?;
+    let status = rt
+        .publisher::<TrajectoryStatus>(&rt.names.trajectory_status())
+        .map_err(e)?;
+    let faults = rt.publisher::<Fault>(&rt.names.fault()).map_err(e)?;
+    let trajectories = rt
+        .subscriber::<JointTrajectory>(&rt.names.joint_trajectory())
+        .map_err(e)?;
+    let hands = rt
+        .subscriber::<HandCommand>(&rt.names.hand_command())
+        .map_err(e)?;
+
+    // Sim time runs from the monotonic clock's reading at start. In real time messages carry the
+    // wall clock (which the sim clock follows to within the loop's jitter, so the stamps show the
+    // loop's real timing); as fast as possible they carry sim time.
+    let epoch = homearm_runtime::monotonic_ns();
+    let clock = if args.realtime {
+        Clock::wall()
+    } else {
+        Clock::sim(epoch)
+    };
+    let cam = CameraParams::default();
+    let camera_period_ns = 1_000_000_000 / 30;
+    let publish_every_ms = (1000.0 / args.rate_hz).round().max(1.0) as u64;
+    let mut next_camera_ns = 0u64;
+    let mut frame_seq = 0u64;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<RenderJob>(1);
+    // Real time: the camera renders on its own thread (and node) so the 1 kHz loop never waits
+    // for a frame. As fast as possible: inline, in step with sim time, deterministic.
+    let camera_thread = if args.realtime {
+        let ipc = ipc.clone();
+        let cam_name = format!("{name}-camera");
+        Some(std::thread::spawn(move || -> Result<(), String> {
+            let rt = Runtime::new(&ipc, &cam_name, Source::Sim, 1).map_err(|e| e.to_string())?;
+            let depth = rt
+                .publisher::<DepthFrame>(&rt.names.depth_frame())
+                .map_err(|e| e.to_string())?;
+            let dets = rt
+                .publisher::<Detections>(&rt.names.detections())
+                .map_err(|e| e.to_string())?;
+            let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
+            let clock = Clock::wall();
+            let mut seq = 0;
+            while let Ok(job) = rx.recv() {
+                seq += 1;
+                let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
+                depth
+                    .publish_reusing(&clock, job.stamp_ns, |d| {
+                        render_into(&job, &cam, &mut ids, d, &mut det, seq)
+                    })
+                    .map_err(|e| e.to_string())?;
+                dets.publish(&clock, job.stamp_ns, |p| copy_detections(p, &det))
+                    .map_err(|e| e.to_string())?;
+            }
+            Ok(())
+        }))
+    } else {
+        None
+    };
+    let (depth_inline, dets_inline) = if args.realtime {
+        (None, None)
+    } else {
+        (
+            Some(rt.publisher::<DepthFrame>(&rt.names.depth_frame()).map_err(e)?),
+            Some(rt.publisher::<Detections>(&rt.names.detections()).map_err(e)?),
+        )
+    };
+    if args.realtime {
+        realtime_priority();
+    }
+    let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
+    let mut dropped_seen = 0;
+    let mut deadline = homearm_runtime::monotonic_ns();
+    let limit_ms = args.duration.map(|d| (d * 1000.0) as u64);
+    let mut ms: u64 = 0;
+    loop {
+        if rt.termination_requested() || limit_ms.is_some_and(|l| ms >= l) {
+            break;
+        }
+        // Commands arriving since the last step.
+        let mut cmds: Vec<Box<JointTrajectory>> = Vec::new();
+        trajectories
+            .receive(|t| {
+                let mut b: Box<JointTrajectory> = homearm_ipc_types::Payload::boxed_zeroed();
+                *b = *t;
+                cmds.push(b);
+            })
+            .map_err(e)?;
+        for t in cmds {
+            let _ = sim.command_trajectory(&t);
+        }
+        let mut hcmds = Vec::new();
+        hands.receive(|h| hcmds.push(*h)).map_err(e)?;
+        for h in hcmds {
+            let arm = if h.arm == Arm::Left as u32 {
+                Arm::Left
+            } else {
+                Arm::Right
+            };
+            let mode = match h.mode {
+                0 => HandMode::Open,
+                1 => HandMode::Close,
+                _ => HandMode::Hold,
+            };
+            sim.command_hand(arm, mode, h.closure_rad);
+        }
+        // Invalid commands (NaN, bad lengths) were dropped at the edge: say so with a fault.
+        let dropped = rt.dropped_invalid();
+        if dropped > dropped_seen {
+            dropped_seen = dropped;
+            let why = trajectories
+                .last_invalid()
+                .or(hands.last_invalid())
+                .map(|v| v.to_string())
+                .unwrap_or_default();
+            publish_fault(
+                &faults,
+                &clock,
+                homearm_sim::fault::INVALID_MESSAGE,
+                &format!("command dropped: {why}"),
+            )
+            .map_err(e)?;
+        }
+
+        sim.step_ms();
+        ms += 1;
+        let now = epoch + sim.time_ns();
+        clock.advance_to(now);
+        for f in sim.take_faults() {
+            publish_fault(&faults, &clock, f.code, &f.text).map_err(e)?;
+        }
+        if ms.is_multiple_of(publish_every_ms) {
+            joint_state
+                .publish(&clock, 0, |m| sim.fill_joint_state(m))
+                .map_err(e)?;
+        }
+        if ms.is_multiple_of(10) {
+            let (pr, br) = sim.range_readings(Arm::Right);
+            let (pl, bl) = sim.range_readings(Arm::Left);
+            let (cr, hr) = sim.hand_state(Arm::Right);
+            let (cl, hl) = sim.hand_state(Arm::Left);
+            hand_range
+                .publish(&clock, 0, |m| {
+                    m.palm_m = [pr.unwrap_or(0.0), pl.unwrap_or(0.0)];
+                    m.bottom_m = [br.unwrap_or(0.0), bl.unwrap_or(0.0)];
+                    m.closure_rad = [cr, cl];
+                    m.valid = [
+                        pr.is_some() as u8,
+                        br.is_some() as u8,
+                        pl.is_some() as u8,
+                        bl.is_some() as u8,
+                    ];
+                    m.holding = [hr.is_some() as u8, hl.is_some() as u8, 0, 0];
+                })
+                .map_err(e)?;
+        }
+        if ms.is_multiple_of(20) {
+            let (id, state, progress, err) = sim.execution();
+            status
+                .publish(&clock, 0, |s| {
+                    s.trajectory_id = id;
+                    s.state = state as u32;
+                    s.progress = progress;
+                    s.tracking_error_rad = err;
+                })
+                .map_err(e)?;
+        }
+        if sim.time_ns() >= next_camera_ns {
+            next_camera_ns += camera_period_ns;
+            frame_seq += 1;
+            let shapes = sim.world_shapes();
+            let labels = shapes
+                .iter()
+                .map(|s| {
+                    s.object
+                        .and_then(|id| sim.objects.iter().find(|o| o.id == id))
+                        .map(|o| o.label.clone())
+                        .unwrap_or_default()
+                })
+                .collect();
+            let job = RenderJob {
+                base_from_camera: sim.camera_pose(),
+                shapes,
+                labels,
+                stamp_ns: now,
+                seed: args.seed ^ frame_seq,
+            };
+            match (&depth_inline, &dets_inline) {
+                (Some(dp), Some(dt)) => {
+                    let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
+                    dp.publish_reusing(&clock, now, |d| {
+                        render_into(&job, &cam, &mut ids, d, &mut det, frame_seq)
+                    })
+                    .map_err(e)?;
+                    dt.publish(&clock, now, |p| copy_detections(p, &det)).map_err(e)?;
+                }
+                // A frame still rendering: skip this one rather than block the control loop.
+                _ => {
+                    let _ = tx.try_send(job);
+                }
+            }
+        }
+        rt.heartbeat_if_due().map_err(e)?;
+        if args.realtime {
+            deadline += 1_000_000;
+            sleep_until(deadline);
+            // Far behind (suspended, say): resynchronise instead of racing to catch up.
+            let now = homearm_runtime::monotonic_ns();
+            if now > deadline + 50_000_000 {
+                deadline = now;
+            }
+        }
+    }
+    drop(tx);
+    if let Some(t) = camera_thread {
+        t.join().map_err(|_| "camera thread panicked".to_string())??;
+    }
+    eprintln!("{name}: stopped after {ms} ms of sim time");
+    Ok(())
+}
+
+/// Runs the control loop's thread at a real-time (FIFO) priority when allowed, so the 1 kHz
+/// period holds while other processes load the machine; without the privilege it runs as is.
+fn realtime_priority() {
+    let param = libc::sched_param { sched_priority: 50 };
+    // SAFETY: sets this thread's scheduling policy; failure is reported, not fatal.
+    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if r != 0 {
+        eprintln!("homearm-sim: no real-time priority (error {r}); the 1 kHz loop runs at normal priority");
+    }
+}
+
+/// How long before a deadline the loop stops sleeping and spins: the VM's timer wake-up is late
+/// by up to a few hundred microseconds, more than the 1 kHz loop's jitter budget.
+const SPIN_NS: u64 = 250_000;
+
+/// Waits until the monotonic clock reads `deadline_ns` (absolute, so periods do not drift):
+/// sleeps until shortly before, then spins.
+fn sleep_until(deadline_ns: u64) {
+    let wake = deadline_ns.saturating_sub(SPIN_NS);
+    if homearm_runtime::monotonic_ns() < wake {
+        sleep_absolute(wake);
+    }
+    while homearm_runtime::monotonic_ns() < deadline_ns {
+        std::hint::spin_loop();
+    }
+}
+
+fn sleep_absolute(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: a valid timespec; an interrupted sleep just returns early (the loop checks signals).
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}

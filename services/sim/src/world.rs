@@ -3,7 +3,7 @@
 
 use nalgebra::{Isometry3, Vector3};
 use parry3d_f64::math as pm;
-use parry3d_f64::query::{Ray, RayCast};
+use parry3d_f64::query::Ray;
 use parry3d_f64::shape::{Cuboid, Cylinder};
 
 use homearm_scene::{ObjectKind, Scene};
@@ -25,11 +25,6 @@ pub struct WorldShape {
     pub primitive: Primitive,
     /// Radius of a sphere about the shape's origin containing it (culling).
     pub bounding_radius: f64,
-}
-
-/// Rotates parry's y-axis cylinder onto z.
-fn z_to_y() -> Isometry3<f64> {
-    Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2)
 }
 
 impl WorldShape {
@@ -55,21 +50,165 @@ impl WorldShape {
         }
     }
 
+    /// The shape's eight box corners in the base frame (a cylinder's bounding box).
+    pub fn corners(&self) -> [Vector3<f64>; 8] {
+        let h = match &self.primitive {
+            Primitive::Cuboid(c) => Vector3::new(c.half_extents.x, c.half_extents.y, c.half_extents.z),
+            Primitive::Cylinder(c) => Vector3::new(c.radius, c.radius, c.half_height),
+        };
+        let mut out = [Vector3::zeros(); 8];
+        for (k, o) in out.iter_mut().enumerate() {
+            let s = |bit: usize| if k & bit == 0 { -1.0 } else { 1.0 };
+            *o = (self.base_from_shape * nalgebra::Point3::new(s(1) * h.x, s(2) * h.y, s(4) * h.z)).coords;
+        }
+        out
+    }
+
     /// Casts a ray (base frame) against the shape: distance along the ray and the base-frame
     /// normal at the hit.
     pub fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(f64, Vector3<f64>)> {
-        let (frame, shape): (Isometry3<f64>, &dyn RayCast) = match &self.primitive {
-            Primitive::Cuboid(c) => (self.base_from_shape, c),
-            Primitive::Cylinder(c) => (self.base_from_shape * z_to_y(), c),
-        };
-        let inv = frame.inverse();
-        let o = inv * nalgebra::Point3::from(*origin);
-        let d = inv.rotation * dir;
-        let ray = Ray::new(pm::Vector::new(o.x, o.y, o.z), pm::Vector::new(d.x, d.y, d.z));
-        let hit = shape.cast_local_ray_and_get_normal(&ray, max, true)?;
-        let n = frame.rotation * Vector3::new(hit.normal.x, hit.normal.y, hit.normal.z);
-        Some((hit.time_of_impact, n))
+        PreparedShape::new(0, self, origin).cast(origin, dir, max)
     }
+}
+
+/// A shape prepared for many rays from one origin (a camera's): the origin in the shape's frame
+/// and the rotations between frames, computed once per frame instead of once per pixel.
+#[derive(Debug, Clone, Copy)]
+pub struct PreparedShape {
+    pub index: usize,
+    local_origin: pm::Vector,
+    local_from_base: nalgebra::Matrix3<f64>,
+    base_from_local: nalgebra::Matrix3<f64>,
+    primitive: Primitive,
+    center: Vector3<f64>,
+    radius: f64,
+}
+
+impl PreparedShape {
+    pub fn new(index: usize, s: &WorldShape, origin: &Vector3<f64>) -> Self {
+        // Cylinders stay in their own z-up frame: they are intersected analytically below.
+        let frame = s.base_from_shape;
+        let r = frame.rotation.to_rotation_matrix().into_inner();
+        let lo = r.transpose() * (origin - frame.translation.vector);
+        Self {
+            index,
+            local_origin: pm::Vector::new(lo.x, lo.y, lo.z),
+            local_from_base: r.transpose(),
+            base_from_local: r,
+            primitive: s.primitive,
+            center: s.base_from_shape.translation.vector,
+            radius: s.bounding_radius,
+        }
+    }
+
+    /// Distance along the unit ray `dir` (base frame) from the prepared origin, and the normal.
+    #[inline]
+    pub fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(f64, Vector3<f64>)> {
+        let c = self.center - origin;
+        let along = c.dot(dir);
+        if along < -self.radius
+            || along - self.radius > max
+            || (c - dir * along).norm_squared() > self.radius * self.radius
+        {
+            return None;
+        }
+        let d = self.local_from_base * dir;
+        let ray = Ray::new(self.local_origin, pm::Vector::new(d.x, d.y, d.z));
+        let (t, n) = match &self.primitive {
+            Primitive::Cuboid(c) => ray_box_local(&self.local_origin, &ray.dir, &c.half_extents, max)?,
+            Primitive::Cylinder(c) => {
+                ray_cylinder_z(&self.local_origin, &ray.dir, c.radius, c.half_height, max)?
+            }
+        };
+        Some((t, self.base_from_local * n))
+    }
+}
+
+/// A ray against a solid axis-aligned box of half extents `h` (slab method): the entry distance
+/// and the normal of the face entered. parry's general ray-AABB clipping cost the depth camera a
+/// third of its frame time; this is the same test, specialised.
+#[inline]
+pub fn ray_box_local(
+    o: &pm::Vector,
+    d: &pm::Vector,
+    h: &pm::Vector,
+    max: f64,
+) -> Option<(f64, Vector3<f64>)> {
+    let (o, d, h) = ([o.x, o.y, o.z], [d.x, d.y, d.z], [h.x, h.y, h.z]);
+    let (mut t_in, mut t_out, mut axis, mut sign) = (0.0f64, max, usize::MAX, 0.0);
+    for k in 0..3 {
+        if d[k].abs() < 1e-15 {
+            if o[k].abs() > h[k] {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[k];
+        let (mut t0, mut t1) = ((-h[k] - o[k]) * inv, (h[k] - o[k]) * inv);
+        let mut s = -1.0;
+        if t0 > t1 {
+            std::mem::swap(&mut t0, &mut t1);
+            s = 1.0;
+        }
+        if t0 > t_in {
+            t_in = t0;
+            axis = k;
+            sign = s;
+        }
+        t_out = t_out.min(t1);
+        if t_in > t_out {
+            return None;
+        }
+    }
+    if axis == usize::MAX {
+        // The origin is inside the box.
+        return Some((0.0, Vector3::zeros()));
+    }
+    let mut n = Vector3::zeros();
+    n[axis] = sign;
+    Some((t_in, n))
+}
+
+/// A ray against a solid cylinder along z (radius `r`, from `-hh` to `hh`), in closed form:
+/// parry casts rays on cylinders by GJK iterations, which cost the depth camera ~20x more.
+/// Returns the entry distance and the outward normal there.
+#[inline]
+pub fn ray_cylinder_z(
+    o: &pm::Vector,
+    d: &pm::Vector,
+    r: f64,
+    hh: f64,
+    max: f64,
+) -> Option<(f64, Vector3<f64>)> {
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    // Side: (ox + t dx)^2 + (oy + t dy)^2 = r^2.
+    let a = d.x * d.x + d.y * d.y;
+    if a > 1e-18 {
+        let b = o.x * d.x + o.y * d.y;
+        let c = o.x * o.x + o.y * o.y - r * r;
+        let disc = b * b - a * c;
+        if disc >= 0.0 {
+            let t = (-b - disc.sqrt()) / a;
+            let z = o.z + t * d.z;
+            if t >= 0.0 && t <= max && z.abs() <= hh {
+                let (x, y) = (o.x + t * d.x, o.y + t * d.y);
+                best = Some((t, Vector3::new(x / r, y / r, 0.0)));
+            }
+        }
+    }
+    // Caps.
+    if d.z.abs() > 1e-18 {
+        for (zc, nz) in [(hh, 1.0), (-hh, -1.0)] {
+            let t = (zc - o.z) / d.z;
+            if t >= 0.0 && t <= max && best.is_none_or(|b| t < b.0) {
+                let (x, y) = (o.x + t * d.x, o.y + t * d.y);
+                if x * x + y * y <= r * r {
+                    best = Some((t, Vector3::new(0.0, 0.0, nz)));
+                }
+            }
+        }
+    }
+    best
 }
 
 /// The static geometry of a scene and its objects at their initial poses.

@@ -384,3 +384,14 @@ fn deterministic_stream() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+#[ignore = "a measurement, run by hand: cargo test --release -p homearm-sim -- --ignored --nocapture"]
+fn step_cost() {
+    let mut s = sim("wing");
+    let t0 = std::time::Instant::now();
+    for _ in 0..2000 {
+        s.step_ms();
+    }
+    println!("step_ms: {:.1} us", t0.elapsed().as_secs_f64() * 1e6 / 2000.0);
+}

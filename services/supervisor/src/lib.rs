@@ -1,5 +1,6 @@
 //! The supervisor CLI's logic, as plain functions; `main.rs` only parses arguments and prints.
 
+pub mod bench;
 pub mod cleanup;
 pub mod latency;
 pub mod lifecycle;

@@ -42,6 +42,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Benchmarks that print JSON.
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Scene files: check, show, generate.
     #[command(subcommand)]
     Scene(SceneCommand),
@@ -91,6 +94,20 @@ enum Command {
     Status {
         #[command(flatten)]
         system: SystemArg,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Time the simulator's 640x480 depth render (one core) on a scene.
+    Depth {
+        /// Scene (default: config/scenes/kitchen_table.toml).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
         #[arg(long)]
         json: bool,
     },
@@ -520,6 +537,25 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     eprintln!("wrote {}", p.display());
                 }
                 None => print!("{text}"),
+            }
+        }
+        Command::Bench(BenchCommand::Depth { scene, frames, json }) => {
+            if frames == 0 {
+                return Err(InputError("--frames must be at least 1".into()).into());
+            }
+            let dir = robot_cli::config_dir(cfg);
+            let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
+            let v = homearm_supervisor::bench::depth(&dir.join("robot.toml"), &scene, frames)?;
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "depth render 640x480 on {}: median {:.2} ms, p99 {:.2} ms, {:.0}% valid pixels",
+                    scene.display(),
+                    v["median_ms"].as_f64().unwrap_or(0.0),
+                    v["p99_ms"].as_f64().unwrap_or(0.0),
+                    v["valid_fraction"].as_f64().unwrap_or(0.0) * 100.0
+                );
             }
         }
         Command::Down {

@@ -127,7 +127,10 @@ fn describe_exit(status: std::process::ExitStatus) -> String {
     }
 }
 
-fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path) -> std::io::Result<Child> {
+/// Environment variable naming the configuration folder (the system file's) for the children.
+pub const ENV_CONFIG: &str = "HOMEARM_CONFIG";
+
+fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path, config_dir: &Path) -> std::io::Result<Child> {
     let log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -136,6 +139,7 @@ fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path) -> std::io::Result<Child
     cmd.args(&inst.args)
         .env(ENV_PREFIX, &ipc.prefix)
         .env(ENV_SERVICE_NAME, &inst.name)
+        .env(ENV_CONFIG, config_dir)
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log);
@@ -226,7 +230,13 @@ impl Supervisor {
     fn start(&mut self, k: usize) {
         let logs = self.system.state_dir.join("logs");
         let ipc = self.system.config.ipc.clone();
-        match spawn(&self.slots[k].instance, &ipc, &logs) {
+        let config_dir = self
+            .system
+            .path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        match spawn(&self.slots[k].instance, &ipc, &logs, &config_dir) {
             Ok(child) => {
                 let s = &mut self.slots[k];
                 s.started = Instant::now();

@@ -1,0 +1,137 @@
+//! The simulator as a process under the supervisor: joint state and depth frames over iceoryx2,
+//! a trajectory command executed, bad commands rejected with faults and counted.
+
+use std::path::Path;
+use std::time::Duration;
+
+use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use homearm_ipc_types::Source;
+use homearm_ipc_types::command::{Group, JointTrajectory};
+use homearm_ipc_types::sim::{DepthFrame, ExecutionState, JointState, TrajectoryStatus};
+use homearm_ipc_types::system::Fault;
+use homearm_runtime::{IpcConfig, Runtime};
+
+const WATCHDOG: Duration = Duration::from_secs(30);
+
+fn repo() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A smooth trajectory of the right arm from `from` to `to` (group order) over `secs`.
+fn trajectory(id: u64, from: &[f64], to: &[f64], secs: f64, t: &mut JointTrajectory) {
+    t.trajectory_id = id;
+    t.group = Group::RightArm as u32;
+    t.n_joints = 7;
+    let n = 60;
+    t.n_points = n as u32;
+    for i in 0..n {
+        let u = i as f64 / (n - 1) as f64;
+        let s = 3.0 * u * u - 2.0 * u * u * u;
+        let ds = (6.0 * u - 6.0 * u * u) / secs;
+        t.time_s[i] = u * secs;
+        for k in 0..7 {
+            t.positions[i][k] = from[k] + (to[k] - from[k]) * s;
+            t.velocities[i][k] = (to[k] - from[k]) * ds;
+        }
+    }
+}
+
+#[test]
+fn sim_process_streams_state_and_executes_commands() {
+    let prefix = unique_prefix("sim");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    let scene = repo().join("config/scenes/kitchen_table.toml");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--scene\", {:?}, \"--config\", {:?}]\n",
+            scene.display().to_string(),
+            repo().join("config").display().to_string()
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    let out = homearm(&["up", "--detach", "--system", system]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let robot = homearm_urdf::Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
+    let arm = robot.group("right_arm").unwrap();
+    let rt = Runtime::new(&IpcConfig::new(&prefix), "sim-test", Source::Tool, 0).unwrap();
+    let states = rt.subscriber::<JointState>(&rt.names.joint_state()).unwrap();
+    let status = rt
+        .subscriber::<TrajectoryStatus>(&rt.names.trajectory_status())
+        .unwrap();
+    let faults = rt.subscriber::<Fault>(&rt.names.fault()).unwrap();
+    let depth = rt.subscriber::<DepthFrame>(&rt.names.depth_frame()).unwrap();
+    let commands = rt
+        .publisher::<JointTrajectory>(&rt.names.joint_trajectory())
+        .unwrap();
+
+    let state = wait_for("a joint state", WATCHDOG, || states.latest().unwrap());
+    assert_eq!(state.len as usize, robot.model.dof());
+    let here = arm.gather(&state.position[..state.len as usize]);
+    let hang = robot.named_config("right_arm", "hang").unwrap();
+    assert!(
+        here.iter().zip(hang).all(|(a, b)| (a - b).abs() < 0.01),
+        "starts at hang: {here:?}"
+    );
+
+    let frame = wait_for("a depth frame", WATCHDOG, || depth.latest().unwrap());
+    let valid = frame.depth_mm.iter().filter(|&&d| d > 0).count();
+    assert!(valid > frame.depth_mm.len() / 2, "{valid} valid pixels");
+
+    // A trajectory that moves too fast: rejected with a fault that says why.
+    let wing = robot.named_config("right_arm", "wing").unwrap();
+    commands
+        .publish(&rt.clock, 0, |t| trajectory(1, &here, wing, 0.2, t))
+        .unwrap();
+    let f = wait_for("a rejection fault", WATCHDOG, || {
+        let mut got = None;
+        faults.receive(|f| got = Some(f.text().to_string())).unwrap();
+        got
+    });
+    assert!(f.contains("rad/s"), "{f}");
+
+    // NaN: dropped at the edge, counted, and said in a fault.
+    commands
+        .publish(&rt.clock, 0, |t| {
+            trajectory(2, &here, wing, 3.0, t);
+            t.positions[5][1] = f64::NAN;
+        })
+        .unwrap();
+    let f = wait_for("an invalid-message fault", WATCHDOG, || {
+        let mut got = None;
+        faults.receive(|f| got = Some(f.text().to_string())).unwrap();
+        got
+    });
+    assert!(f.contains("dropped") && f.contains("positions[5]"), "{f}");
+
+    // A good one: executed to the end.
+    commands
+        .publish(&rt.clock, 0, |t| trajectory(3, &here, wing, 2.0, t))
+        .unwrap();
+    wait_for("trajectory 3 to succeed", WATCHDOG, || {
+        let mut done = None;
+        status
+            .receive(|s| {
+                if s.trajectory_id == 3 && s.state == ExecutionState::Succeeded as u32 {
+                    done = Some(());
+                }
+            })
+            .unwrap();
+        done
+    });
+    let end = states.latest().unwrap().unwrap();
+    let q = arm.gather(&end.position[..end.len as usize]);
+    assert!(
+        q.iter().zip(wing).all(|(a, b)| (a - b).abs() < 0.02),
+        "at wing: {q:?}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&homearm(&["status", "--system", system, "--json"]).stdout).unwrap();
+    assert!(v["services"][0]["dropped_invalid"].as_u64().unwrap() >= 1, "{v}");
+    drop((states, status, faults, depth, commands, rt));
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
