@@ -39,6 +39,12 @@ struct Args {
     /// Seed of sensor noise and detector errors.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Chance that the simulated detector misses a visible object.
+    #[arg(long, default_value_t = DetectorParams::default().miss_rate)]
+    miss_rate: f64,
+    /// Expected false detections per frame.
+    #[arg(long, default_value_t = DetectorParams::default().false_positive_rate)]
+    false_positive_rate: f64,
     /// Stop after this many simulated seconds (default: run until SIGTERM).
     #[arg(long)]
     duration: Option<f64>,
@@ -65,6 +71,7 @@ struct RenderJob {
 fn render_into(
     job: &RenderJob,
     cam: &CameraParams,
+    detector: &DetectorParams,
     ids: &mut [u8],
     depth: &mut DepthFrame,
     dets: &mut Detections,
@@ -90,7 +97,7 @@ fn render_into(
         ids,
     );
     let found = camera::detect(
-        &DetectorParams::default(),
+        detector,
         cam.width,
         ids,
         &|i| job.labels[i].clone(),
@@ -147,6 +154,19 @@ fn run(args: Args) -> Result<(), String> {
     if !(args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 1000.0) {
         return Err(format!("--rate-hz {}: accepted (0, 1000]", args.rate_hz));
     }
+    for (name, v) in [
+        ("--miss-rate", args.miss_rate),
+        ("--false-positive-rate", args.false_positive_rate),
+    ] {
+        if !(0.0..=1.0).contains(&v) {
+            return Err(format!("{name} {v}: accepted 0..=1"));
+        }
+    }
+    let detector = DetectorParams {
+        miss_rate: args.miss_rate,
+        false_positive_rate: args.false_positive_rate,
+        ..DetectorParams::default()
+    };
     let dir = config_dir(args.config);
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
     // A relative scene path is taken from the working directory, else from the config folder.
@@ -222,7 +242,7 @@ fn run(args: Args) -> Result<(), String> {
                 let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
                 depth
                     .publish_reusing(&clock, job.stamp_ns, |d| {
-                        render_into(&job, &cam, &mut ids, d, &mut det, seq)
+                        render_into(&job, &cam, &detector, &mut ids, d, &mut det, seq)
                     })
                     .map_err(|e| e.to_string())?;
                 dets.publish(&clock, job.stamp_ns, |p| copy_detections(p, &det))
@@ -365,7 +385,7 @@ fn run(args: Args) -> Result<(), String> {
                 (Some(dp), Some(dt)) => {
                     let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
                     dp.publish_reusing(&clock, now, |d| {
-                        render_into(&job, &cam, &mut ids, d, &mut det, frame_seq)
+                        render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
                     })
                     .map_err(e)?;
                     dt.publish(&clock, now, |p| copy_detections(p, &det)).map_err(e)?;
@@ -398,6 +418,11 @@ fn run(args: Args) -> Result<(), String> {
 /// Runs the control loop's thread at a real-time (FIFO) priority when allowed, so the 1 kHz
 /// period holds while other processes load the machine; without the privilege it runs as is.
 fn realtime_priority() {
+    // Page faults in the loop would cost more than its period: keep everything resident.
+    // SAFETY: mlockall has no memory-safety preconditions; failure only means pages may fault.
+    unsafe {
+        libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE);
+    }
     let param = libc::sched_param { sched_priority: 50 };
     // SAFETY: sets this thread's scheduling policy; failure is reported, not fatal.
     let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
