@@ -418,11 +418,6 @@ fn run(args: Args) -> Result<(), String> {
 /// Runs the control loop's thread at a real-time (FIFO) priority when allowed, so the 1 kHz
 /// period holds while other processes load the machine; without the privilege it runs as is.
 fn realtime_priority() {
-    // Page faults in the loop would cost more than its period: keep everything resident.
-    // SAFETY: mlockall has no memory-safety preconditions; failure only means pages may fault.
-    unsafe {
-        libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE);
-    }
     let param = libc::sched_param { sched_priority: 50 };
     // SAFETY: sets this thread's scheduling policy; failure is reported, not fatal.
     let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
