@@ -48,3 +48,55 @@ pub fn depth(robot_toml: &Path, scene: &Path, frames: usize) -> Result<Value, In
         "valid_fraction": valid,
     }))
 }
+
+/// `homearm ik bench`: `n` random reachable poses (FK of random configurations within limits),
+/// each solved from the chain's mid-range configuration (restarts allowed); times the first
+/// solution, then counts distinct solutions from 16 starts.
+pub fn ik(chain: homearm_urdf::Chain, n: usize, seed: u64) -> Value {
+    use homearm_grasp_ik::ik::{IkOptions, IkSolver};
+    let mut solver = IkSolver::new(
+        chain.clone(),
+        IkOptions {
+            seed,
+            ..IkOptions::default()
+        },
+    );
+    let targets: Vec<homearm_urdf::Pose> = (0..n).map(|_| chain.fk(&solver.random_config())).collect();
+    let mid: Vec<f64> = chain
+        .limits
+        .iter()
+        .map(|l| {
+            if l.lower.is_finite() {
+                (l.lower + l.upper) / 2.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut times_us = Vec::with_capacity(n);
+    let mut ok = 0;
+    let mut per_pose = Vec::with_capacity(n);
+    for t in &targets {
+        let t0 = Instant::now();
+        let sol = solver.solve(t, &mid);
+        let dt = t0.elapsed().as_secs_f64() * 1e6;
+        if sol.is_some() {
+            ok += 1;
+            times_us.push(dt);
+        }
+        per_pose.push(solver.solve_many(t, &[mid.clone()], 8, 16, |_| true).len() as f64);
+    }
+    times_us.sort_by(f64::total_cmp);
+    per_pose.sort_by(f64::total_cmp);
+    let q = |v: &[f64], p: f64| if v.is_empty() { f64::NAN } else { percentile(v, p) };
+    json!({
+        "n": n,
+        "dof": chain.dof(),
+        "success_rate": ok as f64 / n.max(1) as f64,
+        "median_us": q(&times_us, 0.5),
+        "p99_us": q(&times_us, 0.99),
+        "solutions_per_pose_median": q(&per_pose, 0.5),
+        "position_tol_m": solver.options.position_tol,
+        "orientation_tol_rad": solver.options.orientation_tol,
+    })
+}

@@ -48,6 +48,9 @@ enum Command {
     /// Scene files: check, show, generate.
     #[command(subcommand)]
     Scene(SceneCommand),
+    /// Inverse kinematics.
+    #[command(subcommand)]
+    Ik(IkCommand),
     /// Transport and live latency measurements.
     #[command(subcommand)]
     Latency(LatencyCommand),
@@ -108,6 +111,24 @@ enum BenchCommand {
         scene: Option<PathBuf>,
         #[arg(long, default_value_t = 60)]
         frames: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum IkCommand {
+    /// Success rate and time of IK on random reachable poses of a chain.
+    Bench {
+        #[command(flatten)]
+        robot: RobotArg,
+        #[command(flatten)]
+        chain: ChainArgs,
+        /// Number of poses.
+        #[arg(long, default_value_t = 1000)]
+        n: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
         #[arg(long)]
         json: bool,
     },
@@ -555,6 +576,36 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     v["median_ms"].as_f64().unwrap_or(0.0),
                     v["p99_ms"].as_f64().unwrap_or(0.0),
                     v["valid_fraction"].as_f64().unwrap_or(0.0) * 100.0
+                );
+            }
+        }
+        Command::Ik(IkCommand::Bench {
+            robot,
+            chain,
+            n,
+            seed,
+            json,
+        }) => {
+            if n == 0 {
+                return Err(InputError("--n must be at least 1".into()).into());
+            }
+            let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
+            let (name, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
+            let mut v = homearm_supervisor::bench::ik(c, n, seed);
+            v["chain"] = serde_json::json!(name);
+            v["robot"] = serde_json::json!(r.model.name);
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "IK on {} '{}' ({} poses): success {:.2}%, median {:.1} us, p99 {:.1} us, {} solutions per pose (median)",
+                    r.model.name,
+                    name,
+                    n,
+                    v["success_rate"].as_f64().unwrap_or(0.0) * 100.0,
+                    v["median_us"].as_f64().unwrap_or(f64::NAN),
+                    v["p99_us"].as_f64().unwrap_or(f64::NAN),
+                    v["solutions_per_pose_median"]
                 );
             }
         }

@@ -1,0 +1,157 @@
+//! The paper's grasp heuristic (Algorithm 1) for cylinders on tables, and top/side grasps for boxes.
+
+use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
+
+use homearm_urdf::Pose;
+
+/// Settings of the heuristic, each with its default.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspOptions {
+    /// Step between tried approach angles, degrees. Default 10.
+    pub step_deg: f64,
+    /// Largest deviation from the best angle, degrees. Default 90.
+    pub max_deviation_deg: f64,
+    /// The hand's wedge offset, degrees (the paper's 30; positive for the right arm).
+    pub wrist_offset_deg: f64,
+    /// The tool stops this far short of the grasp point along the approach, m (the final
+    /// approach is servoed on the palm sensor). Default 0.06.
+    pub standoff_m: f64,
+    /// Grasp height above the object's bottom as a share of its height, capped at
+    /// `max_grasp_height_m`. Default 0.45.
+    pub grasp_height_fraction: f64,
+    /// Default 0.12 m.
+    pub max_grasp_height_m: f64,
+}
+
+impl Default for GraspOptions {
+    fn default() -> Self {
+        Self {
+            step_deg: 10.0,
+            max_deviation_deg: 90.0,
+            wrist_offset_deg: 30.0,
+            standoff_m: 0.06,
+            grasp_height_fraction: 0.45,
+            max_grasp_height_m: 0.12,
+        }
+    }
+}
+
+/// One candidate grasp: the approach angle in the table plane and the tool pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspPose {
+    pub theta_rad: f64,
+    pub base_from_tool: Pose,
+}
+
+/// The approach angles of Algorithm 1 in order: `theta_best`, then `theta_best + d`,
+/// `theta_best - d` for `d` in steps up to the maximum deviation.
+pub fn heuristic_angles(theta_best: f64, o: &GraspOptions) -> Vec<f64> {
+    let step = o.step_deg.to_radians();
+    let n = (o.max_deviation_deg / o.step_deg).floor() as usize;
+    let mut out = vec![theta_best];
+    for k in 1..=n {
+        let d = k as f64 * step;
+        out.push(theta_best + d);
+        out.push(theta_best - d);
+    }
+    out
+}
+
+/// `theta_best`: the angle in the table plane from the upper-arm centre (joint 3 in the ready
+/// configuration) to the object centre, plus the wrist offset.
+pub fn theta_best(joint3: &Vector3<f64>, object: &Vector3<f64>, o: &GraspOptions) -> f64 {
+    (object.y - joint3.y).atan2(object.x - joint3.x) + o.wrist_offset_deg.to_radians()
+}
+
+/// The tool pose approaching `center` (a point on the object's axis at grasp height) along the
+/// horizontal direction `theta`, stopping `standoff` short: z = approach, x = up (the table
+/// normal), so the fingers close in the horizontal plane around an upright object.
+pub fn side_grasp(center: &Vector3<f64>, theta: f64, standoff: f64) -> Pose {
+    let z = Vector3::new(theta.cos(), theta.sin(), 0.0);
+    let x = Vector3::z();
+    let y = z.cross(&x);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    // The tool point is the grasp centre between the fingers, so it backs off by the standoff
+    // only: the object's radius lies between the fingers.
+    let p = center - z * standoff;
+    Pose::from_parts(Translation3::from(p), r)
+}
+
+/// Candidate grasps of an upright cylinder standing at `bottom_center` with `height`, for an arm whose joint 3 sits at `joint3` in the ready configuration, in the
+/// heuristic's order.
+pub fn cylinder_grasps(
+    joint3: &Vector3<f64>,
+    bottom_center: &Vector3<f64>,
+    height: f64,
+    o: &GraspOptions,
+) -> (f64, Vec<GraspPose>) {
+    let best = theta_best(joint3, bottom_center, o);
+    let h = (height * o.grasp_height_fraction).min(o.max_grasp_height_m);
+    let c = bottom_center + Vector3::z() * h;
+    let grasps = heuristic_angles(best, o)
+        .into_iter()
+        .map(|t| GraspPose {
+            theta_rad: t,
+            base_from_tool: side_grasp(&c, t, o.standoff_m),
+        })
+        .collect();
+    (best, grasps)
+}
+
+/// Candidate grasps of a box: side grasps across its narrower footprint side first (the rule:
+/// a box is held like a cylinder whose radius is half its smaller side, approached along the
+/// heuristic angles snapped to the box's faces), then a top grasp.
+pub fn box_grasps(
+    joint3: &Vector3<f64>,
+    center_bottom: &Vector3<f64>,
+    yaw: f64,
+    size: [f64; 3],
+    o: &GraspOptions,
+) -> (f64, Vec<GraspPose>) {
+    let best = theta_best(joint3, center_bottom, o);
+    let h = (size[2] * o.grasp_height_fraction).min(o.max_grasp_height_m);
+    let c = center_bottom + Vector3::z() * h;
+    // Faces whose normal is along the box's longer side are approached across the narrow side.
+    let across = if size[0] <= size[1] {
+        yaw
+    } else {
+        yaw + std::f64::consts::FRAC_PI_2
+    };
+    let mut grasps = Vec::new();
+    for t in heuristic_angles(best, o) {
+        // Snap to the nearest face normal of the narrow side (either direction).
+        let snapped = [across, across + std::f64::consts::PI]
+            .into_iter()
+            .min_by(|a, b| angle_diff(*a, t).abs().total_cmp(&angle_diff(*b, t).abs()))
+            .expect("two candidates");
+        if angle_diff(snapped, t).abs() <= o.step_deg.to_radians() / 2.0 + 1e-9 {
+            grasps.push(GraspPose {
+                theta_rad: snapped,
+                base_from_tool: side_grasp(&c, snapped, o.standoff_m),
+            });
+        }
+    }
+    // Top grasp: approach straight down onto the box top, fingers across the narrow side.
+    let top = center_bottom + Vector3::z() * (size[2] + o.standoff_m);
+    let z = -Vector3::z();
+    let x = Vector3::new(across.cos(), across.sin(), 0.0);
+    let y = z.cross(&x);
+    grasps.push(GraspPose {
+        theta_rad: across,
+        base_from_tool: Pose::from_parts(
+            Translation3::from(top),
+            Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z])),
+        ),
+    });
+    (best, grasps)
+}
+
+/// `a - b` wrapped into (-pi, pi].
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    }
+}
