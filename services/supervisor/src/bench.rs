@@ -84,7 +84,11 @@ pub fn ik(chain: homearm_urdf::Chain, n: usize, seed: u64) -> Value {
             ok += 1;
             times_us.push(dt);
         }
-        per_pose.push(solver.solve_many(t, &[mid.clone()], 8, 16, |_| true).len() as f64);
+        per_pose.push(
+            solver
+                .solve_many(t, std::slice::from_ref(&mid), 8, 16, |_| true)
+                .len() as f64,
+        );
     }
     times_us.sort_by(f64::total_cmp);
     per_pose.sort_by(f64::total_cmp);

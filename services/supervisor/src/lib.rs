@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod cleanup;
+pub mod grasp_cli;
 pub mod latency;
 pub mod lifecycle;
 pub mod plots;

@@ -1,0 +1,312 @@
+//! A whole grasp request (Algorithm 2, lines 1-7): the heuristic's grasp poses for a target, IK
+//! solutions for each, collision-filtered, ranked by the weighted distance to the natural
+//! configuration (or shuffled, for the paper's natural-versus-random experiment).
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+
+use homearm_scene::{ObjectKind, Scene};
+use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Chain, Pose, Robot};
+
+use crate::collision::{SceneCollider, hits_self};
+use crate::grasp::{GraspOptions, GraspPose, box_grasps, cylinder_grasps};
+use crate::ik::{IkOptions, IkSolver, weighted_distance};
+
+/// Which arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Right,
+    Left,
+}
+
+impl Side {
+    pub fn group(self) -> &'static str {
+        match self {
+            Side::Right => "right_arm",
+            Side::Left => "left_arm",
+        }
+    }
+    fn prefix(self) -> &'static str {
+        match self {
+            Side::Right => "right",
+            Side::Left => "left",
+        }
+    }
+}
+
+/// How goals are ordered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GoalChoice {
+    Natural,
+    /// Seeded shuffle.
+    Random(u64),
+}
+
+/// Why a request has no answer.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GraspFailure {
+    UnknownObject(u32),
+    /// The target is not standing on a table-like surface.
+    NotOnTable(String),
+    InvalidTarget(String),
+    /// Grasp poses exist but no collision-free IK solution reaches any.
+    NoIkSolution,
+}
+
+impl std::fmt::Display for GraspFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GraspFailure::UnknownObject(id) => write!(f, "object {id} is not in the scene"),
+            GraspFailure::NotOnTable(m) => write!(f, "the target is not on a table: {m}"),
+            GraspFailure::InvalidTarget(m) => write!(f, "invalid target: {m}"),
+            GraspFailure::NoIkSolution => write!(f, "no collision-free IK solution for any grasp pose"),
+        }
+    }
+}
+
+/// One IK goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Goal {
+    /// Joint values of the arm group.
+    pub q: Vec<f64>,
+    pub weighted_distance: f64,
+}
+
+/// One grasp pose with its goals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    pub grasp: GraspPose,
+    pub goals: Vec<Goal>,
+}
+
+/// The answer to a grasp request: candidates in heuristic order, goals sorted within each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Answer {
+    pub theta_best: f64,
+    pub candidates: Vec<Candidate>,
+}
+
+impl Answer {
+    /// The best `n` goals over all grasp poses, sorted by weighted distance (Algorithm 2, line
+    /// 7), ties in heuristic order: the order the planner tries them.
+    pub fn ranked_goals(&self, n: usize) -> Vec<(usize, &Goal)> {
+        let mut all: Vec<(usize, &Goal)> = self
+            .candidates
+            .iter()
+            .enumerate()
+            .flat_map(|(i, c)| c.goals.iter().map(move |g| (i, g)))
+            .collect();
+        all.sort_by(|a, b| {
+            a.1.weighted_distance
+                .total_cmp(&b.1.weighted_distance)
+                .then(a.0.cmp(&b.0))
+        });
+        all.truncate(n);
+        all
+    }
+}
+
+/// Settings of a grasp request, each with its default.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RequestOptions {
+    pub grasp: GraspOptions,
+    pub ik: IkOptions,
+    /// IK solutions kept per grasp pose. Default 8.
+    pub solutions_per_grasp: usize,
+    /// IK starts per grasp pose (natural and wing first, then random). Default 10.
+    pub attempts_per_grasp: usize,
+}
+
+impl Default for RequestOptions {
+    fn default() -> Self {
+        Self {
+            grasp: GraspOptions::default(),
+            ik: IkOptions {
+                max_attempts: 1,
+                ..IkOptions::default()
+            },
+            solutions_per_grasp: 8,
+            attempts_per_grasp: 10,
+        }
+    }
+}
+
+/// Everything a grasp request needs that does not change between requests.
+pub struct Grasper {
+    pub robot: Robot,
+    pub acm: AllowedCollisionMatrix,
+    pub options: RequestOptions,
+}
+
+impl Grasper {
+    /// Loads the allowed-collision matrix from `cache_dir` (computing it once if needed).
+    pub fn new(robot: Robot, options: RequestOptions, cache_dir: &Path) -> Result<Self, String> {
+        let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)
+            .map_err(|e| e.to_string())?;
+        Ok(Self { robot, acm, options })
+    }
+
+    /// Joint 3's position (the upper-arm centre) in the arm's ready (wing) configuration.
+    pub fn joint3_in_wing(&self, side: Side, q_full: &[f64]) -> Result<Vector3<f64>, String> {
+        let m = &self.robot.model;
+        let chain = self.robot.group(side.group()).map_err(|e| e.to_string())?;
+        let mut q = q_full.to_vec();
+        chain.scatter(
+            self.robot
+                .named_config(side.group(), "wing")
+                .map_err(|e| e.to_string())?,
+            &mut q,
+        );
+        let poses = m.link_poses(&q);
+        let j3 = m
+            .require_joint(&format!("{}_j3", side.prefix()))
+            .map_err(|e| e.to_string())?;
+        Ok((poses[m.joints[j3].parent] * m.joints[j3].parent_from_joint)
+            .translation
+            .vector)
+    }
+
+    /// Links moved by the arm group: everything below its first joint.
+    fn moving_links(&self, chain: &Chain) -> Vec<usize> {
+        let m = &self.robot.model;
+        let first = m.joints[chain.joints[0]].child;
+        (0..m.links.len())
+            .filter(|&l| l == first || m.path(first, l).is_ok())
+            .collect()
+    }
+
+    /// Grasp poses, IK goals, filtering and ranking for object `object` of `scene`, with the rest
+    /// of the robot at `q_full` (model variables).
+    pub fn request(
+        &self,
+        scene: &Scene,
+        object: u32,
+        side: Side,
+        choice: GoalChoice,
+        q_full: &[f64],
+    ) -> Result<Answer, GraspFailure> {
+        let o = scene.object(object).ok_or(GraspFailure::UnknownObject(object))?;
+        let surface = scene.file.surfaces.iter().find(|s| s.name == o.surface);
+        if !surface.is_some_and(|s| {
+            matches!(
+                s.kind,
+                homearm_scene::SurfaceKind::Table
+                    | homearm_scene::SurfaceKind::Counter
+                    | homearm_scene::SurfaceKind::Shelf
+            )
+        }) {
+            return Err(GraspFailure::NotOnTable(format!(
+                "object {object} stands on '{}'",
+                o.surface
+            )));
+        }
+        let chain = self
+            .robot
+            .group(side.group())
+            .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?;
+        let j3 = self
+            .joint3_in_wing(side, q_full)
+            .map_err(GraspFailure::InvalidTarget)?;
+        let mut go = self.options.grasp;
+        if side == Side::Left {
+            go.wrist_offset_deg = -go.wrist_offset_deg;
+        }
+        let c = o.base_from_object.translation.vector;
+        let (theta_best, grasps) = match o.kind {
+            ObjectKind::Cylinder => {
+                let bottom = c - Vector3::z() * (o.dimensions[1] / 2.0);
+                cylinder_grasps(&j3, &bottom, o.dimensions[1], &go)
+            }
+            ObjectKind::Box => {
+                let bottom = c - Vector3::z() * (o.dimensions[2] / 2.0);
+                let yaw = o.base_from_object.rotation.euler_angles().2;
+                box_grasps(&j3, &bottom, yaw, o.dimensions, &go)
+            }
+        };
+        self.solve(
+            scene,
+            Some(object),
+            side,
+            chain,
+            theta_best,
+            grasps,
+            choice,
+            q_full,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn solve(
+        &self,
+        scene: &Scene,
+        exclude: Option<u32>,
+        side: Side,
+        chain: &Chain,
+        theta_best: f64,
+        grasps: Vec<GraspPose>,
+        choice: GoalChoice,
+        q_full: &[f64],
+    ) -> Result<Answer, GraspFailure> {
+        let m = &self.robot.model;
+        let mut chain = chain.clone();
+        chain.set_held(m, q_full);
+        let natural = self
+            .robot
+            .named_config(side.group(), "natural")
+            .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?
+            .to_vec();
+        let wing = self
+            .robot
+            .named_config(side.group(), "wing")
+            .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?
+            .to_vec();
+        let weights = homearm_urdf::joint_weights(m, &chain);
+        let collider = SceneCollider::new(scene, exclude);
+        let links = self.moving_links(&chain);
+        let mut solver = IkSolver::new(chain.clone(), self.options.ik);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(match choice {
+            GoalChoice::Random(s) => s,
+            GoalChoice::Natural => 0,
+        });
+        let mut q = q_full.to_vec();
+        let mut poses = vec![Pose::identity(); m.links.len()];
+        let mut candidates = Vec::new();
+        for g in grasps {
+            let sols = solver.solve_many(
+                &g.base_from_tool,
+                &[natural.clone(), wing.clone()],
+                self.options.solutions_per_grasp,
+                self.options.attempts_per_grasp,
+                |qa| {
+                    chain.scatter(qa, &mut q);
+                    m.forward_kinematics(&q, &mut poses);
+                    !collider.hits_scene(m, &poses, &links) && !hits_self(m, &self.acm, &poses, &links)
+                },
+            );
+            let mut goals: Vec<Goal> = sols
+                .into_iter()
+                .map(|q| Goal {
+                    weighted_distance: weighted_distance(&q, &natural, &weights),
+                    q,
+                })
+                .collect();
+            match choice {
+                GoalChoice::Natural => {
+                    goals.sort_by(|a, b| a.weighted_distance.total_cmp(&b.weighted_distance))
+                }
+                GoalChoice::Random(_) => goals.shuffle(&mut rng),
+            }
+            candidates.push(Candidate { grasp: g, goals });
+        }
+        if candidates.iter().all(|c| c.goals.is_empty()) {
+            return Err(GraspFailure::NoIkSolution);
+        }
+        Ok(Answer {
+            theta_best,
+            candidates,
+        })
+    }
+}

@@ -1,0 +1,77 @@
+//! `homearm grasp`: the grasp heuristic and ranked IK goals for an object of a scene.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::UnitQuaternion;
+use serde_json::{Value, json};
+
+use homearm_grasp_ik::request::{GoalChoice, Grasper, RequestOptions, Side};
+use homearm_urdf::Robot;
+
+use crate::InputError;
+
+/// Where cached data (the allowed-collision matrix) lives: `$XDG_CACHE_HOME/homearm`, else
+/// `~/.cache/homearm`, else the temporary folder.
+pub fn cache_dir() -> PathBuf {
+    if let Some(x) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(x).join("homearm");
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        return PathBuf::from(h).join(".cache/homearm");
+    }
+    std::env::temp_dir().join("homearm-cache")
+}
+
+/// Both arms hanging, the neck looking at the table: the pose in which grasping is asked.
+pub fn default_configuration(robot: &Robot) -> Result<Vec<f64>, InputError> {
+    let e = |x: homearm_urdf::ModelError| InputError(x.to_string());
+    let mut q = vec![0.0; robot.model.dof()];
+    for arm in ["right_arm", "left_arm"] {
+        robot
+            .group(arm)
+            .map_err(e)?
+            .scatter(robot.named_config(arm, "hang").map_err(e)?, &mut q);
+    }
+    robot.group("neck").map_err(e)?.scatter(&[0.75], &mut q);
+    Ok(q)
+}
+
+/// The `homearm grasp` JSON.
+pub fn grasp_json(
+    robot_toml: &Path,
+    scene: &Path,
+    object: u32,
+    side: Side,
+    random: Option<u64>,
+) -> Result<Value, InputError> {
+    let robot = Robot::from_settings(robot_toml).map_err(|e| InputError(e.to_string()))?;
+    let scene = homearm_scene::Scene::load(scene).map_err(|e| InputError(e.to_string()))?;
+    let q = default_configuration(&robot)?;
+    let grasper = Grasper::new(robot, RequestOptions::default(), &cache_dir()).map_err(InputError)?;
+    let choice = random.map(GoalChoice::Random).unwrap_or(GoalChoice::Natural);
+    let t0 = std::time::Instant::now();
+    let result = grasper.request(&scene, object, side, choice, &q);
+    let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+    match result {
+        Ok(a) => Ok(json!({
+            "outcome": "Success",
+            "object": object,
+            "arm": side.group(),
+            "theta_best_deg": a.theta_best.to_degrees(),
+            "request_ms": elapsed_ms,
+            "grasps": a.candidates.iter().map(|c| {
+                let p = &c.grasp.base_from_tool;
+                let r = UnitQuaternion::from_rotation_matrix(&p.rotation);
+                json!({
+                    "theta_deg": c.grasp.theta_rad.to_degrees(),
+                    "pose": {"position": [p.translation.x, p.translation.y, p.translation.z], "quaternion_xyzw": [r.i, r.j, r.k, r.w]},
+                    "ik": c.goals.iter().map(|g| json!({"q": g.q, "weighted_distance": g.weighted_distance})).collect::<Vec<_>>(),
+                })
+            }).collect::<Vec<_>>(),
+        })),
+        Err(homearm_grasp_ik::request::GraspFailure::NoIkSolution) => Ok(json!({
+            "outcome": "NoIkSolution", "object": object, "arm": side.group(), "request_ms": elapsed_ms, "grasps": [],
+        })),
+        Err(e) => Err(InputError(format!("--object {object}: {e}"))),
+    }
+}
