@@ -61,7 +61,7 @@ fn several_distinct_solutions_and_bounded_failure() {
     let mut s = IkSolver::new(chain.clone(), IkOptions::default());
     let natural = ours.named_config("right_arm", "natural").unwrap().to_vec();
     let target = chain.fk(&natural);
-    let sols = s.solve_many(&target, &[natural.clone()], 8, 40, |_| true);
+    let sols = s.solve_many(&target, std::slice::from_ref(&natural), 8, 40, |_| true);
     assert!(sols.len() >= 2, "{} solutions", sols.len());
     for (i, a) in sols.iter().enumerate() {
         for b in &sols[i + 1..] {
