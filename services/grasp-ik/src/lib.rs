@@ -6,3 +6,4 @@ pub mod collision;
 pub mod grasp;
 pub mod ik;
 pub mod request;
+pub mod wire;

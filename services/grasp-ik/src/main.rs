@@ -1,0 +1,93 @@
+//! `homearm-grasp-ik`: answers grasp requests with ranked IK goals over iceoryx2. Until the
+//! perception service lands, objects come from the scene file given (`--scene`).
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use homearm_grasp_ik::request::{Grasper, RequestOptions};
+use homearm_ipc_types::Source;
+use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
+use homearm_ipc_types::sim::JointState;
+use homearm_runtime::{Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, run_loop};
+
+#[derive(Parser)]
+#[command(name = "homearm-grasp-ik", about = "Grasp heuristic and IK service")]
+struct Args {
+    /// Scene file the objects come from (default: config/scenes/kitchen_table.toml).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Configuration folder (robot.toml, scenes/).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("homearm-grasp-ik: {e}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let dir = args
+        .config
+        .or_else(|| std::env::var_os("HOMEARM_CONFIG").map(PathBuf::from))
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"));
+    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
+    let scene_path = match args.scene {
+        Some(p) if p.is_relative() && !p.exists() => dir.join(p),
+        Some(p) => p,
+        None => dir.join("scenes/kitchen_table.toml"),
+    };
+    let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
+    let mut default_q = vec![0.0; robot.model.dof()];
+    for arm in ["right_arm", "left_arm"] {
+        let g = robot.group(arm).map_err(|e| e.to_string())?;
+        g.scatter(
+            robot.named_config(arm, "hang").map_err(|e| e.to_string())?,
+            &mut default_q,
+        );
+    }
+    let cache = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir)
+        .join("homearm");
+    let grasper = Grasper::new(robot, RequestOptions::default(), &cache)?;
+    let ipc = IpcConfig::from_env("homearm");
+    let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "grasp-ik".into());
+    let rt = Runtime::new(&ipc, &name, Source::GraspIk, 0).map_err(|e| e.to_string())?;
+    let requests = rt
+        .subscriber::<GraspRequest>(&rt.names.grasp_request())
+        .map_err(|e| e.to_string())?;
+    let states = rt
+        .subscriber::<JointState>(&rt.names.joint_state())
+        .map_err(|e| e.to_string())?;
+    let goals = rt
+        .publisher::<IkGoals>(&rt.names.ik_goals())
+        .map_err(|e| e.to_string())?;
+    let dof = grasper.robot.model.dof();
+    run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
+        let mut pending = Vec::new();
+        requests.receive(|r| pending.push(*r))?;
+        if pending.is_empty() {
+            return Ok(Control::Continue);
+        }
+        // The robot as the latest joint state has it, if it is this model's.
+        let q = match states.latest()? {
+            Some(s) if s.len as usize == dof => s.position[..dof].to_vec(),
+            _ => default_q.clone(),
+        };
+        for r in pending {
+            goals.publish(&rt.clock, r.header.stamp_ns, |out| {
+                homearm_grasp_ik::wire::answer(&grasper, &scene, &r, &q, out)
+            })?;
+        }
+        Ok(Control::Continue)
+    })
+    .map_err(|e| e.to_string())?;
+    Ok(())
+}

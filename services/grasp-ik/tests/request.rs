@@ -1,0 +1,100 @@
+//! Whole grasp requests on the shipped scenes: ranked, collision-free goals that reach their
+//! grasp poses; and the failures (unknown object, not on a table, unreachable) as values.
+
+use std::path::Path;
+
+use homearm_grasp_ik::ik::pose_error;
+use homearm_grasp_ik::request::{GoalChoice, GraspFailure, Grasper, RequestOptions, Side};
+use homearm_scene::Scene;
+use homearm_urdf::Robot;
+
+fn repo() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn setup() -> (Grasper, Vec<f64>) {
+    let robot = Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
+    let mut q = vec![0.0; robot.model.dof()];
+    for arm in ["right_arm", "left_arm"] {
+        robot
+            .group(arm)
+            .unwrap()
+            .scatter(robot.named_config(arm, "hang").unwrap(), &mut q);
+    }
+    let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
+    (Grasper::new(robot, RequestOptions::default(), &cache).unwrap(), q)
+}
+
+#[test]
+fn the_kitchen_bottle_gets_ranked_goals_that_reach_their_poses() {
+    let (g, q) = setup();
+    let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    let a = g
+        .request(&scene, 1, Side::Right, GoalChoice::Natural, &q)
+        .unwrap();
+    assert_eq!(a.candidates.len(), 19, "10 degree steps to 90 on both sides");
+    let chain = g.robot.group("right_arm").unwrap();
+    let mut n = 0;
+    for c in &a.candidates {
+        for w in c.goals.windows(2) {
+            assert!(
+                w[0].weighted_distance <= w[1].weighted_distance,
+                "sorted by weighted distance"
+            );
+        }
+        for goal in &c.goals {
+            let e = pose_error(&chain.fk(&goal.q), &c.grasp.base_from_tool);
+            assert!(e.norm() < 0.01, "reaches its grasp pose");
+            n += 1;
+        }
+    }
+    assert!(n >= 8, "{n} goals");
+    let ranked = a.ranked_goals(8);
+    assert_eq!(ranked.len(), 8);
+    assert!(
+        ranked
+            .windows(2)
+            .all(|w| w[0].1.weighted_distance <= w[1].1.weighted_distance)
+    );
+    // The left arm reaches the cup on the left.
+    assert!(g.request(&scene, 4, Side::Left, GoalChoice::Natural, &q).is_ok());
+    // Random choice keeps the same goals in another order.
+    let r = g
+        .request(&scene, 1, Side::Right, GoalChoice::Random(3), &q)
+        .unwrap();
+    let count =
+        |a: &homearm_grasp_ik::request::Answer| a.candidates.iter().map(|c| c.goals.len()).sum::<usize>();
+    assert_eq!(count(&r), count(&a));
+}
+
+#[test]
+fn failures_are_values() {
+    let (g, q) = setup();
+    let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    assert_eq!(
+        g.request(&scene, 99, Side::Right, GoalChoice::Natural, &q),
+        Err(GraspFailure::UnknownObject(99))
+    );
+    // A bottle at the far end of a long table: beyond reach.
+    let far = r#"
+name = "far"
+[[surface]]
+name = "table"
+kind = "table"
+center = [1.5, 0.0]
+size = [2.0, 1.0]
+height = 0.74
+[[object]]
+id = 1
+label = "bottle"
+kind = "cylinder"
+position = [2.3, 0.0]
+radius = 0.035
+height = 0.25
+"#;
+    let scene = Scene::parse(far, "far.toml").unwrap();
+    assert_eq!(
+        g.request(&scene, 1, Side::Right, GoalChoice::Natural, &q),
+        Err(GraspFailure::NoIkSolution)
+    );
+}

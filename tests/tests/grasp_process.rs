@@ -1,0 +1,102 @@
+//! The grasp/IK service as a process: a grasp request answered with ranked goals, bad requests
+//! answered with a status or dropped and counted.
+
+use std::path::Path;
+use std::time::Duration;
+
+use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use homearm_ipc_types::Source;
+use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, TargetKind};
+use homearm_ipc_types::sim::Arm;
+use homearm_runtime::{IpcConfig, Runtime};
+
+const WATCHDOG: Duration = Duration::from_secs(30);
+
+fn repo() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+#[test]
+fn grasp_service_answers_requests() {
+    let prefix = unique_prefix("grasp");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"grasp-ik\"\nbinary = \"homearm-grasp-ik\"\nargs = [\"--config\", {:?}]\n",
+            repo().join("config").display().to_string()
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    let rt = Runtime::new(&IpcConfig::new(&prefix), "grasp-test", Source::Tool, 0).unwrap();
+    let requests = rt.publisher::<GraspRequest>(&rt.names.grasp_request()).unwrap();
+    let answers = rt.subscriber::<IkGoals>(&rt.names.ik_goals()).unwrap();
+    let ask = |id: u64, fill: &dyn Fn(&mut GraspRequest)| -> Box<IkGoals> {
+        wait_for("an answer", WATCHDOG, || {
+            // The service may still be starting: ask again until it answers this id.
+            requests
+                .publish(&rt.clock, 0, |r| {
+                    r.request_id = id;
+                    r.arm = Arm::Right as u32;
+                    r.goal_choice = GoalChoice::Natural as u32;
+                    r.max_goals = 8;
+                    fill(r);
+                })
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+            let mut got = None;
+            answers
+                .receive(|a| {
+                    if a.request_id == id {
+                        let mut b: Box<IkGoals> = homearm_ipc_types::Payload::boxed_zeroed();
+                        *b = *a;
+                        got = Some(b);
+                    }
+                })
+                .unwrap();
+            got
+        })
+    };
+    let a = ask(1, &|r| {
+        r.target_kind = TargetKind::Object as u32;
+        r.object_id = 1;
+    });
+    assert_eq!(a.status, GraspStatus::Ok as u32);
+    assert_eq!(a.n_goals, 8);
+    let d: Vec<f64> = a.goals[..8].iter().map(|g| g.weighted_distance).collect();
+    assert!(d.windows(2).all(|w| w[0] <= w[1]), "ranked: {d:?}");
+    let a = ask(2, &|r| {
+        r.target_kind = TargetKind::Object as u32;
+        r.object_id = 42;
+    });
+    assert_eq!(a.status, GraspStatus::UnknownObject as u32);
+    let a = ask(3, &|r| {
+        r.target_kind = TargetKind::Position as u32;
+        r.target_position = [0.6, -0.1, 0.74];
+    });
+    assert_eq!(a.status, GraspStatus::Ok as u32, "a bare position on the table");
+    let a = ask(4, &|r| {
+        r.target_kind = TargetKind::Position as u32;
+        r.target_position = [0.1, 0.9, 0.2];
+    });
+    assert_eq!(a.status, GraspStatus::NotOnTable as u32);
+    // NaN: dropped at the service's edge and counted.
+    requests
+        .publish(&rt.clock, 0, |r| {
+            r.request_id = 5;
+            r.target_kind = TargetKind::Position as u32;
+            r.target_position = [f64::NAN, 0.0, 0.8];
+        })
+        .unwrap();
+    wait_for("the invalid request counted", WATCHDOG, || {
+        let v: serde_json::Value =
+            serde_json::from_slice(&homearm(&["status", "--system", system, "--json"]).stdout).unwrap();
+        (v["services"][0]["dropped_invalid"].as_u64() >= Some(1)).then_some(())
+    });
+    drop((requests, answers, rt));
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
