@@ -129,6 +129,16 @@ fn record_then_replay_a_service_byte_for_byte() {
     .unwrap();
     let system = system.to_str().unwrap();
     assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    // The relay heartbeats once its ports exist: only then may pings start.
+    homearm_e2e::wait_for(
+        "the relay heartbeating",
+        std::time::Duration::from_secs(20),
+        || {
+            let v: Value =
+                serde_json::from_slice(&homearm(&["status", "--system", system, "--json"]).stdout).ok()?;
+            v["services"][0]["last_heartbeat_ms_ago"].as_u64().map(|_| ())
+        },
+    );
 
     // Record from before the first ping to the last pong: the talker starts once the recorder
     // is subscribed, and the recording ends when every valid ping has its pong.

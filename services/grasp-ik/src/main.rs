@@ -32,16 +32,9 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<(), String> {
-    let dir = args
-        .config
-        .or_else(|| std::env::var_os("HOMEARM_CONFIG").map(PathBuf::from))
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"));
+    let dir = homearm_runtime::config_dir(args.config);
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
-    let scene_path = match args.scene {
-        Some(p) if p.is_relative() && !p.exists() => dir.join(p),
-        Some(p) => p,
-        None => dir.join("scenes/kitchen_table.toml"),
-    };
+    let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
     let mut default_q = vec![0.0; robot.model.dof()];
     for arm in ["right_arm", "left_arm"] {

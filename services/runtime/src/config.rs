@@ -99,3 +99,23 @@ impl IpcConfig {
         Ok(config)
     }
 }
+
+/// Environment variable naming the configuration folder (set by the supervisor for its children).
+pub const ENV_CONFIG: &str = "HOMEARM_CONFIG";
+
+/// A service's configuration folder: `--config DIR`, else `$HOMEARM_CONFIG`, else the source
+/// tree's `config/`.
+pub fn config_dir(flag: Option<PathBuf>) -> PathBuf {
+    flag.or_else(|| std::env::var_os(ENV_CONFIG).map(PathBuf::from))
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
+}
+
+/// A file named on the command line: as given if it exists (or is absolute), else relative to
+/// the configuration folder; `default` (relative to it) when not given.
+pub fn config_file(dir: &std::path::Path, given: Option<PathBuf>, default: &str) -> PathBuf {
+    match given {
+        Some(p) if p.is_relative() && !p.exists() => dir.join(p),
+        Some(p) => p,
+        None => dir.join(default),
+    }
+}

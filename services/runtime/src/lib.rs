@@ -15,7 +15,9 @@ mod ports;
 mod runloop;
 
 pub use clock::{Clock, monotonic_ns};
-pub use config::{ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig};
+pub use config::{
+    ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, config_dir, config_file,
+};
 pub use error::RuntimeError;
 pub use ports::{Publisher, Subscriber};
 pub use runloop::{Control, LoopMode, StopReason, run_loop};

@@ -155,6 +155,20 @@ impl<T: Payload> Publisher<T> {
         }
     }
 
+    /// Sends a filled sample, counts it and wakes the subscribers.
+    fn send(&self, sample: iceoryx2::sample_mut::SampleMut<ipc::Service, T, ()>) -> Result<(), RuntimeError> {
+        sample
+            .send()
+            .map_err(|e| self.err(format!("send failed: {e:?}")))?;
+        self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
+        if self.notify.get() {
+            self.notifier
+                .notify()
+                .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
+        }
+        Ok(())
+    }
+
     /// Fills the header, lets `fill` write the payload, sends and wakes the subscribers.
     /// A `source_stamp_ns` of 0 means the message is its own source: the stamp is used.
     fn send_filled(
@@ -184,16 +198,7 @@ impl<T: Payload> Publisher<T> {
         } else {
             source_stamp_ns
         };
-        sample
-            .send()
-            .map_err(|e| self.err(format!("send failed: {e:?}")))?;
-        self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
-        if self.notify.get() {
-            self.notifier
-                .notify()
-                .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
-        }
-        Ok(())
+        self.send(sample)
     }
 
     /// Loans a zeroed sample in shared memory, fills the header (sequence, stamp from `clock`,
@@ -271,16 +276,7 @@ impl<T: Payload> Publisher<T> {
             core::ptr::copy_nonoverlapping(&*value as *const T, ptr, 1);
             sample.assume_init()
         };
-        sample
-            .send()
-            .map_err(|e| self.err(format!("send failed: {e:?}")))?;
-        self.counters.messages_out.fetch_add(1, Ordering::Relaxed);
-        if self.notify.get() {
-            self.notifier
-                .notify()
-                .map_err(|e| self.err(format!("notify failed: {e:?}")))?;
-        }
-        Ok(())
+        self.send(sample)
     }
 }
 

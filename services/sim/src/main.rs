@@ -53,11 +53,6 @@ struct Args {
     config: Option<PathBuf>,
 }
 
-fn config_dir(flag: Option<PathBuf>) -> PathBuf {
-    flag.or_else(|| std::env::var_os("HOMEARM_CONFIG").map(PathBuf::from))
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
-}
-
 /// What the camera thread needs for one frame.
 struct RenderJob {
     base_from_camera: nalgebra::Isometry3<f64>,
@@ -167,14 +162,9 @@ fn run(args: Args) -> Result<(), String> {
         false_positive_rate: args.false_positive_rate,
         ..DetectorParams::default()
     };
-    let dir = config_dir(args.config);
+    let dir = homearm_runtime::config_dir(args.config);
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
-    // A relative scene path is taken from the working directory, else from the config folder.
-    let scene_path = match args.scene {
-        Some(p) if p.is_relative() && !p.exists() => dir.join(p),
-        Some(p) => p,
-        None => dir.join("scenes/kitchen_table.toml"),
-    };
+    let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
     let mut q0 = vec![0.0; robot.model.dof()];
     for arm in ["right_arm", "left_arm"] {

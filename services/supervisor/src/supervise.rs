@@ -10,7 +10,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use homearm_ipc_types::Source;
 use homearm_ipc_types::system::Heartbeat;
-use homearm_runtime::{ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, Runtime};
+use homearm_runtime::{ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, Runtime};
 use serde::{Deserialize, Serialize};
 
 use crate::system_config::{Instance, RestartPolicy, System};
@@ -126,9 +126,6 @@ fn describe_exit(status: std::process::ExitStatus) -> String {
         _ => "unknown".into(),
     }
 }
-
-/// Environment variable naming the configuration folder (the system file's) for the children.
-pub const ENV_CONFIG: &str = "HOMEARM_CONFIG";
 
 fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path, config_dir: &Path) -> std::io::Result<Child> {
     let log = std::fs::OpenOptions::new()
