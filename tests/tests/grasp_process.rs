@@ -97,6 +97,49 @@ fn grasp_service_answers_requests() {
             serde_json::from_slice(&homearm(&["status", "--system", system, "--json"]).stdout).unwrap();
         (v["services"][0]["dropped_invalid"].as_u64() >= Some(1)).then_some(())
     });
+    // Record requests and answers, then replay the service's logic on the recording.
+    let file = dir.0.join("grasp.mcap");
+    let topics = ["grasp_ik/request".to_string(), "grasp_ik/goals".to_string()];
+    let mut sent = false;
+    let mut answered = 0;
+    let t0 = std::time::Instant::now();
+    homearm_supervisor::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+        if !sent {
+            sent = true;
+            for (id, object) in [(10u64, 1u32), (11, 2), (12, 42), (13, 4)] {
+                requests
+                    .publish(&rt.clock, 0, |r| {
+                        r.request_id = id;
+                        r.arm = Arm::Right as u32;
+                        r.target_kind = TargetKind::Object as u32;
+                        r.object_id = object;
+                        r.max_goals = 8;
+                    })
+                    .unwrap();
+            }
+        }
+        if let Some((topic, _)) = m
+            && topic.ends_with("grasp_ik/goals")
+        {
+            answered += 1;
+        }
+        assert!(t0.elapsed() < WATCHDOG, "watchdog: {answered} answers");
+        answered == 4
+    })
+    .unwrap();
+    let out = homearm(&[
+        "replay",
+        file.to_str().unwrap(),
+        "--service",
+        "grasp-ik",
+        "--check",
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(out.status.success(), "{report}");
+    assert_eq!(report["inputs"], 4);
+    assert_eq!(report["produced"]["grasp_ik/goals"], 4);
+    assert_eq!(report["differences"], serde_json::json!([]));
     drop((requests, answers, rt));
     assert!(homearm(&["down", "--system", system]).status.success());
 }

@@ -5,5 +5,6 @@
 pub mod collision;
 pub mod grasp;
 pub mod ik;
+pub mod replay;
 pub mod request;
 pub mod wire;

@@ -50,6 +50,8 @@ fn run(args: Args) -> Result<(), String> {
         .unwrap_or_else(std::env::temp_dir)
         .join("homearm");
     let grasper = Grasper::new(robot, RequestOptions::default(), &cache)?;
+    // The same logic as `homearm replay --service grasp-ik` runs.
+    let mut logic = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene)?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "grasp-ik".into());
     let rt = Runtime::new(&ipc, &name, Source::GraspIk, 0).map_err(|e| e.to_string())?;
@@ -62,21 +64,23 @@ fn run(args: Args) -> Result<(), String> {
     let goals = rt
         .publisher::<IkGoals>(&rt.names.ik_goals())
         .map_err(|e| e.to_string())?;
-    let dof = grasper.robot.model.dof();
     run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;
         if pending.is_empty() {
             return Ok(Control::Continue);
         }
-        // The robot as the latest joint state has it, if it is this model's.
-        let q = match states.latest()? {
-            Some(s) if s.len as usize == dof => s.position[..dof].to_vec(),
-            _ => default_q.clone(),
-        };
+        // The robot as the latest joint state has it.
+        if let Some(s) = states.latest()? {
+            logic.observe(&s);
+        }
         for r in pending {
+            let answer = logic.answer(&r, rt.clock.now_ns());
             goals.publish(&rt.clock, r.header.stamp_ns, |out| {
-                homearm_grasp_ik::wire::answer(&grasper, &scene, &r, &q, out)
+                // The header is the publisher's (sequence, source, stamp at send).
+                let header = out.header;
+                *out = *answer;
+                out.header = header;
             })?;
         }
         Ok(Control::Continue)

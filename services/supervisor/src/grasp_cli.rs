@@ -22,20 +22,6 @@ pub fn cache_dir() -> PathBuf {
     std::env::temp_dir().join("homearm-cache")
 }
 
-/// Both arms hanging, the neck looking at the table: the pose in which grasping is asked.
-pub fn default_configuration(robot: &Robot) -> Result<Vec<f64>, InputError> {
-    let e = |x: homearm_urdf::ModelError| InputError(x.to_string());
-    let mut q = vec![0.0; robot.model.dof()];
-    for arm in ["right_arm", "left_arm"] {
-        robot
-            .group(arm)
-            .map_err(e)?
-            .scatter(robot.named_config(arm, "hang").map_err(e)?, &mut q);
-    }
-    robot.group("neck").map_err(e)?.scatter(&[0.75], &mut q);
-    Ok(q)
-}
-
 /// The `homearm grasp` JSON.
 pub fn grasp_json(
     robot_toml: &Path,
@@ -46,7 +32,7 @@ pub fn grasp_json(
 ) -> Result<Value, InputError> {
     let robot = Robot::from_settings(robot_toml).map_err(|e| InputError(e.to_string()))?;
     let scene = homearm_scene::Scene::load(scene).map_err(|e| InputError(e.to_string()))?;
-    let q = default_configuration(&robot)?;
+    let q = homearm_grasp_ik::replay::default_configuration(&robot).map_err(InputError)?;
     let grasper = Grasper::new(robot, RequestOptions::default(), &cache_dir()).map_err(InputError)?;
     let choice = random.map(GoalChoice::Random).unwrap_or(GoalChoice::Natural);
     let t0 = std::time::Instant::now();

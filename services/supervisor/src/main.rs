@@ -502,7 +502,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             check,
             json,
         } => {
-            let mut registry = homearm_supervisor::recording::registry();
+            let mut registry = homearm_supervisor::recording::registry(&robot_cli::config_dir(cfg))?;
             let names: Vec<&str> = registry.iter().map(|s| s.name()).collect();
             let names = if names.is_empty() {
                 "none yet".to_string()

@@ -156,6 +156,9 @@ pub fn record(
         file: out.to_path_buf(),
         ..Default::default()
     };
+    // Subscribers receive the last sample published before they existed (iceoryx2's history):
+    // a recording holds the traffic from its start on, so older samples are left out.
+    let started_ns = rt.clock.now_ns();
     let mut seq = 0u32;
     let result: Result<(), String> = (|| {
         let mut done = false;
@@ -175,6 +178,9 @@ pub fn record(
                 tp.drain(&mut |bytes, ok| {
                     let now = rt.clock.now_ns();
                     let h = header_of(bytes).unwrap_or_default();
+                    if h.stamp_ns < started_ns {
+                        return;
+                    }
                     seq = seq.wrapping_add(1);
                     let header = mcap::records::MessageHeader {
                         channel_id: channels[k],
@@ -320,14 +326,28 @@ fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> St
     format!("{topic} message #{index}: differs {field}")
 }
 
-/// The bytes compared by replay: the payload with the header's `publisher_pid` zeroed (a process
-/// id is not part of a service's output contract).
+/// The bytes compared by replay: the payload with the header's `stamp_ns` and `publisher_pid`
+/// zeroed. When a message was sent and by which process are not part of a service's output
+/// contract; its content, source stamp and sequence number are (the latter counted from the
+/// first message of the recording, see [`renumber`], since a recording may start mid-stream).
 fn comparable(bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();
     if b.len() >= 36 {
+        b[8..16].fill(0);
         b[32..36].fill(0);
     }
     b
+}
+
+/// Rewrites the sequence numbers of a topic's messages relative to the first one.
+fn renumber(messages: &mut [Vec<u8>]) {
+    let Some(first) = messages.first().and_then(|m| header_of(m)).map(|h| h.seq) else {
+        return;
+    };
+    for m in messages.iter_mut().filter(|m| m.len() >= 8) {
+        let seq = u64::from_le_bytes(m[0..8].try_into().expect("8 bytes")).wrapping_sub(first);
+        m[0..8].copy_from_slice(&seq.to_le_bytes());
+    }
 }
 
 /// Feeds `recording`'s messages on the service's input topics to it, in order, and (with
@@ -362,6 +382,9 @@ pub fn replay(
                 produced.entry(out.topic).or_default().push(comparable(&out.data));
             }
         }
+    }
+    for list in produced.values_mut().chain(recorded.values_mut()) {
+        renumber(list);
     }
     let mut differences = Vec::new();
     if check {
@@ -401,9 +424,18 @@ pub fn replay(
     })
 }
 
-/// The services `homearm replay --service` knows. Each service issue adds its own.
-pub fn registry() -> Vec<Box<dyn ReplayService>> {
-    Vec::new()
+/// The services `homearm replay --service` knows (each service issue adds its own), built from
+/// the configuration folder: `grasp-ik` on the default scene, as the service runs by default.
+pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputError> {
+    let robot = homearm_urdf::Robot::from_settings(&config_dir.join("robot.toml"))
+        .map_err(|e| InputError(e.to_string()))?;
+    let scene = homearm_scene::Scene::load(&config_dir.join("scenes/kitchen_table.toml"))
+        .map_err(|e| InputError(e.to_string()))?;
+    let grasper =
+        homearm_grasp_ik::request::Grasper::new(robot, Default::default(), &crate::grasp_cli::cache_dir())
+            .map_err(InputError)?;
+    let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene).map_err(InputError)?;
+    Ok(vec![Box::new(grasp)])
 }
 
 /// Observes every topic of a running system for `duration` (or until SIGINT): the input of

@@ -1,0 +1,103 @@
+//! The grasp/IK service's logic as a replayable service: recorded grasp requests (and joint
+//! states, for the robot's configuration) in, ranked IK goals out.
+
+use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
+use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::sim::JointState;
+use homearm_ipc_types::{Header, Payload, Source};
+use homearm_scene::Scene;
+
+use crate::request::Grasper;
+
+/// Both arms hanging, the neck looking at the table: the configuration assumed until a joint
+/// state says otherwise (the simulator starts there).
+pub fn default_configuration(robot: &homearm_urdf::Robot) -> Result<Vec<f64>, String> {
+    let mut q = vec![0.0; robot.model.dof()];
+    for arm in ["right_arm", "left_arm"] {
+        let g = robot.group(arm).map_err(|e| e.to_string())?;
+        g.scatter(
+            robot.named_config(arm, "hang").map_err(|e| e.to_string())?,
+            &mut q,
+        );
+    }
+    robot
+        .group("neck")
+        .map_err(|e| e.to_string())?
+        .scatter(&[0.75], &mut q);
+    Ok(q)
+}
+
+/// The service's state between messages: the robot's last known configuration.
+pub struct GraspReplay {
+    grasper: Grasper,
+    scene: Scene,
+    q: Vec<f64>,
+    seq: u64,
+}
+
+impl GraspReplay {
+    pub fn new(grasper: Grasper, scene: Scene) -> Result<Self, String> {
+        let q = default_configuration(&grasper.robot)?;
+        Ok(Self {
+            grasper,
+            scene,
+            q,
+            seq: 0,
+        })
+    }
+
+    /// Takes the configuration from a joint state of this robot (others are ignored).
+    pub fn observe(&mut self, s: &JointState) {
+        let n = self.q.len();
+        if s.len as usize == n {
+            self.q.copy_from_slice(&s.position[..n]);
+        }
+    }
+
+    /// Answers a request as the service does, header included (sequence, source, source stamp).
+    pub fn answer(&mut self, r: &GraspRequest, stamp_ns: u64) -> Box<IkGoals> {
+        let mut out = IkGoals::boxed_zeroed();
+        crate::wire::answer(&self.grasper, &self.scene, r, &self.q, &mut out);
+        self.seq += 1;
+        out.header = Header {
+            seq: self.seq,
+            stamp_ns,
+            source_stamp_ns: r.header.stamp_ns,
+            source: Source::GraspIk as u32,
+            instance: 0,
+            publisher_pid: 0,
+            _pad: 0,
+        };
+        out
+    }
+}
+
+impl ReplayService for GraspReplay {
+    fn name(&self) -> &'static str {
+        "grasp-ik"
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        vec!["grasp_ik/request", "sim/joint_state"]
+    }
+    fn outputs(&self) -> Vec<&'static str> {
+        vec!["grasp_ik/goals"]
+    }
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+        if input.topic == "sim/joint_state" {
+            if let Some(s) = JointState::from_bytes(&input.data).filter(|s| s.validate().is_ok()) {
+                self.observe(&s);
+            }
+            return Ok(Vec::new());
+        }
+        // Invalid requests are dropped at the service's edge, as live.
+        let Some(r) = GraspRequest::from_bytes(&input.data).filter(|r| r.validate().is_ok()) else {
+            return Ok(Vec::new());
+        };
+        let out = self.answer(&r, input.time_ns);
+        Ok(vec![ReplayMessage {
+            topic: "grasp_ik/goals".into(),
+            time_ns: input.time_ns,
+            data: out.as_bytes().to_vec(),
+        }])
+    }
+}
