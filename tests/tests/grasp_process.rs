@@ -84,6 +84,18 @@ fn grasp_service_answers_requests() {
         r.target_position = [0.1, 0.9, 0.2];
     });
     assert_eq!(a.status, GraspStatus::NotOnTable as u32);
+    // A pose target: the tool pose of the wing configuration is reachable.
+    let robot = homearm_urdf::Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
+    let natural = robot.named_config("right_arm", "wing").unwrap();
+    let pose = robot.group("right_arm").unwrap().fk(natural);
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&pose.rotation);
+    let a = ask(6, &|r| {
+        r.target_kind = TargetKind::Pose as u32;
+        r.target_position = [pose.translation.x, pose.translation.y, pose.translation.z];
+        r.target_quat = [q.i, q.j, q.k, q.w];
+    });
+    assert_eq!(a.status, GraspStatus::Ok as u32);
+    assert!(a.n_goals >= 1);
     // NaN: dropped at the service's edge and counted.
     requests
         .publish(&rt.clock, 0, |r| {

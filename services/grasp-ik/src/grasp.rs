@@ -21,6 +21,9 @@ pub struct GraspOptions {
     pub grasp_height_fraction: f64,
     /// Default 0.12 m.
     pub max_grasp_height_m: f64,
+    /// The approach vector's tilt below the table plane, degrees (Algorithm 1's `A`; 0 is
+    /// horizontal). Default 0.
+    pub approach_elevation_deg: f64,
 }
 
 impl Default for GraspOptions {
@@ -32,6 +35,7 @@ impl Default for GraspOptions {
             standoff_m: 0.06,
             grasp_height_fraction: 0.45,
             max_grasp_height_m: 0.12,
+            approach_elevation_deg: 0.0,
         }
     }
 }
@@ -64,11 +68,13 @@ pub fn theta_best(joint3: &Vector3<f64>, object: &Vector3<f64>, o: &GraspOptions
 }
 
 /// The tool pose approaching `center` (a point on the object's axis at grasp height) along the
-/// horizontal direction `theta`, stopping `standoff` short: z = approach, x = up (the table
-/// normal), so the fingers close in the horizontal plane around an upright object.
-pub fn side_grasp(center: &Vector3<f64>, theta: f64, standoff: f64) -> Pose {
-    let z = Vector3::new(theta.cos(), theta.sin(), 0.0);
-    let x = Vector3::z();
+/// direction at angle `theta` in the table plane, tilted `elevation` below it, stopping `standoff`
+/// short: z = approach, x = up (the table normal, made orthogonal), so the fingers close around
+/// an upright object.
+pub fn side_grasp(center: &Vector3<f64>, theta: f64, elevation: f64, standoff: f64) -> Pose {
+    let (se, ce) = elevation.sin_cos();
+    let z = Vector3::new(theta.cos() * ce, theta.sin() * ce, -se);
+    let x = (Vector3::z() - z * z.z).normalize();
     let y = z.cross(&x);
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
     // The tool point is the grasp centre between the fingers, so it backs off by the standoff
@@ -92,7 +98,7 @@ pub fn cylinder_grasps(
         .into_iter()
         .map(|t| GraspPose {
             theta_rad: t,
-            base_from_tool: side_grasp(&c, t, o.standoff_m),
+            base_from_tool: side_grasp(&c, t, o.approach_elevation_deg.to_radians(), o.standoff_m),
         })
         .collect();
     (best, grasps)
@@ -127,7 +133,7 @@ pub fn box_grasps(
         if angle_diff(snapped, t).abs() <= o.step_deg.to_radians() / 2.0 + 1e-9 {
             grasps.push(GraspPose {
                 theta_rad: snapped,
-                base_from_tool: side_grasp(&c, snapped, o.standoff_m),
+                base_from_tool: side_grasp(&c, snapped, o.approach_elevation_deg.to_radians(), o.standoff_m),
             });
         }
     }

@@ -7,4 +7,5 @@ pub mod grasp;
 pub mod ik;
 pub mod replay;
 pub mod request;
+pub mod settings;
 pub mod wire;

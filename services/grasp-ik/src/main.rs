@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use homearm_grasp_ik::request::{Grasper, RequestOptions};
+use homearm_grasp_ik::request::Grasper;
 use homearm_ipc_types::Source;
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
 use homearm_ipc_types::sim::JointState;
@@ -49,7 +49,8 @@ fn run(args: Args) -> Result<(), String> {
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
         .unwrap_or_else(std::env::temp_dir)
         .join("homearm");
-    let grasper = Grasper::new(robot, RequestOptions::default(), &cache)?;
+    let options = homearm_grasp_ik::settings::load(&dir.join("grasp.toml"))?;
+    let grasper = Grasper::new(robot, options, &cache)?;
     // The same logic as `homearm replay --service grasp-ik` runs.
     let mut logic = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene)?;
     let ipc = IpcConfig::from_env("homearm");

@@ -238,6 +238,28 @@ impl Grasper {
         )
     }
 
+    /// IK goals for a given tool pose (a pose target: no heuristic), ranked the same way.
+    pub fn request_pose(
+        &self,
+        scene: &Scene,
+        pose: &Pose,
+        side: Side,
+        choice: GoalChoice,
+        q_full: &[f64],
+    ) -> Result<Answer, GraspFailure> {
+        let chain = self
+            .robot
+            .group(side.group())
+            .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?;
+        let z = pose.rotation * Vector3::z();
+        let theta = z.y.atan2(z.x);
+        let grasps = vec![GraspPose {
+            theta_rad: theta,
+            base_from_tool: *pose,
+        }];
+        self.solve(scene, None, side, chain, theta, grasps, choice, q_full)
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn solve(
         &self,

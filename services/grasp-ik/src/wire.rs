@@ -34,9 +34,13 @@ pub fn answer(grasper: &Grasper, scene: &Scene, req: &GraspRequest, q_full: &[f6
         position_target(scene, &Vector3::from(req.target_position))
             .and_then(|(s, id)| grasper.request(&s, id, side, choice, q_full))
     } else {
-        Err(GraspFailure::InvalidTarget(
-            "pose targets are not supported yet; give an object or a position".into(),
-        ))
+        let q = req.target_quat;
+        let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+        let pose = homearm_urdf::Pose::from_parts(
+            nalgebra::Translation3::from(Vector3::from(req.target_position)),
+            rot.to_rotation_matrix(),
+        );
+        grasper.request_pose(scene, &pose, side, choice, q_full)
     };
     match result {
         Ok(a) => fill(&a, req.max_goals.max(1) as usize, out),

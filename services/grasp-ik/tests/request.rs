@@ -98,3 +98,34 @@ height = 0.25
         Err(GraspFailure::NoIkSolution)
     );
 }
+
+#[test]
+fn pose_targets_get_goals() {
+    let (g, q) = setup();
+    let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    let natural = g.robot.named_config("right_arm", "wing").unwrap().to_vec();
+    let pose = g.robot.group("right_arm").unwrap().fk(&natural);
+    let a = g.request_pose(&scene, &pose, Side::Right, GoalChoice::Natural, &q);
+    let a = a.unwrap_or_else(|e| panic!("{e}"));
+    assert!(!a.candidates[0].goals.is_empty());
+}
+
+#[test]
+fn grasp_settings_load_and_bad_values_are_named() {
+    let o = homearm_grasp_ik::settings::load(&repo().join("config/grasp.toml")).unwrap();
+    assert_eq!(o.grasp.step_deg, 10.0);
+    let dir = std::env::temp_dir().join(format!("homearm-grasp-settings-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = std::fs::read_to_string(repo().join("config/grasp.toml")).unwrap();
+    for (from, to, needle) in [
+        ("step_deg = 10.0", "step_deg = 0.0", "heuristic.step_deg"),
+        ("standoff_m = 0.06", "standoff_m = 6", "heuristic.standoff_m"),
+        ("[ik]", "[ik]\ncolour = 1", "colour"),
+    ] {
+        let p = dir.join("grasp.toml");
+        std::fs::write(&p, good.replace(from, to)).unwrap();
+        let e = homearm_grasp_ik::settings::load(&p).unwrap_err();
+        assert!(e.contains("grasp.toml") && e.contains(needle), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

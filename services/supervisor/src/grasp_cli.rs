@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::UnitQuaternion;
 use serde_json::{Value, json};
 
-use homearm_grasp_ik::request::{GoalChoice, Grasper, RequestOptions, Side};
+use homearm_grasp_ik::request::{GoalChoice, Grasper, Side};
 use homearm_urdf::Robot;
 
 use crate::InputError;
@@ -24,16 +24,18 @@ pub fn cache_dir() -> PathBuf {
 
 /// The `homearm grasp` JSON.
 pub fn grasp_json(
-    robot_toml: &Path,
+    config_dir: &Path,
     scene: &Path,
     object: u32,
     side: Side,
     random: Option<u64>,
 ) -> Result<Value, InputError> {
-    let robot = Robot::from_settings(robot_toml).map_err(|e| InputError(e.to_string()))?;
+    let robot =
+        Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
+    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
     let scene = homearm_scene::Scene::load(scene).map_err(|e| InputError(e.to_string()))?;
     let q = homearm_grasp_ik::replay::default_configuration(&robot).map_err(InputError)?;
-    let grasper = Grasper::new(robot, RequestOptions::default(), &cache_dir()).map_err(InputError)?;
+    let grasper = Grasper::new(robot, options, &cache_dir()).map_err(InputError)?;
     let choice = random.map(GoalChoice::Random).unwrap_or(GoalChoice::Natural);
     let t0 = std::time::Instant::now();
     let result = grasper.request(&scene, object, side, choice, &q);

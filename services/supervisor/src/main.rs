@@ -640,13 +640,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             };
             let dir = robot_cli::config_dir(cfg);
             let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
-            let v = homearm_supervisor::grasp_cli::grasp_json(
-                &dir.join("robot.toml"),
-                &scene,
-                object,
-                side,
-                random_seed,
-            )?;
+            let v = homearm_supervisor::grasp_cli::grasp_json(&dir, &scene, object, side, random_seed)?;
             if json {
                 print_json(&v);
             } else {

@@ -77,3 +77,36 @@ fn check_and_generate() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn grasp_json_interface_and_bad_input() {
+    let out = homearm(&["grasp", "--object", "1", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["theta_best_deg"].is_f64());
+    let grasps = v["grasps"].as_array().unwrap();
+    assert_eq!(grasps.len(), 19);
+    for g in grasps {
+        assert!(
+            g["theta_deg"].is_f64()
+                && g["pose"]["position"].is_array()
+                && g["pose"]["quaternion_xyzw"].is_array()
+        );
+        let ik = g["ik"].as_array().unwrap();
+        for w in ik.windows(2) {
+            assert!(w[0]["weighted_distance"].as_f64() <= w[1]["weighted_distance"].as_f64());
+        }
+        for s in ik {
+            assert_eq!(s["q"].as_array().unwrap().len(), 7);
+        }
+    }
+    let out = homearm(&["grasp", "--object", "77"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("object 77"));
+    assert_eq!(
+        homearm(&["grasp", "--object", "1", "--arm", "middle"])
+            .status
+            .code(),
+        Some(2)
+    );
+}

@@ -1,0 +1,103 @@
+//! `config/grasp.toml`: the heuristic's and the IK's settings, validated.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::grasp::GraspOptions;
+use crate::ik::IkOptions;
+use crate::request::RequestOptions;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Heuristic {
+    step_deg: f64,
+    max_deviation_deg: f64,
+    wrist_offset_deg: f64,
+    standoff_m: f64,
+    grasp_height_fraction: f64,
+    max_grasp_height_m: f64,
+    approach_elevation_deg: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Ik {
+    position_tol_m: f64,
+    orientation_tol_rad: f64,
+    solutions_per_grasp: usize,
+    attempts_per_grasp: usize,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    heuristic: Heuristic,
+    ik: Ik,
+}
+
+/// Reads the settings; every error names the file and the field and says what is accepted.
+pub fn load(path: &Path) -> Result<RequestOptions, String> {
+    let fail = |field: &str, m: String| format!("{}: {field}: {m}", path.display());
+    let text = std::fs::read_to_string(path).map_err(|e| fail("file", format!("cannot read: {e}")))?;
+    let f: File =
+        toml::from_str(&text).map_err(|e| fail("toml", e.to_string().trim_end().replace('\n', " ")))?;
+    let range = |field: &str, v: f64, lo: f64, hi: f64| {
+        if v.is_finite() && v >= lo && v <= hi {
+            Ok(())
+        } else {
+            Err(fail(field, format!("{v} is outside {lo}..={hi}")))
+        }
+    };
+    let h = &f.heuristic;
+    range("heuristic.step_deg", h.step_deg, 0.5, 90.0)?;
+    range("heuristic.max_deviation_deg", h.max_deviation_deg, 0.0, 180.0)?;
+    range("heuristic.wrist_offset_deg", h.wrist_offset_deg, -90.0, 90.0)?;
+    range("heuristic.standoff_m", h.standoff_m, 0.0, 0.3)?;
+    range(
+        "heuristic.grasp_height_fraction",
+        h.grasp_height_fraction,
+        0.0,
+        1.0,
+    )?;
+    range("heuristic.max_grasp_height_m", h.max_grasp_height_m, 0.0, 1.0)?;
+    range(
+        "heuristic.approach_elevation_deg",
+        h.approach_elevation_deg,
+        -60.0,
+        60.0,
+    )?;
+    range("ik.position_tol_m", f.ik.position_tol_m, 1e-6, 0.05)?;
+    range("ik.orientation_tol_rad", f.ik.orientation_tol_rad, 1e-5, 0.5)?;
+    range(
+        "ik.solutions_per_grasp",
+        f.ik.solutions_per_grasp as f64,
+        1.0,
+        16.0,
+    )?;
+    range(
+        "ik.attempts_per_grasp",
+        f.ik.attempts_per_grasp as f64,
+        1.0,
+        1000.0,
+    )?;
+    let d = RequestOptions::default();
+    Ok(RequestOptions {
+        grasp: GraspOptions {
+            step_deg: h.step_deg,
+            max_deviation_deg: h.max_deviation_deg,
+            wrist_offset_deg: h.wrist_offset_deg,
+            standoff_m: h.standoff_m,
+            grasp_height_fraction: h.grasp_height_fraction,
+            max_grasp_height_m: h.max_grasp_height_m,
+            approach_elevation_deg: h.approach_elevation_deg,
+        },
+        ik: IkOptions {
+            position_tol: f.ik.position_tol_m,
+            orientation_tol: f.ik.orientation_tol_rad,
+            ..d.ik
+        },
+        solutions_per_grasp: f.ik.solutions_per_grasp,
+        attempts_per_grasp: f.ik.attempts_per_grasp,
+    })
+}
