@@ -42,6 +42,18 @@ fn sim(config: &str) -> Sim {
 
 const DT: f64 = 25e-6;
 
+/// The largest joint motion over `steps` milliseconds.
+fn drift_over(s: &mut Sim, steps: usize) -> f64 {
+    let q0 = s.q();
+    for _ in 0..steps {
+        s.step_ms();
+    }
+    q0.iter()
+        .zip(s.q())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn joint_step_response_reaches_the_commanded_speed() {
     let p = JointParams::from_limits(33.33, 2.0944, -3.0, 3.0);
@@ -131,12 +143,7 @@ fn clutch_slips_under_overload_and_limits_are_hard_stops() {
 #[test]
 fn holds_position_against_gravity() {
     let mut s = sim("wing");
-    let q0 = s.q();
-    for _ in 0..500 {
-        s.step_ms();
-    }
-    let q1 = s.q();
-    let drift = q0.iter().zip(&q1).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let drift = drift_over(&mut s, 500);
     assert!(drift < 5e-3, "drift {drift} rad");
     assert!(s.take_faults().is_empty());
 }
@@ -230,15 +237,7 @@ fn rejects_bad_trajectories_with_a_fault_and_holds() {
             .contains("away from the current position")
     );
     assert_eq!(s.execution().1, ExecutionState::Rejected);
-    let q0 = s.q();
-    for _ in 0..200 {
-        s.step_ms();
-    }
-    let drift = q0
-        .iter()
-        .zip(s.q())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let drift = drift_over(&mut s, 200);
     assert!(drift < 5e-3);
     assert_eq!(s.take_faults().len(), 6);
 }
@@ -257,15 +256,7 @@ fn watchdog_holds_when_commands_stop_while_moving() {
     let faults = s.take_faults();
     assert!(faults.iter().any(|f| f.code == fault::WATCHDOG), "{faults:?}");
     assert_eq!(s.execution().1, ExecutionState::Aborted);
-    let q0 = s.q();
-    for _ in 0..300 {
-        s.step_ms();
-    }
-    let drift = q0
-        .iter()
-        .zip(s.q())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let drift = drift_over(&mut s, 300);
     assert!(drift < 0.02, "holds after the watchdog: drift {drift}");
 }
 
