@@ -64,10 +64,9 @@ pub fn wait_for<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>
         if let Some(v) = f() {
             return v;
         }
-        assert!(
-            t0.elapsed() < limit,
-            "watchdog: {what} did not happen within {limit:?}"
-        );
+        if t0.elapsed() > limit {
+            panic!("watchdog: {what} did not happen within {limit:?}");
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
 }

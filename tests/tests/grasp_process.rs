@@ -135,7 +135,9 @@ fn grasp_service_answers_requests() {
         {
             answered += 1;
         }
-        assert!(t0.elapsed() < WATCHDOG, "watchdog: {answered} answers");
+        if t0.elapsed() > WATCHDOG {
+            panic!("watchdog: {answered} answers");
+        }
         answered == 4
     })
     .unwrap();

@@ -165,10 +165,9 @@ fn record_then_replay_a_service_byte_for_byte() {
         {
             pongs += 1;
         }
-        assert!(
-            t0.elapsed() < std::time::Duration::from_secs(20),
-            "watchdog: {pongs} pongs"
-        );
+        if t0.elapsed() > std::time::Duration::from_secs(20) {
+            panic!("watchdog: {pongs} pongs");
+        }
         pongs >= expected_pongs
     })
     .unwrap();
