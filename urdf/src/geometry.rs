@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::math as pm;
 use parry3d_f64::shape::SharedShape;
 
@@ -59,14 +59,27 @@ impl std::fmt::Debug for CollisionShape {
     }
 }
 
-/// A pose in parry's math types.
-pub fn to_parry_pose(pose: &Pose) -> pm::Pose {
-    let t = pose.translation.vector;
-    let q = UnitQuaternion::from_rotation_matrix(&pose.rotation);
+/// A pose with its rotation as a unit quaternion (nalgebra's `Isometry3`).
+pub fn to_isometry(pose: &Pose) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        pose.translation,
+        UnitQuaternion::from_rotation_matrix(&pose.rotation),
+    )
+}
+
+/// A quaternion pose in parry's math types.
+pub fn isometry_to_parry(i: &Isometry3<f64>) -> pm::Pose {
+    let t = i.translation.vector;
+    let q = i.rotation;
     pm::Pose::from_parts(
         pm::Vector::new(t.x, t.y, t.z),
         pm::Rotation::from_xyzw(q.i, q.j, q.k, q.w),
     )
+}
+
+/// A pose in parry's math types.
+pub fn to_parry_pose(pose: &Pose) -> pm::Pose {
+    isometry_to_parry(&to_isometry(pose))
 }
 
 /// A point in parry's math types.
@@ -214,12 +227,6 @@ fn spans_volume(points: &[Point3<f64>]) -> bool {
     cov.symmetric_eigenvalues().min() > MIN_THICKNESS_M * MIN_THICKNESS_M
 }
 
-fn pose_from_origin(origin: &urdf_rs::Pose) -> Pose {
-    let [x, y, z] = origin.xyz.0;
-    let [r, p, yw] = origin.rpy.0;
-    Pose::from_parts(Translation3::new(x, y, z), Rotation3::from_euler_angles(r, p, yw))
-}
-
 /// Converts one URDF `<collision>` element of link `link` into a collision shape.
 ///
 /// Returns `Ok(None)` for a zero-size primitive (some URDFs use them as placeholders).
@@ -235,7 +242,7 @@ pub(crate) fn load_collision(
         element: element.clone(),
         message,
     };
-    let origin = pose_from_origin(&c.origin);
+    let origin = crate::model::pose_from_urdf(&c.origin);
     if !origin.translation.vector.iter().all(|v| v.is_finite())
         || !origin.rotation.matrix().iter().all(|v| v.is_finite())
     {

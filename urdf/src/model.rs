@@ -137,7 +137,8 @@ pub struct RobotModel {
     joint_by_name: HashMap<String, usize>,
 }
 
-fn pose_from_urdf(origin: &urdf_rs::Pose) -> Pose {
+/// A URDF `<origin>` (xyz, roll-pitch-yaw) as a pose.
+pub(crate) fn pose_from_urdf(origin: &urdf_rs::Pose) -> Pose {
     let [x, y, z] = origin.xyz.0;
     let [r, p, yw] = origin.rpy.0;
     Pose::from_parts(Translation3::new(x, y, z), Rotation3::from_euler_angles(r, p, yw))

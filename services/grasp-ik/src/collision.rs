@@ -9,7 +9,7 @@ use parry3d_f64::shape::{Cuboid, Cylinder, SharedShape};
 
 use homearm_scene::{ObjectKind, Scene};
 use homearm_urdf::acm::links_touch;
-use homearm_urdf::geometry::to_parry_pose;
+use homearm_urdf::geometry::{isometry_to_parry, to_parry_pose};
 use homearm_urdf::{AllowedCollisionMatrix, Pose, RobotModel};
 
 struct Obstacle {
@@ -17,15 +17,6 @@ struct Obstacle {
     shape: SharedShape,
     center: Vector3<f64>,
     radius: f64,
-}
-
-fn parry_pose(i: &Isometry3<f64>) -> pm::Pose {
-    let t = i.translation.vector;
-    let q = i.rotation;
-    pm::Pose::from_parts(
-        pm::Vector::new(t.x, t.y, t.z),
-        pm::Rotation::from_xyzw(q.i, q.j, q.k, q.w),
-    )
 }
 
 /// The scene as obstacles, and the checks of robot configurations against it.
@@ -40,7 +31,7 @@ impl SceneCollider {
             .boxes
             .iter()
             .map(|(_, b)| Obstacle {
-                pose: parry_pose(&b.base_from_box),
+                pose: isometry_to_parry(&b.base_from_box),
                 shape: SharedShape::new(Cuboid::new(pm::Vector::new(
                     b.half_extents.x,
                     b.half_extents.y,
@@ -69,7 +60,7 @@ impl SceneCollider {
                 ),
             };
             obstacles.push(Obstacle {
-                pose: parry_pose(&pose),
+                pose: isometry_to_parry(&pose),
                 shape,
                 center: o.base_from_object.translation.vector,
                 radius,

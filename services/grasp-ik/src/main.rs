@@ -36,21 +36,8 @@ fn run(args: Args) -> Result<(), String> {
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
-    let mut default_q = vec![0.0; robot.model.dof()];
-    for arm in ["right_arm", "left_arm"] {
-        let g = robot.group(arm).map_err(|e| e.to_string())?;
-        g.scatter(
-            robot.named_config(arm, "hang").map_err(|e| e.to_string())?,
-            &mut default_q,
-        );
-    }
-    let cache = std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(std::env::temp_dir)
-        .join("homearm");
     let options = homearm_grasp_ik::settings::load(&dir.join("grasp.toml"))?;
-    let grasper = Grasper::new(robot, options, &cache)?;
+    let grasper = Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())?;
     // The same logic as `homearm replay --service grasp-ik` runs.
     let mut logic = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene)?;
     let ipc = IpcConfig::from_env("homearm");

@@ -14,7 +14,7 @@ use parry3d_f64::query::intersection_test;
 use homearm_ipc_types::command::{Group, HandMode, JointTrajectory, MAX_TRAJ_JOINTS};
 use homearm_ipc_types::sim::{Arm, ExecutionState, JointState as JointStateMsg, MAX_JOINTS};
 use homearm_scene::{PlacedObject, Scene};
-use homearm_urdf::geometry::to_parry_pose;
+use homearm_urdf::geometry::{isometry_to_parry, to_isometry, to_parry_pose};
 use homearm_urdf::{Chain, Pose, Robot};
 
 use joint::{JointParams, JointState};
@@ -298,10 +298,7 @@ impl Sim {
         for h in 0..2 {
             if let Some((id, hand_from_object)) = self.hands[h].holding {
                 let p = self.poses[self.hands[h].hand_link];
-                let base_from_hand = Isometry3::from_parts(
-                    p.translation,
-                    nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation),
-                );
+                let base_from_hand = to_isometry(&p);
                 if let Some(o) = self.objects.iter_mut().find(|o| o.id == id) {
                     o.base_from_object = base_from_hand * hand_from_object;
                 }
@@ -524,14 +521,7 @@ impl Sim {
                 Box::new(c),
             ),
         };
-        let op = {
-            let t = pose.translation.vector;
-            let q = pose.rotation;
-            parry3d_f64::math::Pose::from_parts(
-                parry3d_f64::math::Vector::new(t.x, t.y, t.z),
-                parry3d_f64::math::Rotation::from_xyzw(q.i, q.j, q.k, q.w),
-            )
-        };
+        let op = isometry_to_parry(&pose);
         let poses = self.finger_poses(h, f);
         for (k, &l) in self.hands[h].finger_links[f].iter().enumerate() {
             for c in &self.robot.model.links[l].collision {
@@ -582,10 +572,7 @@ impl Sim {
                 && (hand.contact[0] == thumb || hand.contact[1] == thumb)
             {
                 let p = self.poses[hand.hand_link];
-                let base_from_hand = Isometry3::from_parts(
-                    p.translation,
-                    nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation),
-                );
+                let base_from_hand = to_isometry(&p);
                 if let Some(o) = self.objects.iter().find(|o| o.id == id) {
                     let hand_from_object = base_from_hand.inverse() * o.base_from_object;
                     self.hands[h].holding = Some((id, hand_from_object));
@@ -816,10 +803,7 @@ impl Sim {
             .link_index("camera_optical_frame")
             .expect("the robot has a camera");
         let p = self.poses[l];
-        Isometry3::from_parts(
-            p.translation,
-            nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation),
-        )
+        to_isometry(&p)
     }
 
     /// Ground truth of an object's pose.

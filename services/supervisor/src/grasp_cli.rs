@@ -1,6 +1,6 @@
 //! `homearm grasp`: the grasp heuristic and ranked IK goals for an object of a scene.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::UnitQuaternion;
 use serde_json::{Value, json};
@@ -9,18 +9,6 @@ use homearm_grasp_ik::request::{GoalChoice, Grasper, Side};
 use homearm_urdf::Robot;
 
 use crate::InputError;
-
-/// Where cached data (the allowed-collision matrix) lives: `$XDG_CACHE_HOME/homearm`, else
-/// `~/.cache/homearm`, else the temporary folder.
-pub fn cache_dir() -> PathBuf {
-    if let Some(x) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(x).join("homearm");
-    }
-    if let Some(h) = std::env::var_os("HOME") {
-        return PathBuf::from(h).join(".cache/homearm");
-    }
-    std::env::temp_dir().join("homearm-cache")
-}
 
 /// The `homearm grasp` JSON.
 pub fn grasp_json(
@@ -35,7 +23,7 @@ pub fn grasp_json(
     let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
     let scene = homearm_scene::Scene::load(scene).map_err(|e| InputError(e.to_string()))?;
     let q = homearm_grasp_ik::replay::default_configuration(&robot).map_err(InputError)?;
-    let grasper = Grasper::new(robot, options, &cache_dir()).map_err(InputError)?;
+    let grasper = Grasper::new(robot, options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
     let choice = random.map(GoalChoice::Random).unwrap_or(GoalChoice::Natural);
     let t0 = std::time::Instant::now();
     let result = grasper.request(&scene, object, side, choice, &q);

@@ -432,7 +432,7 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     let scene = homearm_scene::Scene::load(&config_dir.join("scenes/kitchen_table.toml"))
         .map_err(|e| InputError(e.to_string()))?;
     let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
-    let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &crate::grasp_cli::cache_dir())
+    let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())
         .map_err(InputError)?;
     let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene).map_err(InputError)?;
     Ok(vec![Box::new(grasp)])
