@@ -56,7 +56,7 @@ pub fn answer(grasper: &Grasper, scene: &Scene, req: &GraspRequest, q_full: &[f6
 }
 
 /// The scene with a default cylinder standing at `p` on the table below it, and its id.
-fn position_target(scene: &Scene, p: &Vector3<f64>) -> Result<(Scene, u32), GraspFailure> {
+pub fn position_target(scene: &Scene, p: &Vector3<f64>) -> Result<(Scene, u32), GraspFailure> {
     let (_, top) = scene
         .boxes
         .iter()

@@ -5,6 +5,8 @@ pub mod cleanup;
 pub mod grasp_cli;
 pub mod latency;
 pub mod lifecycle;
+pub mod plan_cli;
+pub mod plan_pool;
 pub mod plots;
 pub mod recording;
 pub mod robot_cli;

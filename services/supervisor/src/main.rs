@@ -65,6 +65,39 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plan a grasp motion: grasp goals for the target, then the planner race (the process pool
+    /// by default, threads of this process with --in-process). Exit 0 on Success, 1 on any other
+    /// outcome, 2 on unusable arguments or files.
+    Plan {
+        #[command(flatten)]
+        system: SystemArg,
+        /// Scene (default: config/scenes/kitchen_table.toml).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// hang, wing, natural, or 7 comma-separated joint values (radians) of the right arm.
+        #[arg(long, allow_hyphen_values = true)]
+        start: String,
+        /// A position x,y,z on a table (base frame, metres): a default cylinder is grasped there.
+        #[arg(long, allow_hyphen_values = true, conflicts_with = "object")]
+        target: Option<String>,
+        /// An object id of the scene.
+        #[arg(long)]
+        object: Option<u32>,
+        /// trajopt (the seed pool), birrt, or portfolio (both racing).
+        #[arg(long, default_value = "trajopt")]
+        planner: String,
+        /// Planning time allowed (default: config/planner.toml's default_deadline_ms).
+        #[arg(long)]
+        deadline_ms: Option<u64>,
+        /// Race in threads of this process instead of the process pool.
+        #[arg(long)]
+        in_process: bool,
+        #[arg(long)]
+        json: bool,
+        /// Also write the JSON to this file (complete or not at all).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Inverse kinematics.
     #[command(subcommand)]
     Ik(IkCommand),
@@ -325,6 +358,8 @@ fn print_json(v: &serde_json::Value) {
 enum Failure {
     Input(InputError),
     Failed(String),
+    /// Exit 1, the output already says why.
+    Quiet,
 }
 
 impl From<InputError> for Failure {
@@ -626,6 +661,74 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 );
             }
         }
+        Command::Plan {
+            system,
+            scene,
+            start,
+            target,
+            object,
+            planner,
+            deadline_ms,
+            in_process,
+            json,
+            out,
+        } => {
+            use homearm_supervisor::plan_cli;
+            let choice = plan_cli::PlannerChoice::parse(&planner)?;
+            let target = match (target, object) {
+                (Some(t), None) => plan_cli::Target::Position(plan_cli::parse_target(&t)?),
+                (None, Some(id)) => plan_cli::Target::Object(id),
+                _ => return Err(InputError("give --target x,y,z or --object ID".into()).into()),
+            };
+            if deadline_ms == Some(0) {
+                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
+            }
+            let dir = robot_cli::config_dir(cfg);
+            let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
+            let prepared = plan_cli::prepare(&dir, &scene, &start, &target)?;
+            let deadline = std::time::Duration::from_millis(
+                deadline_ms.unwrap_or(prepared.planner.settings.default_deadline_ms),
+            );
+            let (result, mode, kill_ms) = if in_process {
+                let r = plan_cli::plan_in_process(&prepared, choice, deadline);
+                let k = r.stop_losers_ms;
+                (r, "in-process", k)
+            } else {
+                let sys = system.load(cfg)?;
+                let (r, k) =
+                    homearm_supervisor::plan_pool::plan_through_pool(&sys, &prepared, choice, deadline)?;
+                (r, "pool", k)
+            };
+            let v = plan_cli::plan_json(&prepared, choice, &result, mode, kill_ms);
+            if let Some(path) = &out {
+                homearm_supervisor::supervise::write_atomic(
+                    path,
+                    serde_json::to_string_pretty(&v).expect("JSON").as_bytes(),
+                )
+                .map_err(|e| InputError(format!("--out {}: {e}", path.display())))?;
+            }
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "{} by {} seed {} in {:.1} ms (goal {}, {} iterations); losers stopped in {:.2} ms{}",
+                    v["outcome"].as_str().unwrap_or(""),
+                    v["planner"].as_str().unwrap_or(""),
+                    v["seed"].as_str().unwrap_or(""),
+                    v["plan_ms"].as_f64().unwrap_or(0.0),
+                    v["goal_index"],
+                    v["iterations"],
+                    kill_ms,
+                    match v["detail"].as_str() {
+                        Some(d) if !d.is_empty() => format!(": {d}"),
+                        _ => String::new(),
+                    }
+                );
+            }
+            if !plan_cli::succeeded(&result) {
+                return Err(Failure::Quiet);
+            }
+        }
         Command::Grasp {
             scene,
             object,
@@ -769,5 +872,6 @@ fn main() -> ExitCode {
             eprintln!("homearm: {e}");
             ExitCode::from(1)
         }
+        Err(Failure::Quiet) => ExitCode::from(1),
     }
 }

@@ -1,0 +1,409 @@
+//! A joint group of the robot against the world and the rest of the robot.
+
+use nalgebra::Vector3;
+use parry3d_f64::query::contact;
+
+use homearm_urdf::geometry::to_parry_pose;
+use homearm_urdf::{AllowedCollisionMatrix, Chain, JointKind, Pose, RobotModel};
+
+use crate::world::CollisionWorld;
+
+/// What a link is near.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Other {
+    /// An obstacle of the world, by index.
+    Obstacle(usize),
+    /// Another robot link, by index.
+    Link(usize),
+}
+
+/// The signed distance between one link and an obstacle or another link, base frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkContact {
+    pub link: usize,
+    pub other: Other,
+    /// Metres; negative when overlapping (the penetration depth).
+    pub distance: f64,
+    /// Closest point on the link.
+    pub point_link: Vector3<f64>,
+    /// Closest point on the other shape.
+    pub point_other: Vector3<f64>,
+    /// Unit normal from the link toward the other shape.
+    pub normal: Vector3<f64>,
+}
+
+/// A joint moving with a group variable: `value = multiplier * q[dof] + offset`.
+#[derive(Debug, Clone, Copy)]
+struct Influence {
+    joint: usize,
+    dof: usize,
+    multiplier: f64,
+}
+
+/// Scratch space of one thread's queries: the full configuration and the link poses.
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    pub q_full: Vec<f64>,
+    pub poses: Vec<Pose>,
+}
+
+/// Collision queries of one group (a [`Chain`]) with the rest of the robot held still.
+///
+/// Checked: every link the group moves against every obstacle, and against every link whose
+/// pose relative to it the group changes, unless the allowed-collision matrix allows the pair.
+/// Pairs that move rigidly together keep their distance and are not checked.
+#[derive(Debug, Clone)]
+pub struct CollisionChecker {
+    pub model: RobotModel,
+    pub chain: Chain,
+    pub world: CollisionWorld,
+    /// Model configuration of the joints outside the group.
+    pub q_base: Vec<f64>,
+    /// Links with collision shapes that the group moves.
+    moving: Vec<usize>,
+    /// (moving link, other link) pairs to check.
+    self_pairs: Vec<(usize, usize)>,
+    influences: Vec<Influence>,
+    /// `moved_by[i][link]`: influence `i` moves `link`.
+    moved_by: Vec<Vec<bool>>,
+}
+
+impl CollisionChecker {
+    /// Checks for `chain` in `world`, the other joints at `q_base` (model variables).
+    pub fn new(
+        model: &RobotModel,
+        acm: &AllowedCollisionMatrix,
+        chain: &Chain,
+        world: CollisionWorld,
+        q_base: &[f64],
+    ) -> Self {
+        let mut chain = chain.clone();
+        chain.set_held(model, q_base);
+        let influences: Vec<Influence> = model
+            .joints
+            .iter()
+            .enumerate()
+            .filter(|(_, j)| j.is_movable())
+            .filter_map(|(ji, j)| {
+                let (leader, multiplier) = j.mimic.map(|m| (m.leader, m.multiplier)).unwrap_or((ji, 1.0));
+                let var = model.joints[leader].variable?;
+                let dof = chain.model_variables.iter().position(|&v| v == var)?;
+                Some(Influence {
+                    joint: ji,
+                    dof,
+                    multiplier,
+                })
+            })
+            .collect();
+        let n = model.links.len();
+        let moved_by: Vec<Vec<bool>> = influences
+            .iter()
+            .map(|inf| {
+                let child = model.joints[inf.joint].child;
+                (0..n)
+                    .map(|l| l == child || model.path(child, l).is_ok())
+                    .collect()
+            })
+            .collect();
+        let has_shapes = |l: usize| !model.links[l].collision.is_empty();
+        let moves = |l: usize| moved_by.iter().any(|m| m[l]);
+        let same_motion = |a: usize, b: usize| moved_by.iter().all(|m| m[a] == m[b]);
+        let moving: Vec<usize> = (0..n).filter(|&l| has_shapes(l) && moves(l)).collect();
+        let mut self_pairs = Vec::new();
+        for &a in &moving {
+            for b in (0..n).filter(|&b| has_shapes(b)) {
+                if acm.is_allowed(a, b) || same_motion(a, b) || (moves(b) && b < a) {
+                    continue;
+                }
+                self_pairs.push((a, b));
+            }
+        }
+        Self {
+            model: model.clone(),
+            chain,
+            world,
+            q_base: q_base.to_vec(),
+            moving,
+            self_pairs,
+            influences,
+            moved_by,
+        }
+    }
+
+    /// Scratch space for one thread.
+    pub fn workspace(&self) -> Workspace {
+        Workspace {
+            q_full: self.q_base.clone(),
+            poses: vec![Pose::identity(); self.model.links.len()],
+        }
+    }
+
+    /// Link poses for group configuration `q`.
+    pub fn set_configuration(&self, q: &[f64], ws: &mut Workspace) {
+        self.chain.scatter(q, &mut ws.q_full);
+        self.model.forward_kinematics(&ws.q_full, &mut ws.poses);
+    }
+
+    /// Number of link pairs checked between robot links.
+    pub fn self_pair_count(&self) -> usize {
+        self.self_pairs.len()
+    }
+
+    /// Every link-obstacle and link-link pair closer than `max_distance` at the configuration
+    /// last set in `ws`, one contact per pair of shapes.
+    pub fn contacts(&self, ws: &Workspace, max_distance: f64, out: &mut Vec<LinkContact>) {
+        out.clear();
+        self.visit(ws, max_distance, |c| {
+            out.push(c);
+            max_distance
+        });
+    }
+
+    /// The smallest signed distance over all checked pairs, or `cap` if none is closer. Stops
+    /// early once a distance below `stop_below` is found.
+    pub fn clearance(&self, ws: &Workspace, cap: f64, stop_below: f64) -> f64 {
+        let mut best = cap;
+        self.visit(ws, cap, |c| {
+            best = best.min(c.distance);
+            if best < stop_below {
+                f64::NEG_INFINITY
+            } else {
+                best
+            }
+        });
+        best
+    }
+
+    /// Calls `f` with every contact within the current horizon; `f` returns the new horizon
+    /// (`-inf` stops the visit).
+    fn visit(&self, ws: &Workspace, max_distance: f64, mut f: impl FnMut(LinkContact) -> f64) {
+        let poses = &ws.poses;
+        let mut horizon = max_distance;
+        for &a in &self.moving {
+            for sa in &self.model.links[a].collision {
+                let pa = poses[a] * sa.link_from_shape;
+                let ca = pa.translation.vector;
+                let mut parry_a = None;
+                for (oi, o) in self.world.obstacles.iter().enumerate() {
+                    if o.aabb_distance(&ca) - sa.bounding_radius > horizon {
+                        continue;
+                    }
+                    let pp = *parry_a.get_or_insert_with(|| to_parry_pose(&pa));
+                    if let Ok(Some(c)) = contact(&pp, sa.parry.as_ref(), &o.pose, o.shape.as_ref(), horizon) {
+                        horizon = f(to_contact(a, Other::Obstacle(oi), &c));
+                        if horizon == f64::NEG_INFINITY {
+                            return;
+                        }
+                    }
+                }
+            }
+        }
+        for &(a, b) in &self.self_pairs {
+            for sa in &self.model.links[a].collision {
+                let pa = poses[a] * sa.link_from_shape;
+                for sb in &self.model.links[b].collision {
+                    let pb = poses[b] * sb.link_from_shape;
+                    let gap = (pa.translation.vector - pb.translation.vector).norm()
+                        - sa.bounding_radius
+                        - sb.bounding_radius;
+                    if gap > horizon {
+                        continue;
+                    }
+                    if let Ok(Some(c)) = contact(
+                        &to_parry_pose(&pa),
+                        sa.parry.as_ref(),
+                        &to_parry_pose(&pb),
+                        sb.parry.as_ref(),
+                        horizon,
+                    ) {
+                        horizon = f(to_contact(a, Other::Link(b), &c));
+                        if horizon == f64::NEG_INFINITY {
+                            return;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Gradient of `c.distance` with respect to the group's joints at the configuration last set
+    /// in `ws`, written into `grad` (length: the group's joints).
+    pub fn distance_gradient(&self, ws: &Workspace, c: &LinkContact, grad: &mut [f64]) {
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        // Moving the link's point along the normal closes the gap; moving the other's opens it.
+        self.add_point_jacobian_t(ws, c.link, &c.point_link, &(-c.normal), grad);
+        if let Other::Link(b) = c.other {
+            self.add_point_jacobian_t(ws, b, &c.point_other, &c.normal, grad);
+        }
+    }
+
+    /// Jacobian of a point (base frame) fixed to `link`, with respect to the group's joints.
+    pub fn point_jacobian(
+        &self,
+        ws: &Workspace,
+        link: usize,
+        point: &Vector3<f64>,
+    ) -> nalgebra::Matrix3xX<f64> {
+        let mut j = nalgebra::Matrix3xX::zeros(self.chain.dof());
+        for (inf, moved) in self.influences.iter().zip(&self.moved_by) {
+            if moved[link] {
+                let col = inf.multiplier * self.joint_velocity_at(ws, inf.joint, point);
+                let mut c = j.column_mut(inf.dof);
+                c += col;
+            }
+        }
+        j
+    }
+
+    /// `grad += J(point)^T * direction` for a point fixed to `link`.
+    fn add_point_jacobian_t(
+        &self,
+        ws: &Workspace,
+        link: usize,
+        point: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        grad: &mut [f64],
+    ) {
+        for (inf, moved) in self.influences.iter().zip(&self.moved_by) {
+            if moved[link] {
+                grad[inf.dof] += inf.multiplier * dir.dot(&self.joint_velocity_at(ws, inf.joint, point));
+            }
+        }
+    }
+
+    /// Velocity of `point` per unit speed of joint `j`.
+    fn joint_velocity_at(&self, ws: &Workspace, j: usize, point: &Vector3<f64>) -> Vector3<f64> {
+        let joint = &self.model.joints[j];
+        let frame = ws.poses[joint.parent] * joint.parent_from_joint;
+        let axis = frame.rotation * joint.axis.into_inner();
+        match joint.kind {
+            JointKind::Prismatic => axis,
+            _ => axis.cross(&(point - frame.translation.vector)),
+        }
+    }
+}
+
+fn to_contact(link: usize, other: Other, c: &parry3d_f64::query::Contact) -> LinkContact {
+    let v = |p: parry3d_f64::math::Vector| Vector3::new(p.x, p.y, p.z);
+    LinkContact {
+        link,
+        other,
+        distance: c.dist,
+        point_link: v(c.point1),
+        point_other: v(c.point2),
+        normal: v(c.normal1),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::{Path, PathBuf};
+
+    use approx::assert_relative_eq;
+    use nalgebra::Isometry3;
+
+    use super::*;
+    use homearm_urdf::{AcmOptions, Robot};
+
+    fn robot() -> Robot {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/robot.toml");
+        Robot::from_settings(&dir).unwrap()
+    }
+
+    fn checker(world: CollisionWorld) -> CollisionChecker {
+        let r = robot();
+        let cache = std::env::temp_dir().join("homearm-collision-test-cache");
+        let acm =
+            AllowedCollisionMatrix::load_or_compute(&r.model, &AcmOptions::default(), Path::new(&cache))
+                .unwrap();
+        let chain = r.group("right_arm").unwrap();
+        CollisionChecker::new(&r.model, &acm, chain, world, &vec![0.0; r.model.dof()])
+    }
+
+    /// The distance gradient matches finite differences of the distance.
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let r = robot();
+        let q = r.named_config("right_arm", "natural").unwrap().to_vec();
+        let mut world = CollisionWorld::default();
+        // A box in front of the hand, so the closest pair is hand-obstacle.
+        let mut ws0 = checker(CollisionWorld::default()).workspace();
+        let c0 = checker(CollisionWorld::default());
+        c0.set_configuration(&q, &mut ws0);
+        let tool = ws0.poses[r.model.link_index("right_tool_link").unwrap()]
+            .translation
+            .vector;
+        world.add_box(
+            "b".into(),
+            &Isometry3::translation(tool.x + 0.15, tool.y, tool.z),
+            Vector3::new(0.05, 0.2, 0.2),
+        );
+        let ch = checker(world);
+        let mut ws = ch.workspace();
+        ch.set_configuration(&q, &mut ws);
+        let mut cs = Vec::new();
+        ch.contacts(&ws, 0.5, &mut cs);
+        let c = *cs
+            .iter()
+            .filter(|c| matches!(c.other, Other::Obstacle(_)))
+            .min_by(|a, b| a.distance.total_cmp(&b.distance))
+            .unwrap();
+        let mut grad = vec![0.0; 7];
+        ch.distance_gradient(&ws, &c, &mut grad);
+        const H: f64 = 1e-6;
+        // Finite differences of the same link-obstacle pair's distance.
+        let dist = |q: &[f64]| {
+            let mut w = ch.workspace();
+            ch.set_configuration(q, &mut w);
+            let mut v = Vec::new();
+            ch.contacts(&w, 0.5, &mut v);
+            v.iter()
+                .filter(|x| x.link == c.link && x.other == c.other)
+                .map(|x| x.distance)
+                .fold(f64::INFINITY, f64::min)
+        };
+        for k in 0..7 {
+            let mut qp = q.clone();
+            qp[k] += H;
+            let mut qm = q.clone();
+            qm[k] -= H;
+            let fd = (dist(&qp) - dist(&qm)) / (2.0 * H);
+            assert_relative_eq!(grad[k], fd, epsilon = 1e-4);
+        }
+    }
+
+    /// Clearance is negative inside an obstacle, positive away from it, and agrees with contacts.
+    #[test]
+    fn clearance_signs() {
+        let r = robot();
+        let q = r.named_config("right_arm", "natural").unwrap().to_vec();
+        let probe = checker(CollisionWorld::default());
+        let mut ws = probe.workspace();
+        probe.set_configuration(&q, &mut ws);
+        let tool = ws.poses[r.model.link_index("right_tool_link").unwrap()]
+            .translation
+            .vector;
+        let mut inside = CollisionWorld::default();
+        inside.add_box(
+            "b".into(),
+            &Isometry3::translation(tool.x, tool.y, tool.z),
+            Vector3::new(0.05, 0.05, 0.05),
+        );
+        let ch = checker(inside);
+        ch.set_configuration(&q, &mut ws);
+        assert!(ch.clearance(&ws, 1.0, f64::NEG_INFINITY) < 0.0);
+        let mut far = CollisionWorld::default();
+        far.add_box(
+            "b".into(),
+            &Isometry3::translation(3.0, 3.0, 3.0),
+            Vector3::new(0.05, 0.05, 0.05),
+        );
+        let ch = checker(far);
+        ch.set_configuration(&q, &mut ws);
+        let c = ch.clearance(&ws, 1.0, f64::NEG_INFINITY);
+        assert!(c > 0.0, "{c}");
+        let mut cs = Vec::new();
+        ch.contacts(&ws, 1.0, &mut cs);
+        assert_eq!(cs.iter().map(|c| c.distance).fold(1.0, f64::min), c);
+    }
+}

@@ -1,0 +1,16 @@
+//! The planner pool's algorithms: heuristic-seeded TrajOpt (sequential convex programming with
+//! Clarabel QPs) and BiRRT on the shared collision world, then time parameterisation and dense
+//! validation of every trajectory. No IPC here: `main.rs` wires a [`plan::Planner`] to the pool's
+//! topics, `homearm plan --in-process` calls it from threads.
+
+pub mod birrt;
+pub mod plan;
+pub mod race;
+pub mod settings;
+pub mod termination;
+pub mod timing;
+pub mod trajopt;
+
+pub use plan::{Method, Outcome, Plan, Planner};
+pub use settings::PlannerSettings;
+pub use termination::{Stop, Termination};

@@ -1,0 +1,401 @@
+//! One planning request end to end: check the start and goals, run the chosen planner over the
+//! ranked goals while time remains, time-parameterise, validate densely. Outcomes are values.
+
+use std::time::Instant;
+
+use homearm_collision::{CollisionChecker, CollisionWorld};
+use homearm_urdf::{AllowedCollisionMatrix, Robot};
+
+use crate::birrt::{self, BiRrtOutcome, Validity};
+use crate::settings::PlannerSettings;
+use crate::termination::{Stop, Termination};
+use crate::timing::{self, Checks, Timed};
+use crate::trajopt::{TrajOpt, TrajOptProblem, TrajOptStatus};
+
+/// What a planning attempt ended with (the wire's `PlanOutcome`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    Success,
+    NoIkSolution,
+    StartInCollision,
+    GoalInCollision,
+    Infeasible,
+    Timeout,
+    Cancelled,
+}
+
+impl Outcome {
+    pub const ALL: [Outcome; 7] = [
+        Outcome::Success,
+        Outcome::NoIkSolution,
+        Outcome::StartInCollision,
+        Outcome::GoalInCollision,
+        Outcome::Infeasible,
+        Outcome::Timeout,
+        Outcome::Cancelled,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Success => "Success",
+            Outcome::NoIkSolution => "NoIkSolution",
+            Outcome::StartInCollision => "StartInCollision",
+            Outcome::GoalInCollision => "GoalInCollision",
+            Outcome::Infeasible => "Infeasible",
+            Outcome::Timeout => "Timeout",
+            Outcome::Cancelled => "Cancelled",
+        }
+    }
+
+    /// The wire code (`homearm_ipc_types::plan::PlanOutcome`).
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.get(code as usize).copied()
+    }
+}
+
+impl From<Stop> for Outcome {
+    fn from(s: Stop) -> Self {
+        match s {
+            Stop::Timeout => Outcome::Timeout,
+            Stop::Cancelled => Outcome::Cancelled,
+        }
+    }
+}
+
+/// Which planner runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Method {
+    /// TrajOpt from the named seed of the settings.
+    TrajOpt {
+        seed: String,
+    },
+    BiRrt,
+}
+
+impl Method {
+    pub fn planner_name(&self) -> &'static str {
+        match self {
+            Method::TrajOpt { .. } => "trajopt",
+            Method::BiRrt => "birrt",
+        }
+    }
+    pub fn seed_name(&self) -> &str {
+        match self {
+            Method::TrajOpt { seed } => seed,
+            Method::BiRrt => "birrt",
+        }
+    }
+}
+
+/// The result of one planner on one request.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub outcome: Outcome,
+    pub method: Method,
+    /// QPs (TrajOpt) or tree nodes (BiRRT) used.
+    pub iterations: usize,
+    /// Index into the request's goals of the goal reached.
+    pub goal_index: Option<usize>,
+    pub trajectory: Option<Timed>,
+    pub checks: Option<Checks>,
+    pub plan_ms: f64,
+    /// What went wrong, for outcomes other than Success.
+    pub detail: String,
+}
+
+/// A pre-loaded planner: the group, its collision checker and the settings.
+pub struct Planner {
+    pub checker: CollisionChecker,
+    pub settings: PlannerSettings,
+    pub group: String,
+    pub joint_names: Vec<String>,
+    pub nominal: Vec<f64>,
+    pub weights: Vec<f64>,
+    /// Scaled joint velocity limits, rad/s.
+    pub vmax: Vec<f64>,
+    pub ee_link: usize,
+    /// Via configuration of each seed (None: the straight line).
+    seeds: Vec<(String, Option<Vec<f64>>)>,
+}
+
+impl Planner {
+    /// A planner for `group` of `robot` in `world` (the barrier walls of the settings added), the
+    /// rest of the robot at `q_base` (model variables).
+    pub fn new(
+        robot: &Robot,
+        acm: &AllowedCollisionMatrix,
+        group: &str,
+        mut world: CollisionWorld,
+        q_base: &[f64],
+        settings: PlannerSettings,
+    ) -> Result<Self, String> {
+        let chain = robot.group(group).map_err(|e| e.to_string())?;
+        world
+            .add_barriers(&settings.barriers)
+            .map_err(|e| e.to_string())?;
+        let nominal = robot
+            .named_config(group, "natural")
+            .map(|q| q.to_vec())
+            .unwrap_or_else(|_| chain.limits.iter().map(|l| (l.lower + l.upper) / 2.0).collect());
+        let weights = homearm_urdf::joint_weights(&robot.model, chain);
+        let vmax = chain
+            .joints
+            .iter()
+            .map(|&j| robot.model.joints[j].limits.velocity * settings.timing.velocity_scale)
+            .collect();
+        let mut seeds = Vec::new();
+        for s in &settings.seeds {
+            let via = match (&s.via, &s.via_q) {
+                (Some(name), _) => Some(
+                    robot
+                        .named_config(group, name)
+                        .map_err(|e| format!("seed '{}': {e}", s.name))?
+                        .to_vec(),
+                ),
+                (None, Some(q)) if q.len() != chain.dof() => {
+                    return Err(format!(
+                        "seed '{}': via_q has {} values; group {group} has {} joints",
+                        s.name,
+                        q.len(),
+                        chain.dof()
+                    ));
+                }
+                (None, q) => q.clone(),
+            };
+            seeds.push((s.name.clone(), via));
+        }
+        Ok(Self {
+            checker: CollisionChecker::new(&robot.model, acm, chain, world, q_base),
+            group: group.to_string(),
+            joint_names: chain.joint_names.clone(),
+            nominal,
+            weights,
+            vmax,
+            ee_link: chain.tip,
+            seeds,
+            settings,
+        })
+    }
+
+    /// Names of the seeds, in settings order.
+    pub fn seed_names(&self) -> Vec<String> {
+        self.seeds.iter().map(|(n, _)| n.clone()).collect()
+    }
+
+    fn state_problem(&self, q: &[f64], what: &str) -> Option<String> {
+        let c = &self.checker.chain;
+        if q.len() != c.dof() {
+            return Some(format!(
+                "{what} has {} values; the group has {} joints",
+                q.len(),
+                c.dof()
+            ));
+        }
+        if let Some(k) = q.iter().position(|v| !v.is_finite()) {
+            return Some(format!("{what}: {} is not a finite number", c.joint_names[k]));
+        }
+        for (k, l) in c.limits.iter().enumerate() {
+            if q[k] < l.lower - 1e-9 || q[k] > l.upper + 1e-9 {
+                return Some(format!(
+                    "{what}: {} = {:.4} rad is outside its limits [{:.4}, {:.4}]",
+                    c.joint_names[k], q[k], l.lower, l.upper
+                ));
+            }
+        }
+        let mut ws = self.checker.workspace();
+        self.checker.set_configuration(q, &mut ws);
+        let d = self
+            .checker
+            .clearance(&ws, 0.1, self.settings.validation.clearance_m);
+        (d < self.settings.validation.clearance_m)
+            .then(|| format!("{what} is in collision (clearance {d:.4} m)"))
+    }
+
+    /// Plans from `start` to the first reachable of the ranked `goals`.
+    pub fn plan(&self, start: &[f64], goals: &[Vec<f64>], method: &Method, term: &Termination) -> Plan {
+        let t0 = Instant::now();
+        let mut plan = Plan {
+            outcome: Outcome::Infeasible,
+            method: method.clone(),
+            iterations: 0,
+            goal_index: None,
+            trajectory: None,
+            checks: None,
+            plan_ms: 0.0,
+            detail: String::new(),
+        };
+        let done = |mut p: Plan, outcome: Outcome, detail: String| {
+            p.outcome = outcome;
+            p.detail = detail;
+            p.plan_ms = t0.elapsed().as_secs_f64() * 1e3;
+            p
+        };
+        if let Some(why) = self.state_problem(start, "the start") {
+            return done(plan, Outcome::StartInCollision, why);
+        }
+        if goals.is_empty() {
+            return done(plan, Outcome::NoIkSolution, "no goal configurations".into());
+        }
+        let mut valid_goals = Vec::new();
+        let mut goal_problems = Vec::new();
+        for (i, g) in goals.iter().enumerate() {
+            match self.state_problem(g, &format!("goal {i}")) {
+                None => valid_goals.push((i, g.clone())),
+                Some(why) => goal_problems.push(why),
+            }
+        }
+        if valid_goals.is_empty() {
+            return done(plan, Outcome::GoalInCollision, goal_problems.join("; "));
+        }
+        let result = match method {
+            Method::TrajOpt { seed } => self.run_trajopt(seed, start, &valid_goals, term, &mut plan),
+            Method::BiRrt => self.run_birrt(start, &valid_goals, term, &mut plan),
+        };
+        match result {
+            Ok(()) => done(plan, Outcome::Success, String::new()),
+            Err((o, why)) => done(plan, o, why),
+        }
+    }
+
+    /// Time-parameterises and validates a path; the plan on success.
+    fn finish_path(&self, path: &[Vec<f64>], goal_index: usize, plan: &mut Plan) -> Result<(), String> {
+        let tr = timing::parameterize(
+            path,
+            &self.vmax,
+            &self.settings.timing,
+            homearm_ipc_types::command::MAX_TRAJ_POINTS,
+        );
+        let checks = timing::validate(
+            &self.checker,
+            &tr,
+            &self.vmax,
+            &self.settings.timing,
+            &self.settings.validation,
+        );
+        if !checks.valid {
+            return Err(checks.failure.clone().unwrap_or_default());
+        }
+        plan.goal_index = Some(goal_index);
+        plan.trajectory = Some(tr);
+        plan.checks = Some(checks);
+        Ok(())
+    }
+
+    fn seed_path(&self, seed: &str, start: &[f64], goal: &[f64]) -> Result<Vec<Vec<f64>>, String> {
+        let via = self
+            .seeds
+            .iter()
+            .find(|(n, _)| n == seed)
+            .ok_or_else(|| {
+                format!(
+                    "seed '{seed}' is not in the planner settings ({:?})",
+                    self.seed_names()
+                )
+            })?
+            .1
+            .clone();
+        let t_count = self.settings.trajopt.waypoints;
+        let lerp = |a: &[f64], b: &[f64], f: f64| -> Vec<f64> {
+            a.iter().zip(b).map(|(x, y)| x + (y - x) * f).collect()
+        };
+        Ok(match via {
+            None => (0..t_count)
+                .map(|t| lerp(start, goal, t as f64 / (t_count - 1) as f64))
+                .collect(),
+            Some(w) => {
+                let mid = (t_count - 1) / 2;
+                (0..t_count)
+                    .map(|t| {
+                        if t <= mid {
+                            lerp(start, &w, t as f64 / mid as f64)
+                        } else {
+                            lerp(&w, goal, (t - mid) as f64 / (t_count - 1 - mid) as f64)
+                        }
+                    })
+                    .collect()
+            }
+        })
+    }
+
+    fn run_trajopt(
+        &self,
+        seed: &str,
+        start: &[f64],
+        goals: &[(usize, Vec<f64>)],
+        term: &Termination,
+        plan: &mut Plan,
+    ) -> Result<(), (Outcome, String)> {
+        let mut opt = TrajOpt::new(&self.checker, self.settings.trajopt);
+        let mut why = Vec::new();
+        for (gi, goal) in goals {
+            let mut problem = TrajOptProblem {
+                seed: self
+                    .seed_path(seed, start, goal)
+                    .map_err(|e| (Outcome::Infeasible, e))?,
+                nominal: self.nominal.clone(),
+                weights: self.weights.clone(),
+                cartesian: Vec::new(),
+                ee_link: self.ee_link,
+            };
+            opt.swept_refinement = 1.0;
+            // A dense-validation failure refines the swept samples and continues from there.
+            for _attempt in 0..3 {
+                let r = opt.optimize(&problem, term);
+                plan.iterations += r.iterations;
+                match r.status {
+                    TrajOptStatus::Stopped(s) => return Err((s.into(), format!("stopped at goal {gi}"))),
+                    TrajOptStatus::Infeasible => {
+                        why.push(format!(
+                            "goal {gi}: constraints violated by {:.4} m after {} QPs",
+                            r.violation, r.iterations
+                        ));
+                        break;
+                    }
+                    TrajOptStatus::Converged => match self.finish_path(&r.waypoints, *gi, plan) {
+                        Ok(()) => return Ok(()),
+                        Err(e) => {
+                            why.push(format!("goal {gi}: dense validation: {e}"));
+                            opt.swept_refinement *= 2.0;
+                            problem.seed = r.waypoints;
+                        }
+                    },
+                }
+            }
+            if let Some(s) = term.check() {
+                return Err((s.into(), why.join("; ")));
+            }
+        }
+        Err((Outcome::Infeasible, why.join("; ")))
+    }
+
+    fn run_birrt(
+        &self,
+        start: &[f64],
+        goals: &[(usize, Vec<f64>)],
+        term: &Termination,
+        plan: &mut Plan,
+    ) -> Result<(), (Outcome, String)> {
+        let s = &self.settings;
+        let mut v = Validity::new(
+            &self.checker,
+            s.validation.clearance_m,
+            s.birrt.edge_resolution_rad,
+        );
+        let r = birrt::plan(&mut v, start, goals, &s.birrt, term);
+        plan.iterations = v.checked;
+        match r {
+            BiRrtOutcome::Found { path, goal_index } => self
+                .finish_path(&path, goal_index, plan)
+                .map_err(|e| (Outcome::Infeasible, format!("dense validation: {e}"))),
+            BiRrtOutcome::Exhausted => Err((
+                Outcome::Infeasible,
+                format!("{} tree nodes without a connection", s.birrt.max_nodes),
+            )),
+            BiRrtOutcome::Stopped(st) => Err((st.into(), "stopped while growing the trees".into())),
+        }
+    }
+}

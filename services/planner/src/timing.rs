@@ -1,0 +1,342 @@
+//! Time parameterisation of a joint-space path and the dense validation of the result.
+//!
+//! The path (waypoints joined by straight segments) is resampled so no joint moves more than
+//! 1 degree between samples (coarser when that would exceed the point budget). Along it, the path
+//! speed is found by the classic forward-backward integration (TOPP by numerical integration):
+//! joint velocity `|q'(s) sdot| <= v_max` and acceleration `|q'(s) sddot + q''(s) sdot^2| <= a_max`
+//! with finite-difference `q'` and `q''`, at rest at both ends. The executor (the sim) joins the
+//! points by cubic Hermite curves; the limits are then checked the way it checks them, and times
+//! are stretched uniformly if a discrete difference still exceeds them.
+
+use crate::settings::{TimingSettings, ValidationSettings};
+use homearm_collision::CollisionChecker;
+
+/// A time-parameterised trajectory: times from the start, positions and velocities per point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Timed {
+    pub t: Vec<f64>,
+    pub q: Vec<Vec<f64>>,
+    pub qd: Vec<Vec<f64>>,
+}
+
+impl Timed {
+    pub fn duration(&self) -> f64 {
+        *self.t.last().unwrap_or(&0.0)
+    }
+
+    /// Position and velocity at time `time`, by the executor's cubic Hermite interpolation.
+    pub fn sample(&self, time: f64) -> (Vec<f64>, Vec<f64>) {
+        let n = self.t.len();
+        if time >= self.t[n - 1] {
+            return (self.q[n - 1].clone(), self.qd[n - 1].clone());
+        }
+        let i = self.t.partition_point(|&x| x <= time).saturating_sub(1);
+        hermite(self, i, (time - self.t[i]) / (self.t[i + 1] - self.t[i]))
+    }
+}
+
+fn hermite(tr: &Timed, i: usize, s: f64) -> (Vec<f64>, Vec<f64>) {
+    let h = tr.t[i + 1] - tr.t[i];
+    let (h00, h10, h01, h11) = (
+        2.0 * s.powi(3) - 3.0 * s * s + 1.0,
+        s.powi(3) - 2.0 * s * s + s,
+        -2.0 * s.powi(3) + 3.0 * s * s,
+        s.powi(3) - s * s,
+    );
+    let (d00, d10, d01, d11) = (
+        6.0 * s * s - 6.0 * s,
+        3.0 * s * s - 4.0 * s + 1.0,
+        -6.0 * s * s + 6.0 * s,
+        3.0 * s * s - 2.0 * s,
+    );
+    let (q0, q1, v0, v1) = (&tr.q[i], &tr.q[i + 1], &tr.qd[i], &tr.qd[i + 1]);
+    let q = (0..q0.len())
+        .map(|k| h00 * q0[k] + h10 * h * v0[k] + h01 * q1[k] + h11 * h * v1[k])
+        .collect();
+    let qd = (0..q0.len())
+        .map(|k| (d00 * q0[k] + d10 * h * v0[k] + d01 * q1[k] + d11 * h * v1[k]) / h)
+        .collect();
+    (q, qd)
+}
+
+fn max_step(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+/// `path` resampled so no joint moves more than `step` between samples; corners kept.
+pub fn densify(path: &[Vec<f64>], step: f64) -> Vec<Vec<f64>> {
+    let mut out = vec![path[0].clone()];
+    for w in path.windows(2) {
+        let d = max_step(&w[0], &w[1]);
+        if d < 1e-12 {
+            continue;
+        }
+        let m = (d / step).ceil() as usize;
+        for j in 1..m {
+            let f = j as f64 / m as f64;
+            out.push(w[0].iter().zip(&w[1]).map(|(a, b)| a + (b - a) * f).collect());
+        }
+        out.push(w[1].clone());
+    }
+    out
+}
+
+/// Times the path within the joint velocity limits `vmax` (already scaled) and `settings`'
+/// acceleration limit, in at most `max_points` points.
+pub fn parameterize(path: &[Vec<f64>], vmax: &[f64], settings: &TimingSettings, max_points: usize) -> Timed {
+    let amax = settings.accel_limit;
+    let mut step = 1f64.to_radians();
+    let mut pts = densify(path, step);
+    while pts.len() > max_points {
+        step *= 1.2;
+        pts = densify(path, step);
+    }
+    let n = pts[0].len();
+    let np = pts.len();
+    if np == 1 {
+        return Timed {
+            t: vec![0.0, 0.1],
+            q: vec![pts[0].clone(), pts[0].clone()],
+            qd: vec![vec![0.0; n]; 2],
+        };
+    }
+    let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    let mut s = vec![0.0; np];
+    for i in 1..np {
+        s[i] = s[i - 1] + dist(&pts[i - 1], &pts[i]);
+    }
+    let d1: Vec<Vec<f64>> = (0..np)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(np - 1));
+            (0..n).map(|k| (pts[b][k] - pts[a][k]) / (s[b] - s[a])).collect()
+        })
+        .collect();
+    let d2: Vec<Vec<f64>> = (0..np)
+        .map(|i| {
+            if i == 0 || i == np - 1 {
+                return vec![0.0; n];
+            }
+            let (h0, h1) = (s[i] - s[i - 1], s[i + 1] - s[i]);
+            (0..n)
+                .map(|k| {
+                    2.0 * ((pts[i + 1][k] - pts[i][k]) / h1 - (pts[i][k] - pts[i - 1][k]) / h0) / (h0 + h1)
+                })
+                .collect()
+        })
+        .collect();
+    // Largest path speed squared at each point.
+    let cap: Vec<f64> = (0..np)
+        .map(|i| {
+            let mut c = f64::INFINITY;
+            for k in 0..n {
+                if d1[i][k].abs() > 1e-12 {
+                    c = c.min((vmax[k] / d1[i][k].abs()).powi(2));
+                }
+                if d2[i][k].abs() > 1e-12 {
+                    c = c.min(amax / d2[i][k].abs());
+                }
+            }
+            c
+        })
+        .collect();
+    // Range of path acceleration at point i with path speed squared x.
+    let accel_range = |i: usize, x: f64| {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for k in 0..n {
+            let (a, b) = (d1[i][k], d2[i][k] * x);
+            if a.abs() < 1e-12 {
+                continue;
+            }
+            let (l, h) = ((-amax - b) / a, (amax - b) / a);
+            let (l, h) = if a > 0.0 { (l, h) } else { (h, l) };
+            lo = lo.max(l);
+            hi = hi.min(h);
+        }
+        (lo.min(0.0), hi.max(0.0))
+    };
+    let mut x = vec![0.0; np];
+    for i in 0..np - 1 {
+        let (_, hi) = accel_range(i, x[i]);
+        x[i + 1] = cap[i + 1].min(x[i] + 2.0 * (s[i + 1] - s[i]) * hi);
+    }
+    x[np - 1] = 0.0;
+    for i in (0..np - 1).rev() {
+        let (lo, _) = accel_range(i + 1, x[i + 1]);
+        x[i] = x[i].min(x[i + 1] - 2.0 * (s[i + 1] - s[i]) * lo);
+    }
+    x[0] = 0.0;
+    let sd: Vec<f64> = x.iter().map(|v| v.max(0.0).sqrt()).collect();
+    let mut t = vec![0.0; np];
+    for i in 1..np {
+        let v = sd[i - 1] + sd[i];
+        t[i] = t[i - 1]
+            + if v > 1e-9 {
+                2.0 * (s[i] - s[i - 1]) / v
+            } else {
+                1e-3
+            };
+    }
+    let qd: Vec<Vec<f64>> = (0..np)
+        .map(|i| d1[i].iter().map(|d| d * sd[i]).collect())
+        .collect();
+    let mut timed = Timed { t, q: pts, qd };
+    stretch_to_limits(&mut timed, vmax, amax);
+    timed
+}
+
+/// The largest ratio of a discrete velocity or acceleration to its limit, as the executor checks.
+pub fn limit_ratio(tr: &Timed, vmax: &[f64], amax: f64) -> f64 {
+    let mut r: f64 = 0.0;
+    for i in 0..tr.t.len() {
+        for (k, &vm) in vmax.iter().enumerate() {
+            r = r.max(tr.qd[i][k].abs() / vm);
+            if i > 0 {
+                let dt = tr.t[i] - tr.t[i - 1];
+                r = r.max(((tr.q[i][k] - tr.q[i - 1][k]) / dt).abs() / vm);
+                r = r.max((((tr.qd[i][k] - tr.qd[i - 1][k]) / dt).abs() / amax).sqrt());
+            }
+        }
+    }
+    r
+}
+
+/// Slows the whole trajectory uniformly until every discrete difference is within the limits.
+fn stretch_to_limits(tr: &mut Timed, vmax: &[f64], amax: f64) {
+    let r = limit_ratio(tr, vmax, amax);
+    if r > 1.0 {
+        // Velocities scale by 1/r, accelerations by 1/r^2: both then within their limits.
+        let k = r * (1.0 + 1e-9);
+        tr.t.iter_mut().for_each(|t| *t *= k);
+        tr.qd.iter_mut().flatten().for_each(|v| *v /= k);
+    }
+}
+
+/// What the dense validation found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checks {
+    /// Largest joint speed over the checked states, rad/s.
+    pub max_joint_velocity: f64,
+    /// Smallest signed clearance over the checked states, metres (capped at 1 m).
+    pub min_clearance_m: f64,
+    pub valid: bool,
+    /// Why it is not valid.
+    pub failure: Option<String>,
+}
+
+/// Checks `tr` densely, as executed: states at most `max_step_deg` apart in every joint, each
+/// within the joint limits and clear of collision by `clearance_m`; velocities and accelerations
+/// within the limits.
+pub fn validate(
+    checker: &CollisionChecker,
+    tr: &Timed,
+    vmax: &[f64],
+    timing: &TimingSettings,
+    v: &ValidationSettings,
+) -> Checks {
+    let limits = &checker.chain.limits;
+    let mut ws = checker.workspace();
+    let mut checks = Checks {
+        max_joint_velocity: 0.0,
+        min_clearance_m: 1.0,
+        valid: true,
+        failure: None,
+    };
+    let fail = |c: &mut Checks, why: String| {
+        if c.valid {
+            c.valid = false;
+            c.failure = Some(why);
+        }
+    };
+    let ratio = limit_ratio(tr, vmax, timing.accel_limit);
+    if ratio > 1.0 + 1e-6 {
+        fail(
+            &mut checks,
+            format!("velocity or acceleration {ratio:.3} times its limit"),
+        );
+    }
+    if tr.t.windows(2).any(|w| w[1] <= w[0]) {
+        fail(&mut checks, "times are not increasing".into());
+    }
+    let step = v.max_step_deg.to_radians();
+    let mut check_state = |c: &mut Checks, q: &[f64], qd: &[f64], where_: String| {
+        for (k, l) in limits.iter().enumerate() {
+            if q[k] < l.lower - 1e-9 || q[k] > l.upper + 1e-9 {
+                fail(
+                    c,
+                    format!(
+                        "{where_}: joint {k} at {:.4} outside [{:.4}, {:.4}]",
+                        q[k], l.lower, l.upper
+                    ),
+                );
+            }
+            c.max_joint_velocity = c.max_joint_velocity.max(qd[k].abs());
+        }
+        checker.set_configuration(q, &mut ws);
+        let d = checker.clearance(&ws, c.min_clearance_m, f64::NEG_INFINITY);
+        c.min_clearance_m = c.min_clearance_m.min(d);
+        if d < v.clearance_m {
+            fail(
+                c,
+                format!("{where_}: clearance {d:.4} m below {} m", v.clearance_m),
+            );
+        }
+    };
+    check_state(&mut checks, &tr.q[0], &tr.qd[0], "t = 0".into());
+    for i in 0..tr.t.len() - 1 {
+        let m = ((max_step(&tr.q[i], &tr.q[i + 1]) / step).ceil() as usize).max(1);
+        // Hermite curves may bulge: check the bulge's step size too.
+        let m = m.max(2);
+        for j in 1..=m {
+            let (q, qd) = hermite(tr, i, j as f64 / m as f64);
+            check_state(
+                &mut checks,
+                &q,
+                &qd,
+                format!(
+                    "t = {:.3} s",
+                    tr.t[i] + (tr.t[i + 1] - tr.t[i]) * j as f64 / m as f64
+                ),
+            );
+        }
+    }
+    checks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn respects_limits_and_rests_at_the_ends() {
+        let path = vec![vec![0.0, 0.0], vec![1.0, 0.5], vec![1.2, -0.6], vec![0.2, -0.2]];
+        let vmax = [2.0, 1.0];
+        let ts = TimingSettings {
+            velocity_scale: 1.0,
+            accel_limit: 6.0,
+        };
+        let tr = parameterize(&path, &vmax, &ts, 256);
+        assert!(limit_ratio(&tr, &vmax, ts.accel_limit) <= 1.0 + 1e-6);
+        assert_eq!(tr.q[0], path[0]);
+        assert_eq!(tr.q.last().unwrap(), path.last().unwrap());
+        assert!(tr.qd[0].iter().chain(tr.qd.last().unwrap()).all(|v| *v == 0.0));
+        assert!(tr.t.windows(2).all(|w| w[1] > w[0]));
+        // Dense resampling: at most 1 degree between points.
+        assert!(
+            tr.q.windows(2)
+                .all(|w| max_step(&w[0], &w[1]) <= 1f64.to_radians() + 1e-12)
+        );
+        // A straight rest-to-rest move of 1 rad at 2 rad/s, 6 rad/s^2 takes at least the
+        // bang-bang time 2*sqrt(1/6) = 0.816 s; the profile should be near it.
+        let line = parameterize(&[vec![0.0], vec![1.0]], &[2.0], &ts, 256);
+        let d = line.duration();
+        assert!((0.81..0.9).contains(&d), "{d}");
+    }
+
+    #[test]
+    fn point_budget_is_kept() {
+        let path = vec![vec![0.0; 7], vec![3.0; 7]];
+        let ts = TimingSettings::default();
+        let tr = parameterize(&path, &[2.0; 7], &ts, 100);
+        assert!(tr.t.len() <= 100);
+    }
+}

@@ -1,0 +1,602 @@
+//! TrajOpt-style trajectory optimization (Schulman et al. 2014, as the seed paper uses it):
+//! sequential convex programming with a trust region and l1 penalties, each convex subproblem a
+//! QP solved by Clarabel.
+//!
+//! Formulate: T waypoints, start and goal fixed, the interior ones the variables. Cost (eq. 1):
+//! `velocity_cost * sum_t |q_{t+1} - q_t|_W^2 + nominal_cost * sum_t |q_t - q_nominal|_W^2 +
+//! sum_terms weight * |p_link(q_t) - p_desired|^2`, W the per-joint weights.
+//! Constraints: joint limits (hard, with the trust region), clearance >= the safety margin at every
+//! waypoint and at swept samples between waypoints (linearised through the contact normal and the
+//! point Jacobian, l1-penalised), end-effector step per axis <= a bound (linearised, l1-penalised).
+//! Solve: each QP at the current trajectory; the step is kept when the true merit improves by at
+//! least a quarter of the model's prediction (the trust region then grows), else the region
+//! shrinks. When no step helps, the penalty grows, up to a number of rounds.
+//! Reconstruct: the waypoints, with whether every constraint holds.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{Matrix3xX, Vector3};
+
+use homearm_collision::checker::Workspace;
+use homearm_collision::{CollisionChecker, LinkContact};
+
+use crate::settings::TrajOptSettings;
+use crate::termination::{Stop, Termination};
+
+/// Interior waypoints stay this far inside the joint limits, so the executor's cubic
+/// interpolation between them cannot overshoot a limit.
+pub const LIMIT_MARGIN_RAD: f64 = 1e-3;
+
+/// A constraint counts as met within this, metres (dense validation then checks the real thing).
+pub const CONSTRAINT_TOL_M: f64 = 1e-3;
+
+/// Waypoints from a fixed end (closer than the margin) to the full safety margin.
+pub const END_RAMP_WAYPOINTS: usize = 3;
+
+/// A Cartesian deviation term: `weight * |p(q_waypoint) - target|^2` for a point of a link.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CartesianTerm {
+    pub waypoint: usize,
+    pub link: usize,
+    pub point_in_link: Vector3<f64>,
+    /// Base frame, metres.
+    pub target: Vector3<f64>,
+    pub weight: f64,
+}
+
+/// One problem for the optimizer.
+#[derive(Debug, Clone)]
+pub struct TrajOptProblem {
+    /// Initial trajectory, waypoint-major: T rows of the group's joints; the first is the start,
+    /// the last the goal, both kept fixed.
+    pub seed: Vec<Vec<f64>>,
+    pub nominal: Vec<f64>,
+    /// Per-joint weights of the velocity and nominal terms.
+    pub weights: Vec<f64>,
+    pub cartesian: Vec<CartesianTerm>,
+    /// The link whose origin the Cartesian step limit applies to.
+    pub ee_link: usize,
+}
+
+/// How the optimizer ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrajOptStatus {
+    /// Every constraint holds at the returned waypoints.
+    Converged,
+    /// Iterations or penalty rounds exhausted with constraints still violated.
+    Infeasible,
+    Stopped(Stop),
+}
+
+/// The optimizer's answer.
+#[derive(Debug, Clone)]
+pub struct TrajOptResult {
+    pub status: TrajOptStatus,
+    pub waypoints: Vec<Vec<f64>>,
+    /// QPs solved.
+    pub iterations: usize,
+    /// Eq. (1) cost of the returned waypoints.
+    pub cost: f64,
+    /// Summed constraint violation (metres) of the returned waypoints.
+    pub violation: f64,
+}
+
+/// A linearised clearance constraint of one swept sample: between waypoints `t` and `t + 1` at
+/// fraction `s`.
+#[derive(Debug, Clone)]
+struct ContactRow {
+    key: (usize, homearm_collision::Other),
+    t: usize,
+    s: f64,
+    required: f64,
+    distance: f64,
+    grad: Vec<f64>,
+}
+
+/// Everything the subproblem needs at one trajectory.
+#[derive(Debug, Clone)]
+struct Evaluation {
+    rows: Vec<ContactRow>,
+    ee: Vec<Vector3<f64>>,
+    ee_jac: Vec<Matrix3xX<f64>>,
+    /// Per Cartesian term: the point and its Jacobian.
+    cart: Vec<(Vector3<f64>, Matrix3xX<f64>)>,
+    cost: f64,
+    violation: f64,
+    /// The largest single violation, metres.
+    max_violation: f64,
+}
+
+/// The optimizer over one collision checker; holds its scratch space.
+pub struct TrajOpt<'a> {
+    pub checker: &'a CollisionChecker,
+    pub settings: TrajOptSettings,
+    /// Swept samples per joint step: `swept_step_rad` divided by this (doubled after a failed
+    /// dense validation).
+    pub swept_refinement: f64,
+    ws: Workspace,
+    contacts: Vec<LinkContact>,
+    /// Swept samples per segment, fixed within a penalty round.
+    samples: Vec<usize>,
+}
+
+impl<'a> TrajOpt<'a> {
+    pub fn new(checker: &'a CollisionChecker, settings: TrajOptSettings) -> Self {
+        Self {
+            checker,
+            settings,
+            swept_refinement: 1.0,
+            ws: checker.workspace(),
+            contacts: Vec::new(),
+            samples: Vec::new(),
+        }
+    }
+
+    /// Optimizes from the problem's seed.
+    pub fn optimize(&mut self, p: &TrajOptProblem, term: &Termination) -> TrajOptResult {
+        let n = self.checker.chain.dof();
+        let t_count = p.seed.len();
+        assert!(t_count >= 3 && p.seed.iter().all(|w| w.len() == n), "seed shape");
+        let mut x: Vec<f64> = p.seed.iter().flatten().copied().collect();
+        let limits = &self.checker.chain.limits;
+        // Interior waypoints start inside the limits.
+        for t in 1..t_count - 1 {
+            for k in 0..n {
+                x[t * n + k] = x[t * n + k].clamp(
+                    limits[k].lower + LIMIT_MARGIN_RAD,
+                    limits[k].upper - LIMIT_MARGIN_RAD,
+                );
+            }
+        }
+        let s = self.settings;
+        let mut mu = s.penalty;
+        let mut delta = s.trust_region_rad;
+        let mut iterations = 0;
+        self.set_samples(&x, n);
+        let mut ev = self.evaluate(p, &x);
+        let finish = |status, x: &[f64], iterations, ev: &Evaluation| TrajOptResult {
+            status,
+            waypoints: x.chunks(n).map(|c| c.to_vec()).collect(),
+            iterations,
+            cost: ev.cost,
+            violation: ev.violation,
+        };
+        for _round in 0..s.penalty_rounds {
+            loop {
+                if let Some(stop) = term.check() {
+                    return finish(TrajOptStatus::Stopped(stop), &x, iterations, &ev);
+                }
+                if iterations >= s.max_iterations {
+                    break;
+                }
+                iterations += 1;
+                let merit = ev.cost + mu * ev.violation;
+                let Some(candidate) = self.solve_qp(p, &x, &ev, mu, delta) else {
+                    delta *= 0.5;
+                    if delta < s.min_trust_region_rad {
+                        break;
+                    }
+                    continue;
+                };
+                let model = self.model_merit(p, &x, &ev, &candidate, mu);
+                let predicted = merit - model;
+                if predicted <= 1e-9 * merit.abs().max(1e-9) {
+                    break;
+                }
+                let ev_new = self.evaluate(p, &candidate);
+                let actual = merit - (ev_new.cost + mu * ev_new.violation);
+                if actual > 0.25 * predicted {
+                    x = candidate;
+                    ev = ev_new;
+                    delta = (delta * 1.5).min(s.trust_region_rad * 4.0);
+                    if ev.max_violation <= CONSTRAINT_TOL_M && actual < s.improve_ratio * merit.abs() {
+                        break;
+                    }
+                } else {
+                    // Shrink below the rejected step, which may have been well inside the region.
+                    let step = candidate
+                        .iter()
+                        .zip(&x)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    delta = 0.5 * delta.min(step);
+                    if delta < s.min_trust_region_rad {
+                        break;
+                    }
+                }
+            }
+            if ev.max_violation <= CONSTRAINT_TOL_M {
+                return finish(TrajOptStatus::Converged, &x, iterations, &ev);
+            }
+            if iterations >= s.max_iterations {
+                break;
+            }
+            mu *= s.penalty_growth;
+            delta = delta.max(s.trust_region_rad * 0.5);
+            // The samples follow the trajectory between rounds (within one, the merit must not
+            // change its definition).
+            self.set_samples(&x, n);
+            ev = self.evaluate(p, &x);
+        }
+        finish(TrajOptStatus::Infeasible, &x, iterations, &ev)
+    }
+
+    /// Swept samples per segment of trajectory `x`.
+    fn set_samples(&mut self, x: &[f64], n: usize) {
+        let t_count = x.len() / n;
+        self.samples = (0..t_count - 1)
+            .map(|t| {
+                let step = (0..n)
+                    .map(|k| (x[(t + 1) * n + k] - x[t * n + k]).abs())
+                    .fold(0.0, f64::max);
+                ((step * self.swept_refinement / self.settings.swept_step_rad).ceil() as usize).max(1)
+            })
+            .collect();
+    }
+
+    /// Costs, violations and linearisations at trajectory `x` (waypoint-major, all T waypoints).
+    fn evaluate(&mut self, p: &TrajOptProblem, x: &[f64]) -> Evaluation {
+        let ch = self.checker;
+        let n = ch.chain.dof();
+        let t_count = x.len() / n;
+        let s = self.settings;
+        let wp = |t: usize| &x[t * n..(t + 1) * n];
+        let mut rows = Vec::new();
+        let mut violation = 0.0;
+        let mut max_violation: f64 = 0.0;
+        let horizon = s.safety_margin_m + s.penalty_zone_m;
+        // The fixed ends may sit closer than the margin (a grasp goal near the table, approached
+        // parallel to it): a segment's samples keep the smaller requirement of its two ends.
+        let mut end_required = [s.safety_margin_m; 2];
+        for (i, t) in [0, t_count - 1].into_iter().enumerate() {
+            ch.set_configuration(wp(t), &mut self.ws);
+            let c = ch.clearance(&self.ws, s.safety_margin_m, f64::NEG_INFINITY);
+            end_required[i] = c.clamp(0.0, s.safety_margin_m);
+        }
+        // Waypoints ramp up to the full margin over END_RAMP_WAYPOINTS from such an end, so a
+        // cramped grasp approach stays feasible.
+        let required_at = |t: usize| {
+            let ramp = |end: f64, steps: usize| {
+                end + (s.safety_margin_m - end) * (steps as f64 / END_RAMP_WAYPOINTS as f64).min(1.0)
+            };
+            ramp(end_required[0], t).min(ramp(end_required[1], t_count - 1 - t))
+        };
+        let mut q = vec![0.0; n];
+        let mut grad = vec![0.0; n];
+        for t in 0..t_count - 1 {
+            let m = self.samples[t];
+            // The worst sample of each (link, other) pair along the segment: one row per pair and
+            // segment, like a swept-volume contact.
+            let first_row = rows.len();
+            for j in 0..m {
+                if t == 0 && j == 0 {
+                    continue;
+                }
+                let f = j as f64 / m as f64;
+                for (k, qk) in q.iter_mut().enumerate() {
+                    *qk = wp(t)[k] * (1.0 - f) + wp(t + 1)[k] * f;
+                }
+                let required = required_at(t).min(required_at(t + 1));
+                ch.set_configuration(&q, &mut self.ws);
+                ch.contacts(&self.ws, horizon, &mut self.contacts);
+                for c in &self.contacts {
+                    let key = (c.link, c.other);
+                    let required = match c.other {
+                        homearm_collision::Other::Link(_) => required.min(s.self_margin_m),
+                        homearm_collision::Other::Obstacle(_) => required,
+                    };
+                    let slack = c.distance - required;
+                    let existing = rows[first_row..].iter().position(|r: &ContactRow| r.key == key);
+                    if let Some(i) = existing
+                        && rows[first_row + i].distance - rows[first_row + i].required <= slack
+                    {
+                        continue;
+                    }
+                    ch.distance_gradient(&self.ws, c, &mut grad);
+                    let row = ContactRow {
+                        key,
+                        t,
+                        s: f,
+                        required,
+                        distance: c.distance,
+                        grad: grad.clone(),
+                    };
+                    match existing {
+                        Some(i) => rows[first_row + i] = row,
+                        None => rows.push(row),
+                    }
+                }
+            }
+            for r in &rows[first_row..] {
+                let v = (r.required - r.distance).max(0.0);
+                violation += v;
+                max_violation = max_violation.max(v);
+            }
+        }
+        let mut ee = Vec::with_capacity(t_count);
+        let mut ee_jac = Vec::with_capacity(t_count);
+        let mut cart = vec![(Vector3::zeros(), Matrix3xX::zeros(n)); p.cartesian.len()];
+        for t in 0..t_count {
+            ch.set_configuration(wp(t), &mut self.ws);
+            let e = self.ws.poses[p.ee_link].translation.vector;
+            ee_jac.push(ch.point_jacobian(&self.ws, p.ee_link, &e));
+            ee.push(e);
+            for (i, term) in p.cartesian.iter().enumerate().filter(|(_, c)| c.waypoint == t) {
+                let pt = self.ws.poses[term.link] * nalgebra::Point3::from(term.point_in_link);
+                cart[i] = (pt.coords, ch.point_jacobian(&self.ws, term.link, &pt.coords));
+            }
+        }
+        for t in 0..t_count - 1 {
+            for v in (ee[t + 1] - ee[t]).iter() {
+                let v = (v.abs() - s.max_ee_step_m).max(0.0);
+                violation += v;
+                max_violation = max_violation.max(v);
+            }
+        }
+        let mut cost = quadratic_cost(p, x, n, &s);
+        for (term, (pt, _)) in p.cartesian.iter().zip(&cart) {
+            cost += term.weight * (pt - term.target).norm_squared();
+        }
+        Evaluation {
+            rows,
+            ee,
+            ee_jac,
+            cart,
+            cost,
+            violation,
+            max_violation,
+        }
+    }
+
+    /// The merit the subproblem predicts at `y` from the linearisation at `x`.
+    fn model_merit(&self, p: &TrajOptProblem, x: &[f64], ev: &Evaluation, y: &[f64], mu: f64) -> f64 {
+        let n = self.checker.chain.dof();
+        let t_count = x.len() / n;
+        let dx = |t: usize| -> Vec<f64> { (0..n).map(|k| y[t * n + k] - x[t * n + k]).collect() };
+        let dot = |g: &[f64], d: &[f64]| g.iter().zip(d).map(|(a, b)| a * b).sum::<f64>();
+        let mut v = 0.0;
+        for r in &ev.rows {
+            let d = r.distance + (1.0 - r.s) * dot(&r.grad, &dx(r.t)) + r.s * dot(&r.grad, &dx(r.t + 1));
+            v += (r.required - d).max(0.0);
+        }
+        let step = |t: usize| ev.ee[t] + &ev.ee_jac[t] * nalgebra::DVector::from_vec(dx(t));
+        for t in 0..t_count - 1 {
+            let d = step(t + 1) - step(t);
+            for a in 0..3 {
+                v += (d[a].abs() - self.settings.max_ee_step_m).max(0.0);
+            }
+        }
+        let mut cost = quadratic_cost(p, y, n, &self.settings);
+        for (term, (pt, jac)) in p.cartesian.iter().zip(&ev.cart) {
+            let lin = pt + jac * nalgebra::DVector::from_vec(dx(term.waypoint));
+            cost += term.weight * (lin - term.target).norm_squared();
+        }
+        cost + mu * v
+    }
+
+    /// Solves the convex subproblem at `x` within trust region `delta`; the new trajectory.
+    fn solve_qp(
+        &self,
+        p: &TrajOptProblem,
+        x: &[f64],
+        ev: &Evaluation,
+        mu: f64,
+        delta: f64,
+    ) -> Option<Vec<f64>> {
+        let s = &self.settings;
+        let n = self.checker.chain.dof();
+        let t_count = x.len() / n;
+        let interior = t_count - 2;
+        let nx = interior * n;
+        // Variable index of waypoint t, joint k (None for the fixed ends).
+        let var = |t: usize, k: usize| (t >= 1 && t < t_count - 1).then(|| (t - 1) * n + k);
+        // Objective: 1/2 y'Py + c'y, P upper triangle as triplets.
+        let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+        let mut c = vec![0.0; nx];
+        let mut add_p = |a: usize, b: usize, v: f64| {
+            let (i, j) = if a <= b { (a, b) } else { (b, a) };
+            // Off-diagonal entries appear twice in y'Py; the triangle holds them once.
+            pi.push(i);
+            pj.push(j);
+            pv.push(v);
+        };
+        for t in 0..t_count - 1 {
+            for k in 0..n {
+                let w = 2.0 * s.velocity_cost * p.weights[k];
+                match (var(t, k), var(t + 1, k)) {
+                    (Some(a), Some(b)) => {
+                        add_p(a, a, w);
+                        add_p(b, b, w);
+                        add_p(a, b, -w);
+                    }
+                    (Some(a), None) => {
+                        add_p(a, a, w);
+                        c[a] -= w * x[(t + 1) * n + k];
+                    }
+                    (None, Some(b)) => {
+                        add_p(b, b, w);
+                        c[b] -= w * x[t * n + k];
+                    }
+                    (None, None) => {}
+                }
+            }
+        }
+        for t in 1..t_count - 1 {
+            for k in 0..n {
+                let w = 2.0 * s.nominal_cost * p.weights[k];
+                let a = var(t, k).expect("interior");
+                add_p(a, a, w);
+                c[a] -= w * p.nominal[k];
+            }
+        }
+        for (term, (pt, jac)) in p.cartesian.iter().zip(&ev.cart) {
+            let t = term.waypoint;
+            if var(t, 0).is_none() {
+                continue;
+            }
+            // w |J y + (pt - J x - target)|^2
+            let xt = nalgebra::DVector::from_column_slice(&x[t * n..(t + 1) * n]);
+            let e = pt - jac * &xt - term.target;
+            let jtj = jac.transpose() * jac;
+            let jte = jac.transpose() * e;
+            for a in 0..n {
+                for b in a..n {
+                    add_p(
+                        var(t, a).unwrap(),
+                        var(t, b).unwrap(),
+                        2.0 * term.weight * jtj[(a, b)],
+                    );
+                }
+                c[var(t, a).unwrap()] += 2.0 * term.weight * jte[a];
+            }
+        }
+        // Constraints A y <= b (all in the nonnegative cone).
+        let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
+        let mut b = Vec::new();
+        let mut row = 0;
+        let limits = &self.checker.chain.limits;
+        for t in 1..t_count - 1 {
+            for k in 0..n {
+                let v = var(t, k).unwrap();
+                let xv = x[t * n + k];
+                let (lo, hi) = (
+                    (xv - delta).max(limits[k].lower + LIMIT_MARGIN_RAD),
+                    (xv + delta).min(limits[k].upper - LIMIT_MARGIN_RAD),
+                );
+                ai.extend([row, row + 1]);
+                aj.extend([v, v]);
+                av.extend([1.0, -1.0]);
+                b.extend([hi, -lo]);
+                row += 2;
+            }
+        }
+        // A contact farther from its bound than the trust region can move it stays inactive
+        // in the linear model: leaving it out changes nothing but the QP's size.
+        let active: Vec<&ContactRow> = ev
+            .rows
+            .iter()
+            .filter(|r| r.distance - r.required <= delta * r.grad.iter().map(|g| g.abs()).sum::<f64>())
+            .collect();
+        let n_contact = active.len();
+        // The same for the end-effector step rows.
+        let jac_l1 = |t: usize, a: usize| -> f64 {
+            if var(t, 0).is_some() {
+                (0..n).map(|k| ev.ee_jac[t][(a, k)].abs()).sum()
+            } else {
+                0.0
+            }
+        };
+        let vel_active: Vec<(usize, usize)> = (0..t_count - 1)
+            .flat_map(|t| (0..3).map(move |a| (t, a)))
+            .filter(|&(t, a)| {
+                (ev.ee[t + 1][a] - ev.ee[t][a]).abs() + delta * (jac_l1(t, a) + jac_l1(t + 1, a))
+                    > s.max_ee_step_m
+            })
+            .collect();
+        let n_vel = vel_active.len();
+        let nv = nx + n_contact + n_vel;
+        c.resize(nv, 0.0);
+        for v in c.iter_mut().skip(nx) {
+            *v = mu;
+        }
+        for (ci, r) in active.iter().enumerate() {
+            // d + (1-s) g.dx_t + s g.dx_{t+1} + slack >= required
+            let slack = nx + ci;
+            let mut rhs = r.distance - r.required;
+            for (t, f) in [(r.t, 1.0 - r.s), (r.t + 1, r.s)] {
+                for k in 0..n {
+                    if let Some(v) = var(t, k) {
+                        let g = f * r.grad[k];
+                        if g != 0.0 {
+                            ai.push(row);
+                            aj.push(v);
+                            av.push(-g);
+                            rhs -= g * x[t * n + k];
+                        }
+                    }
+                }
+            }
+            ai.extend([row, row + 1]);
+            aj.extend([slack, slack]);
+            av.extend([-1.0, -1.0]);
+            b.extend([rhs, 0.0]);
+            row += 2;
+        }
+        for (vi, &(t, a)) in vel_active.iter().enumerate() {
+            {
+                let slack = nx + n_contact + vi;
+                // |ee_{t+1} + J dx_{t+1} - ee_t - J dx_t| <= max + slack
+                let base = ev.ee[t + 1][a] - ev.ee[t][a];
+                for sign in [1.0, -1.0] {
+                    let mut rhs = s.max_ee_step_m - sign * base;
+                    for (tt, f) in [(t + 1, 1.0), (t, -1.0)] {
+                        for k in 0..n {
+                            if let Some(v) = var(tt, k) {
+                                let g = sign * f * ev.ee_jac[tt][(a, k)];
+                                ai.push(row);
+                                aj.push(v);
+                                av.push(g);
+                                rhs += g * x[tt * n + k];
+                            }
+                        }
+                    }
+                    ai.push(row);
+                    aj.push(slack);
+                    av.push(-1.0);
+                    b.push(rhs);
+                    row += 1;
+                }
+                ai.push(row);
+                aj.push(slack);
+                av.push(-1.0);
+                b.push(0.0);
+                row += 1;
+            }
+        }
+        let pm = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
+        let am = CscMatrix::new_from_triplets(row, nv, ai, aj, av);
+        let cones = [SupportedConeT::NonnegativeConeT(row)];
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(100)
+            .tol_gap_abs(1e-6)
+            .tol_gap_rel(1e-6)
+            .tol_feas(1e-6)
+            .build()
+            .expect("valid Clarabel settings");
+        let mut solver = DefaultSolver::new(&pm, &c, &am, &b, &cones, settings).ok()?;
+        solver.solve();
+        if !matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ) {
+            return None;
+        }
+        let mut y = x.to_vec();
+        for t in 1..t_count - 1 {
+            for k in 0..n {
+                let l = limits[k];
+                y[t * n + k] = solver.solution.x[var(t, k).unwrap()]
+                    .clamp(l.lower + LIMIT_MARGIN_RAD, l.upper - LIMIT_MARGIN_RAD);
+            }
+        }
+        Some(y)
+    }
+}
+
+/// The quadratic part of eq. (1) at trajectory `x`.
+fn quadratic_cost(p: &TrajOptProblem, x: &[f64], n: usize, s: &TrajOptSettings) -> f64 {
+    let t_count = x.len() / n;
+    let mut cost = 0.0;
+    for t in 0..t_count - 1 {
+        for k in 0..n {
+            cost += s.velocity_cost * p.weights[k] * (x[(t + 1) * n + k] - x[t * n + k]).powi(2);
+        }
+    }
+    for t in 1..t_count - 1 {
+        for k in 0..n {
+            cost += s.nominal_cost * p.weights[k] * (x[t * n + k] - p.nominal[k]).powi(2);
+        }
+    }
+    cost
+}

@@ -1,0 +1,290 @@
+//! The planner on small problems with known answers, the swept-collision regression, and bad input.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Vector3};
+
+use homearm_collision::CollisionWorld;
+use homearm_planner::settings::PlannerSettings;
+use homearm_planner::trajopt::{TrajOpt, TrajOptProblem, TrajOptStatus};
+use homearm_planner::{Method, Outcome, Planner, Termination};
+use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
+
+const GROUP: &str = "right_arm";
+
+fn robot() -> Robot {
+    Robot::from_settings(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/robot.toml")).unwrap()
+}
+
+fn acm(r: &Robot) -> AllowedCollisionMatrix {
+    let cache = std::env::temp_dir().join("homearm-planner-test-cache");
+    AllowedCollisionMatrix::load_or_compute(&r.model, &AcmOptions::default(), &cache).unwrap()
+}
+
+/// The rest of the robot: the left arm hanging.
+fn q_base(r: &Robot) -> Vec<f64> {
+    let mut q = vec![0.0; r.model.dof()];
+    r.group("left_arm")
+        .unwrap()
+        .scatter(r.named_config("left_arm", "hang").unwrap(), &mut q);
+    q
+}
+
+fn natural(r: &Robot) -> Vec<f64> {
+    r.named_config(GROUP, "natural").unwrap().to_vec()
+}
+
+/// `natural` with joint 1 moved by `d`.
+fn swung(r: &Robot, d: f64) -> Vec<f64> {
+    let mut q = natural(r);
+    q[0] += d;
+    q
+}
+
+fn planner(r: &Robot, world: CollisionWorld, settings: PlannerSettings) -> Planner {
+    Planner::new(r, &acm(r), GROUP, world, &q_base(r), settings).unwrap()
+}
+
+fn straight() -> Method {
+    Method::TrajOpt {
+        seed: "straight".into(),
+    }
+}
+
+/// In free space with only the velocity cost, the optimum is the straight line with equal steps:
+/// from a bent seed the optimizer must get there.
+#[test]
+fn free_space_optimum_is_the_straight_line() {
+    let r = robot();
+    let mut s = PlannerSettings::default();
+    s.trajopt.nominal_cost = 0.0;
+    s.trajopt.waypoints = 8;
+    s.trajopt.improve_ratio = 1e-6;
+    let p = planner(&r, CollisionWorld::default(), s.clone());
+    let (a, b) = (swung(&r, -0.3), swung(&r, 0.3));
+    let t_count = s.trajopt.waypoints;
+    let line: Vec<Vec<f64>> = (0..t_count)
+        .map(|t| {
+            let f = t as f64 / (t_count - 1) as f64;
+            a.iter().zip(&b).map(|(x, y)| x + (y - x) * f).collect()
+        })
+        .collect();
+    let mut seed = line.clone();
+    for (t, w) in seed.iter_mut().enumerate().take(t_count - 1).skip(1) {
+        w[3] += 0.2 * (t as f64).sin();
+        w[1] -= 0.1;
+    }
+    let mut opt = TrajOpt::new(&p.checker, s.trajopt);
+    let problem = TrajOptProblem {
+        seed,
+        nominal: natural(&r),
+        weights: p.weights.clone(),
+        cartesian: Vec::new(),
+        ee_link: p.ee_link,
+    };
+    let res = opt.optimize(&problem, &Termination::after(Duration::from_secs(60)));
+    assert_eq!(res.status, TrajOptStatus::Converged);
+    for (w, l) in res.waypoints.iter().zip(&line) {
+        for (x, y) in w.iter().zip(l) {
+            assert!((x - y).abs() < 1e-3, "waypoint {w:?} vs line {l:?}");
+        }
+    }
+}
+
+/// A thin panel across the hand's path, exactly between two waypoints of the straight seed: every
+/// waypoint is clear, the segment between two of them is not. The swept samples must see it;
+/// the plan that comes out is valid, checked here independently at a finer step.
+#[test]
+fn thin_wall_between_waypoints_is_not_jumped_over() {
+    let r = robot();
+    let mut s = PlannerSettings::default();
+    s.trajopt.waypoints = 4;
+    // Few waypoints far apart: the end-effector step limit is not what this test is about.
+    s.trajopt.max_ee_step_m = 1.0;
+    let (a, b) = (swung(&r, -0.6), swung(&r, 0.6));
+    let probe = planner(&r, CollisionWorld::default(), s.clone());
+    let mut ws = probe.checker.workspace();
+    let tool = |q: &[f64], ws: &mut homearm_collision::checker::Workspace| {
+        probe.checker.set_configuration(q, ws);
+        ws.poses[probe.ee_link].translation.vector
+    };
+    let (pa, pb) = (tool(&a, &mut ws), tool(&b, &mut ws));
+    let pm = tool(&natural(&r), &mut ws);
+    let dir = (pb - pa).normalize();
+    // 1 cm thick along the motion, 12 cm across: room to go around.
+    let rot = nalgebra::UnitQuaternion::rotation_between(&Vector3::x(), &dir).unwrap();
+    let mut world = CollisionWorld::default();
+    world.add_box(
+        "panel".into(),
+        &Isometry3::from_parts(pm.into(), rot),
+        Vector3::new(0.005, 0.06, 0.06),
+    );
+    let p = planner(&r, world, s.clone());
+    let mut ws = p.checker.workspace();
+    let lerp = |f: f64| -> Vec<f64> { a.iter().zip(&b).map(|(x, y)| x + (y - x) * f).collect() };
+    let t_count = s.trajopt.waypoints;
+    for t in 0..t_count {
+        p.checker
+            .set_configuration(&lerp(t as f64 / (t_count - 1) as f64), &mut ws);
+        let c = p.checker.clearance(&ws, 1.0, f64::NEG_INFINITY);
+        assert!(
+            c > s.trajopt.self_margin_m,
+            "waypoint {t} of the seed is not clear ({c})"
+        );
+    }
+    p.checker.set_configuration(&lerp(0.5), &mut ws);
+    assert!(
+        p.checker.clearance(&ws, 1.0, f64::NEG_INFINITY) < 0.0,
+        "the seed's middle must cross the panel"
+    );
+    let seed: Vec<Vec<f64>> = (0..t_count)
+        .map(|t| lerp(t as f64 / (t_count - 1) as f64))
+        .collect();
+    let problem = TrajOptProblem {
+        seed,
+        nominal: natural(&r),
+        weights: p.weights.clone(),
+        cartesian: Vec::new(),
+        ee_link: p.ee_link,
+    };
+    let crosses = |w: &[Vec<f64>], ws: &mut homearm_collision::checker::Workspace| {
+        w.windows(2).any(|seg| {
+            (0..=200).any(|i| {
+                let f = i as f64 / 200.0;
+                let q: Vec<f64> = seg[0].iter().zip(&seg[1]).map(|(x, y)| x + (y - x) * f).collect();
+                p.checker.set_configuration(&q, ws);
+                p.checker.clearance(ws, 1.0, f64::NEG_INFINITY) < 0.0
+            })
+        })
+    };
+    let long = Termination::after(Duration::from_secs(30));
+    // Waypoints only (one sample per segment): the optimizer is blind to the panel.
+    let mut blind = s.trajopt;
+    blind.swept_step_rad = 100.0;
+    let r_blind = TrajOpt::new(&p.checker, blind).optimize(&problem, &long);
+    assert_eq!(r_blind.status, TrajOptStatus::Converged);
+    assert!(
+        crosses(&r_blind.waypoints, &mut ws),
+        "the blind optimizer's result should cross"
+    );
+    // Swept samples: it either routes around or says it cannot; it never converges through.
+    let r_swept = TrajOpt::new(&p.checker, s.trajopt).optimize(&problem, &long);
+    if r_swept.status == TrajOptStatus::Converged {
+        assert!(
+            !crosses(&r_swept.waypoints, &mut ws),
+            "converged through the panel"
+        );
+    } else {
+        assert_eq!(r_swept.status, TrajOptStatus::Infeasible);
+        assert!(r_swept.violation > 0.0);
+    }
+    // And the planner never reports a crossing plan as a success.
+    let plan = p.plan(&a, &[b.clone()], &straight(), &long);
+    if plan.outcome != Outcome::Success {
+        return;
+    }
+    let tr = plan.trajectory.unwrap();
+    let steps = 4000;
+    for i in 0..=steps {
+        let (q, _) = tr.sample(tr.duration() * i as f64 / steps as f64);
+        p.checker.set_configuration(&q, &mut ws);
+        let c = p.checker.clearance(&ws, 1.0, f64::NEG_INFINITY);
+        assert!(c >= 0.0, "the plan crosses the panel at step {i} (clearance {c})");
+    }
+}
+
+/// BiRRT finds a valid path around the same kind of obstacle.
+#[test]
+fn birrt_plans_around_a_box() {
+    let r = robot();
+    let (a, b) = (swung(&r, -0.5), swung(&r, 0.5));
+    let probe = planner(&r, CollisionWorld::default(), PlannerSettings::default());
+    let mut ws = probe.checker.workspace();
+    probe.checker.set_configuration(&natural(&r), &mut ws);
+    let pm = ws.poses[probe.ee_link].translation.vector;
+    let mut world = CollisionWorld::default();
+    world.add_box(
+        "box".into(),
+        &Isometry3::translation(pm.x, pm.y, pm.z),
+        Vector3::new(0.05, 0.05, 0.05),
+    );
+    let p = planner(&r, world, PlannerSettings::default());
+    let plan = p.plan(
+        &a,
+        &[b.clone()],
+        &Method::BiRrt,
+        &Termination::after(Duration::from_secs(30)),
+    );
+    assert_eq!(plan.outcome, Outcome::Success, "{}", plan.detail);
+    let checks = plan.checks.unwrap();
+    assert!(checks.valid && checks.min_clearance_m >= 0.0);
+    let tr = plan.trajectory.unwrap();
+    assert_eq!(tr.q[0], a);
+    assert!(
+        tr.q.last()
+            .unwrap()
+            .iter()
+            .zip(&b)
+            .all(|(x, y)| (x - y).abs() < 1e-9)
+    );
+}
+
+/// Bad requests give the matching outcome, never a panic.
+#[test]
+fn bad_requests_give_outcomes() {
+    let r = robot();
+    let q = natural(&r);
+    let probe = planner(&r, CollisionWorld::default(), PlannerSettings::default());
+    let mut ws = probe.checker.workspace();
+    probe.checker.set_configuration(&q, &mut ws);
+    let pm = ws.poses[probe.ee_link].translation.vector;
+    let mut world = CollisionWorld::default();
+    world.add_box(
+        "block".into(),
+        &Isometry3::translation(pm.x, pm.y, pm.z),
+        Vector3::new(0.04, 0.04, 0.04),
+    );
+    let p = planner(&r, world, PlannerSettings::default());
+    let free = swung(&r, -0.6);
+    let long = Termination::after(Duration::from_secs(30));
+    for method in [straight(), Method::BiRrt] {
+        let run = |start: &[f64], goals: &[Vec<f64>], term: &Termination| p.plan(start, goals, &method, term);
+        assert_eq!(run(&q, &[free.clone()], &long).outcome, Outcome::StartInCollision);
+        assert_eq!(run(&free, &[q.clone()], &long).outcome, Outcome::GoalInCollision);
+        assert_eq!(run(&free, &[], &long).outcome, Outcome::NoIkSolution);
+        let mut outside = free.clone();
+        outside[3] = 10.0;
+        let o = run(&outside, &[q.clone()], &long);
+        assert_eq!(o.outcome, Outcome::StartInCollision);
+        assert!(o.detail.contains("outside its limits"), "{}", o.detail);
+        let mut nan = free.clone();
+        nan[2] = f64::NAN;
+        assert_eq!(
+            run(&nan, &[free.clone()], &long).outcome,
+            Outcome::StartInCollision
+        );
+        assert_eq!(
+            run(&free, &[nan.clone()], &long).outcome,
+            Outcome::GoalInCollision
+        );
+        assert_eq!(
+            run(&free, &[vec![0.0; 3]], &long).outcome,
+            Outcome::GoalInCollision
+        );
+        // An exhausted deadline and a raised cancel flag stop the planner before its first step.
+        let other = swung(&r, 0.6);
+        assert_eq!(
+            run(&free, &[other.clone()], &Termination::after(Duration::ZERO)).outcome,
+            Outcome::Timeout
+        );
+        let flag = Arc::new(AtomicBool::new(true));
+        let cancelled = Termination::after(Duration::from_secs(30)).with_cancel(flag);
+        assert_eq!(
+            run(&free, &[other.clone()], &cancelled).outcome,
+            Outcome::Cancelled
+        );
+    }
+}

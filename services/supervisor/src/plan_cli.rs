@@ -1,0 +1,272 @@
+//! `homearm plan`: grasp goals for a target, then the planner race (in threads here, or through
+//! the process pool), as JSON.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::{Value, json};
+
+use homearm_collision::CollisionWorld;
+use homearm_grasp_ik::request::{GoalChoice, Grasper, Side};
+use homearm_planner::race::RaceResult;
+use homearm_planner::{Method, Outcome, Plan, Planner, PlannerSettings};
+use homearm_scene::Scene;
+use homearm_urdf::Robot;
+
+use crate::InputError;
+
+/// Which planners race.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlannerChoice {
+    TrajOpt,
+    BiRrt,
+    Portfolio,
+}
+
+impl PlannerChoice {
+    pub fn parse(s: &str) -> Result<Self, InputError> {
+        match s {
+            "trajopt" => Ok(Self::TrajOpt),
+            "birrt" => Ok(Self::BiRrt),
+            "portfolio" => Ok(Self::Portfolio),
+            o => Err(InputError(format!(
+                "--planner '{o}': accepted trajopt, birrt, portfolio"
+            ))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::TrajOpt => "trajopt",
+            Self::BiRrt => "birrt",
+            Self::Portfolio => "portfolio",
+        }
+    }
+
+    /// The racing methods: one per TrajOpt seed, and/or BiRRT.
+    pub fn methods(self, seeds: &[String]) -> Vec<Method> {
+        let trajopt = seeds.iter().map(|s| Method::TrajOpt { seed: s.clone() });
+        match self {
+            Self::TrajOpt => trajopt.collect(),
+            Self::BiRrt => vec![Method::BiRrt],
+            Self::Portfolio => trajopt.chain([Method::BiRrt]).collect(),
+        }
+    }
+}
+
+/// The grasp target.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Target {
+    Object(u32),
+    /// A position on a table: a default cylinder is placed there.
+    Position([f64; 3]),
+}
+
+/// Parses `x,y,z`.
+pub fn parse_target(s: &str) -> Result<[f64; 3], InputError> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            InputError(format!(
+                "--target '{s}': three comma-separated numbers x,y,z (metres, base frame)"
+            ))
+        })?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(InputError(format!(
+            "--target '{s}': three finite comma-separated numbers x,y,z (metres, base frame)"
+        )));
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+/// Everything a plan needs, loaded once: robot, planner, start, ranked goals.
+pub struct Prepared {
+    pub robot: Robot,
+    pub planner: Planner,
+    pub start: Vec<f64>,
+    /// Model configuration the planner holds the other joints at.
+    pub q_base: Vec<f64>,
+    pub goals: Vec<Vec<f64>>,
+    /// Object id left out of the collision world.
+    pub target_object: Option<u32>,
+    /// The scene planned in (with the default cylinder of a position target).
+    pub scene: Scene,
+    pub scene_file: PathBuf,
+    pub grasp_ms: f64,
+    /// Why there are no goals, when there are none.
+    pub grasp_detail: String,
+}
+
+/// The start: a named configuration of the right arm, or 7 comma-separated joint values.
+pub fn parse_start(robot: &Robot, group: &str, s: &str) -> Result<Vec<f64>, InputError> {
+    if let Ok(q) = robot.named_config(group, s) {
+        return Ok(q.to_vec());
+    }
+    let names: Vec<String> = robot
+        .configs
+        .get(group)
+        .map(|c| c.keys().cloned().collect())
+        .unwrap_or_default();
+    let dof = robot.group(group).map_err(|e| InputError(e.to_string()))?.dof();
+    let bad = || {
+        InputError(format!(
+            "--start '{s}': accepted {} or {dof} comma-separated joint values (radians)",
+            names.join(", ")
+        ))
+    };
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
+    if v.len() != dof {
+        return Err(bad());
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(InputError(format!(
+            "--start '{s}': value {} is not a finite number",
+            i + 1
+        )));
+    }
+    Ok(v)
+}
+
+/// Loads robot, settings and scene, and runs the grasp heuristic and IK for the target.
+pub fn prepare(
+    config_dir: &Path,
+    scene_file: &Path,
+    start: &str,
+    target: &Target,
+) -> Result<Prepared, InputError> {
+    let group = Side::Right.group();
+    let robot =
+        Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
+    let settings =
+        PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| InputError(e.to_string()))?;
+    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+    let scene = Scene::load(scene_file).map_err(|e| InputError(e.to_string()))?;
+    let start = parse_start(&robot, group, start)?;
+    let mut q_base = homearm_grasp_ik::replay::default_configuration(&robot).map_err(InputError)?;
+    robot
+        .group(group)
+        .map_err(|e| InputError(e.to_string()))?
+        .scatter(&start, &mut q_base);
+    let grasper = Grasper::new(robot.clone(), options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
+    let (scene, object) = match target {
+        Target::Object(id) => {
+            if scene.object(*id).is_none() {
+                let ids: Vec<String> = scene
+                    .objects
+                    .iter()
+                    .map(|o| format!("{} ({})", o.id, o.label))
+                    .collect();
+                return Err(InputError(format!(
+                    "--object {id}: not in {}; objects: {}",
+                    scene_file.display(),
+                    ids.join(", ")
+                )));
+            }
+            (scene, *id)
+        }
+        Target::Position(p) => homearm_grasp_ik::wire::position_target(&scene, &nalgebra::Vector3::from(*p))
+            .map_err(|e| InputError(format!("--target {p:?}: {e}")))?,
+    };
+    let t0 = std::time::Instant::now();
+    let answer = grasper.request(&scene, object, Side::Right, GoalChoice::Natural, &q_base);
+    let grasp_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let (goals, grasp_detail) = match answer {
+        Ok(a) => (
+            a.ranked_goals(homearm_ipc_types::grasp::MAX_IK_GOALS)
+                .into_iter()
+                .map(|(_, g)| g.q.clone())
+                .collect(),
+            String::new(),
+        ),
+        Err(homearm_grasp_ik::request::GraspFailure::NoIkSolution) => (
+            Vec::new(),
+            "no collision-free IK solution for any grasp pose".into(),
+        ),
+        Err(e) => return Err(InputError(format!("target: {e}"))),
+    };
+    let world = CollisionWorld::from_scene(&scene, Some(object));
+    let planner = Planner::new(&robot, &grasper.acm, group, world, &q_base, settings).map_err(InputError)?;
+    Ok(Prepared {
+        robot,
+        planner,
+        start,
+        q_base,
+        goals,
+        target_object: Some(object),
+        scene,
+        scene_file: scene_file.to_path_buf(),
+        grasp_ms,
+        grasp_detail,
+    })
+}
+
+/// The `homearm plan` JSON of a race.
+pub fn plan_json(
+    p: &Prepared,
+    choice: PlannerChoice,
+    r: &RaceResult,
+    mode: &str,
+    kill_losers_ms: f64,
+) -> Value {
+    let plan = &r.plan;
+    let mut detail = plan.detail.clone();
+    if p.goals.is_empty() && !p.grasp_detail.is_empty() {
+        detail = p.grasp_detail.clone();
+    }
+    json!({
+        "outcome": plan.outcome.name(),
+        "planner": plan.method.planner_name(),
+        "requested_planner": choice.name(),
+        "seed": plan.method.seed_name(),
+        "mode": mode,
+        "plan_ms": plan.plan_ms,
+        "kill_losers_ms": kill_losers_ms,
+        "iterations": plan.iterations,
+        "goal_index": plan.goal_index,
+        "goals": p.goals.len(),
+        "grasp_ms": p.grasp_ms,
+        "target_object": p.target_object,
+        "detail": detail,
+        "trajectory": trajectory_json(&p.planner, plan),
+        "checks": plan.checks.as_ref().map(|c| json!({
+            "max_joint_velocity": c.max_joint_velocity,
+            "min_clearance_m": c.min_clearance_m,
+            "valid": c.valid,
+        })),
+        "members": r.members.iter().map(|m| json!({
+            "planner": m.method.planner_name(),
+            "seed": m.method.seed_name(),
+            "outcome": m.outcome.name(),
+            "plan_ms": m.plan_ms,
+            "iterations": m.iterations,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+fn trajectory_json(planner: &Planner, plan: &Plan) -> Value {
+    match &plan.trajectory {
+        None => Value::Null,
+        Some(t) => json!({
+            "joint_names": planner.joint_names,
+            "duration_s": t.duration(),
+            "points": (0..t.t.len()).map(|i| json!({"t": t.t[i], "q": t.q[i], "qd": t.qd[i]})).collect::<Vec<_>>(),
+        }),
+    }
+}
+
+/// Races in threads of this process.
+pub fn plan_in_process(p: &Prepared, choice: PlannerChoice, deadline: Duration) -> RaceResult {
+    let methods = choice.methods(&p.planner.seed_names());
+    homearm_planner::race::race(&p.planner, &methods, &p.start, &p.goals, deadline)
+}
+
+/// Exit status of a plan: 0 for Success, 1 otherwise.
+pub fn succeeded(r: &RaceResult) -> bool {
+    r.plan.outcome == Outcome::Success
+}
