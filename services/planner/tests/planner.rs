@@ -182,7 +182,7 @@ fn thin_wall_between_waypoints_is_not_jumped_over() {
         assert!(r_swept.violation > 0.0);
     }
     // And the planner never reports a crossing plan as a success.
-    let plan = p.plan(&a, &[b.clone()], &straight(), &long);
+    let plan = p.plan(&a, std::slice::from_ref(&b), &straight(), &long);
     if plan.outcome != Outcome::Success {
         return;
     }
@@ -214,7 +214,7 @@ fn birrt_plans_around_a_box() {
     let p = planner(&r, world, PlannerSettings::default());
     let plan = p.plan(
         &a,
-        &[b.clone()],
+        std::slice::from_ref(&b),
         &Method::BiRrt,
         &Termination::after(Duration::from_secs(30)),
     );
@@ -252,22 +252,28 @@ fn bad_requests_give_outcomes() {
     let long = Termination::after(Duration::from_secs(30));
     for method in [straight(), Method::BiRrt] {
         let run = |start: &[f64], goals: &[Vec<f64>], term: &Termination| p.plan(start, goals, &method, term);
-        assert_eq!(run(&q, &[free.clone()], &long).outcome, Outcome::StartInCollision);
-        assert_eq!(run(&free, &[q.clone()], &long).outcome, Outcome::GoalInCollision);
+        assert_eq!(
+            run(&q, std::slice::from_ref(&free), &long).outcome,
+            Outcome::StartInCollision
+        );
+        assert_eq!(
+            run(&free, std::slice::from_ref(&q), &long).outcome,
+            Outcome::GoalInCollision
+        );
         assert_eq!(run(&free, &[], &long).outcome, Outcome::NoIkSolution);
         let mut outside = free.clone();
         outside[3] = 10.0;
-        let o = run(&outside, &[q.clone()], &long);
+        let o = run(&outside, std::slice::from_ref(&q), &long);
         assert_eq!(o.outcome, Outcome::StartInCollision);
         assert!(o.detail.contains("outside its limits"), "{}", o.detail);
         let mut nan = free.clone();
         nan[2] = f64::NAN;
         assert_eq!(
-            run(&nan, &[free.clone()], &long).outcome,
+            run(&nan, std::slice::from_ref(&free), &long).outcome,
             Outcome::StartInCollision
         );
         assert_eq!(
-            run(&free, &[nan.clone()], &long).outcome,
+            run(&free, std::slice::from_ref(&nan), &long).outcome,
             Outcome::GoalInCollision
         );
         assert_eq!(
@@ -277,13 +283,18 @@ fn bad_requests_give_outcomes() {
         // An exhausted deadline and a raised cancel flag stop the planner before its first step.
         let other = swung(&r, 0.6);
         assert_eq!(
-            run(&free, &[other.clone()], &Termination::after(Duration::ZERO)).outcome,
+            run(
+                &free,
+                std::slice::from_ref(&other),
+                &Termination::after(Duration::ZERO)
+            )
+            .outcome,
             Outcome::Timeout
         );
         let flag = Arc::new(AtomicBool::new(true));
         let cancelled = Termination::after(Duration::from_secs(30)).with_cancel(flag);
         assert_eq!(
-            run(&free, &[other.clone()], &cancelled).outcome,
+            run(&free, std::slice::from_ref(&other), &cancelled).outcome,
             Outcome::Cancelled
         );
     }
