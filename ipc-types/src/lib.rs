@@ -47,6 +47,7 @@ macro_rules! with_all_payloads {
             $crate::grasp::IkGoals,
             $crate::plan::PlanRequest,
             $crate::plan::PlanResult,
+            $crate::plan::PoolRace,
             $crate::system::Heartbeat,
             $crate::system::Fault,
             $crate::system::Ping

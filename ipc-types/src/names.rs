@@ -91,6 +91,8 @@ topics! {
     plan_request => "planner/request": crate::plan::PlanRequest,
     /// Plan results of every pool member.
     plan_result => "planner/result": crate::plan::PlanResult,
+    /// The supervisor's report of each pool race (winner, killed losers).
+    pool_race => "supervisor/pool_race": crate::plan::PoolRace,
     /// Heartbeats of every service.
     heartbeat => "system/heartbeat": crate::system::Heartbeat,
     /// Faults of every service.

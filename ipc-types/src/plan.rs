@@ -119,3 +119,28 @@ payload!(PlanResult, "homearm::PlanResult::v2", |s, c| {
     }
     c.finite("checks", &[s.max_joint_velocity, s.min_clearance_m])
 });
+
+/// Capacity of the killed-loser list of a [`PoolRace`].
+pub const MAX_POOL_LOSERS: usize = 16;
+
+/// The supervisor's report of one race: the winner, and the losers it killed and respawns.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("homearm::PoolRace::v1")]
+pub struct PoolRace {
+    pub header: Header,
+    pub request_id: u64,
+    /// From the winner's result reaching the supervisor to every killed loser reaped, ns.
+    pub kill_losers_ns: u64,
+    pub winner_pid: u32,
+    /// The winner's seed index.
+    pub winner_seed: u32,
+    pub n_killed: u32,
+    pub _pad: u32,
+    pub killed_pids: [u32; MAX_POOL_LOSERS],
+}
+
+payload!(PoolRace, "homearm::PoolRace::v1", |s, c| {
+    c.len("n_killed", s.n_killed, MAX_POOL_LOSERS)?;
+    Ok(())
+});

@@ -243,6 +243,13 @@ fn grasp_and_plan_payloads() {
         ]
     );
     type_name_matches::<PlanResult>();
+    let _ = layout!(
+        PoolRace,
+        "homearm::PoolRace::v1",
+        8,
+        [Header, u64, u64, u32, u32, u32, u32, [u32; 16]]
+    );
+    type_name_matches::<PoolRace>();
 }
 
 #[test]

@@ -130,6 +130,12 @@ impl CollisionChecker {
         }
     }
 
+    /// Holds the joints outside the group at `q_base` (model variables) from now on.
+    pub fn set_base(&mut self, q_base: &[f64]) {
+        self.q_base = q_base.to_vec();
+        self.chain.set_held(&self.model, q_base);
+    }
+
     /// Scratch space for one thread.
     pub fn workspace(&self) -> Workspace {
         Workspace {

@@ -10,6 +10,7 @@ pub mod settings;
 pub mod termination;
 pub mod timing;
 pub mod trajopt;
+pub mod wire;
 
 pub use plan::{Method, Outcome, Plan, Planner};
 pub use settings::PlannerSettings;

@@ -181,6 +181,20 @@ impl Planner {
         })
     }
 
+    /// Plans in `world` from now on (the settings' barrier walls added).
+    pub fn set_world(&mut self, mut world: CollisionWorld) -> Result<(), String> {
+        world
+            .add_barriers(&self.settings.barriers)
+            .map_err(|e| e.to_string())?;
+        self.checker.world = world;
+        Ok(())
+    }
+
+    /// Holds the joints outside the group at `q_base` (model variables) from now on.
+    pub fn set_base(&mut self, q_base: &[f64]) {
+        self.checker.set_base(q_base);
+    }
+
     /// Names of the seeds, in settings order.
     pub fn seed_names(&self) -> Vec<String> {
         self.seeds.iter().map(|(n, _)| n.clone()).collect()

@@ -689,17 +689,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let deadline = std::time::Duration::from_millis(
                 deadline_ms.unwrap_or(prepared.planner.settings.default_deadline_ms),
             );
-            let (result, mode, kill_ms) = if in_process {
+            let (result, mode, kill_ms, killed) = if in_process {
                 let r = plan_cli::plan_in_process(&prepared, choice, deadline);
                 let k = r.stop_losers_ms;
-                (r, "in-process", k)
+                (r, "in-process", k, Vec::new())
             } else {
                 let sys = system.load(cfg)?;
-                let (r, k) =
+                let (r, k, killed) =
                     homearm_supervisor::plan_pool::plan_through_pool(&sys, &prepared, choice, deadline)?;
-                (r, "pool", k)
+                (r, "pool", k, killed)
             };
-            let v = plan_cli::plan_json(&prepared, choice, &result, mode, kill_ms);
+            let v = plan_cli::plan_json(&prepared, choice, &result, mode, kill_ms, &killed);
             if let Some(path) = &out {
                 homearm_supervisor::supervise::write_atomic(
                     path,

@@ -213,6 +213,7 @@ pub fn plan_json(
     r: &RaceResult,
     mode: &str,
     kill_losers_ms: f64,
+    killed_pids: &[u32],
 ) -> Value {
     let plan = &r.plan;
     let mut detail = plan.detail.clone();
@@ -227,6 +228,7 @@ pub fn plan_json(
         "mode": mode,
         "plan_ms": plan.plan_ms,
         "kill_losers_ms": kill_losers_ms,
+        "killed_pids": killed_pids,
         "iterations": plan.iterations,
         "goal_index": plan.goal_index,
         "goals": p.goals.len(),

@@ -1,14 +1,192 @@
-//! placeholder
-use crate::InputError;
+//! `homearm plan` through the process pool: starts the system if none runs (and stops it after),
+//! broadcasts the plan request, takes the first valid success, and reads the supervisor's report
+//! of the losers it killed.
+
+use std::time::{Duration, Instant};
+
+use homearm_ipc_types::Source;
+use homearm_ipc_types::command::Group;
+use homearm_ipc_types::grasp::{MAX_GOAL_JOINTS, MAX_IK_GOALS};
+use homearm_ipc_types::perception::NO_OBJECT;
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace};
+use homearm_planner::race::{RaceResult, failure_rank};
+use homearm_planner::{Method, Outcome, Plan, wire};
+use homearm_runtime::Runtime;
+
+use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
 use crate::plan_cli::{PlannerChoice, Prepared};
 use crate::system_config::System;
-use homearm_planner::race::RaceResult;
-use std::time::Duration;
+
+/// Time allowed beyond the deadline for results and the race report to arrive.
+const GRACE: Duration = Duration::from_secs(2);
+/// Time allowed for a system this command starts to come up.
+const STARTUP: Duration = Duration::from_secs(30);
+
+/// Races the pool of `system`; the result, the supervisor's kill time (ms) and the killed pids.
 pub fn plan_through_pool(
-    _s: &System,
-    _p: &Prepared,
-    _c: PlannerChoice,
-    _d: Duration,
-) -> Result<(RaceResult, f64), InputError> {
-    Err(InputError("pool: not yet".into()))
+    system: &System,
+    p: &Prepared,
+    choice: PlannerChoice,
+    deadline: Duration,
+) -> Result<(RaceResult, f64, Vec<u32>), LifecycleError> {
+    let kind = match choice {
+        PlannerChoice::TrajOpt => PlannerKind::TrajOpt,
+        PlannerChoice::BiRrt => PlannerKind::BiRrt,
+        PlannerChoice::Portfolio => PlannerKind::Portfolio,
+    } as u32;
+    let members: Vec<(String, Method)> = system
+        .instances
+        .iter()
+        .filter_map(|i| crate::supervise::pool_method(i).map(|m| (i.name.clone(), m)))
+        .filter(|(_, m)| wire::answers(m, kind))
+        .collect();
+    if members.is_empty() {
+        return Err(LifecycleError::Input(crate::InputError(format!(
+            "{}: no homearm-planner process answers --planner {}",
+            system.path.display(),
+            choice.name()
+        ))));
+    }
+    let started_here = running_supervisor(system).is_none();
+    if started_here {
+        let dir = system.path.parent().map(|d| d.to_path_buf()).unwrap_or_default();
+        up_detached(system, &dir, STARTUP)?;
+    }
+    let result = race(system, p, kind, &members, deadline);
+    if started_here {
+        down(system, Duration::from_secs(10))?;
+    }
+    result.map_err(LifecycleError::Failed)
+}
+
+fn race(
+    system: &System,
+    p: &Prepared,
+    kind: u32,
+    members: &[(String, Method)],
+    deadline: Duration,
+) -> Result<(RaceResult, f64, Vec<u32>), String> {
+    let rt = Runtime::new(
+        &system.config.ipc,
+        &format!("plan-cli-{}", std::process::id()),
+        Source::Tool,
+        0,
+    )
+    .map_err(|e| e.to_string())?;
+    let requests = rt
+        .publisher::<PlanRequest>(&rt.names.plan_request())
+        .map_err(|e| e.to_string())?;
+    let results = rt
+        .subscriber::<PlanResult>(&rt.names.plan_result())
+        .map_err(|e| e.to_string())?;
+    let reports = rt
+        .subscriber::<PoolRace>(&rt.names.pool_race())
+        .map_err(|e| e.to_string())?;
+    let request_id = (std::process::id() as u64) << 32 | (rt.clock.now_ns() & 0xffff_ffff);
+    let n = p.start.len().min(MAX_GOAL_JOINTS);
+    let began = Instant::now();
+    requests
+        .publish(&rt.clock, 0, |r| {
+            r.request_id = request_id;
+            r.deadline_ns = deadline.as_nanos() as u64;
+            r.scene_seq = 0;
+            r.start = [0.0; MAX_GOAL_JOINTS];
+            r.start[..n].copy_from_slice(&p.start[..n]);
+            r.goals = [[0.0; MAX_GOAL_JOINTS]; MAX_IK_GOALS];
+            for (k, g) in p.goals.iter().take(MAX_IK_GOALS).enumerate() {
+                r.goals[k][..n].copy_from_slice(&g[..n]);
+            }
+            r.group = Group::RightArm as u32;
+            r.n_joints = n as u32;
+            r.n_goals = p.goals.len().min(MAX_IK_GOALS) as u32;
+            r.planner = kind;
+            r.target_object_id = p.target_object.unwrap_or(NO_OBJECT);
+        })
+        .map_err(|e| e.to_string())?;
+    let until = began + deadline + GRACE;
+    let mut answered: Vec<Plan> = Vec::new();
+    let mut winner: Option<Plan> = None;
+    while winner.is_none() && answered.len() < members.len() && Instant::now() < until {
+        let _ = rt.node().wait(Duration::from_micros(200));
+        let mut got = Vec::new();
+        results
+            .receive(|r| {
+                if r.request_id == request_id {
+                    got.push(*r);
+                }
+            })
+            .map_err(|e| e.to_string())?;
+        for r in got {
+            let method = members
+                .iter()
+                .map(|(_, m)| m.clone())
+                .find(|m| {
+                    wire::planner_code(m) == r.planner
+                        && match m {
+                            Method::TrajOpt { seed } => {
+                                p.planner.seed_names().iter().position(|s| s == seed) == Some(r.seed as usize)
+                            }
+                            Method::BiRrt => true,
+                        }
+                })
+                .unwrap_or(Method::BiRrt);
+            let mut plan = wire::plan_from_result(&r, method);
+            if plan.outcome == Outcome::Success && winner.is_none() {
+                // The race's time: from the request to the winner's result, here.
+                plan.plan_ms = began.elapsed().as_secs_f64() * 1e3;
+                winner = Some(plan.clone());
+            }
+            answered.push(plan);
+        }
+    }
+    let mut kill_ms = 0.0;
+    let mut killed = Vec::new();
+    if winner.is_some() {
+        let until = Instant::now() + GRACE;
+        'wait: while Instant::now() < until {
+            let _ = rt.node().wait(Duration::from_millis(1));
+            let mut found = None;
+            reports
+                .receive(|r| {
+                    if r.request_id == request_id {
+                        found = Some(r.kill_losers_ns);
+                        killed = r.killed_pids[..r.n_killed as usize].to_vec();
+                    }
+                })
+                .map_err(|e| e.to_string())?;
+            if let Some(ns) = found {
+                kill_ms = ns as f64 / 1e6;
+                break 'wait;
+            }
+        }
+    }
+    let plan = match &winner {
+        Some(w) => w.clone(),
+        None => answered
+            .iter()
+            .min_by_key(|p| failure_rank(p.outcome))
+            .cloned()
+            .unwrap_or(Plan {
+                outcome: Outcome::Timeout,
+                method: members[0].1.clone(),
+                iterations: 0,
+                goal_index: None,
+                trajectory: None,
+                checks: None,
+                plan_ms: began.elapsed().as_secs_f64() * 1e3,
+                detail: format!(
+                    "no pool member answered within {} ms",
+                    (deadline + GRACE).as_millis()
+                ),
+            }),
+    };
+    Ok((
+        RaceResult {
+            plan,
+            members: answered,
+            stop_losers_ms: kill_ms,
+        },
+        kill_ms,
+        killed,
+    ))
 }

@@ -261,6 +261,7 @@ impl Supervisor {
         let heartbeats = rt
             .subscriber::<Heartbeat>(&rt.names.heartbeat())
             .map_err(|e| e.to_string())?;
+        let mut race = PoolRaceJudge::new(&rt)?;
         write_atomic(&pid_path(&dir), std::process::id().to_string().as_bytes())
             .map_err(|e| format!("{}: {e}", pid_path(&dir).display()))?;
         for k in 0..self.slots.len() {
@@ -286,6 +287,9 @@ impl Supervisor {
                     s.dropped_invalid = dropped;
                 }
             }
+            if let Err(e) = race.poll(&rt, &mut self) {
+                self.say(&format!("pool race: {e}"));
+            }
             for k in 0..self.slots.len() {
                 self.check(k, hb_timeout);
             }
@@ -299,6 +303,7 @@ impl Supervisor {
         self.write_state();
         let _ = rt.node().try_cleanup_dead_nodes();
         drop(heartbeats);
+        drop(race);
         drop(rt);
         let removed = crate::cleanup::remove_residue(&ipc);
         if !removed.is_empty() {
@@ -414,5 +419,125 @@ impl Supervisor {
                 s.last_exit = Some(e);
             }
         }
+    }
+}
+
+/// The pool member's method from its arguments (`--seed NAME`), if it is a pool member.
+pub fn pool_method(inst: &Instance) -> Option<homearm_planner::Method> {
+    let is_planner = inst.binary.file_name().is_some_and(|n| n == "homearm-planner");
+    let seed = inst
+        .args
+        .windows(2)
+        .find(|w| w[0] == "--seed")
+        .map(|w| w[1].clone())?;
+    is_planner.then_some(match seed.as_str() {
+        "birrt" => homearm_planner::Method::BiRrt,
+        _ => homearm_planner::Method::TrajOpt { seed },
+    })
+}
+
+/// Watches plan requests and results; on the first valid success of a request, SIGKILLs the
+/// pool members still working on it, reaps them, has them restarted at once, and reports.
+struct PoolRaceJudge {
+    requests: homearm_runtime::Subscriber<homearm_ipc_types::plan::PlanRequest>,
+    results: homearm_runtime::Subscriber<homearm_ipc_types::plan::PlanResult>,
+    reports: homearm_runtime::Publisher<homearm_ipc_types::plan::PoolRace>,
+    /// Per open request: its planner code and the pids that have answered.
+    open: std::collections::BTreeMap<u64, (u32, Vec<u32>)>,
+}
+
+/// Requests remembered at most (oldest forgotten first).
+const OPEN_REQUESTS: usize = 64;
+
+impl PoolRaceJudge {
+    fn new(rt: &Runtime) -> Result<Self, String> {
+        Ok(Self {
+            requests: rt
+                .subscriber(&rt.names.plan_request())
+                .map_err(|e| e.to_string())?,
+            results: rt
+                .subscriber(&rt.names.plan_result())
+                .map_err(|e| e.to_string())?,
+            reports: rt.publisher(&rt.names.pool_race()).map_err(|e| e.to_string())?,
+            open: Default::default(),
+        })
+    }
+
+    fn poll(&mut self, rt: &Runtime, sup: &mut Supervisor) -> Result<(), String> {
+        let mut new = Vec::new();
+        self.requests
+            .receive(|r| new.push((r.request_id, r.planner)))
+            .map_err(|e| e.to_string())?;
+        for (id, planner) in new {
+            self.open.insert(id, (planner, Vec::new()));
+            while self.open.len() > OPEN_REQUESTS {
+                self.open.pop_first();
+            }
+        }
+        let mut results = Vec::new();
+        self.results
+            .receive(|r| results.push((r.request_id, r.header.publisher_pid, r.outcome, r.valid, r.seed)))
+            .map_err(|e| e.to_string())?;
+        for (id, pid, outcome, valid, seed) in results {
+            let received = Instant::now();
+            let Some((planner, answered)) = self.open.get_mut(&id) else {
+                continue;
+            };
+            answered.push(pid);
+            if outcome != homearm_ipc_types::plan::PlanOutcome::Success as u32 || valid != 1 {
+                continue;
+            }
+            let (planner, answered) = (*planner, answered.clone());
+            self.open.remove(&id);
+            let mut killed = Vec::new();
+            for slot in sup.slots.iter_mut() {
+                let Some(m) = pool_method(&slot.instance) else {
+                    continue;
+                };
+                let Some(child) = slot.child.as_mut() else {
+                    continue;
+                };
+                let cpid = child.id();
+                if cpid == pid || answered.contains(&cpid) || !homearm_planner::wire::answers(&m, planner) {
+                    continue;
+                }
+                signal(cpid, libc::SIGKILL);
+                killed.push(cpid);
+            }
+            for slot in sup.slots.iter_mut() {
+                if let Some(child) = slot.child.as_mut()
+                    && killed.contains(&child.id())
+                {
+                    let _ = child.wait();
+                    slot.child = None;
+                    slot.last_exit = Some(format!("killed: lost race {id}"));
+                    slot.restart_at = Some(Instant::now());
+                }
+            }
+            let kill_ns = received.elapsed().as_nanos() as u64;
+            sup.say(&format!(
+                "race {id}: pid {pid} won; {} losers killed in {:.2} ms",
+                killed.len(),
+                kill_ns as f64 / 1e6
+            ));
+            self.reports
+                .publish(&rt.clock, 0, |r| {
+                    r.request_id = id;
+                    r.kill_losers_ns = kill_ns;
+                    r.winner_pid = pid;
+                    r.winner_seed = seed;
+                    r.n_killed = killed.len().min(homearm_ipc_types::plan::MAX_POOL_LOSERS) as u32;
+                    r.killed_pids = [0; homearm_ipc_types::plan::MAX_POOL_LOSERS];
+                    for (k, p) in killed
+                        .iter()
+                        .take(homearm_ipc_types::plan::MAX_POOL_LOSERS)
+                        .enumerate()
+                    {
+                        r.killed_pids[k] = *p;
+                    }
+                })
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(())
     }
 }

@@ -1,0 +1,83 @@
+//! Plans to and from the wire's `PlanResult`.
+
+use homearm_ipc_types::command::{MAX_TRAJ_JOINTS, MAX_TRAJ_POINTS};
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind};
+
+use crate::plan::{Method, Outcome, Plan};
+use crate::timing::{Checks, Timed};
+
+/// The wire code of a method's planner.
+pub fn planner_code(m: &Method) -> u32 {
+    match m {
+        Method::TrajOpt { .. } => PlannerKind::TrajOpt as u32,
+        Method::BiRrt => PlannerKind::BiRrt as u32,
+    }
+}
+
+/// Whether a pool member running `m` answers a request for planner code `kind`.
+pub fn answers(m: &Method, kind: u32) -> bool {
+    kind == PlannerKind::Portfolio as u32 || kind == planner_code(m)
+}
+
+/// The request's start and goals as vectors.
+pub fn request_states(r: &PlanRequest) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let n = r.n_joints as usize;
+    let goals = r.goals[..r.n_goals as usize]
+        .iter()
+        .map(|g| g[..n].to_vec())
+        .collect();
+    (r.start[..n].to_vec(), goals)
+}
+
+/// Writes `plan` into a result message (header left to the publisher).
+pub fn fill_result(plan: &Plan, request_id: u64, seed_index: u32, out: &mut PlanResult) {
+    out.request_id = request_id;
+    out.plan_ns = (plan.plan_ms * 1e6) as u64;
+    out.outcome = plan.outcome.code();
+    out.planner = planner_code(&plan.method);
+    out.seed = seed_index;
+    out.iterations = plan.iterations as u32;
+    out.goal_index = plan.goal_index.map(|g| g as u32).unwrap_or(u32::MAX);
+    out.max_joint_velocity = plan.checks.as_ref().map(|c| c.max_joint_velocity).unwrap_or(0.0);
+    out.min_clearance_m = plan.checks.as_ref().map(|c| c.min_clearance_m).unwrap_or(0.0);
+    out.valid = plan.checks.as_ref().is_some_and(|c| c.valid) as u32;
+    out.n_joints = 0;
+    out.n_points = 0;
+    if let Some(t) = &plan.trajectory {
+        let n = t.q[0].len().min(MAX_TRAJ_JOINTS);
+        let np = t.t.len().min(MAX_TRAJ_POINTS);
+        out.n_joints = n as u32;
+        out.n_points = np as u32;
+        for i in 0..np {
+            out.time_s[i] = t.t[i];
+            out.positions[i][..n].copy_from_slice(&t.q[i][..n]);
+            out.velocities[i][..n].copy_from_slice(&t.qd[i][..n]);
+        }
+    }
+}
+
+/// A plan from a (validated) result message; `method` names the member that sent it.
+pub fn plan_from_result(r: &PlanResult, method: Method) -> Plan {
+    let (n, np) = (r.n_joints as usize, r.n_points as usize);
+    let trajectory = (np > 0).then(|| Timed {
+        t: r.time_s[..np].to_vec(),
+        q: r.positions[..np].iter().map(|p| p[..n].to_vec()).collect(),
+        qd: r.velocities[..np].iter().map(|p| p[..n].to_vec()).collect(),
+    });
+    let success = r.outcome == Outcome::Success.code();
+    Plan {
+        outcome: Outcome::from_code(r.outcome).unwrap_or(Outcome::Infeasible),
+        method,
+        iterations: r.iterations as usize,
+        goal_index: (r.goal_index != u32::MAX).then_some(r.goal_index as usize),
+        checks: success.then_some(Checks {
+            max_joint_velocity: r.max_joint_velocity,
+            min_clearance_m: r.min_clearance_m,
+            valid: r.valid == 1,
+            failure: None,
+        }),
+        trajectory,
+        plan_ms: r.plan_ns as f64 / 1e6,
+        detail: String::new(),
+    }
+}

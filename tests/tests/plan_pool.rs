@@ -1,0 +1,171 @@
+//! The planner pool through real processes: a plan request raced by the seed processes, the
+//! losers killed and gone, the pool refilled; and `homearm plan`'s bad arguments.
+
+use std::path::Path;
+use std::time::Duration;
+
+use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use serde_json::Value;
+
+const WATCHDOG: Duration = Duration::from_secs(60);
+
+fn repo() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn status(system: &str) -> Value {
+    let out = homearm(&["status", "--system", system, "--json"]);
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn all_alive(system: &str, n: usize) -> bool {
+    let s = status(system);
+    let services = s["services"].as_array().cloned().unwrap_or_default();
+    services.len() == n && services.iter().all(|v| v["alive"] == true)
+}
+
+fn plan(system: &str, config: &str) -> Value {
+    let out = homearm(&[
+        "plan", "--system", system, "--config", config, "--start", "wing", "--object", "1", "--json",
+    ]);
+    let v: Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    assert_eq!(
+        out.status.code(),
+        Some(if v["outcome"] == "Success" { 0 } else { 1 })
+    );
+    v
+}
+
+#[test]
+fn pool_race_kills_losers_and_refills() {
+    let prefix = unique_prefix("pool");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    let config = repo().join("config").display().to_string();
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}]\n\
+             seeds = [\"straight\", \"wing\", \"hang\", \"over\", \"birrt\"]\n"
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    wait_for("the pool alive", WATCHDOG, || all_alive(system, 5).then_some(()));
+    for round in 0..2 {
+        let v = plan(system, &config);
+        assert_eq!(v["outcome"], "Success", "round {round}: {v}");
+        assert_eq!(v["mode"], "pool");
+        assert_eq!(v["planner"], "trajopt");
+        assert_eq!(v["checks"]["valid"], true);
+        let points = v["trajectory"]["points"].as_array().unwrap();
+        assert!(points.len() >= 2);
+        assert!(v["kill_losers_ms"].as_f64().unwrap() >= 0.0);
+        // Every killed loser is gone; the pool is full again.
+        for pid in v["killed_pids"].as_array().unwrap() {
+            let pid = pid.as_u64().unwrap();
+            wait_for("a killed loser to be gone", WATCHDOG, || {
+                (!Path::new(&format!("/proc/{pid}")).exists()).then_some(())
+            });
+        }
+        wait_for("the pool refilled", WATCHDOG, || {
+            all_alive(system, 5).then_some(())
+        });
+        let s = status(system);
+        let pids: Vec<u64> = s["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|v| v["pid"].as_u64())
+            .collect();
+        for pid in v["killed_pids"].as_array().unwrap() {
+            assert!(
+                !pids.contains(&pid.as_u64().unwrap()),
+                "a killed pid is listed alive"
+            );
+        }
+    }
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
+
+#[test]
+fn plan_rejects_bad_arguments() {
+    let config = repo().join("config").display().to_string();
+    let cases: [&[&str]; 8] = [
+        &["--start", "sideways", "--object", "1"],
+        &["--start", "0.1,0.2", "--object", "1"],
+        &["--start", "wing", "--object", "99"],
+        &["--start", "wing", "--target", "0.6,0.1"],
+        &["--start", "wing", "--target", "0.6,nan,0.8"],
+        &["--start", "wing"],
+        &["--start", "wing", "--object", "1", "--planner", "magic"],
+        &["--start", "wing", "--object", "1", "--deadline-ms", "0"],
+    ];
+    for args in cases {
+        let mut a = vec!["plan", "--config", &config, "--in-process", "--json"];
+        a.extend_from_slice(args);
+        let out = homearm(&a);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.stdout.is_empty(), "{args:?}: nothing on stdout");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("error:") && err.lines().count() == 1,
+            "{args:?}: one clear error: {err}"
+        );
+    }
+}
+
+#[test]
+fn plan_in_process_reports_outcomes() {
+    let config = repo().join("config").display().to_string();
+    let run = |start: &str| {
+        let out = homearm(&[
+            "plan",
+            "--config",
+            &config,
+            "--in-process",
+            "--json",
+            "--start",
+            start,
+            "--object",
+            "1",
+        ]);
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        (out.status.code(), v)
+    };
+    let (code, v) = run("wing");
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    assert_eq!(v["mode"], "in-process");
+    for key in [
+        "planner",
+        "seed",
+        "plan_ms",
+        "kill_losers_ms",
+        "iterations",
+        "goal_index",
+        "trajectory",
+        "checks",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    let t = &v["trajectory"];
+    assert_eq!(t["joint_names"].as_array().unwrap().len(), 7);
+    let pts = t["points"].as_array().unwrap();
+    let times: Vec<f64> = pts.iter().map(|p| p["t"].as_f64().unwrap()).collect();
+    assert!(times.windows(2).all(|w| w[1] > w[0]));
+    // A start outside the joint limits is an outcome (exit 1), not a crash.
+    let (code, v) = run("9,0,0,0,0,0,0");
+    assert_eq!(
+        (code, v["outcome"].as_str()),
+        (Some(1), Some("StartInCollision")),
+        "{v}"
+    );
+}
