@@ -154,6 +154,27 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// The paper's Table II: 198 positions of a cylinder on config/scenes/table2.toml, each
+    /// planned from the hang and the wing start by BiRRT, the TrajOpt pool and the portfolio
+    /// (in threads of this process). --quick: 40 of the positions.
+    Table2 {
+        #[arg(long)]
+        quick: bool,
+        /// Planning time allowed per plan, ms (the paper's bins go to 10 s).
+        #[arg(long, default_value_t = 10000)]
+        deadline_ms: u64,
+        /// Planners to run, comma-separated: birrt, trajopt, portfolio.
+        #[arg(long, value_delimiter = ',', default_value = "birrt,trajopt,portfolio")]
+        planners: Vec<String>,
+        /// Also write one CSV row per plan to this file.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Also draw the planning-time histograms (Figs. 9 and 10) to this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time the simulator's 640x480 depth render (one core) on a scene.
     Depth {
         /// Scene (default: config/scenes/kitchen_table.toml).
@@ -610,6 +631,74 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     eprintln!("wrote {}", p.display());
                 }
                 None => print!("{text}"),
+            }
+        }
+        Command::Bench(BenchCommand::Table2 {
+            quick,
+            deadline_ms,
+            planners,
+            csv,
+            plot,
+            json,
+        }) => {
+            use homearm_supervisor::bench_plan;
+            if deadline_ms == 0 {
+                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
+            }
+            let planners = planners
+                .iter()
+                .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
+                .collect::<Result<Vec<_>, _>>()?;
+            let dir = robot_cli::config_dir(cfg);
+            let o = bench_plan::Table2Options {
+                quick,
+                deadline: std::time::Duration::from_millis(deadline_ms),
+                planners: planners.clone(),
+                starts: vec!["hang".into(), "wing".into()],
+            };
+            let total = bench_plan::table2_grid(quick).len() * o.starts.len() * planners.len();
+            let bar = indicatif::ProgressBar::with_draw_target(
+                Some(total as u64),
+                indicatif::ProgressDrawTarget::stderr(),
+            );
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} plans {elapsed} {msg}")
+                    .expect("valid template"),
+            );
+            let (v, runs) = bench_plan::table2(&dir, &o, |r| {
+                bar.set_message(format!(
+                    "{} from {}: {} {:.0} ms",
+                    r.planner,
+                    r.start,
+                    r.outcome.name(),
+                    r.plan_ms
+                ));
+                bar.inc(1);
+            })?;
+            bar.finish_and_clear();
+            if let Some(path) = &csv {
+                homearm_supervisor::supervise::write_atomic(path, bench_plan::runs_csv(&runs).as_bytes())
+                    .map_err(|e| InputError(format!("--csv {}: {e}", path.display())))?;
+            }
+            if let Some(path) = &plot {
+                bench_plan::plot_histogram(path, "Table II: planning times", &runs, &planners, &o.starts)
+                    .map_err(Failure::Failed)?;
+            }
+            if json {
+                print_json(&v);
+            } else {
+                for r in v["results"].as_array().into_iter().flatten() {
+                    println!(
+                        "{:>9} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms, max {:.1} ms",
+                        r["planner"].as_str().unwrap_or(""),
+                        r["start"].as_str().unwrap_or(""),
+                        r["success"],
+                        r["n"],
+                        r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                        r["p95_ms"].as_f64().unwrap_or(f64::NAN),
+                        r["max_ms"].as_f64().unwrap_or(f64::NAN)
+                    );
+                }
             }
         }
         Command::Bench(BenchCommand::Depth { scene, frames, json }) => {

@@ -83,7 +83,6 @@ pub fn parse_target(s: &str) -> Result<[f64; 3], InputError> {
 
 /// Everything a plan needs, loaded once: robot, planner, start, ranked goals.
 pub struct Prepared {
-    pub robot: Robot,
     pub planner: Planner,
     pub start: Vec<f64>,
     /// Model configuration the planner holds the other joints at.
@@ -133,77 +132,120 @@ pub fn parse_start(robot: &Robot, group: &str, s: &str) -> Result<Vec<f64>, Inpu
     Ok(v)
 }
 
-/// Loads robot, settings and scene, and runs the grasp heuristic and IK for the target.
+/// Robot, planner settings and grasp heuristic, loaded once for many plans.
+pub struct Loaded {
+    pub robot: Robot,
+    pub settings: PlannerSettings,
+    pub grasper: Grasper,
+}
+
+impl Loaded {
+    /// Reads `robot.toml`, `planner.toml` and `grasp.toml` of `config_dir`.
+    pub fn new(config_dir: &Path) -> Result<Self, InputError> {
+        let robot =
+            Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
+        let settings =
+            PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| InputError(e.to_string()))?;
+        let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+        let grasper =
+            Grasper::new(robot.clone(), options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
+        Ok(Self {
+            robot,
+            settings,
+            grasper,
+        })
+    }
+
+    /// Grasp heuristic and IK for `target` of `scene` (goals ordered by `choice`), and a planner
+    /// for the right arm in the scene without the target, from `start`.
+    pub fn prepare(
+        &self,
+        scene: &Scene,
+        scene_file: &Path,
+        start: &[f64],
+        target: &Target,
+        choice: GoalChoice,
+    ) -> Result<Prepared, InputError> {
+        let group = Side::Right.group();
+        let robot = &self.robot;
+        let mut q_base = homearm_grasp_ik::replay::default_configuration(robot).map_err(InputError)?;
+        robot
+            .group(group)
+            .map_err(|e| InputError(e.to_string()))?
+            .scatter(start, &mut q_base);
+        let (scene, object) = match target {
+            Target::Object(id) => {
+                if scene.object(*id).is_none() {
+                    let ids: Vec<String> = scene
+                        .objects
+                        .iter()
+                        .map(|o| format!("{} ({})", o.id, o.label))
+                        .collect();
+                    return Err(InputError(format!(
+                        "--object {id}: not in {}; objects: {}",
+                        scene_file.display(),
+                        ids.join(", ")
+                    )));
+                }
+                (scene.clone(), *id)
+            }
+            Target::Position(p) => {
+                homearm_grasp_ik::wire::position_target(scene, &nalgebra::Vector3::from(*p))
+                    .map_err(|e| InputError(format!("--target {p:?}: {e}")))?
+            }
+        };
+        let t0 = std::time::Instant::now();
+        let answer = self.grasper.request(&scene, object, Side::Right, choice, &q_base);
+        let grasp_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let (goals, grasp_detail) = match answer {
+            Ok(a) => (
+                a.ranked_goals(homearm_ipc_types::grasp::MAX_IK_GOALS)
+                    .into_iter()
+                    .map(|(_, g)| g.q.clone())
+                    .collect(),
+                String::new(),
+            ),
+            Err(homearm_grasp_ik::request::GraspFailure::NoIkSolution) => (
+                Vec::new(),
+                "no collision-free IK solution for any grasp pose".into(),
+            ),
+            Err(e) => return Err(InputError(format!("target: {e}"))),
+        };
+        let world = CollisionWorld::from_scene(&scene, Some(object));
+        let planner = Planner::new(
+            robot,
+            &self.grasper.acm,
+            group,
+            world,
+            &q_base,
+            self.settings.clone(),
+        )
+        .map_err(InputError)?;
+        Ok(Prepared {
+            planner,
+            start: start.to_vec(),
+            q_base,
+            goals,
+            target_object: Some(object),
+            scene,
+            scene_file: scene_file.to_path_buf(),
+            grasp_ms,
+            grasp_detail,
+        })
+    }
+}
+
+/// Loads everything and runs the grasp heuristic and IK for the target of `homearm plan`.
 pub fn prepare(
     config_dir: &Path,
     scene_file: &Path,
     start: &str,
     target: &Target,
 ) -> Result<Prepared, InputError> {
-    let group = Side::Right.group();
-    let robot =
-        Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
-    let settings =
-        PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| InputError(e.to_string()))?;
-    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+    let loaded = Loaded::new(config_dir)?;
     let scene = Scene::load(scene_file).map_err(|e| InputError(e.to_string()))?;
-    let start = parse_start(&robot, group, start)?;
-    let mut q_base = homearm_grasp_ik::replay::default_configuration(&robot).map_err(InputError)?;
-    robot
-        .group(group)
-        .map_err(|e| InputError(e.to_string()))?
-        .scatter(&start, &mut q_base);
-    let grasper = Grasper::new(robot.clone(), options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
-    let (scene, object) = match target {
-        Target::Object(id) => {
-            if scene.object(*id).is_none() {
-                let ids: Vec<String> = scene
-                    .objects
-                    .iter()
-                    .map(|o| format!("{} ({})", o.id, o.label))
-                    .collect();
-                return Err(InputError(format!(
-                    "--object {id}: not in {}; objects: {}",
-                    scene_file.display(),
-                    ids.join(", ")
-                )));
-            }
-            (scene, *id)
-        }
-        Target::Position(p) => homearm_grasp_ik::wire::position_target(&scene, &nalgebra::Vector3::from(*p))
-            .map_err(|e| InputError(format!("--target {p:?}: {e}")))?,
-    };
-    let t0 = std::time::Instant::now();
-    let answer = grasper.request(&scene, object, Side::Right, GoalChoice::Natural, &q_base);
-    let grasp_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let (goals, grasp_detail) = match answer {
-        Ok(a) => (
-            a.ranked_goals(homearm_ipc_types::grasp::MAX_IK_GOALS)
-                .into_iter()
-                .map(|(_, g)| g.q.clone())
-                .collect(),
-            String::new(),
-        ),
-        Err(homearm_grasp_ik::request::GraspFailure::NoIkSolution) => (
-            Vec::new(),
-            "no collision-free IK solution for any grasp pose".into(),
-        ),
-        Err(e) => return Err(InputError(format!("target: {e}"))),
-    };
-    let world = CollisionWorld::from_scene(&scene, Some(object));
-    let planner = Planner::new(&robot, &grasper.acm, group, world, &q_base, settings).map_err(InputError)?;
-    Ok(Prepared {
-        robot,
-        planner,
-        start,
-        q_base,
-        goals,
-        target_object: Some(object),
-        scene,
-        scene_file: scene_file.to_path_buf(),
-        grasp_ms,
-        grasp_detail,
-    })
+    let start = parse_start(&loaded.robot, Side::Right.group(), start)?;
+    loaded.prepare(&scene, scene_file, &start, target, GoalChoice::Natural)
 }
 
 /// The `homearm plan` JSON of a race.
