@@ -477,7 +477,6 @@ impl<'a> TrajOpt<'a> {
             .iter()
             .filter(|r| r.distance - r.required <= delta * r.grad.iter().map(|g| g.abs()).sum::<f64>())
             .collect();
-        let n_contact = active.len();
         // The same for the end-effector step rows.
         let jac_l1 = |t: usize, a: usize| -> f64 {
             if var(t, 0).is_some() {
@@ -493,15 +492,30 @@ impl<'a> TrajOpt<'a> {
                     > s.max_ee_step_m
             })
             .collect();
-        let n_vel = vel_active.len();
-        let nv = nx + n_contact + n_vel;
+        // Rows met at the current trajectory stay hard (the current point satisfies them, so the
+        // QP stays feasible); only violated rows get an l1-penalised slack.
+        let mut next_slack = nx;
+        let mut slack_for = |violated: bool| {
+            violated.then(|| {
+                next_slack += 1;
+                next_slack - 1
+            })
+        };
+        let contact_slacks: Vec<Option<usize>> = active
+            .iter()
+            .map(|r| slack_for(r.distance < r.required))
+            .collect();
+        let vel_slacks: Vec<Option<usize>> = vel_active
+            .iter()
+            .map(|&(t, a)| slack_for((ev.ee[t + 1][a] - ev.ee[t][a]).abs() > s.max_ee_step_m))
+            .collect();
+        let nv = next_slack;
         c.resize(nv, 0.0);
         for v in c.iter_mut().skip(nx) {
             *v = mu;
         }
-        for (ci, r) in active.iter().enumerate() {
+        for (r, slack) in active.iter().zip(&contact_slacks) {
             // d + (1-s) g.dx_t + s g.dx_{t+1} + slack >= required
-            let slack = nx + ci;
             let mut rhs = r.distance - r.required;
             for (t, f) in [(r.t, 1.0 - r.s), (r.t + 1, r.s)] {
                 for k in 0..n {
@@ -516,15 +530,18 @@ impl<'a> TrajOpt<'a> {
                     }
                 }
             }
-            ai.extend([row, row + 1]);
-            aj.extend([slack, slack]);
-            av.extend([-1.0, -1.0]);
-            b.extend([rhs, 0.0]);
-            row += 2;
+            b.push(rhs);
+            row += 1;
+            if let Some(sl) = *slack {
+                ai.extend([row - 1, row]);
+                aj.extend([sl, sl]);
+                av.extend([-1.0, -1.0]);
+                b.push(0.0);
+                row += 1;
+            }
         }
-        for (vi, &(t, a)) in vel_active.iter().enumerate() {
+        for (&(t, a), slack) in vel_active.iter().zip(&vel_slacks) {
             {
-                let slack = nx + n_contact + vi;
                 // |ee_{t+1} + J dx_{t+1} - ee_t - J dx_t| <= max + slack
                 let base = ev.ee[t + 1][a] - ev.ee[t][a];
                 for sign in [1.0, -1.0] {
@@ -540,17 +557,21 @@ impl<'a> TrajOpt<'a> {
                             }
                         }
                     }
-                    ai.push(row);
-                    aj.push(slack);
-                    av.push(-1.0);
+                    if let Some(sl) = *slack {
+                        ai.push(row);
+                        aj.push(sl);
+                        av.push(-1.0);
+                    }
                     b.push(rhs);
                     row += 1;
                 }
-                ai.push(row);
-                aj.push(slack);
-                av.push(-1.0);
-                b.push(0.0);
-                row += 1;
+                if let Some(sl) = *slack {
+                    ai.push(row);
+                    aj.push(sl);
+                    av.push(-1.0);
+                    b.push(0.0);
+                    row += 1;
+                }
             }
         }
         let pm = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
