@@ -277,19 +277,22 @@ impl Planner {
 
     /// Time-parameterises and validates a path; the plan on success.
     fn finish_path(&self, path: &[Vec<f64>], goal_index: usize, plan: &mut Plan) -> Result<(), String> {
-        let tr = timing::parameterize(
-            path,
-            &self.vmax,
-            &self.settings.timing,
-            homearm_ipc_types::command::MAX_TRAJ_POINTS,
-        );
-        let checks = timing::validate(
-            &self.checker,
-            &tr,
-            &self.vmax,
-            &self.settings.timing,
-            &self.settings.validation,
-        );
+        const BUDGET: usize = homearm_ipc_types::command::MAX_TRAJ_POINTS;
+        let s = &self.settings;
+        let check = |tr: &Timed| timing::validate(&self.checker, tr, &self.vmax, &s.timing, &s.validation);
+        let mut tr = timing::parameterize(path, &self.vmax, &s.timing, BUDGET);
+        let mut checks = check(&tr);
+        if !checks.valid && path.len() > 2 {
+            // The rounded corners touched something: stop at the corners instead (exactly the
+            // path that was checked), if the point budget allows.
+            let stops = timing::parameterize_with_stops(path, &self.vmax, &s.timing, BUDGET);
+            if stops.t.len() <= BUDGET {
+                let c = check(&stops);
+                if c.valid {
+                    (tr, checks) = (stops, c);
+                }
+            }
+        }
         if !checks.valid {
             return Err(checks.failure.clone().unwrap_or_default());
         }
@@ -394,11 +397,13 @@ impl Planner {
         plan: &mut Plan,
     ) -> Result<(), (Outcome, String)> {
         let s = &self.settings;
-        let mut v = Validity::new(
-            &self.checker,
-            s.validation.clearance_m,
-            s.birrt.edge_resolution_rad,
-        );
+        let clearance = s.birrt.clearance_m.max(s.validation.clearance_m);
+        let mut v = Validity::new(&self.checker, clearance, s.birrt.edge_resolution_rad);
+        // Near a start or goal closer than that, states keep what the end keeps.
+        v.add_end(start);
+        for (_, g) in goals {
+            v.add_end(g);
+        }
         let r = birrt::plan(&mut v, start, goals, &s.birrt, term);
         plan.iterations = v.checked;
         match r {

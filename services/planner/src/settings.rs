@@ -95,6 +95,9 @@ pub struct BiRrtSettings {
     pub max_nodes: usize,
     /// Random seed. Default 1.
     pub seed: u64,
+    /// Clearance tree states and edges keep, metres: above the validation's, because the timed
+    /// trajectory rounds the path's corners and validation samples elsewhere. Default 0.015.
+    pub clearance_m: f64,
 }
 
 impl Default for BiRrtSettings {
@@ -105,6 +108,7 @@ impl Default for BiRrtSettings {
             shortcut_iterations: 100,
             max_nodes: 50_000,
             seed: 1,
+            clearance_m: 0.015,
         }
     }
 }
@@ -332,6 +336,9 @@ impl PlannerSettings {
         }
         if !(self.validation.clearance_m.is_finite() && self.validation.clearance_m >= 0.0) {
             return err("validation.clearance_m", "must be 0 or more metres".into());
+        }
+        if !(self.birrt.clearance_m.is_finite() && self.birrt.clearance_m >= 0.0) {
+            return err("birrt.clearance_m", "must be 0 or more metres".into());
         }
         if self.birrt.max_nodes < 2 {
             return err("birrt.max_nodes", "at least 2".into());

@@ -184,6 +184,38 @@ pub fn parameterize(path: &[Vec<f64>], vmax: &[f64], settings: &TimingSettings, 
     timed
 }
 
+/// Times the path stopping at every vertex: each segment rest to rest, so the executed curve is
+/// exactly the straight segments (no rounded corners), at the price of time.
+pub fn parameterize_with_stops(
+    path: &[Vec<f64>],
+    vmax: &[f64],
+    settings: &TimingSettings,
+    max_points: usize,
+) -> Timed {
+    let segments: Vec<&[Vec<f64>]> = path
+        .windows(2)
+        .filter(|w| max_step(&w[0], &w[1]) > 1e-12)
+        .collect();
+    if segments.is_empty() {
+        return parameterize(path, vmax, settings, max_points);
+    }
+    let per = (max_points / segments.len()).max(2);
+    let mut out = Timed {
+        t: Vec::new(),
+        q: Vec::new(),
+        qd: Vec::new(),
+    };
+    for w in segments {
+        let seg = parameterize(w, vmax, settings, per);
+        let offset = out.duration();
+        let skip = usize::from(!out.t.is_empty());
+        out.t.extend(seg.t.iter().skip(skip).map(|t| t + offset));
+        out.q.extend(seg.q.into_iter().skip(skip));
+        out.qd.extend(seg.qd.into_iter().skip(skip));
+    }
+    out
+}
+
 /// The largest ratio of a discrete velocity or acceleration to its limit, as the executor checks.
 pub fn limit_ratio(tr: &Timed, vmax: &[f64], amax: f64) -> f64 {
     let mut r: f64 = 0.0;

@@ -102,6 +102,8 @@ pub struct Run {
     pub seed: String,
     pub plan_ms: f64,
     pub quality: Option<Quality>,
+    /// Why it failed.
+    pub detail: String,
 }
 
 fn run_of(pose: usize, planner: &'static str, start: &str, p: &Planner, r: &RaceResult) -> Run {
@@ -113,6 +115,7 @@ fn run_of(pose: usize, planner: &'static str, start: &str, p: &Planner, r: &Race
         outcome: plan.outcome,
         seed: plan.method.seed_name().to_string(),
         plan_ms: plan.plan_ms,
+        detail: plan.detail.clone(),
         quality: match (&plan.trajectory, &plan.checks) {
             (Some(t), Some(c)) if plan.outcome == Outcome::Success => Some(quality(p, t, c.min_clearance_m)),
             _ => None,
@@ -226,14 +229,14 @@ pub fn table2(
 /// The runs as CSV.
 pub fn runs_csv(runs: &[Run]) -> String {
     let mut s = String::from(
-        "pose,planner,start,outcome,seed,plan_ms,joint_path_len,ee_path_ratio,max_natural_dev,smoothness,min_clearance_m\n",
+        "pose,planner,start,outcome,seed,plan_ms,joint_path_len,ee_path_ratio,max_natural_dev,smoothness,min_clearance_m,detail\n",
     );
     for r in runs {
         let q = r.quality.unwrap_or_default();
         let has = r.quality.is_some();
         let f = |v: f64| if has { format!("{v}") } else { String::new() };
         s.push_str(&format!(
-            "{},{},{},{},{},{:.3},{},{},{},{},{}\n",
+            "{},{},{},{},{},{:.3},{},{},{},{},{},\"{}\"\n",
             r.pose,
             r.planner,
             r.start,
@@ -244,7 +247,8 @@ pub fn runs_csv(runs: &[Run]) -> String {
             f(q.ee_path_ratio),
             f(q.max_natural_dev),
             f(q.smoothness),
-            f(q.min_clearance_m)
+            f(q.min_clearance_m),
+            r.detail.replace('"', "'")
         ));
     }
     s
