@@ -25,4 +25,12 @@ pub trait ReplayService {
     fn outputs(&self) -> Vec<&'static str>;
     /// Handles one input message; returns the messages the service publishes in response.
     fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String>;
+    /// Whether a recorded output message is this service's (several instances may share a
+    /// topic, as the planner pool's members do). Default: all are.
+    fn owns(&self, _topic: &str, _data: &[u8]) -> bool {
+        true
+    }
+    /// Clears fields of an output that are not part of the service's output contract (a measured
+    /// duration, say) before comparison. Default: none.
+    fn normalize(&self, _topic: &str, _data: &mut [u8]) {}
 }

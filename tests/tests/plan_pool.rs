@@ -169,3 +169,93 @@ fn plan_in_process_reports_outcomes() {
         "{v}"
     );
 }
+
+/// A pool member's logic replayed on a recording of its requests gives its recorded results byte
+/// for byte (but for send stamps, pids and the measured planning time).
+#[test]
+fn planner_member_replays_byte_for_byte() {
+    use homearm_ipc_types::Source;
+    use homearm_ipc_types::command::Group;
+    use homearm_ipc_types::plan::{PlanRequest, PlannerKind};
+    use homearm_runtime::{IpcConfig, Runtime};
+    use homearm_supervisor::plan_cli::{Target, prepare};
+
+    let prefix = unique_prefix("planrep");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    let config = repo().join("config");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {:?}]\n\
+             seeds = [\"straight\"]\n",
+            config.display().to_string()
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    let scene = config.join("scenes/kitchen_table.toml");
+    // Requests: two reachable targets, no goals at all, a start outside the limits.
+    let mut asks = Vec::new();
+    for (start, object) in [("wing", 1), ("hang", 1), ("wing", 2)] {
+        let p = prepare(&config, &scene, start, &Target::Object(object)).unwrap();
+        asks.push((p.start.clone(), p.goals.clone(), object));
+    }
+    asks.push((asks[0].0.clone(), Vec::new(), 1));
+    asks.push((vec![9.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], asks[0].1.clone(), 1));
+    let rt = Runtime::new(&IpcConfig::new(&prefix), "plan-replay-test", Source::Tool, 0).unwrap();
+    let requests = rt.publisher::<PlanRequest>(&rt.names.plan_request()).unwrap();
+    let file = dir.0.join("planner.mcap");
+    let topics = ["planner/request".to_string(), "planner/result".to_string()];
+    let (mut sent, mut answered) = (false, 0);
+    let t0 = std::time::Instant::now();
+    homearm_supervisor::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+        if !sent {
+            sent = true;
+            for (k, (start, goals, object)) in asks.iter().enumerate() {
+                requests
+                    .publish(&rt.clock, 0, |r| {
+                        r.request_id = 100 + k as u64;
+                        r.deadline_ns = 20_000_000_000;
+                        r.n_joints = 7;
+                        r.start[..7].copy_from_slice(start);
+                        r.n_goals = goals.len().min(16) as u32;
+                        for (i, g) in goals.iter().take(16).enumerate() {
+                            r.goals[i][..7].copy_from_slice(g);
+                        }
+                        r.group = Group::RightArm as u32;
+                        r.planner = PlannerKind::TrajOpt as u32;
+                        r.target_object_id = *object;
+                    })
+                    .unwrap();
+            }
+        }
+        if let Some((topic, _)) = m
+            && topic.ends_with("planner/result")
+        {
+            answered += 1;
+        }
+        assert!(t0.elapsed() < WATCHDOG, "watchdog: {answered} results");
+        answered == asks.len()
+    })
+    .unwrap();
+    let out = homearm(&[
+        "replay",
+        file.to_str().unwrap(),
+        "--service",
+        "planner-straight",
+        "--check",
+        "--json",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(out.status.success(), "{report}");
+    assert_eq!(report["inputs"], asks.len());
+    assert_eq!(report["produced"]["planner/result"], asks.len());
+    assert_eq!(report["differences"], serde_json::json!([]));
+    drop((requests, rt));
+    assert!(homearm(&["down", "--system", system]).status.success());
+}

@@ -4,6 +4,7 @@
 //! topics, `homearm plan --in-process` calls it from threads.
 
 pub mod birrt;
+pub mod member;
 pub mod plan;
 pub mod race;
 pub mod settings;

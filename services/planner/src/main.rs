@@ -3,19 +3,15 @@
 //! with `--seed birrt`) and publishes its result. The supervisor kills it when another member wins
 //! and starts a fresh one. Until the perception service lands, the world comes from `--scene`.
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::Duration;
 
 use clap::Parser;
-use homearm_collision::CollisionWorld;
 use homearm_ipc_types::Source;
-use homearm_ipc_types::command::Group;
-use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult};
-use homearm_planner::{Method, Planner, PlannerSettings, Termination, wire};
+use homearm_planner::PlannerSettings;
+use homearm_planner::member::PoolMember;
 use homearm_runtime::{Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, run_loop};
-use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
+use homearm_urdf::Robot;
 
 #[derive(Parser)]
 #[command(name = "homearm-planner", about = "One planner pool member")]
@@ -47,51 +43,11 @@ fn run(args: Args) -> Result<(), String> {
     let settings = PlannerSettings::load(&dir.join("planner.toml")).map_err(|e| e.to_string())?;
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
-    let method = if args.seed == "birrt" {
-        Method::BiRrt
-    } else if settings.seed(&args.seed).is_some() {
-        Method::TrajOpt {
-            seed: args.seed.clone(),
-        }
-    } else {
-        let names: Vec<&str> = settings.seeds.iter().map(|s| s.name.as_str()).collect();
-        return Err(format!(
-            "--seed '{}': accepted birrt, {}",
-            args.seed,
-            names.join(", ")
-        ));
-    };
-    let seed_index = settings
-        .seeds
-        .iter()
-        .position(|s| s.name == args.seed)
-        .unwrap_or(settings.seeds.len()) as u32;
-    let acm = AllowedCollisionMatrix::load_or_compute(
-        &robot.model,
-        &AcmOptions::default(),
-        &homearm_grasp_ik::cache_dir(),
-    )
-    .map_err(|e| e.to_string())?;
-    let q_default = homearm_grasp_ik::replay::default_configuration(&robot)?;
-    // Warm: the right arm's planner is built before the first request.
-    let mut planners: BTreeMap<u32, Planner> = BTreeMap::new();
-    let build = |group: Group, planners: &mut BTreeMap<u32, Planner>| -> Result<(), String> {
-        if let std::collections::btree_map::Entry::Vacant(e) = planners.entry(group as u32) {
-            e.insert(Planner::new(
-                &robot,
-                &acm,
-                group.name(),
-                CollisionWorld::from_scene(&scene, None),
-                &q_default,
-                settings.clone(),
-            )?);
-        }
-        Ok(())
-    };
-    build(Group::RightArm, &mut planners)?;
+    // The same logic as `homearm replay --service planner-SEED` runs, warm before the first request.
+    let mut member = PoolMember::new(robot, settings, scene, &args.seed, &homearm_grasp_ik::cache_dir())?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| format!("planner-{}", args.seed));
-    let rt = Runtime::new(&ipc, &name, Source::Planner, seed_index).map_err(|e| e.to_string())?;
+    let rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index).map_err(|e| e.to_string())?;
     let requests = rt
         .subscriber::<PlanRequest>(&rt.names.plan_request())
         .map_err(|e| e.to_string())?;
@@ -102,39 +58,16 @@ fn run(args: Args) -> Result<(), String> {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;
         for r in pending {
-            if !wire::answers(&method, r.planner) {
-                continue;
+            match member.answer(&r, rt.clock.now_ns()) {
+                Ok(Some(answer)) => results.publish(&rt.clock, r.header.stamp_ns, |out| {
+                    // The header is the publisher's (sequence, source, stamp at send).
+                    let header = out.header;
+                    *out = *answer;
+                    out.header = header;
+                })?,
+                Ok(None) => {}
+                Err(e) => eprintln!("homearm-planner: request {}: {e}", r.request_id),
             }
-            let group = Group::from_code(r.group).unwrap_or(Group::RightArm);
-            let term = Termination::after(Duration::from_nanos(r.deadline_ns.max(1)));
-            let plan = match build(group, &mut planners) {
-                Err(e) => {
-                    eprintln!(
-                        "homearm-planner: request {}: group {}: {e}",
-                        r.request_id,
-                        group.name()
-                    );
-                    continue;
-                }
-                Ok(()) => {
-                    let p = planners.get_mut(&(group as u32)).expect("built");
-                    let exclude = (r.target_object_id != NO_OBJECT).then_some(r.target_object_id);
-                    if let Err(e) = p.set_world(CollisionWorld::from_scene(&scene, exclude)) {
-                        eprintln!("homearm-planner: request {}: {e}", r.request_id);
-                        continue;
-                    }
-                    let (start, goals) = wire::request_states(&r);
-                    let mut q_base = q_default.clone();
-                    if start.len() == p.checker.chain.dof() {
-                        p.checker.chain.scatter(&start, &mut q_base);
-                    }
-                    p.set_base(&q_base);
-                    p.plan(&start, &goals, &method, &term)
-                }
-            };
-            results.publish(&rt.clock, r.header.stamp_ns, |out| {
-                wire::fill_result(&plan, r.request_id, seed_index, out);
-            })?;
         }
         Ok(Control::Continue)
     })

@@ -365,11 +365,10 @@ pub fn replay(
     let mut n_inputs = 0;
     for m in recording {
         let topic = strip_prefix(&m.topic);
-        if outputs.contains(&topic) {
-            recorded
-                .entry(topic.to_string())
-                .or_default()
-                .push(comparable(&m.data));
+        if outputs.contains(&topic) && service.owns(topic, &m.data) {
+            let mut b = comparable(&m.data);
+            service.normalize(topic, &mut b);
+            recorded.entry(topic.to_string()).or_default().push(b);
         }
         if inputs.contains(&topic) {
             n_inputs += 1;
@@ -379,7 +378,9 @@ pub fn replay(
                 data: m.data.clone(),
             };
             for out in service.handle(&msg)? {
-                produced.entry(out.topic).or_default().push(comparable(&out.data));
+                let mut b = comparable(&out.data);
+                service.normalize(&out.topic, &mut b);
+                produced.entry(out.topic).or_default().push(b);
             }
         }
     }
@@ -432,10 +433,32 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     let scene = homearm_scene::Scene::load(&config_dir.join("scenes/kitchen_table.toml"))
         .map_err(|e| InputError(e.to_string()))?;
     let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+    let pool_robot = robot.clone();
     let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())
         .map_err(InputError)?;
-    let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene).map_err(InputError)?;
-    Ok(vec![Box::new(grasp)])
+    let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene.clone()).map_err(InputError)?;
+    let mut services: Vec<Box<dyn ReplayService>> = vec![Box::new(grasp)];
+    // Every pool member of the default pool: each TrajOpt seed and BiRRT.
+    let settings = homearm_planner::PlannerSettings::load(&config_dir.join("planner.toml"))
+        .map_err(|e| InputError(e.to_string()))?;
+    let seeds: Vec<String> = settings
+        .seeds
+        .iter()
+        .map(|s| s.name.clone())
+        .chain(["birrt".to_string()])
+        .collect();
+    for seed in seeds {
+        let member = homearm_planner::member::PoolMember::new(
+            pool_robot.clone(),
+            settings.clone(),
+            scene.clone(),
+            &seed,
+            &homearm_grasp_ik::cache_dir(),
+        )
+        .map_err(InputError)?;
+        services.push(Box::new(homearm_planner::member::PlannerReplay::new(member)));
+    }
+    Ok(services)
 }
 
 /// Observes every topic of a running system for `duration` (or until SIGINT): the input of

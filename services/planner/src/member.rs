@@ -1,0 +1,184 @@
+//! One pool member's logic: a plan request in, its result out. The `homearm-planner` process
+//! and `homearm replay --service planner-SEED` both run it.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use homearm_collision::CollisionWorld;
+use homearm_ipc_types::command::Group;
+use homearm_ipc_types::perception::NO_OBJECT;
+use homearm_ipc_types::plan::{PlanRequest, PlanResult};
+use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::{Header, Payload, Source};
+use homearm_scene::Scene;
+use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
+
+use crate::plan::{Method, Planner};
+use crate::settings::PlannerSettings;
+use crate::termination::Termination;
+use crate::wire;
+
+/// A pool member: its method, and a pre-loaded planner per group it has seen.
+pub struct PoolMember {
+    robot: Robot,
+    acm: AllowedCollisionMatrix,
+    settings: PlannerSettings,
+    scene: Scene,
+    pub method: Method,
+    /// Index of the seed in the settings (the number of seeds for BiRRT).
+    pub seed_index: u32,
+    /// The robot outside the planned group: both arms hanging, the neck at the table.
+    q_default: Vec<f64>,
+    planners: BTreeMap<u32, Planner>,
+    seq: u64,
+}
+
+impl PoolMember {
+    /// The member for `seed` (a TrajOpt seed of the settings, or `birrt`), warm for the right arm.
+    pub fn new(
+        robot: Robot,
+        settings: PlannerSettings,
+        scene: Scene,
+        seed: &str,
+        cache_dir: &std::path::Path,
+    ) -> Result<Self, String> {
+        let method = if seed == "birrt" {
+            Method::BiRrt
+        } else if settings.seed(seed).is_some() {
+            Method::TrajOpt {
+                seed: seed.to_string(),
+            }
+        } else {
+            let names: Vec<&str> = settings.seeds.iter().map(|s| s.name.as_str()).collect();
+            return Err(format!("--seed '{seed}': accepted birrt, {}", names.join(", ")));
+        };
+        let seed_index = settings
+            .seeds
+            .iter()
+            .position(|s| s.name == seed)
+            .unwrap_or(settings.seeds.len()) as u32;
+        let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)
+            .map_err(|e| e.to_string())?;
+        let q_default = homearm_grasp_ik::replay::default_configuration(&robot)?;
+        let mut m = Self {
+            robot,
+            acm,
+            settings,
+            scene,
+            method,
+            seed_index,
+            q_default,
+            planners: BTreeMap::new(),
+            seq: 0,
+        };
+        m.planner(Group::RightArm)?;
+        Ok(m)
+    }
+
+    fn planner(&mut self, group: Group) -> Result<&mut Planner, String> {
+        if let std::collections::btree_map::Entry::Vacant(e) = self.planners.entry(group as u32) {
+            e.insert(Planner::new(
+                &self.robot,
+                &self.acm,
+                group.name(),
+                CollisionWorld::from_scene(&self.scene, None),
+                &self.q_default,
+                self.settings.clone(),
+            )?);
+        }
+        Ok(self.planners.get_mut(&(group as u32)).expect("inserted"))
+    }
+
+    /// The member's result for a (validated) request, header included but for the send stamp and
+    /// pid; `None` when the request is for another planner, or its group cannot be planned.
+    pub fn answer(&mut self, r: &PlanRequest, stamp_ns: u64) -> Result<Option<Box<PlanResult>>, String> {
+        if !wire::answers(&self.method, r.planner) {
+            return Ok(None);
+        }
+        let group = Group::from_code(r.group).unwrap_or(Group::RightArm);
+        let term = Termination::after(Duration::from_nanos(r.deadline_ns.max(1)));
+        let scene = self.scene.clone();
+        let q_default = self.q_default.clone();
+        let method = self.method.clone();
+        let p = self.planner(group)?;
+        let exclude = (r.target_object_id != NO_OBJECT).then_some(r.target_object_id);
+        p.set_world(CollisionWorld::from_scene(&scene, exclude))?;
+        let (start, goals) = wire::request_states(r);
+        let mut q_base = q_default;
+        if start.len() == p.checker.chain.dof() {
+            p.checker.chain.scatter(&start, &mut q_base);
+        }
+        p.set_base(&q_base);
+        let plan = p.plan(&start, &goals, &method, &term);
+        let mut out = PlanResult::boxed_zeroed();
+        wire::fill_result(&plan, r.request_id, self.seed_index, &mut out);
+        self.seq += 1;
+        out.header = Header {
+            seq: self.seq,
+            stamp_ns,
+            source_stamp_ns: r.header.stamp_ns,
+            source: Source::Planner as u32,
+            instance: self.seed_index,
+            publisher_pid: 0,
+            _pad: 0,
+        };
+        Ok(Some(out))
+    }
+}
+
+/// `homearm replay --service planner-SEED`: the member's logic on recorded requests. Planning
+/// time (`plan_ns`) is not part of the output contract and is not compared; only this member's
+/// recorded results (by the header's instance) are.
+pub struct PlannerReplay {
+    pub member: PoolMember,
+    name: &'static str,
+}
+
+impl PlannerReplay {
+    pub fn new(member: PoolMember) -> Self {
+        let name: &'static str = Box::leak(format!("planner-{}", member.method.seed_name()).into_boxed_str());
+        Self { member, name }
+    }
+}
+
+/// Byte range of `plan_ns` in a `PlanResult`.
+fn plan_ns_range() -> std::ops::Range<usize> {
+    let o = std::mem::offset_of!(PlanResult, plan_ns);
+    o..o + 8
+}
+
+impl ReplayService for PlannerReplay {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        vec!["planner/request"]
+    }
+    fn outputs(&self) -> Vec<&'static str> {
+        vec!["planner/result"]
+    }
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+        // Invalid requests are dropped at the service's edge, as live.
+        let Some(r) = PlanRequest::from_bytes(&input.data).filter(|r| r.validate().is_ok()) else {
+            return Ok(Vec::new());
+        };
+        Ok(self
+            .member
+            .answer(&r, input.time_ns)?
+            .map(|out| ReplayMessage {
+                topic: "planner/result".into(),
+                time_ns: input.time_ns,
+                data: out.as_bytes().to_vec(),
+            })
+            .into_iter()
+            .collect())
+    }
+    fn owns(&self, _topic: &str, data: &[u8]) -> bool {
+        PlanResult::from_bytes(data).is_some_and(|r| r.header.instance == self.member.seed_index)
+    }
+    fn normalize(&self, _topic: &str, data: &mut [u8]) {
+        if data.len() == std::mem::size_of::<PlanResult>() {
+            data[plan_ns_range()].fill(0);
+        }
+    }
+}
