@@ -195,8 +195,16 @@ impl CollisionChecker {
                         continue;
                     }
                     let pp = *parry_a.get_or_insert_with(|| to_parry_pose(&pa));
-                    if let Ok(Some(c)) = contact(&pp, sa.parry.as_ref(), &o.pose, o.shape.as_ref(), horizon) {
-                        horizon = f(to_contact(a, Other::Obstacle(oi), &c));
+                    let found = if o.shape.as_composite_shape().is_some() {
+                        mesh_contact(a, oi, &pp, sa.parry.as_ref(), o, horizon)
+                    } else {
+                        contact(&pp, sa.parry.as_ref(), &o.pose, o.shape.as_ref(), horizon)
+                            .ok()
+                            .flatten()
+                            .map(|c| to_contact(a, Other::Obstacle(oi), &c))
+                    };
+                    if let Some(c) = found {
+                        horizon = f(c);
                         if horizon == f64::NEG_INFINITY {
                             return;
                         }
@@ -286,6 +294,46 @@ impl CollisionChecker {
             JointKind::Prismatic => axis,
             _ => axis.cross(&(point - frame.translation.vector)),
         }
+    }
+}
+
+/// A link shape against a triangle mesh: the closest triangle by the mesh's tree (best first,
+/// so the cost barely grows with the triangle count), and only when the shapes overlap the
+/// penetration query, which then meets few triangles.
+fn mesh_contact(
+    link: usize,
+    oi: usize,
+    pose: &parry3d_f64::math::Pose,
+    shape: &dyn parry3d_f64::shape::Shape,
+    o: &crate::world::Obstacle,
+    horizon: f64,
+) -> Option<LinkContact> {
+    use parry3d_f64::query::{ClosestPoints, closest_points};
+    let v = |p: parry3d_f64::math::Vector| Vector3::new(p.x, p.y, p.z);
+    match closest_points(pose, shape, &o.pose, o.shape.as_ref(), horizon).ok()? {
+        ClosestPoints::WithinMargin(p1, p2) => {
+            let (a, b) = (v(p1), v(p2));
+            let d = (b - a).norm();
+            if d > 1e-9 {
+                return Some(LinkContact {
+                    link,
+                    other: Other::Obstacle(oi),
+                    distance: d,
+                    point_link: a,
+                    point_other: b,
+                    normal: (b - a) / d,
+                });
+            }
+            contact(pose, shape, &o.pose, o.shape.as_ref(), 0.0)
+                .ok()
+                .flatten()
+                .map(|c| to_contact(link, Other::Obstacle(oi), &c))
+        }
+        ClosestPoints::Intersecting => contact(pose, shape, &o.pose, o.shape.as_ref(), 0.0)
+            .ok()
+            .flatten()
+            .map(|c| to_contact(link, Other::Obstacle(oi), &c)),
+        ClosestPoints::Disjoint => None,
     }
 }
 

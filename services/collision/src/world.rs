@@ -153,6 +153,71 @@ impl CollisionWorld {
         Ok(())
     }
 
+    /// A triangle mesh as convex pieces: the triangles grouped by the cubic cell (side `cell_m`)
+    /// their centroid falls in, each group replaced by the convex hull of its vertices (thickened
+    /// by [`MESH_PIECE_THICKNESS_M`] behind the group's mean normal, so flat groups stay solid).
+    /// A piece lies within the hull of its own triangles: exact on flat faces, filling
+    /// concavities smaller than a cell. The number of pieces follows the surface area, not the
+    /// triangle count, so queries cost about the same on a coarse and on a finely tessellated
+    /// mesh. Returns the number of pieces.
+    pub fn add_mesh_pieces(
+        &mut self,
+        name: String,
+        vertices: &[Point3<f64>],
+        triangles: &[[u32; 3]],
+        cell_m: f64,
+    ) -> Result<usize, WorldError> {
+        validate_mesh(&name, vertices, triangles)?;
+        if !(cell_m.is_finite() && cell_m > 0.0) {
+            return Err(WorldError::BadMesh {
+                name,
+                message: format!("cell size {cell_m}: must be above 0 m"),
+            });
+        }
+        let mut cells: std::collections::BTreeMap<[i64; 3], Vec<usize>> = Default::default();
+        for (t, tri) in triangles.iter().enumerate() {
+            let c = tri
+                .iter()
+                .map(|&i| vertices[i as usize].coords)
+                .sum::<Vector3<f64>>()
+                / 3.0;
+            let key = [0, 1, 2].map(|k| (c[k] / cell_m).floor() as i64);
+            cells.entry(key).or_default().push(t);
+        }
+        let mut parts = Vec::new();
+        for tris in cells.values() {
+            let mut normal = Vector3::zeros();
+            let mut pts = Vec::new();
+            for &t in tris {
+                let [a, b, c] = triangles[t].map(|i| vertices[i as usize].coords);
+                normal += (b - a).cross(&(c - a));
+                pts.extend([a, b, c]);
+            }
+            let n = normal.try_normalize(1e-12).unwrap_or_else(Vector3::z);
+            let thick: Vec<pm::Vector> = pts
+                .iter()
+                .flat_map(|p| [p - n * MESH_PIECE_THICKNESS_M, *p].map(|q| pm::Vector::new(q.x, q.y, q.z)))
+                .collect();
+            if let Some(h) = SharedShape::convex_hull(&thick) {
+                parts.push((pm::Pose::IDENTITY, h));
+            }
+        }
+        let count = parts.len();
+        if count == 0 {
+            return Err(WorldError::BadMesh {
+                name,
+                message: "no solid piece could be built (degenerate triangles only)".into(),
+            });
+        }
+        self.obstacles.push(Obstacle::new(
+            name,
+            SharedShape::compound(parts),
+            pm::Pose::IDENTITY,
+            triangles.len(),
+        ));
+        Ok(count)
+    }
+
     /// A triangle mesh (base frame vertices, counter-clockwise triangles).
     pub fn add_mesh(
         &mut self,
@@ -160,28 +225,11 @@ impl CollisionWorld {
         vertices: &[Point3<f64>],
         triangles: &[[u32; 3]],
     ) -> Result<(), WorldError> {
+        validate_mesh(&name, vertices, triangles)?;
         let bad = |message: String| WorldError::BadMesh {
             name: name.clone(),
             message,
         };
-        if triangles.is_empty() {
-            return Err(bad("no triangles".into()));
-        }
-        if let Some(i) = vertices
-            .iter()
-            .position(|v| !v.coords.iter().all(|c| c.is_finite()))
-        {
-            return Err(bad(format!("vertex {i} is not finite")));
-        }
-        if let Some(t) = triangles
-            .iter()
-            .position(|t| t.iter().any(|&i| i as usize >= vertices.len()))
-        {
-            return Err(bad(format!(
-                "triangle {t} indexes a vertex beyond the {} given",
-                vertices.len()
-            )));
-        }
         let verts = vertices.iter().map(|v| pm::Vector::new(v.x, v.y, v.z)).collect();
         let mesh = TriMesh::new(verts, triangles.to_vec()).map_err(|e| bad(format!("{e:?}")))?;
         self.obstacles.push(Obstacle::new(
@@ -199,9 +247,89 @@ impl CollisionWorld {
     }
 }
 
+/// Mesh pieces are thickened by this much behind their surface, metres.
+pub const MESH_PIECE_THICKNESS_M: f64 = 1e-3;
+
+fn validate_mesh(name: &str, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> Result<(), WorldError> {
+    let bad = |message: String| WorldError::BadMesh {
+        name: name.to_string(),
+        message,
+    };
+    if triangles.is_empty() {
+        return Err(bad("no triangles".into()));
+    }
+    if let Some(i) = vertices
+        .iter()
+        .position(|v| !v.coords.iter().all(|c| c.is_finite()))
+    {
+        return Err(bad(format!("vertex {i} is not finite")));
+    }
+    if let Some(t) = triangles
+        .iter()
+        .position(|t| t.iter().any(|&i| i as usize >= vertices.len()))
+    {
+        return Err(bad(format!(
+            "triangle {t} indexes a vertex beyond the {} given",
+            vertices.len()
+        )));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A flat square tessellated into `n` x `n` cells, at height 0.
+    fn square(n: usize) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let mut v = Vec::new();
+        for i in 0..=n {
+            for j in 0..=n {
+                v.push(Point3::new(
+                    i as f64 / n as f64 - 0.5,
+                    j as f64 / n as f64 - 0.5,
+                    0.0,
+                ));
+            }
+        }
+        let at = |i: usize, j: usize| (i * (n + 1) + j) as u32;
+        let mut t = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        (v, t)
+    }
+
+    /// Convex pieces keep a flat mesh's distances, and their number does not follow the
+    /// tessellation.
+    #[test]
+    fn mesh_pieces_match_the_mesh() {
+        use parry3d_f64::query::distance;
+        let probe = SharedShape::ball(0.05);
+        let at = |x: f64, y: f64, z: f64| pm::Pose::translation(x, y, z);
+        let mut counts = Vec::new();
+        for n in [4, 64] {
+            let (v, t) = square(n);
+            let mut exact = CollisionWorld::default();
+            exact.add_mesh("m".into(), &v, &t).unwrap();
+            let mut pieces = CollisionWorld::default();
+            counts.push(pieces.add_mesh_pieces("m".into(), &v, &t, 0.1).unwrap());
+            for (x, y, z) in [(0.0, 0.0, 0.2), (0.13, -0.31, 0.08), (0.45, 0.45, 0.3)] {
+                let d = |w: &CollisionWorld| {
+                    let o = &w.obstacles[0];
+                    distance(&at(x, y, z), probe.as_ref(), &o.pose, o.shape.as_ref())
+                        .unwrap()
+                        .distance
+                };
+                assert!((d(&exact) - d(&pieces)).abs() < 1e-6, "n {n} at ({x}, {y}, {z})");
+            }
+        }
+        // 8192 triangles over 1 m^2 become at most the 100 cells of 0.1 m that cover it.
+        assert!(counts[1] <= 100, "{counts:?}");
+    }
 
     #[test]
     fn bad_meshes_and_barriers_are_named() {

@@ -298,3 +298,153 @@ pub fn plot_histogram(
         .collect();
     crate::plots::grouped_bars_log(path, title, "successful plans", &categories, &series)
 }
+
+/// Triangles of a box tessellated with `n` x `n` squares per face (two triangles each).
+pub fn box_mesh(
+    base_from_box: &nalgebra::Isometry3<f64>,
+    half: &nalgebra::Vector3<f64>,
+    n: usize,
+    vertices: &mut Vec<nalgebra::Point3<f64>>,
+    triangles: &mut Vec<[u32; 3]>,
+) {
+    use nalgebra::{Point3, Vector3};
+    // Each face: its normal axis and sign, and the two in-plane axes (right-handed, outward).
+    for axis in 0..3 {
+        for sign in [-1.0, 1.0] {
+            let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+            let first = vertices.len() as u32;
+            for i in 0..=n {
+                for j in 0..=n {
+                    let mut p = Vector3::zeros();
+                    p[axis] = sign * half[axis];
+                    p[u] = half[u] * (2.0 * i as f64 / n as f64 - 1.0);
+                    p[v] = half[v] * (2.0 * j as f64 / n as f64 - 1.0);
+                    vertices.push(base_from_box * Point3::from(p));
+                }
+            }
+            let at = |i: usize, j: usize| first + (i * (n + 1) + j) as u32;
+            for i in 0..n {
+                for j in 0..n {
+                    let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+                    if sign > 0.0 {
+                        triangles.extend([[a, b, c], [a, c, d]]);
+                    } else {
+                        triangles.extend([[a, c, b], [a, d, c]]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The scene's surfaces as one triangle mesh of about `target` triangles, and its objects (but
+/// `exclude`) as primitives: the same geometry as [`CollisionWorld::from_scene`], tessellated.
+/// With `piece_cell_m`, the mesh enters the world as convex pieces of that cell size
+/// ([`homearm_collision::CollisionWorld::add_mesh_pieces`]); without, as a triangle mesh.
+pub fn meshed_world(
+    scene: &Scene,
+    exclude: Option<u32>,
+    target: usize,
+    piece_cell_m: Option<f64>,
+) -> Result<(homearm_collision::CollisionWorld, usize), String> {
+    let boxes = scene.boxes.len().max(1);
+    let n = ((target as f64 / (12.0 * boxes as f64)).sqrt().round() as usize).max(1);
+    let (mut vertices, mut triangles) = (Vec::new(), Vec::new());
+    for (_, b) in &scene.boxes {
+        box_mesh(
+            &b.base_from_box,
+            &b.half_extents,
+            n,
+            &mut vertices,
+            &mut triangles,
+        );
+    }
+    let mut only_objects = scene.clone();
+    only_objects.boxes.clear();
+    let mut world = homearm_collision::CollisionWorld::from_scene(&only_objects, exclude);
+    let count = triangles.len();
+    match piece_cell_m {
+        Some(cell) => world
+            .add_mesh_pieces("surfaces".into(), &vertices, &triangles, cell)
+            .map(|_| ())
+            .map_err(|e| e.to_string())?,
+        None => world
+            .add_mesh("surfaces".into(), &vertices, &triangles)
+            .map_err(|e| e.to_string())?,
+    }
+    Ok((world, count))
+}
+
+/// `homearm bench triangles`: planning time against the obstacle mesh's triangle count (Fig. 11):
+/// the table2 scene's surfaces as a mesh of about 1k to 200k triangles, `poses` positions of the
+/// Table II grid (evenly spread), from the hang start, per planner.
+pub fn triangles(
+    config_dir: &Path,
+    targets: &[usize],
+    poses: usize,
+    planners: &[PlannerChoice],
+    deadline: Duration,
+    piece_cell_m: Option<f64>,
+    mut progress: impl FnMut(&str),
+) -> Result<Value, InputError> {
+    let loaded = Loaded::new(config_dir)?;
+    let scene_file = config_dir.join("scenes/table2.toml");
+    let base = Scene::load(&scene_file).map_err(|e| InputError(e.to_string()))?;
+    let grid = table2_grid(false);
+    let step = (grid.len() / poses.max(1)).max(1);
+    let chosen: Vec<[f64; 2]> = grid.into_iter().step_by(step).take(poses).collect();
+    let q0 = crate::plan_cli::parse_start(&loaded.robot, "right_arm", "hang")?;
+    let mut prepared = Vec::new();
+    for xy in &chosen {
+        let scene = scene_with_target(&base, *xy)?;
+        prepared.push((
+            scene.clone(),
+            loaded.prepare(&scene, &scene_file, &q0, &Target::Object(1), GoalChoice::Natural)?,
+        ));
+    }
+    let mut points = Vec::new();
+    for &target in targets {
+        for &choice in planners {
+            let mut ms = Vec::new();
+            let mut ok = 0;
+            let mut count = 0;
+            for (scene, p) in prepared.iter_mut() {
+                let (world, n) =
+                    meshed_world(scene, p.target_object, target, piece_cell_m).map_err(InputError)?;
+                count = n;
+                p.planner.set_world(world).map_err(InputError)?;
+                let r = crate::plan_cli::plan_in_process(p, choice, deadline);
+                if r.plan.outcome == Outcome::Success {
+                    ok += 1;
+                    ms.push(r.plan.plan_ms);
+                }
+                progress(&format!(
+                    "{} triangles, {}: {}",
+                    n,
+                    choice.name(),
+                    r.plan.outcome.name()
+                ));
+            }
+            ms.sort_by(f64::total_cmp);
+            points.push(json!({
+                "triangles": count,
+                "planner": choice.name(),
+                "median_ms": pct(&ms, 0.5),
+                "p95_ms": pct(&ms, 0.95),
+                "success": ok,
+                "n": prepared.len(),
+            }));
+        }
+    }
+    Ok(json!({
+        "protocol": {
+            "scene": scene_file.display().to_string(),
+            "start": "hang",
+            "poses": prepared.len(),
+            "deadline_ms": deadline.as_millis() as u64,
+            "mesh": if piece_cell_m.is_some() { "convex pieces" } else { "triangle mesh" },
+            "piece_cell_m": piece_cell_m,
+        },
+        "points": points,
+    }))
+}

@@ -154,6 +154,37 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Planning time against the obstacle mesh's triangle count (the paper's Fig. 11): the table2
+    /// surfaces as one mesh of about 1k to 200k triangles, from the hang start.
+    Triangles {
+        /// Positions of the Table II grid planned per mesh size.
+        #[arg(long, default_value_t = 10)]
+        poses: usize,
+        /// Triangle counts (approximate), comma-separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "1000,5000,20000,50000,100000,200000"
+        )]
+        triangles: Vec<usize>,
+        /// Planners, comma-separated: birrt, trajopt, portfolio.
+        #[arg(long, value_delimiter = ',', default_value = "birrt,trajopt")]
+        planners: Vec<String>,
+        #[arg(long, default_value_t = 10000)]
+        deadline_ms: u64,
+        /// How the planner sees the mesh: `pieces` (convex pieces per cell, the planner's way)
+        /// or `exact` (parry's triangle mesh, for comparison).
+        #[arg(long, default_value = "pieces")]
+        mesh: String,
+        /// Cell size of the convex pieces, metres.
+        #[arg(long, default_value_t = 0.1)]
+        cell_m: f64,
+        /// Also draw median planning time per mesh size to this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// The paper's Table II: 198 positions of a cylinder on config/scenes/table2.toml, each
     /// planned from the hang and the wing start by BiRRT, the TrajOpt pool and the portfolio
     /// (in threads of this process). --quick: 40 of the positions.
@@ -631,6 +662,96 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     eprintln!("wrote {}", p.display());
                 }
                 None => print!("{text}"),
+            }
+        }
+        Command::Bench(BenchCommand::Triangles {
+            poses,
+            triangles,
+            planners,
+            deadline_ms,
+            mesh,
+            cell_m,
+            plot,
+            json,
+        }) => {
+            use homearm_supervisor::bench_plan;
+            let piece_cell_m = match mesh.as_str() {
+                "pieces" if cell_m.is_finite() && cell_m > 0.0 => Some(cell_m),
+                "pieces" => return Err(InputError(format!("--cell-m {cell_m}: must be above 0")).into()),
+                "exact" => None,
+                o => return Err(InputError(format!("--mesh '{o}': accepted pieces, exact")).into()),
+            };
+            if poses == 0 || deadline_ms == 0 || triangles.iter().any(|t| !(12..=1_000_000).contains(t)) {
+                return Err(InputError(
+                    "--poses and --deadline-ms must be above 0; --triangles between 12 and 1000000".into(),
+                )
+                .into());
+            }
+            let planners = planners
+                .iter()
+                .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
+                .collect::<Result<Vec<_>, _>>()?;
+            let dir = robot_cli::config_dir(cfg);
+            let bar = indicatif::ProgressBar::with_draw_target(
+                Some((poses * triangles.len() * planners.len()) as u64),
+                indicatif::ProgressDrawTarget::stderr(),
+            );
+            let v = bench_plan::triangles(
+                &dir,
+                &triangles,
+                poses,
+                &planners,
+                std::time::Duration::from_millis(deadline_ms),
+                piece_cell_m,
+                |m| {
+                    bar.set_message(m.to_string());
+                    bar.inc(1);
+                },
+            )?;
+            bar.finish_and_clear();
+            if let Some(path) = &plot {
+                let pts = v["points"].as_array().cloned().unwrap_or_default();
+                let mut cats: Vec<String> = Vec::new();
+                for p in &pts {
+                    let c = format!("{}", p["triangles"]);
+                    if !cats.contains(&c) {
+                        cats.push(c);
+                    }
+                }
+                let names: Vec<String> = planners.iter().map(|p| p.name().to_string()).collect();
+                let series: Vec<homearm_supervisor::plots::Series> = names
+                    .iter()
+                    .map(|n| homearm_supervisor::plots::Series {
+                        name: n,
+                        values: pts
+                            .iter()
+                            .filter(|p| p["planner"] == n.as_str())
+                            .map(|p| p["median_ms"].as_f64().unwrap_or(0.0))
+                            .collect(),
+                    })
+                    .collect();
+                homearm_supervisor::plots::grouped_bars_log(
+                    path,
+                    "Planning time against obstacle mesh triangles (hang start)",
+                    "median planning time, ms",
+                    &cats,
+                    &series,
+                )
+                .map_err(Failure::Failed)?;
+            }
+            if json {
+                print_json(&v);
+            } else {
+                for p in v["points"].as_array().into_iter().flatten() {
+                    println!(
+                        "{:>7} triangles {:>9}: {}/{} succeeded, median {:.1} ms",
+                        p["triangles"],
+                        p["planner"].as_str().unwrap_or(""),
+                        p["success"],
+                        p["n"],
+                        p["median_ms"].as_f64().unwrap_or(f64::NAN)
+                    );
+                }
             }
         }
         Command::Bench(BenchCommand::Table2 {
