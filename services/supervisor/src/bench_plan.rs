@@ -176,6 +176,8 @@ pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Value {
 /// Options of `homearm bench table2`.
 pub struct Table2Options {
     pub quick: bool,
+    /// How the grasp IK goals are ordered (natural: the paper's ranking).
+    pub goal_choice: GoalChoice,
     pub deadline: Duration,
     pub planners: Vec<PlannerChoice>,
     pub starts: Vec<String>,
@@ -196,7 +198,7 @@ pub fn table2(
         let scene = scene_with_target(&base, *xy)?;
         for start in &o.starts {
             let q0 = crate::plan_cli::parse_start(&loaded.robot, "right_arm", start)?;
-            let p = loaded.prepare(&scene, &scene_file, &q0, &Target::Object(1), GoalChoice::Natural)?;
+            let p = loaded.prepare(&scene, &scene_file, &q0, &Target::Object(1), o.goal_choice)?;
             for &choice in &o.planners {
                 let r = crate::plan_cli::plan_in_process(&p, choice, o.deadline);
                 let run = run_of(i, choice.name(), start, &p.planner, &r);
@@ -446,5 +448,38 @@ pub fn triangles(
             "piece_cell_m": piece_cell_m,
         },
         "points": points,
+    }))
+}
+
+/// `homearm bench ik-choice`: the Table II protocol with the TrajOpt pool, once with the IK goals
+/// ranked by distance to the natural configuration and once in a seeded random order.
+pub fn ik_choice(
+    config_dir: &Path,
+    quick: bool,
+    deadline: Duration,
+    seed: u64,
+    mut progress: impl FnMut(&Run),
+) -> Result<Value, InputError> {
+    let mut results = Vec::new();
+    for (label, goal_choice) in [
+        ("natural", GoalChoice::Natural),
+        ("random", GoalChoice::Random(seed)),
+    ] {
+        let o = Table2Options {
+            quick,
+            goal_choice,
+            deadline,
+            planners: vec![PlannerChoice::TrajOpt],
+            starts: vec!["hang".into(), "wing".into()],
+        };
+        let (v, _) = table2(config_dir, &o, &mut progress)?;
+        for mut r in v["results"].as_array().cloned().unwrap_or_default() {
+            r["ik_choice"] = json!(label);
+            results.push(r);
+        }
+    }
+    Ok(json!({
+        "protocol": {"poses": table2_grid(quick).len(), "quick": quick, "random_seed": seed, "planner": "trajopt"},
+        "results": results,
     }))
 }

@@ -154,6 +154,19 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Natural-IK goals against randomly ordered IK goals on the Table II protocol (TrajOpt
+    /// pool): planning times and path quality.
+    IkChoice {
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, default_value_t = 10000)]
+        deadline_ms: u64,
+        /// Seed of the random goal order.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Planning time against the obstacle mesh's triangle count (the paper's Fig. 11): the table2
     /// surfaces as one mesh of about 1k to 200k triangles, from the hang start.
     Triangles {
@@ -664,6 +677,46 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 None => print!("{text}"),
             }
         }
+        Command::Bench(BenchCommand::IkChoice {
+            quick,
+            deadline_ms,
+            seed,
+            json,
+        }) => {
+            if deadline_ms == 0 {
+                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
+            }
+            let dir = robot_cli::config_dir(cfg);
+            let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
+            let bar = indicatif::ProgressBar::with_draw_target(
+                Some(total as u64),
+                indicatif::ProgressDrawTarget::stderr(),
+            );
+            let v = homearm_supervisor::bench_plan::ik_choice(
+                &dir,
+                quick,
+                std::time::Duration::from_millis(deadline_ms),
+                seed,
+                |_| bar.inc(1),
+            )?;
+            bar.finish_and_clear();
+            if json {
+                print_json(&v);
+            } else {
+                for r in v["results"].as_array().into_iter().flatten() {
+                    println!(
+                        "{:>7} IK from {:<4}: {}/{} succeeded, median {:.1} ms, joint path {:.2} rad, natural deviation {:.2}",
+                        r["ik_choice"].as_str().unwrap_or(""),
+                        r["start"].as_str().unwrap_or(""),
+                        r["success"],
+                        r["n"],
+                        r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                        r["quality"]["joint_path_len"].as_f64().unwrap_or(f64::NAN),
+                        r["quality"]["max_natural_dev"].as_f64().unwrap_or(f64::NAN)
+                    );
+                }
+            }
+        }
         Command::Bench(BenchCommand::Triangles {
             poses,
             triangles,
@@ -773,6 +826,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let dir = robot_cli::config_dir(cfg);
             let o = bench_plan::Table2Options {
                 quick,
+                goal_choice: homearm_grasp_ik::request::GoalChoice::Natural,
                 deadline: std::time::Duration::from_millis(deadline_ms),
                 planners: planners.clone(),
                 starts: vec!["hang".into(), "wing".into()],

@@ -198,13 +198,7 @@ impl Loaded {
         let answer = self.grasper.request(&scene, object, Side::Right, choice, &q_base);
         let grasp_ms = t0.elapsed().as_secs_f64() * 1e3;
         let (goals, grasp_detail) = match answer {
-            Ok(a) => (
-                a.ranked_goals(homearm_ipc_types::grasp::MAX_IK_GOALS)
-                    .into_iter()
-                    .map(|(_, g)| g.q.clone())
-                    .collect(),
-                String::new(),
-            ),
+            Ok(a) => (ordered_goals(&a, choice), String::new()),
             Err(homearm_grasp_ik::request::GraspFailure::NoIkSolution) => (
                 Vec::new(),
                 "no collision-free IK solution for any grasp pose".into(),
@@ -232,6 +226,27 @@ impl Loaded {
             grasp_ms,
             grasp_detail,
         })
+    }
+}
+
+/// The goals the planner tries, in order: the paper's ranking by distance to the natural
+/// configuration, or (the random-IK experiment) every goal in a seeded random order.
+pub fn ordered_goals(a: &homearm_grasp_ik::request::Answer, choice: GoalChoice) -> Vec<Vec<f64>> {
+    use rand::SeedableRng;
+    use rand::seq::SliceRandom;
+    let n = homearm_ipc_types::grasp::MAX_IK_GOALS;
+    match choice {
+        GoalChoice::Natural => a.ranked_goals(n).into_iter().map(|(_, g)| g.q.clone()).collect(),
+        GoalChoice::Random(seed) => {
+            let mut all: Vec<Vec<f64>> = a
+                .candidates
+                .iter()
+                .flat_map(|c| c.goals.iter().map(|g| g.q.clone()))
+                .collect();
+            all.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+            all.truncate(n);
+            all
+        }
     }
 }
 
