@@ -1,0 +1,111 @@
+//! The planning benchmarks as smoke tests: the Table II grid is reachable, `bench table2 --quick`
+//! and `bench triangles` run and print the documented JSON. Times are never asserted.
+
+use std::path::Path;
+
+use homearm_e2e::homearm;
+use homearm_grasp_ik::request::GoalChoice;
+use homearm_supervisor::bench_plan::{scene_with_target, table2_grid};
+use homearm_supervisor::plan_cli::{Loaded, Target, parse_start};
+use serde_json::Value;
+
+fn config() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config")
+}
+
+#[test]
+fn table2_grid_is_documented_and_reachable() {
+    let grid = table2_grid(false);
+    assert_eq!(grid.len(), 198);
+    assert_eq!(table2_grid(true).len(), 40);
+    let loaded = Loaded::new(&config()).unwrap();
+    let file = config().join("scenes/table2.toml");
+    let base = homearm_scene::Scene::load(&file).unwrap();
+    let q0 = parse_start(&loaded.robot, "right_arm", "wing").unwrap();
+    for (i, xy) in grid.iter().enumerate() {
+        let scene = scene_with_target(&base, *xy).unwrap();
+        let p = loaded
+            .prepare(&scene, &file, &q0, &Target::Object(1), GoalChoice::Natural)
+            .unwrap();
+        assert!(!p.goals.is_empty(), "pose {i} at {xy:?}: no IK goal");
+    }
+}
+
+#[test]
+fn bench_table2_quick_json() {
+    let cfg = config().display().to_string();
+    let out = homearm(&["bench", "table2", "--quick", "--json", "--config", &cfg]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["protocol"]["poses"], 40);
+    assert_eq!(v["protocol"]["quick"], true);
+    let results = v["results"].as_array().unwrap();
+    assert_eq!(results.len(), 6, "3 planners x 2 starts");
+    for r in results {
+        for key in [
+            "planner",
+            "start",
+            "n",
+            "success",
+            "bins_s",
+            "bins_ms",
+            "mean_ms",
+            "median_ms",
+            "p95_ms",
+            "max_ms",
+            "quality",
+        ] {
+            assert!(r.get(key).is_some(), "{key} missing in {r}");
+        }
+        for bin in ["0-1", "1-2", "2-3", "3-5", "5-10"] {
+            assert!(r["bins_s"][bin].is_u64(), "bins_s.{bin}");
+        }
+        for bin in ["10", "25", "50", "100", "250", "1000"] {
+            assert!(r["bins_ms"][bin].is_u64(), "bins_ms.{bin}");
+        }
+        for q in [
+            "joint_path_len",
+            "ee_path_ratio",
+            "max_natural_dev",
+            "smoothness",
+            "min_clearance_m",
+        ] {
+            assert!(r["quality"].get(q).is_some(), "quality.{q}");
+        }
+        assert_eq!(r["n"], 40);
+        let success = r["success"].as_u64().unwrap();
+        match r["planner"].as_str().unwrap() {
+            // The optimizer pool and the portfolio plan every pose of the protocol.
+            "trajopt" | "portfolio" => assert_eq!(success, 40, "{r}"),
+            _ => assert!(success >= 36, "{r}"),
+        }
+    }
+}
+
+#[test]
+fn bench_triangles_json() {
+    let cfg = config().display().to_string();
+    let out = homearm(&[
+        "bench",
+        "triangles",
+        "--poses",
+        "2",
+        "--triangles",
+        "1000,20000",
+        "--json",
+        "--config",
+        &cfg,
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let points = v["points"].as_array().unwrap();
+    assert_eq!(points.len(), 4, "2 sizes x 2 planners");
+    for p in points {
+        for key in ["triangles", "planner", "median_ms", "success"] {
+            assert!(p.get(key).is_some(), "{key} missing in {p}");
+        }
+        assert_eq!(p["success"], 2, "{p}");
+    }
+    let bad = homearm(&["bench", "triangles", "--mesh", "voxels", "--config", &cfg]);
+    assert_eq!(bad.status.code(), Some(2));
+}
