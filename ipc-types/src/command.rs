@@ -84,6 +84,24 @@ payload!(JointTrajectory, "homearm::JointTrajectory::v2", |s, c| {
     Ok(())
 });
 
+/// How an executor moves between two points of a [`JointTrajectory`] (the contract the planner
+/// validates against): per joint, the cubic Hermite curve through positions `p0`, `p1` with
+/// velocities `v0`, `v1` over a segment of `h` seconds, at fraction `s` in [0, 1]. Returns the
+/// position and the velocity.
+pub fn hermite(p0: f64, p1: f64, v0: f64, v1: f64, h: f64, s: f64) -> (f64, f64) {
+    let (s2, s3) = (s * s, s * s * s);
+    let q = (2.0 * s3 - 3.0 * s2 + 1.0) * p0
+        + (s3 - 2.0 * s2 + s) * h * v0
+        + (-2.0 * s3 + 3.0 * s2) * p1
+        + (s3 - s2) * h * v1;
+    let qd = ((6.0 * s2 - 6.0 * s) * p0
+        + (3.0 * s2 - 4.0 * s + 1.0) * h * v0
+        + (-6.0 * s2 + 6.0 * s) * p1
+        + (3.0 * s2 - 2.0 * s) * h * v1)
+        / h;
+    (q, qd)
+}
+
 /// What a hand command asks.
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

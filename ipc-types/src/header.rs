@@ -62,4 +62,15 @@ impl Header {
             ..Self::default()
         }
     }
+
+    /// The header a service gives its `seq`-th answer to a message stamped `source_stamp_ns`
+    /// (the publisher pid is filled at send).
+    pub fn answer(source: Source, instance: u32, seq: u64, stamp_ns: u64, source_stamp_ns: u64) -> Self {
+        Self {
+            seq,
+            stamp_ns,
+            source_stamp_ns,
+            ..Self::new(source, instance)
+        }
+    }
 }

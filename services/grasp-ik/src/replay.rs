@@ -59,15 +59,7 @@ impl GraspReplay {
         let mut out = IkGoals::boxed_zeroed();
         crate::wire::answer(&self.grasper, &self.scene, r, &self.q, &mut out);
         self.seq += 1;
-        out.header = Header {
-            seq: self.seq,
-            stamp_ns,
-            source_stamp_ns: r.header.stamp_ns,
-            source: Source::GraspIk as u32,
-            instance: 0,
-            publisher_pid: 0,
-            _pad: 0,
-        };
+        out.header = Header::answer(Source::GraspIk, 0, self.seq, stamp_ns, r.header.stamp_ns);
         out
     }
 }

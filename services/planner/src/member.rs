@@ -113,15 +113,13 @@ impl PoolMember {
         let mut out = PlanResult::boxed_zeroed();
         wire::fill_result(&plan, r.request_id, self.seed_index, &mut out);
         self.seq += 1;
-        out.header = Header {
-            seq: self.seq,
+        out.header = Header::answer(
+            Source::Planner,
+            self.seed_index,
+            self.seq,
             stamp_ns,
-            source_stamp_ns: r.header.stamp_ns,
-            source: Source::Planner as u32,
-            instance: self.seed_index,
-            publisher_pid: 0,
-            _pad: 0,
-        };
+            r.header.stamp_ns,
+        );
         Ok(Some(out))
     }
 }

@@ -37,26 +37,18 @@ impl Timed {
 
 fn hermite(tr: &Timed, i: usize, s: f64) -> (Vec<f64>, Vec<f64>) {
     let h = tr.t[i + 1] - tr.t[i];
-    let (h00, h10, h01, h11) = (
-        2.0 * s.powi(3) - 3.0 * s * s + 1.0,
-        s.powi(3) - 2.0 * s * s + s,
-        -2.0 * s.powi(3) + 3.0 * s * s,
-        s.powi(3) - s * s,
-    );
-    let (d00, d10, d01, d11) = (
-        6.0 * s * s - 6.0 * s,
-        3.0 * s * s - 4.0 * s + 1.0,
-        -6.0 * s * s + 6.0 * s,
-        3.0 * s * s - 2.0 * s,
-    );
-    let (q0, q1, v0, v1) = (&tr.q[i], &tr.q[i + 1], &tr.qd[i], &tr.qd[i + 1]);
-    let q = (0..q0.len())
-        .map(|k| h00 * q0[k] + h10 * h * v0[k] + h01 * q1[k] + h11 * h * v1[k])
-        .collect();
-    let qd = (0..q0.len())
-        .map(|k| (d00 * q0[k] + d10 * h * v0[k] + d01 * q1[k] + d11 * h * v1[k]) / h)
-        .collect();
-    (q, qd)
+    (0..tr.q[i].len())
+        .map(|k| {
+            homearm_ipc_types::command::hermite(
+                tr.q[i][k],
+                tr.q[i + 1][k],
+                tr.qd[i][k],
+                tr.qd[i + 1][k],
+                h,
+                s,
+            )
+        })
+        .unzip()
 }
 
 fn max_step(a: &[f64], b: &[f64]) -> f64 {

@@ -595,25 +595,18 @@ impl Sim {
         let (t0, t1) = (traj.t[i], traj.t[i + 1]);
         let h = t1 - t0;
         let s = (t - t0) / h;
-        let (h00, h10, h01, h11) = (
-            2.0 * s.powi(3) - 3.0 * s * s + 1.0,
-            s.powi(3) - 2.0 * s * s + s,
-            -2.0 * s.powi(3) + 3.0 * s * s,
-            s.powi(3) - s * s,
-        );
-        let (d00, d10, d01, d11) = (
-            6.0 * s * s - 6.0 * s,
-            3.0 * s * s - 4.0 * s + 1.0,
-            -6.0 * s * s + 6.0 * s,
-            3.0 * s * s - 2.0 * s,
-        );
-        let mut q = Vec::new();
-        let mut qd = Vec::new();
-        for k in 0..traj.q[i].len() {
-            let (p0, p1, v0, v1) = (traj.q[i][k], traj.q[i + 1][k], traj.qd[i][k], traj.qd[i + 1][k]);
-            q.push(h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1);
-            qd.push((d00 * p0 + d10 * h * v0 + d01 * p1 + d11 * h * v1) / h);
-        }
+        let (q, qd) = (0..traj.q[i].len())
+            .map(|k| {
+                homearm_ipc_types::command::hermite(
+                    traj.q[i][k],
+                    traj.q[i + 1][k],
+                    traj.qd[i][k],
+                    traj.qd[i + 1][k],
+                    h,
+                    s,
+                )
+            })
+            .unzip();
         (q, qd, false)
     }
 
