@@ -79,6 +79,14 @@ pub struct SeedSettings {
     /// Or explicit joint values (radians) to pass through.
     #[serde(default)]
     pub via_q: Option<Vec<f64>>,
+    /// Whether `homearm plan --in-process` and the benches race this seed. Default true.
+    /// (The process pool runs the seeds `config/system.toml` lists.)
+    #[serde(default = "yes")]
+    pub race: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// BiRRT (RRT-Connect) settings.
@@ -205,6 +213,7 @@ impl Default for PlannerSettings {
                 name: "straight".into(),
                 via: None,
                 via_q: None,
+                race: true,
             }],
             birrt: BiRrtSettings::default(),
             timing: TimingSettings::default(),

@@ -583,6 +583,9 @@ impl<'a> TrajOpt<'a> {
             .tol_gap_abs(1e-6)
             .tol_gap_rel(1e-6)
             .tol_feas(1e-6)
+            // Refinement steps cost extra triangular solves per iteration; the SQP's ratio test,
+            // not the QP's last digits, decides a step.
+            .iterative_refinement_enable(false)
             .build()
             .expect("valid Clarabel settings");
         let mut solver = DefaultSolver::new(&pm, &c, &am, &b, &cones, settings).ok()?;

@@ -321,7 +321,7 @@ fn trajectory_json(planner: &Planner, plan: &Plan) -> Value {
 
 /// Races in threads of this process.
 pub fn plan_in_process(p: &Prepared, choice: PlannerChoice, deadline: Duration) -> RaceResult {
-    let methods = choice.methods(&p.planner.seed_names());
+    let methods = choice.methods(&p.planner.raced_seed_names());
     homearm_planner::race::race(&p.planner, &methods, &p.start, &p.goals, deadline)
 }
 
