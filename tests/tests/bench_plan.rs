@@ -109,3 +109,21 @@ fn bench_triangles_json() {
     let bad = homearm(&["bench", "triangles", "--mesh", "voxels", "--config", &cfg]);
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn bench_heuristic_quick_json() {
+    let cfg = config().display().to_string();
+    let out = homearm(&["bench", "heuristic", "--quick", "--json", "--config", &cfg]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let results = v["results"].as_array().unwrap();
+    assert_eq!(results.len(), 4, "2 variants x 2 starts");
+    for r in results {
+        for key in ["variant", "start", "n", "success", "median_ms"] {
+            assert!(r.get(key).is_some(), "{key} missing in {r}");
+        }
+        if r["variant"] == "with_heuristic" {
+            assert_eq!(r["success"], 40, "{r}");
+        }
+    }
+}

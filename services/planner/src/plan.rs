@@ -367,6 +367,7 @@ impl Planner {
                 weights: self.weights.clone(),
                 cartesian: Vec::new(),
                 ee_link: self.ee_link,
+                goal_position: None,
             };
             opt.swept_refinement = 1.0;
             // A dense-validation failure refines the swept samples and continues from there.
@@ -397,6 +398,76 @@ impl Planner {
             }
         }
         Err((Outcome::Infeasible, why.join("; ")))
+    }
+
+    /// Plans from `start` until the end effector's origin is within `tolerance_m` (per axis) of
+    /// `target` (base frame), any orientation: TrajOpt with a free last waypoint, the goal a
+    /// Cartesian constraint and the natural configuration its cost, seeded from `seed`'s path to
+    /// the natural configuration. No grasp heuristic, no IK.
+    pub fn plan_to_position(
+        &self,
+        start: &[f64],
+        target: &nalgebra::Vector3<f64>,
+        tolerance_m: f64,
+        method: &Method,
+        term: &Termination,
+    ) -> Plan {
+        let t0 = Instant::now();
+        let mut plan = Plan {
+            outcome: Outcome::Infeasible,
+            method: method.clone(),
+            iterations: 0,
+            goal_index: None,
+            trajectory: None,
+            checks: None,
+            plan_ms: 0.0,
+            detail: String::new(),
+        };
+        let outcome = (|| -> Result<(), (Outcome, String)> {
+            if let Some(why) = self.state_problem(start, "the start") {
+                return Err((Outcome::StartInCollision, why));
+            }
+            let Method::TrajOpt { seed } = method else {
+                return Err((Outcome::Infeasible, "a position goal needs TrajOpt".into()));
+            };
+            let problem = TrajOptProblem {
+                seed: self
+                    .seed_path(seed, start, &self.nominal)
+                    .map_err(|e| (Outcome::Infeasible, e))?,
+                nominal: self.nominal.clone(),
+                weights: self.weights.clone(),
+                cartesian: Vec::new(),
+                ee_link: self.ee_link,
+                goal_position: Some(crate::trajopt::GoalPosition {
+                    target: *target,
+                    tolerance_m,
+                }),
+            };
+            let r = TrajOpt::new(&self.checker, self.settings.trajopt).optimize(&problem, term);
+            plan.iterations = r.iterations;
+            match r.status {
+                TrajOptStatus::Stopped(s) => Err((s.into(), "stopped".into())),
+                TrajOptStatus::Infeasible => Err((
+                    Outcome::Infeasible,
+                    format!(
+                        "constraints violated by {:.4} m after {} QPs",
+                        r.violation, r.iterations
+                    ),
+                )),
+                TrajOptStatus::Converged => self
+                    .finish_path(&r.waypoints, 0, &mut plan)
+                    .map_err(|e| (Outcome::Infeasible, format!("dense validation: {e}"))),
+            }
+        })();
+        match outcome {
+            Ok(()) => plan.outcome = Outcome::Success,
+            Err((o, why)) => {
+                plan.outcome = o;
+                plan.detail = why;
+            }
+        }
+        plan.plan_ms = t0.elapsed().as_secs_f64() * 1e3;
+        plan
     }
 
     fn run_birrt(

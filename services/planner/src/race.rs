@@ -40,6 +40,15 @@ pub fn race(
     goals: &[Vec<f64>],
     deadline: Duration,
 ) -> RaceResult {
+    race_with(methods, deadline, |m, term| planner.plan(start, goals, m, term))
+}
+
+/// Runs `run` for every method in parallel threads until one succeeds or the deadline passes.
+pub fn race_with(
+    methods: &[Method],
+    deadline: Duration,
+    run: impl Fn(&Method, &Termination) -> Plan + Sync,
+) -> RaceResult {
     let began = Instant::now();
     let cancel = Arc::new(AtomicBool::new(false));
     let term = Termination::after(deadline).with_cancel(cancel.clone());
@@ -50,8 +59,9 @@ pub fn race(
         for (i, m) in methods.iter().enumerate() {
             let tx = tx.clone();
             let term = term.clone();
+            let run = &run;
             s.spawn(move || {
-                let p = planner.plan(start, goals, m, &term);
+                let p = run(m, &term);
                 let _ = tx.send((i, p, Instant::now()));
             });
         }

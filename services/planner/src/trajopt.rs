@@ -56,6 +56,27 @@ pub struct TrajOptProblem {
     pub cartesian: Vec<CartesianTerm>,
     /// The link whose origin the Cartesian step limit applies to.
     pub ee_link: usize,
+    /// Without a goal configuration: the last waypoint is free, and `ee_link`'s origin must end
+    /// within `tolerance_m` (per axis) of this base-frame position.
+    pub goal_position: Option<GoalPosition>,
+}
+
+/// A Cartesian goal for the end effector's origin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalPosition {
+    pub target: Vector3<f64>,
+    pub tolerance_m: f64,
+}
+
+impl TrajOptProblem {
+    /// One past the last variable waypoint: the goal is a variable when it is only a position.
+    fn vars_end(&self, t_count: usize) -> usize {
+        if self.goal_position.is_some() {
+            t_count
+        } else {
+            t_count - 1
+        }
+    }
 }
 
 /// How the optimizer ended.
@@ -139,8 +160,8 @@ impl<'a> TrajOpt<'a> {
         assert!(t_count >= 3 && p.seed.iter().all(|w| w.len() == n), "seed shape");
         let mut x: Vec<f64> = p.seed.iter().flatten().copied().collect();
         let limits = &self.checker.chain.limits;
-        // Interior waypoints start inside the limits.
-        for t in 1..t_count - 1 {
+        // Variable waypoints start inside the limits.
+        for t in 1..p.vars_end(t_count) {
             for k in 0..n {
                 x[t * n + k] = x[t * n + k].clamp(
                     limits[k].lower + LIMIT_MARGIN_RAD,
@@ -333,6 +354,13 @@ impl<'a> TrajOpt<'a> {
                 max_violation = max_violation.max(v);
             }
         }
+        if let Some(g) = &p.goal_position {
+            for v in (ee[t_count - 1] - g.target).iter() {
+                let v = (v.abs() - g.tolerance_m).max(0.0);
+                violation += v;
+                max_violation = max_violation.max(v);
+            }
+        }
         let mut cost = quadratic_cost(p, x, n, &s);
         for (term, (pt, _)) in p.cartesian.iter().zip(&cart) {
             cost += term.weight * (pt - term.target).norm_squared();
@@ -366,6 +394,11 @@ impl<'a> TrajOpt<'a> {
                 v += (d[a].abs() - self.settings.max_ee_step_m).max(0.0);
             }
         }
+        if let Some(g) = &p.goal_position {
+            for a in (step(t_count - 1) - g.target).iter() {
+                v += (a.abs() - g.tolerance_m).max(0.0);
+            }
+        }
         let mut cost = quadratic_cost(p, y, n, &self.settings);
         for (term, (pt, jac)) in p.cartesian.iter().zip(&ev.cart) {
             let lin = pt + jac * nalgebra::DVector::from_vec(dx(term.waypoint));
@@ -386,10 +419,10 @@ impl<'a> TrajOpt<'a> {
         let s = &self.settings;
         let n = self.checker.chain.dof();
         let t_count = x.len() / n;
-        let interior = t_count - 2;
-        let nx = interior * n;
+        let vars_end = p.vars_end(t_count);
+        let nx = (vars_end - 1) * n;
         // Variable index of waypoint t, joint k (None for the fixed ends).
-        let var = |t: usize, k: usize| (t >= 1 && t < t_count - 1).then(|| (t - 1) * n + k);
+        let var = |t: usize, k: usize| (t >= 1 && t < vars_end).then(|| (t - 1) * n + k);
         // Objective: 1/2 y'Py + c'y, P upper triangle as triplets.
         let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
         let mut c = vec![0.0; nx];
@@ -455,7 +488,7 @@ impl<'a> TrajOpt<'a> {
         let mut b = Vec::new();
         let mut row = 0;
         let limits = &self.checker.chain.limits;
-        for t in 1..t_count - 1 {
+        for t in 1..vars_end {
             for k in 0..n {
                 let v = var(t, k).unwrap();
                 let xv = x[t * n + k];
@@ -509,6 +542,13 @@ impl<'a> TrajOpt<'a> {
             .iter()
             .map(|&(t, a)| slack_for((ev.ee[t + 1][a] - ev.ee[t][a]).abs() > s.max_ee_step_m))
             .collect();
+        let last = t_count - 1;
+        let goal_slacks: Vec<Option<usize>> = match &p.goal_position {
+            Some(g) => (0..3)
+                .map(|a| slack_for((ev.ee[last][a] - g.target[a]).abs() > g.tolerance_m))
+                .collect(),
+            None => Vec::new(),
+        };
         let nv = next_slack;
         c.resize(nv, 0.0);
         for v in c.iter_mut().skip(nx) {
@@ -574,6 +614,35 @@ impl<'a> TrajOpt<'a> {
                 }
             }
         }
+        if let Some(g) = &p.goal_position {
+            // |ee + J dx - target| <= tolerance (+ slack), per axis.
+            for (a, slack) in goal_slacks.iter().enumerate() {
+                for sign in [1.0, -1.0] {
+                    let mut rhs = g.tolerance_m - sign * (ev.ee[last][a] - g.target[a]);
+                    for k in 0..n {
+                        let gk = sign * ev.ee_jac[last][(a, k)];
+                        ai.push(row);
+                        aj.push(var(last, k).expect("free goal"));
+                        av.push(gk);
+                        rhs += gk * x[last * n + k];
+                    }
+                    if let Some(sl) = *slack {
+                        ai.push(row);
+                        aj.push(sl);
+                        av.push(-1.0);
+                    }
+                    b.push(rhs);
+                    row += 1;
+                }
+                if let Some(sl) = *slack {
+                    ai.push(row);
+                    aj.push(sl);
+                    av.push(-1.0);
+                    b.push(0.0);
+                    row += 1;
+                }
+            }
+        }
         let pm = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
         let am = CscMatrix::new_from_triplets(row, nv, ai, aj, av);
         let cones = [SupportedConeT::NonnegativeConeT(row)];
@@ -597,7 +666,7 @@ impl<'a> TrajOpt<'a> {
             return None;
         }
         let mut y = x.to_vec();
-        for t in 1..t_count - 1 {
+        for t in 1..vars_end {
             for k in 0..n {
                 let l = limits[k];
                 y[t * n + k] = solver.solution.x[var(t, k).unwrap()]

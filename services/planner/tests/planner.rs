@@ -84,6 +84,7 @@ fn free_space_optimum_is_the_straight_line() {
         weights: p.weights.clone(),
         cartesian: Vec::new(),
         ee_link: p.ee_link,
+        goal_position: None,
     };
     let res = opt.optimize(&problem, &Termination::after(Duration::from_secs(60)));
     assert_eq!(res.status, TrajOptStatus::Converged);
@@ -149,6 +150,7 @@ fn thin_wall_between_waypoints_is_not_jumped_over() {
         weights: p.weights.clone(),
         cartesian: Vec::new(),
         ee_link: p.ee_link,
+        goal_position: None,
     };
     let crosses = |w: &[Vec<f64>], ws: &mut homearm_collision::checker::Workspace| {
         w.windows(2).any(|seg| {
@@ -298,4 +300,40 @@ fn bad_requests_give_outcomes() {
             Outcome::Cancelled
         );
     }
+}
+
+/// Without a goal configuration: the hand's origin ends within the tolerance of a position.
+#[test]
+fn position_goal_is_reached() {
+    let r = robot();
+    let p = planner(&r, CollisionWorld::default(), PlannerSettings::default());
+    let start = swung(&r, -0.4);
+    let mut ws = p.checker.workspace();
+    p.checker.set_configuration(&swung(&r, 0.3), &mut ws);
+    let target = ws.poses[p.ee_link].translation.vector + Vector3::new(0.0, 0.0, 0.05);
+    let plan = p.plan_to_position(
+        &start,
+        &target,
+        0.01,
+        &straight(),
+        &Termination::after(Duration::from_secs(30)),
+    );
+    assert_eq!(plan.outcome, Outcome::Success, "{}", plan.detail);
+    let tr = plan.trajectory.unwrap();
+    p.checker.set_configuration(tr.q.last().unwrap(), &mut ws);
+    let err = ws.poses[p.ee_link].translation.vector - target;
+    assert!(
+        err.amax() <= 0.01 + homearm_planner::trajopt::CONSTRAINT_TOL_M,
+        "{err:?}"
+    );
+    assert!(plan.checks.unwrap().valid);
+    // BiRRT needs a configuration goal: a value, not a panic.
+    let b = p.plan_to_position(
+        &start,
+        &target,
+        0.01,
+        &Method::BiRrt,
+        &Termination::after(Duration::from_secs(1)),
+    );
+    assert_eq!(b.outcome, Outcome::Infeasible);
 }

@@ -483,3 +483,75 @@ pub fn ik_choice(
         "results": results,
     }))
 }
+
+/// Where the hand goes without the grasp heuristic: the grasp point of object 1 (its axis, at the
+/// heuristic's grasp height) pulled back by the standoff toward the robot, any orientation.
+pub fn heuristic_free_target(loaded: &Loaded, scene: &Scene) -> Result<nalgebra::Vector3<f64>, InputError> {
+    let o = scene
+        .object(1)
+        .ok_or_else(|| InputError("table2 scene: object 1 (the target cylinder) is missing".into()))?;
+    let g = &loaded.grasper.options.grasp;
+    let c = o.base_from_object.translation.vector;
+    let h = o.dimensions[1];
+    let z = c.z - h / 2.0 + (g.grasp_height_fraction * h).min(g.max_grasp_height_m);
+    let toward_robot = -nalgebra::Vector3::new(c.x, c.y, 0.0).normalize();
+    Ok(nalgebra::Vector3::new(c.x, c.y, z) + toward_robot * g.standoff_m)
+}
+
+/// End-effector tolerance of the heuristic-free goal, per axis, metres.
+pub const HEURISTIC_FREE_TOLERANCE_M: f64 = 0.01;
+
+/// `homearm bench heuristic`: the Table II protocol with the TrajOpt seeds racing, once with the
+/// grasp heuristic (ranked IK goal configurations) and once without it (the grasp position as a
+/// Cartesian constraint on a free last waypoint, the natural configuration as a cost).
+pub fn heuristic(
+    config_dir: &Path,
+    quick: bool,
+    deadline: Duration,
+    mut progress: impl FnMut(&Run),
+) -> Result<Value, InputError> {
+    let loaded = Loaded::new(config_dir)?;
+    let scene_file = config_dir.join("scenes/table2.toml");
+    let base = Scene::load(&scene_file).map_err(|e| InputError(e.to_string()))?;
+    let grid = table2_grid(quick);
+    let starts = ["hang", "wing"];
+    let mut runs = Vec::new();
+    for (i, xy) in grid.iter().enumerate() {
+        let scene = scene_with_target(&base, *xy)?;
+        let target = heuristic_free_target(&loaded, &scene)?;
+        for start in starts {
+            let q0 = crate::plan_cli::parse_start(&loaded.robot, "right_arm", start)?;
+            let p = loaded.prepare(&scene, &scene_file, &q0, &Target::Object(1), GoalChoice::Natural)?;
+            let with = crate::plan_cli::plan_in_process(&p, PlannerChoice::TrajOpt, deadline);
+            let run = run_of(i, "with_heuristic", start, &p.planner, &with);
+            progress(&run);
+            runs.push(run);
+            let methods = PlannerChoice::TrajOpt.methods(&p.planner.raced_seed_names());
+            let without = homearm_planner::race::race_with(&methods, deadline, |m, term| {
+                p.planner
+                    .plan_to_position(&p.start, &target, HEURISTIC_FREE_TOLERANCE_M, m, term)
+            });
+            let run = run_of(i, "without_heuristic", start, &p.planner, &without);
+            progress(&run);
+            runs.push(run);
+        }
+    }
+    let results: Vec<Value> = ["with_heuristic", "without_heuristic"]
+        .iter()
+        .flat_map(|v| starts.iter().map(move |s| (*v, *s)))
+        .map(|(v, s)| {
+            let mut r = summarize(&runs, v, s);
+            r["variant"] = json!(v);
+            r
+        })
+        .collect();
+    Ok(json!({
+        "protocol": {
+            "poses": grid.len(),
+            "quick": quick,
+            "scene": scene_file.display().to_string(),
+            "without_heuristic": "end-effector origin within 1 cm per axis of the grasp point pulled back by the standoff, any orientation",
+        },
+        "results": results,
+    }))
+}

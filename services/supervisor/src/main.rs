@@ -154,6 +154,16 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// With the grasp heuristic (ranked IK goals) against without it (the grasp position as a
+    /// Cartesian constraint, the natural configuration as a cost) on the Table II protocol.
+    Heuristic {
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, default_value_t = 10000)]
+        deadline_ms: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Natural-IK goals against randomly ordered IK goals on the Table II protocol (TrajOpt
     /// pool): planning times and path quality.
     IkChoice {
@@ -675,6 +685,43 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     eprintln!("wrote {}", p.display());
                 }
                 None => print!("{text}"),
+            }
+        }
+        Command::Bench(BenchCommand::Heuristic {
+            quick,
+            deadline_ms,
+            json,
+        }) => {
+            if deadline_ms == 0 {
+                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
+            }
+            let dir = robot_cli::config_dir(cfg);
+            let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
+            let bar = indicatif::ProgressBar::with_draw_target(
+                Some(total as u64),
+                indicatif::ProgressDrawTarget::stderr(),
+            );
+            let v = homearm_supervisor::bench_plan::heuristic(
+                &dir,
+                quick,
+                std::time::Duration::from_millis(deadline_ms),
+                |_| bar.inc(1),
+            )?;
+            bar.finish_and_clear();
+            if json {
+                print_json(&v);
+            } else {
+                for r in v["results"].as_array().into_iter().flatten() {
+                    println!(
+                        "{:>17} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms",
+                        r["variant"].as_str().unwrap_or(""),
+                        r["start"].as_str().unwrap_or(""),
+                        r["success"],
+                        r["n"],
+                        r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                        r["p95_ms"].as_f64().unwrap_or(f64::NAN)
+                    );
+                }
             }
         }
         Command::Bench(BenchCommand::IkChoice {
