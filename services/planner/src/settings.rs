@@ -42,7 +42,7 @@ pub struct TrajOptSettings {
     /// thickness plus twice the margin).
     pub swept_step_rad: f64,
     /// Converged when the trajectory is feasible and the merit improves by less than this
-    /// fraction. Default 0.05.
+    /// fraction. Default 0.1.
     pub improve_ratio: f64,
 }
 
@@ -63,7 +63,7 @@ impl Default for TrajOptSettings {
             min_trust_region_rad: 1e-3,
             max_ee_step_m: 0.1,
             swept_step_rad: 0.04,
-            improve_ratio: 0.05,
+            improve_ratio: 0.1,
         }
     }
 }
