@@ -237,7 +237,9 @@ fn planner_member_replays_byte_for_byte() {
         {
             answered += 1;
         }
-        assert!(t0.elapsed() < WATCHDOG, "watchdog: {answered} results");
+        if t0.elapsed() > WATCHDOG {
+            panic!("watchdog: {answered} results");
+        }
         answered == asks.len()
     })
     .unwrap();

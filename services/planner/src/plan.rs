@@ -107,6 +107,22 @@ pub struct Plan {
     pub detail: String,
 }
 
+impl Plan {
+    /// No result yet: Infeasible, nothing planned.
+    pub fn empty(method: &Method) -> Self {
+        Self {
+            outcome: Outcome::Infeasible,
+            method: method.clone(),
+            iterations: 0,
+            goal_index: None,
+            trajectory: None,
+            checks: None,
+            plan_ms: 0.0,
+            detail: String::new(),
+        }
+    }
+}
+
 /// A pre-loaded planner: the group, its collision checker and the settings.
 pub struct Planner {
     pub checker: CollisionChecker,
@@ -242,16 +258,7 @@ impl Planner {
     /// Plans from `start` to the first reachable of the ranked `goals`.
     pub fn plan(&self, start: &[f64], goals: &[Vec<f64>], method: &Method, term: &Termination) -> Plan {
         let t0 = Instant::now();
-        let mut plan = Plan {
-            outcome: Outcome::Infeasible,
-            method: method.clone(),
-            iterations: 0,
-            goal_index: None,
-            trajectory: None,
-            checks: None,
-            plan_ms: 0.0,
-            detail: String::new(),
-        };
+        let mut plan = Plan::empty(method);
         let done = |mut p: Plan, outcome: Outcome, detail: String| {
             p.outcome = outcome;
             p.detail = detail;
@@ -413,16 +420,7 @@ impl Planner {
         term: &Termination,
     ) -> Plan {
         let t0 = Instant::now();
-        let mut plan = Plan {
-            outcome: Outcome::Infeasible,
-            method: method.clone(),
-            iterations: 0,
-            goal_index: None,
-            trajectory: None,
-            checks: None,
-            plan_ms: 0.0,
-            detail: String::new(),
-        };
+        let mut plan = Plan::empty(method);
         let outcome = (|| -> Result<(), (Outcome, String)> {
             if let Some(why) = self.state_problem(start, "the start") {
                 return Err((Outcome::StartInCollision, why));

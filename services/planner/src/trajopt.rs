@@ -484,9 +484,7 @@ impl<'a> TrajOpt<'a> {
             }
         }
         // Constraints A y <= b (all in the nonnegative cone).
-        let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
-        let mut b = Vec::new();
-        let mut row = 0;
+        let mut rows = Rows::default();
         let limits = &self.checker.chain.limits;
         for t in 1..vars_end {
             for k in 0..n {
@@ -496,11 +494,8 @@ impl<'a> TrajOpt<'a> {
                     (xv - delta).max(limits[k].lower + LIMIT_MARGIN_RAD),
                     (xv + delta).min(limits[k].upper - LIMIT_MARGIN_RAD),
                 );
-                ai.extend([row, row + 1]);
-                aj.extend([v, v]);
-                av.extend([1.0, -1.0]);
-                b.extend([hi, -lo]);
-                row += 2;
+                rows.push([(v, 1.0)], None, hi);
+                rows.push([(v, -1.0)], None, -lo);
             }
         }
         // A contact farther from its bound than the trust region can move it stays inactive
@@ -554,98 +549,36 @@ impl<'a> TrajOpt<'a> {
         for v in c.iter_mut().skip(nx) {
             *v = mu;
         }
+        // Terms (variable, coefficient, current value) of waypoint t's joints scaled by f(k).
+        let terms = |t: usize, f: &dyn Fn(usize) -> f64| -> Vec<(usize, f64, f64)> {
+            (0..n)
+                .filter_map(|k| var(t, k).map(|v| (v, f(k), x[t * n + k])))
+                .filter(|&(_, g, _)| g != 0.0)
+                .collect()
+        };
         for (r, slack) in active.iter().zip(&contact_slacks) {
             // d + (1-s) g.dx_t + s g.dx_{t+1} + slack >= required
-            let mut rhs = r.distance - r.required;
-            for (t, f) in [(r.t, 1.0 - r.s), (r.t + 1, r.s)] {
-                for k in 0..n {
-                    if let Some(v) = var(t, k) {
-                        let g = f * r.grad[k];
-                        if g != 0.0 {
-                            ai.push(row);
-                            aj.push(v);
-                            av.push(-g);
-                            rhs -= g * x[t * n + k];
-                        }
-                    }
-                }
-            }
-            b.push(rhs);
-            row += 1;
-            if let Some(sl) = *slack {
-                ai.extend([row - 1, row]);
-                aj.extend([sl, sl]);
-                av.extend([-1.0, -1.0]);
-                b.push(0.0);
-                row += 1;
-            }
+            let mut tm = terms(r.t, &|k| (1.0 - r.s) * r.grad[k]);
+            tm.extend(terms(r.t + 1, &|k| r.s * r.grad[k]));
+            rows.push_at_least(r.distance, &tm, r.required, *slack);
         }
         for (&(t, a), slack) in vel_active.iter().zip(&vel_slacks) {
-            {
-                // |ee_{t+1} + J dx_{t+1} - ee_t - J dx_t| <= max + slack
-                let base = ev.ee[t + 1][a] - ev.ee[t][a];
-                for sign in [1.0, -1.0] {
-                    let mut rhs = s.max_ee_step_m - sign * base;
-                    for (tt, f) in [(t + 1, 1.0), (t, -1.0)] {
-                        for k in 0..n {
-                            if let Some(v) = var(tt, k) {
-                                let g = sign * f * ev.ee_jac[tt][(a, k)];
-                                ai.push(row);
-                                aj.push(v);
-                                av.push(g);
-                                rhs += g * x[tt * n + k];
-                            }
-                        }
-                    }
-                    if let Some(sl) = *slack {
-                        ai.push(row);
-                        aj.push(sl);
-                        av.push(-1.0);
-                    }
-                    b.push(rhs);
-                    row += 1;
-                }
-                if let Some(sl) = *slack {
-                    ai.push(row);
-                    aj.push(sl);
-                    av.push(-1.0);
-                    b.push(0.0);
-                    row += 1;
-                }
-            }
+            // |ee_{t+1} + J dx_{t+1} - ee_t - J dx_t| <= max + slack
+            let mut tm = terms(t + 1, &|k| ev.ee_jac[t + 1][(a, k)]);
+            tm.extend(terms(t, &|k| -ev.ee_jac[t][(a, k)]));
+            rows.push_abs(ev.ee[t + 1][a] - ev.ee[t][a], &tm, s.max_ee_step_m, *slack);
         }
         if let Some(g) = &p.goal_position {
             // |ee + J dx - target| <= tolerance (+ slack), per axis.
             for (a, slack) in goal_slacks.iter().enumerate() {
-                for sign in [1.0, -1.0] {
-                    let mut rhs = g.tolerance_m - sign * (ev.ee[last][a] - g.target[a]);
-                    for k in 0..n {
-                        let gk = sign * ev.ee_jac[last][(a, k)];
-                        ai.push(row);
-                        aj.push(var(last, k).expect("free goal"));
-                        av.push(gk);
-                        rhs += gk * x[last * n + k];
-                    }
-                    if let Some(sl) = *slack {
-                        ai.push(row);
-                        aj.push(sl);
-                        av.push(-1.0);
-                    }
-                    b.push(rhs);
-                    row += 1;
-                }
-                if let Some(sl) = *slack {
-                    ai.push(row);
-                    aj.push(sl);
-                    av.push(-1.0);
-                    b.push(0.0);
-                    row += 1;
-                }
+                let tm = terms(last, &|k| ev.ee_jac[last][(a, k)]);
+                rows.push_abs(ev.ee[last][a] - g.target[a], &tm, g.tolerance_m, *slack);
             }
         }
         let pm = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
-        let am = CscMatrix::new_from_triplets(row, nv, ai, aj, av);
-        let cones = [SupportedConeT::NonnegativeConeT(row)];
+        let m = rows.b.len();
+        let am = CscMatrix::new_from_triplets(m, nv, rows.i, rows.j, rows.v);
+        let cones = [SupportedConeT::NonnegativeConeT(m)];
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(100)
@@ -657,7 +590,7 @@ impl<'a> TrajOpt<'a> {
             .iterative_refinement_enable(false)
             .build()
             .expect("valid Clarabel settings");
-        let mut solver = DefaultSolver::new(&pm, &c, &am, &b, &cones, settings).ok()?;
+        let mut solver = DefaultSolver::new(&pm, &c, &am, &rows.b, &cones, settings).ok()?;
         solver.solve();
         if !matches!(
             solver.solution.status,
@@ -674,6 +607,55 @@ impl<'a> TrajOpt<'a> {
             }
         }
         Some(y)
+    }
+}
+
+/// Constraint rows `A y <= b` of a subproblem, as triplets.
+#[derive(Debug, Default)]
+struct Rows {
+    i: Vec<usize>,
+    j: Vec<usize>,
+    v: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl Rows {
+    /// `sum coeffs . y - slack <= rhs`, coefficients as (variable, value).
+    fn push(&mut self, coeffs: impl IntoIterator<Item = (usize, f64)>, slack: Option<usize>, rhs: f64) {
+        let r = self.b.len();
+        for (j, v) in coeffs.into_iter().chain(slack.map(|s| (s, -1.0))) {
+            self.i.push(r);
+            self.j.push(j);
+            self.v.push(v);
+        }
+        self.b.push(rhs);
+    }
+
+    /// `slack >= 0`.
+    fn push_slack(&mut self, slack: Option<usize>) {
+        if slack.is_some() {
+            self.push([], slack, 0.0);
+        }
+    }
+
+    /// `value + sum g (y - y0) + slack >= bound` for terms (variable, g, y0).
+    fn push_at_least(&mut self, value: f64, terms: &[(usize, f64, f64)], bound: f64, slack: Option<usize>) {
+        let lin: f64 = terms.iter().map(|(_, g, y0)| g * y0).sum();
+        self.push(terms.iter().map(|&(j, g, _)| (j, -g)), slack, value - bound - lin);
+        self.push_slack(slack);
+    }
+
+    /// `|value + sum g (y - y0)| <= bound + slack` for terms (variable, g, y0): two rows.
+    fn push_abs(&mut self, value: f64, terms: &[(usize, f64, f64)], bound: f64, slack: Option<usize>) {
+        let lin: f64 = terms.iter().map(|(_, g, y0)| g * y0).sum();
+        for sign in [1.0, -1.0] {
+            self.push(
+                terms.iter().map(|&(j, g, _)| (j, sign * g)),
+                slack,
+                bound - sign * value + sign * lin,
+            );
+        }
+        self.push_slack(slack);
     }
 }
 

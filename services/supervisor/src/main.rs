@@ -429,6 +429,17 @@ fn print_json(v: &serde_json::Value) {
     );
 }
 
+/// A progress bar on stderr (stdout stays JSON-only) for `total` plans.
+fn progress_bar(total: usize) -> indicatif::ProgressBar {
+    let bar =
+        indicatif::ProgressBar::with_draw_target(Some(total as u64), indicatif::ProgressDrawTarget::stderr());
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} plans {elapsed} {msg}")
+            .expect("valid template"),
+    );
+    bar
+}
+
 /// How a command failed: bad input exits 2, anything else 1.
 enum Failure {
     Input(InputError),
@@ -697,10 +708,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
             let dir = robot_cli::config_dir(cfg);
             let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
-            let bar = indicatif::ProgressBar::with_draw_target(
-                Some(total as u64),
-                indicatif::ProgressDrawTarget::stderr(),
-            );
+            let bar = progress_bar(total);
             let v = homearm_supervisor::bench_plan::heuristic(
                 &dir,
                 quick,
@@ -735,10 +743,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
             let dir = robot_cli::config_dir(cfg);
             let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
-            let bar = indicatif::ProgressBar::with_draw_target(
-                Some(total as u64),
-                indicatif::ProgressDrawTarget::stderr(),
-            );
+            let bar = progress_bar(total);
             let v = homearm_supervisor::bench_plan::ik_choice(
                 &dir,
                 quick,
@@ -792,10 +797,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
                 .collect::<Result<Vec<_>, _>>()?;
             let dir = robot_cli::config_dir(cfg);
-            let bar = indicatif::ProgressBar::with_draw_target(
-                Some((poses * triangles.len() * planners.len()) as u64),
-                indicatif::ProgressDrawTarget::stderr(),
-            );
+            let bar = progress_bar(poses * triangles.len() * planners.len());
             let v = bench_plan::triangles(
                 &dir,
                 &triangles,
@@ -879,14 +881,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 starts: vec!["hang".into(), "wing".into()],
             };
             let total = bench_plan::table2_grid(quick).len() * o.starts.len() * planners.len();
-            let bar = indicatif::ProgressBar::with_draw_target(
-                Some(total as u64),
-                indicatif::ProgressDrawTarget::stderr(),
-            );
-            bar.set_style(
-                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} plans {elapsed} {msg}")
-                    .expect("valid template"),
-            );
+            let bar = progress_bar(total);
             let (v, runs) = bench_plan::table2(&dir, &o, |r| {
                 bar.set_message(format!(
                     "{} from {}: {} {:.0} ms",

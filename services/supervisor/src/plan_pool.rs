@@ -166,18 +166,14 @@ fn race(
             .iter()
             .min_by_key(|p| failure_rank(p.outcome))
             .cloned()
-            .unwrap_or(Plan {
+            .unwrap_or_else(|| Plan {
                 outcome: Outcome::Timeout,
-                method: members[0].1.clone(),
-                iterations: 0,
-                goal_index: None,
-                trajectory: None,
-                checks: None,
                 plan_ms: began.elapsed().as_secs_f64() * 1e3,
                 detail: format!(
                     "no pool member answered within {} ms",
                     (deadline + GRACE).as_millis()
                 ),
+                ..Plan::empty(&members[0].1)
             }),
     };
     Ok((
