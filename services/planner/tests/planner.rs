@@ -48,6 +48,14 @@ fn planner(r: &Robot, world: CollisionWorld, settings: PlannerSettings) -> Plann
     Planner::new(r, &acm(r), GROUP, world, &q_base(r), settings).unwrap()
 }
 
+/// Where the right arm's tool is at `q` (robot alone).
+fn tool_at(r: &Robot, q: &[f64]) -> Vector3<f64> {
+    let probe = planner(r, CollisionWorld::default(), PlannerSettings::default());
+    let mut ws = probe.checker.workspace();
+    probe.checker.set_configuration(q, &mut ws);
+    ws.poses[probe.ee_link].translation.vector
+}
+
 fn straight() -> Method {
     Method::TrajOpt {
         seed: "straight".into(),
@@ -106,14 +114,7 @@ fn thin_wall_between_waypoints_is_not_jumped_over() {
     // Few waypoints far apart: the end-effector step limit is not what this test is about.
     s.trajopt.max_ee_step_m = 1.0;
     let (a, b) = (swung(&r, -0.6), swung(&r, 0.6));
-    let probe = planner(&r, CollisionWorld::default(), s.clone());
-    let mut ws = probe.checker.workspace();
-    let tool = |q: &[f64], ws: &mut homearm_collision::checker::Workspace| {
-        probe.checker.set_configuration(q, ws);
-        ws.poses[probe.ee_link].translation.vector
-    };
-    let (pa, pb) = (tool(&a, &mut ws), tool(&b, &mut ws));
-    let pm = tool(&natural(&r), &mut ws);
+    let (pa, pb, pm) = (tool_at(&r, &a), tool_at(&r, &b), tool_at(&r, &natural(&r)));
     let dir = (pb - pa).normalize();
     // 1 cm thick along the motion, 12 cm across: room to go around.
     let rot = nalgebra::UnitQuaternion::rotation_between(&Vector3::x(), &dir).unwrap();
@@ -203,10 +204,7 @@ fn thin_wall_between_waypoints_is_not_jumped_over() {
 fn birrt_plans_around_a_box() {
     let r = robot();
     let (a, b) = (swung(&r, -0.5), swung(&r, 0.5));
-    let probe = planner(&r, CollisionWorld::default(), PlannerSettings::default());
-    let mut ws = probe.checker.workspace();
-    probe.checker.set_configuration(&natural(&r), &mut ws);
-    let pm = ws.poses[probe.ee_link].translation.vector;
+    let pm = tool_at(&r, &natural(&r));
     let mut world = CollisionWorld::default();
     world.add_box(
         "box".into(),
@@ -239,10 +237,7 @@ fn birrt_plans_around_a_box() {
 fn bad_requests_give_outcomes() {
     let r = robot();
     let q = natural(&r);
-    let probe = planner(&r, CollisionWorld::default(), PlannerSettings::default());
-    let mut ws = probe.checker.workspace();
-    probe.checker.set_configuration(&q, &mut ws);
-    let pm = ws.poses[probe.ee_link].translation.vector;
+    let pm = tool_at(&r, &q);
     let mut world = CollisionWorld::default();
     world.add_box(
         "block".into(),

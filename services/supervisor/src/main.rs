@@ -429,6 +429,14 @@ fn print_json(v: &serde_json::Value) {
     );
 }
 
+/// `--deadline-ms`: a planning time above 0.
+fn deadline_arg(ms: u64) -> Result<std::time::Duration, InputError> {
+    if ms == 0 {
+        return Err(InputError("--deadline-ms 0: must be above 0".into()));
+    }
+    Ok(std::time::Duration::from_millis(ms))
+}
+
 /// A progress bar on stderr (stdout stays JSON-only) for `total` plans.
 fn progress_bar(total: usize) -> indicatif::ProgressBar {
     let bar =
@@ -703,18 +711,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             deadline_ms,
             json,
         }) => {
-            if deadline_ms == 0 {
-                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
-            }
+            let deadline = deadline_arg(deadline_ms)?;
             let dir = robot_cli::config_dir(cfg);
             let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
             let bar = progress_bar(total);
-            let v = homearm_supervisor::bench_plan::heuristic(
-                &dir,
-                quick,
-                std::time::Duration::from_millis(deadline_ms),
-                |_| bar.inc(1),
-            )?;
+            let v = homearm_supervisor::bench_plan::heuristic(&dir, quick, deadline, |_| bar.inc(1))?;
             bar.finish_and_clear();
             if json {
                 print_json(&v);
@@ -738,19 +739,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             seed,
             json,
         }) => {
-            if deadline_ms == 0 {
-                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
-            }
+            let deadline = deadline_arg(deadline_ms)?;
             let dir = robot_cli::config_dir(cfg);
             let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
             let bar = progress_bar(total);
-            let v = homearm_supervisor::bench_plan::ik_choice(
-                &dir,
-                quick,
-                std::time::Duration::from_millis(deadline_ms),
-                seed,
-                |_| bar.inc(1),
-            )?;
+            let v = homearm_supervisor::bench_plan::ik_choice(&dir, quick, deadline, seed, |_| bar.inc(1))?;
             bar.finish_and_clear();
             if json {
                 print_json(&v);
@@ -786,11 +779,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 "exact" => None,
                 o => return Err(InputError(format!("--mesh '{o}': accepted pieces, exact")).into()),
             };
-            if poses == 0 || deadline_ms == 0 || triangles.iter().any(|t| !(12..=1_000_000).contains(t)) {
-                return Err(InputError(
-                    "--poses and --deadline-ms must be above 0; --triangles between 12 and 1000000".into(),
-                )
-                .into());
+            let deadline = deadline_arg(deadline_ms)?;
+            if poses == 0 || triangles.iter().any(|t| !(12..=1_000_000).contains(t)) {
+                return Err(
+                    InputError("--poses must be above 0; --triangles between 12 and 1000000".into()).into(),
+                );
             }
             let planners = planners
                 .iter()
@@ -798,18 +791,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 .collect::<Result<Vec<_>, _>>()?;
             let dir = robot_cli::config_dir(cfg);
             let bar = progress_bar(poses * triangles.len() * planners.len());
-            let v = bench_plan::triangles(
-                &dir,
-                &triangles,
-                poses,
-                &planners,
-                std::time::Duration::from_millis(deadline_ms),
-                piece_cell_m,
-                |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                },
-            )?;
+            let v = bench_plan::triangles(&dir, &triangles, poses, &planners, deadline, piece_cell_m, |m| {
+                bar.set_message(m.to_string());
+                bar.inc(1);
+            })?;
             bar.finish_and_clear();
             if let Some(path) = &plot {
                 let pts = v["points"].as_array().cloned().unwrap_or_default();
@@ -865,9 +850,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             json,
         }) => {
             use homearm_supervisor::bench_plan;
-            if deadline_ms == 0 {
-                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
-            }
+            let deadline = deadline_arg(deadline_ms)?;
             let planners = planners
                 .iter()
                 .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
@@ -876,7 +859,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let o = bench_plan::Table2Options {
                 quick,
                 goal_choice: homearm_grasp_ik::request::GoalChoice::Natural,
-                deadline: std::time::Duration::from_millis(deadline_ms),
+                deadline,
                 planners: planners.clone(),
                 starts: vec!["hang".into(), "wing".into()],
             };
@@ -986,15 +969,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 (None, Some(id)) => plan_cli::Target::Object(id),
                 _ => return Err(InputError("give --target x,y,z or --object ID".into()).into()),
             };
-            if deadline_ms == Some(0) {
-                return Err(InputError("--deadline-ms 0: must be above 0".into()).into());
-            }
+            let deadline = deadline_ms.map(deadline_arg).transpose()?;
             let dir = robot_cli::config_dir(cfg);
             let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
             let prepared = plan_cli::prepare(&dir, &scene, &start, &target)?;
-            let deadline = std::time::Duration::from_millis(
-                deadline_ms.unwrap_or(prepared.planner.settings.default_deadline_ms),
-            );
+            let deadline = deadline.unwrap_or(std::time::Duration::from_millis(
+                prepared.planner.settings.default_deadline_ms,
+            ));
             let (result, mode, kill_ms, killed) = if in_process {
                 let r = plan_cli::plan_in_process(&prepared, choice, deadline);
                 let k = r.stop_losers_ms;
