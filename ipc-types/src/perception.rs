@@ -57,7 +57,7 @@ pub struct TablePlane {
 /// One object: a primitive fit with a pose in the base frame, labelled when a detection matched.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("homearm::ObjectEstimate::v1")]
+#[type_name("homearm::ObjectEstimate::v2")]
 pub struct ObjectEstimate {
     /// Stable track id.
     pub id: u32,
@@ -71,7 +71,16 @@ pub struct ObjectEstimate {
     pub fit_quality: f64,
     /// Detection score of the label, 0 when unlabelled.
     pub label_score: f64,
+    /// [`OBJECT_TOO_CLOSE`] and [`OBJECT_AT_FRAME_EDGE`] bits: parts of the object may be
+    /// unseen, so its dimensions are lower bounds.
+    pub flags: u32,
+    pub _pad: u32,
 }
+
+/// Part of the object is nearer than the depth sensor's minimum range (no depth there).
+pub const OBJECT_TOO_CLOSE: u32 = 1;
+/// The object touches the image border.
+pub const OBJECT_AT_FRAME_EDGE: u32 = 2;
 
 /// A track: an object's position over time.
 #[repr(C)]
@@ -88,7 +97,7 @@ pub struct Track {
 /// What perception knows of the scene after one depth frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::SceneEstimate::v2")]
+#[type_name("homearm::SceneEstimate::v3")]
 pub struct SceneEstimate {
     pub header: Header,
     /// Sequence number of the depth frame this estimate comes from.
@@ -103,7 +112,7 @@ pub struct SceneEstimate {
     pub tracks: [Track; MAX_OBJECTS],
 }
 
-payload!(SceneEstimate, "homearm::SceneEstimate::v2", |s, c| {
+payload!(SceneEstimate, "homearm::SceneEstimate::v3", |s, c| {
     c.code("status", s.status, SceneStatus::MAX)?;
     let n = c.len("n_objects", s.n_objects, MAX_OBJECTS)?;
     let nt = c.len("n_tracks", s.n_tracks, MAX_OBJECTS)?;
@@ -130,6 +139,9 @@ payload!(SceneEstimate, "homearm::SceneEstimate::v2", |s, c| {
             return Err(c.err(format!("{f}.dimensions"), "dimensions must be >= 0"));
         }
         c.finite(&format!("{f}.fit_quality"), &[o.fit_quality, o.label_score])?;
+        if o.flags & !(OBJECT_TOO_CLOSE | OBJECT_AT_FRAME_EDGE) != 0 {
+            return Err(c.err(format!("{f}.flags"), format!("unknown bits in {:#x}", o.flags)));
+        }
     }
     for (i, tr) in s.tracks[..nt].iter().enumerate() {
         let h = c.len(&format!("tracks[{i}].len"), tr.len, MAX_TRACK_HISTORY)?;

@@ -45,9 +45,9 @@ fn building_blocks() {
     );
     let _ = layout!(
         ObjectEstimate,
-        "homearm::ObjectEstimate::v1",
+        "homearm::ObjectEstimate::v2",
         8,
-        [u32, u32, Label, Vec3, Quat, Vec3, f64, f64]
+        [u32, u32, Label, Vec3, Quat, Vec3, f64, f64, u32, u32]
     );
     let _ = layout!(
         Track,
@@ -154,7 +154,7 @@ fn command_payloads() {
 fn perception_payloads() {
     let _ = layout!(
         SceneEstimate,
-        "homearm::SceneEstimate::v2",
+        "homearm::SceneEstimate::v3",
         8,
         [
             Header,

@@ -6,7 +6,8 @@ use nalgebra::{Isometry3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH};
+use homearm_ipc_types::Label;
+use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, MAX_DETECTIONS};
 
 use crate::world::{PreparedShape, WorldShape};
 
@@ -295,4 +296,66 @@ pub fn detect(
         });
     }
     out
+}
+
+/// What the camera thread needs for one frame.
+pub struct RenderJob {
+    pub base_from_camera: nalgebra::Isometry3<f64>,
+    pub shapes: Vec<WorldShape>,
+    /// Label of each shape (empty for static geometry).
+    pub labels: Vec<String>,
+    pub stamp_ns: u64,
+    pub seed: u64,
+}
+
+/// Renders a frame into a depth message and a detection message, as the sim publishes them;
+/// `ids` is a scratch buffer of one byte per pixel.
+pub fn render_into(
+    job: &RenderJob,
+    cam: &CameraParams,
+    detector: &DetectorParams,
+    ids: &mut [u8],
+    depth: &mut DepthFrame,
+    dets: &mut Detections,
+    frame_seq: u64,
+) {
+    let (fx, fy, cx, cy) = cam.intrinsics();
+    depth.fx = fx;
+    depth.fy = fy;
+    depth.cx = cx;
+    depth.cy = cy;
+    depth.width = DEPTH_WIDTH as u32;
+    depth.height = DEPTH_HEIGHT as u32;
+    let t = job.base_from_camera.translation.vector;
+    let q = job.base_from_camera.rotation;
+    depth.base_from_camera_position = [t.x, t.y, t.z];
+    depth.base_from_camera_quat = [q.i, q.j, q.k, q.w];
+    render(
+        cam,
+        &job.base_from_camera,
+        &job.shapes,
+        job.seed,
+        &mut depth.depth_mm,
+        ids,
+    );
+    let found = detect(
+        detector,
+        cam.width,
+        ids,
+        &|i| job.labels[i].clone(),
+        &["bottle", "cup", "can"],
+        job.seed ^ 0x5eed,
+    );
+    dets.frame_seq = frame_seq;
+    dets.len = found.len().min(MAX_DETECTIONS) as u32;
+    for (k, d) in found.iter().take(MAX_DETECTIONS).enumerate() {
+        let it = &mut dets.items[k];
+        it.label = Label::new(&d.label);
+        it.u_min = d.u_min;
+        it.v_min = d.v_min;
+        it.u_max = d.u_max;
+        it.v_max = d.v_max;
+        it.score = d.score;
+        it._pad = 0;
+    }
 }

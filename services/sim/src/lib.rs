@@ -799,6 +799,28 @@ impl Sim {
         to_isometry(&p)
     }
 
+    /// What the camera needs to render a frame now: its pose, the world's shapes with their
+    /// labels, the capture stamp and the noise seed.
+    pub fn render_job(&self, stamp_ns: u64, seed: u64) -> camera::RenderJob {
+        let shapes = self.world_shapes();
+        let labels = shapes
+            .iter()
+            .map(|s| {
+                s.object
+                    .and_then(|id| self.objects.iter().find(|o| o.id == id))
+                    .map(|o| o.label.clone())
+                    .unwrap_or_default()
+            })
+            .collect();
+        camera::RenderJob {
+            base_from_camera: self.camera_pose(),
+            shapes,
+            labels,
+            stamp_ns,
+            seed,
+        }
+    }
+
     /// Ground truth of an object's pose.
     pub fn object_pose(&self, id: u32) -> Option<Isometry3<f64>> {
         self.objects

@@ -8,14 +8,12 @@ use std::path::PathBuf;
 use clap::Parser;
 use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
 use homearm_ipc_types::sim::{
-    Arm, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, HandRange, JointState, MAX_DETECTIONS,
-    TrajectoryStatus,
+    Arm, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, HandRange, JointState, TrajectoryStatus,
 };
 use homearm_ipc_types::system::{Fault, Severity};
 use homearm_ipc_types::{Label, Source};
 use homearm_runtime::{Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime};
 use homearm_sim::camera::{self, CameraParams, DetectorParams};
-use homearm_sim::world::WorldShape;
 use homearm_sim::{Sim, SimParams};
 
 #[derive(Parser)]
@@ -51,66 +49,6 @@ struct Args {
     /// Configuration folder (robot.toml, scenes/).
     #[arg(long)]
     config: Option<PathBuf>,
-}
-
-/// What the camera thread needs for one frame.
-struct RenderJob {
-    base_from_camera: nalgebra::Isometry3<f64>,
-    shapes: Vec<WorldShape>,
-    labels: Vec<String>,
-    stamp_ns: u64,
-    seed: u64,
-}
-
-/// Renders a frame into a depth message and a detection message.
-fn render_into(
-    job: &RenderJob,
-    cam: &CameraParams,
-    detector: &DetectorParams,
-    ids: &mut [u8],
-    depth: &mut DepthFrame,
-    dets: &mut Detections,
-    frame_seq: u64,
-) {
-    let (fx, fy, cx, cy) = cam.intrinsics();
-    depth.fx = fx;
-    depth.fy = fy;
-    depth.cx = cx;
-    depth.cy = cy;
-    depth.width = DEPTH_WIDTH as u32;
-    depth.height = DEPTH_HEIGHT as u32;
-    let t = job.base_from_camera.translation.vector;
-    let q = job.base_from_camera.rotation;
-    depth.base_from_camera_position = [t.x, t.y, t.z];
-    depth.base_from_camera_quat = [q.i, q.j, q.k, q.w];
-    camera::render(
-        cam,
-        &job.base_from_camera,
-        &job.shapes,
-        job.seed,
-        &mut depth.depth_mm,
-        ids,
-    );
-    let found = camera::detect(
-        detector,
-        cam.width,
-        ids,
-        &|i| job.labels[i].clone(),
-        &["bottle", "cup", "can"],
-        job.seed ^ 0x5eed,
-    );
-    dets.frame_seq = frame_seq;
-    dets.len = found.len().min(MAX_DETECTIONS) as u32;
-    for (k, d) in found.iter().take(MAX_DETECTIONS).enumerate() {
-        let it = &mut dets.items[k];
-        it.label = Label::new(&d.label);
-        it.u_min = d.u_min;
-        it.v_min = d.v_min;
-        it.u_max = d.u_max;
-        it.v_max = d.v_max;
-        it.score = d.score;
-        it._pad = 0;
-    }
 }
 
 /// Copies detections into a loaned message, keeping its header.
@@ -210,7 +148,7 @@ fn run(args: Args) -> Result<(), String> {
     let publish_every_ms = (1000.0 / args.rate_hz).round().max(1.0) as u64;
     let mut next_camera_ns = 0u64;
     let mut frame_seq = 0u64;
-    let (tx, rx) = std::sync::mpsc::sync_channel::<RenderJob>(1);
+    let (tx, rx) = std::sync::mpsc::sync_channel::<camera::RenderJob>(1);
     // Real time: the camera renders on its own thread (and node) so the 1 kHz loop never waits
     // for a frame. As fast as possible: inline, in step with sim time, deterministic.
     let camera_thread = if args.realtime {
@@ -232,7 +170,7 @@ fn run(args: Args) -> Result<(), String> {
                 let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
                 depth
                     .publish_reusing(&clock, job.stamp_ns, |d| {
-                        render_into(&job, &cam, &detector, &mut ids, d, &mut det, seq)
+                        camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, seq)
                     })
                     .map_err(|e| e.to_string())?;
                 dets.publish(&clock, job.stamp_ns, |p| copy_detections(p, &det))
@@ -354,28 +292,12 @@ fn run(args: Args) -> Result<(), String> {
         if sim.time_ns() >= next_camera_ns {
             next_camera_ns += camera_period_ns;
             frame_seq += 1;
-            let shapes = sim.world_shapes();
-            let labels = shapes
-                .iter()
-                .map(|s| {
-                    s.object
-                        .and_then(|id| sim.objects.iter().find(|o| o.id == id))
-                        .map(|o| o.label.clone())
-                        .unwrap_or_default()
-                })
-                .collect();
-            let job = RenderJob {
-                base_from_camera: sim.camera_pose(),
-                shapes,
-                labels,
-                stamp_ns: now,
-                seed: args.seed ^ frame_seq,
-            };
+            let job = sim.render_job(now, args.seed ^ frame_seq);
             match (&depth_inline, &dets_inline) {
                 (Some(dp), Some(dt)) => {
                     let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
                     dp.publish_reusing(&clock, now, |d| {
-                        render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
+                        camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
                     })
                     .map_err(e)?;
                     dt.publish(&clock, now, |p| copy_detections(p, &det)).map_err(e)?;

@@ -1,0 +1,226 @@
+//! The pipeline on frames the simulator renders (its camera model, noise and detector), scored
+//! against the scene's ground truth.
+
+use homearm_ipc_types::Payload;
+use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections};
+use homearm_perception::eval::{Truth, score};
+use homearm_perception::fit::Shape;
+use homearm_perception::settings::PerceptionSettings;
+use homearm_perception::{Perception, Status, wire};
+use homearm_sim::camera::{CameraParams, DetectorParams, render_into};
+
+fn config() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+}
+
+fn truths(scene: &homearm_scene::Scene) -> Vec<Truth> {
+    scene
+        .objects
+        .iter()
+        .map(|o| Truth {
+            id: o.id,
+            label: o.label.clone(),
+            shape: match o.kind {
+                homearm_scene::ObjectKind::Cylinder => Shape::Cylinder,
+                homearm_scene::ObjectKind::Box => Shape::Box,
+            },
+            position: o.base_from_object.translation.vector,
+            dimensions: o.dimensions,
+        })
+        .collect()
+}
+
+/// Renders `frames` frames of a scene from the sim's start pose.
+fn frames(scene: &homearm_scene::Scene, frames: u64) -> Vec<(Box<DepthFrame>, Box<Detections>)> {
+    let dir = config();
+    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).unwrap();
+    let mut q0 = vec![0.0; robot.model.dof()];
+    for arm in ["right_arm", "left_arm"] {
+        let q = robot.named_config(arm, "hang").unwrap().to_vec();
+        robot.group(arm).unwrap().scatter(&q, &mut q0);
+    }
+    robot.group("neck").unwrap().scatter(&[0.75], &mut q0);
+    let sim = homearm_sim::Sim::new(robot, scene.clone(), homearm_sim::SimParams::default(), &q0, 1).unwrap();
+    let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
+    (1..=frames)
+        .map(|k| {
+            let job = sim.render_job(k * 33_333_333, k);
+            let mut depth = DepthFrame::boxed_zeroed();
+            let mut dets = Detections::boxed_zeroed();
+            let det = DetectorParams::default();
+            render_into(
+                &job,
+                &CameraParams::default(),
+                &det,
+                &mut ids,
+                &mut depth,
+                &mut dets,
+                k,
+            );
+            (depth, dets)
+        })
+        .collect()
+}
+
+/// Tolerances of the targets (with the sim's depth noise).
+const CENTER_TOL_M: f64 = 0.01;
+const RADIUS_TOL_M: f64 = 0.005;
+const HEIGHT_TOL_M: f64 = 0.01;
+
+fn settings() -> PerceptionSettings {
+    PerceptionSettings::load(&config().join("perception.toml")).unwrap()
+}
+
+fn pose_of(d: &DepthFrame) -> Option<nalgebra::Isometry3<f64>> {
+    homearm_perception::cloud::rigid_pose(&d.base_from_camera_position, &d.base_from_camera_quat)
+}
+
+/// The default scene from the sim's start pose: every object found, labelled, its shape right;
+/// fully seen ones within the targets; the bottle (whose top is nearer than the R200's 0.5 m)
+/// and the cereal box (cut by the image's top edge) flagged; ids stable over frames.
+#[test]
+fn kitchen_table_objects_within_tolerance() {
+    let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
+    let mut p = Perception::new(settings());
+    let truth = truths(&scene);
+    let mut ids_first: Option<Vec<(u32, u32)>> = None;
+    for (k, (depth, dets)) in frames(&scene, 3).iter().enumerate() {
+        let frame = wire::frame_of(depth).unwrap();
+        let est = p.estimate(
+            &frame,
+            pose_of(depth).as_ref(),
+            &wire::detections_of(dets),
+            k as u64,
+        );
+        assert_eq!(est.status, Status::Ok);
+        let table = est.table.as_ref().unwrap();
+        assert!(
+            (table.plane.offset / table.plane.normal.z - 0.74).abs() < 0.005,
+            "{:?}",
+            table.plane
+        );
+        let s = score(&truth, &est.objects, 0.05);
+        assert!(s.missed.is_empty(), "frame {k}: missed {:?}", s.missed);
+        assert_eq!(s.false_positives, 0);
+        for m in &s.matches {
+            let o = est.objects.iter().find(|o| o.id == m.estimate_id).unwrap();
+            assert!(m.shape_ok && m.label_ok, "frame {k}: {m:?} {o:?}");
+            if let Some(r) = m.radius_err_m {
+                assert!(r < RADIUS_TOL_M, "frame {k}: {m:?}");
+            }
+            let cut = match m.truth_id {
+                1 => homearm_perception::OBJECT_TOO_CLOSE,
+                3 => homearm_perception::OBJECT_AT_FRAME_EDGE,
+                _ => 0,
+            };
+            assert_eq!(o.flags & cut, cut, "frame {k}: {o:?}");
+            if o.flags == 0 {
+                assert!(
+                    m.center_err_m < CENTER_TOL_M && m.height_err_m < HEIGHT_TOL_M,
+                    "frame {k}: {m:?}"
+                );
+            }
+        }
+        let mut ids: Vec<(u32, u32)> = s.matches.iter().map(|m| (m.truth_id, m.estimate_id)).collect();
+        ids.sort();
+        match &ids_first {
+            None => ids_first = Some(ids),
+            Some(first) => assert_eq!(first, &ids, "ids changed in frame {k}"),
+        }
+    }
+    assert_eq!(p.tracker.tracks.len(), 4);
+    assert!(p.tracker.tracks.iter().all(|t| t.history.len() == 3));
+}
+
+/// Bad frames give their status and no objects, and never present the last frame's objects as
+/// fresh; the next good frame continues the tracks.
+#[test]
+fn bad_frames_give_a_status_and_no_objects() {
+    let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
+    let mut p = Perception::new(settings());
+    let rendered = frames(&scene, 1);
+    let (depth, dets) = &rendered[0];
+    let pose = pose_of(depth);
+    let good = wire::frame_of(depth).unwrap();
+    let first = p.estimate(&good, pose.as_ref(), &wire::detections_of(dets), 0);
+    assert_eq!(first.objects.len(), 4);
+    let small = homearm_perception::cloud::Frame {
+        width: 320,
+        height: 240,
+        depth_mm: &depth.depth_mm[..320 * 240],
+        ..good
+    };
+    let dark = vec![0u16; DEPTH_WIDTH * DEPTH_HEIGHT];
+    let invalid = homearm_perception::cloud::Frame {
+        depth_mm: &dark,
+        ..good
+    };
+    // Looking up at the ceiling: depth everywhere, but no table.
+    let wall = vec![2000u16; DEPTH_WIDTH * DEPTH_HEIGHT];
+    let no_table = homearm_perception::cloud::Frame {
+        depth_mm: &wall,
+        ..good
+    };
+    let bent = homearm_perception::cloud::rigid_pose(&depth.base_from_camera_position, &[0.0, 0.0, 0.0, 1.5]);
+    assert!(bent.is_none());
+    for (frame, pose, want) in [
+        (&small, pose, Status::BadFrameSize),
+        (&invalid, pose, Status::NoValidDepth),
+        (&no_table, pose, Status::NoTable),
+        (&good, bent, Status::BadCameraPose),
+    ] {
+        let est = p.estimate(frame, pose.as_ref(), &[], 1);
+        assert_eq!(est.status, want);
+        assert!(est.objects.is_empty());
+    }
+    // Four missed frames, within max_missed: the same ids continue.
+    let again = p.estimate(&good, pose.as_ref(), &wire::detections_of(dets), 2);
+    let ids = |e: &homearm_perception::Estimate| e.objects.iter().map(|o| o.id).collect::<Vec<_>>();
+    assert_eq!(ids(&again), ids(&first));
+}
+
+/// The mesh keeps to its budget, stays within graspable range, and leaves out the requested
+/// object's box only.
+#[test]
+fn obstacle_mesh_budget_and_exclusion() {
+    let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
+    let s = settings();
+    let mut p = Perception::new(s);
+    let rendered = frames(&scene, 1);
+    let (depth, dets) = &rendered[0];
+    let pose = pose_of(depth);
+    let frame = wire::frame_of(depth).unwrap();
+    let est = p.estimate(&frame, pose.as_ref(), &wire::detections_of(dets), 0);
+    let full = p.mesh(&frame, pose.as_ref(), &est, None);
+    assert!(
+        full.triangles.len() <= s.mesh.triangle_budget && full.triangles.len() > s.mesh.triangle_budget / 2
+    );
+    assert!(
+        full.vertices
+            .iter()
+            .all(|v| (v[0] as f64).hypot(v[1] as f64) <= s.mesh.range_m + 1e-3)
+    );
+    let can = est
+        .objects
+        .iter()
+        .find(|o| o.label.as_ref().is_some_and(|l| l.0 == "can"))
+        .unwrap();
+    let cut = can.exclusion(s.mesh.exclude_margin_m);
+    let inside = |m: &homearm_perception::mesh::Mesh| {
+        m.vertices
+            .iter()
+            .filter(|v| {
+                let l = cut.base_from_box.inverse_transform_point(&nalgebra::Point3::new(
+                    v[0] as f64,
+                    v[1] as f64,
+                    v[2] as f64,
+                ));
+                (0..3).all(|k| l[k].abs() <= cut.half_extents[k])
+            })
+            .count()
+    };
+    assert!(inside(&full) > 0);
+    let without = p.mesh(&frame, pose.as_ref(), &est, Some(can.id));
+    assert_eq!(inside(&without), 0);
+    assert!(without.triangles.len() <= s.mesh.triangle_budget);
+}
