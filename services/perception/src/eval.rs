@@ -41,12 +41,14 @@ pub struct Score {
     pub false_positives: usize,
 }
 
-/// Matches estimates to truths whose centres are within `radius_m`, nearest pairs first.
+/// Matches estimates to truths whose centres are within `radius_m` of each other in the base
+/// xy plane (objects stand on the table; a cut object's height, and so its centre's z, is a lower
+/// bound), nearest pairs first.
 pub fn score(truths: &[Truth], estimates: &[Object], radius_m: f64) -> Score {
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, t) in truths.iter().enumerate() {
         for (j, e) in estimates.iter().enumerate() {
-            let d = (t.position - e.position).norm();
+            let d = (t.position - e.position).xy().norm();
             if d <= radius_m {
                 pairs.push((d, i, j));
             }
@@ -55,7 +57,7 @@ pub fn score(truths: &[Truth], estimates: &[Object], radius_m: f64) -> Score {
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (mut t_used, mut e_used) = (vec![false; truths.len()], vec![false; estimates.len()]);
     let mut out = Score::default();
-    for (d, i, j) in pairs {
+    for (_, i, j) in pairs {
         if t_used[i] || e_used[j] {
             continue;
         }
@@ -69,7 +71,7 @@ pub fn score(truths: &[Truth], estimates: &[Object], radius_m: f64) -> Score {
         out.matches.push(Match {
             truth_id: t.id,
             estimate_id: e.id,
-            center_err_m: d,
+            center_err_m: (t.position - e.position).norm(),
             radius_err_m: (t.shape == Shape::Cylinder && e.shape == Shape::Cylinder)
                 .then(|| (t.dimensions[0] - e.dimensions[0]).abs()),
             height_err_m: (height(t.shape, &t.dimensions) - height(e.shape, &e.dimensions)).abs(),

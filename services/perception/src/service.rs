@@ -157,10 +157,13 @@ impl PerceptionService {
         let pose = self.camera_pose(f);
         let frame = wire::frame_of(f);
         let est = match (&frame, valid) {
-            (Some(frame), true) => {
-                self.perception
-                    .estimate(frame, pose.as_ref(), dets.unwrap_or(&[]), now_ns)
-            }
+            // Tracks are stamped with the frame's capture time.
+            (Some(frame), true) => self.perception.estimate(
+                frame,
+                pose.as_ref(),
+                dets.unwrap_or(&[]),
+                f.header.source_stamp_ns,
+            ),
             // An invalid message: say why, and let every track miss the frame.
             _ => {
                 let status = if frame.is_none() || f.fx <= 0.0 || f.fy <= 0.0 {

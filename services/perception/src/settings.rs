@@ -140,7 +140,7 @@ impl Default for TrackSettings {
 pub struct MeshSettings {
     /// Triangles at most after decimation. Default 8000.
     pub triangle_budget: usize,
-    /// Pixel step of the grid the mesh starts from. Default 4.
+    /// Pixel step of the grid the mesh starts from (6: about 1 cm at 1 m). Default 6.
     pub grid_step_px: usize,
     /// Points within this horizontal distance of the base are in graspable range, metres. Default 1.3.
     pub range_m: f64,
@@ -154,7 +154,7 @@ impl Default for MeshSettings {
     fn default() -> Self {
         Self {
             triangle_budget: 8000,
-            grid_step_px: 4,
+            grid_step_px: 6,
             range_m: 1.3,
             max_edge_m: 0.04,
             exclude_margin_m: 0.015,
@@ -270,5 +270,41 @@ impl PerceptionSettings {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_file_is_the_defaults() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/perception.toml");
+        assert_eq!(
+            PerceptionSettings::load(&dir).unwrap(),
+            PerceptionSettings::default()
+        );
+    }
+
+    #[test]
+    fn bad_settings_name_the_field() {
+        for (text, field) in [
+            ("[cloud]\nvoxel_m = 0.0\n", "cloud.voxel_m"),
+            ("[cloud]\nvoxels = 1\n", "toml"),
+            ("[plane]\nmin_height_m = 2.0\n", "plane.min_height_m"),
+            ("[mesh]\ntriangle_budget = 1000000\n", "mesh.triangle_budget"),
+            ("[cloud]\nsensor_min_depth_m = 3.0\n", "cloud.sensor_min_depth_m"),
+            ("[track]\nmin_iou = 1.5\n", "track.min_iou"),
+            ("[cluster]\nmax_points = 3\n", "cluster.max_points"),
+        ] {
+            let e = PerceptionSettings::parse(text, "p.toml").unwrap_err();
+            assert_eq!(
+                (e.file.as_str(), e.field.as_str()),
+                ("p.toml", field),
+                "{text}: {e}"
+            );
+        }
+        let e = PerceptionSettings::load(std::path::Path::new("/nonexistent/perception.toml")).unwrap_err();
+        assert_eq!(e.field, "file");
     }
 }

@@ -16,7 +16,7 @@ use crate::{Detection2d, Estimate, Status};
 /// The frame a wire depth frame holds; `None` when its claimed size exceeds the capacity.
 pub fn frame_of(m: &DepthFrame) -> Option<Frame<'_>> {
     let (w, h) = (m.width as usize, m.height as usize);
-    (w <= DEPTH_WIDTH && h <= DEPTH_HEIGHT).then_some(Frame {
+    (w <= DEPTH_WIDTH && h <= DEPTH_HEIGHT).then(|| Frame {
         width: w,
         height: h,
         fx: m.fx,

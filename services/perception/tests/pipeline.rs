@@ -34,12 +34,7 @@ fn truths(scene: &homearm_scene::Scene) -> Vec<Truth> {
 fn frames(scene: &homearm_scene::Scene, frames: u64) -> Vec<(Box<DepthFrame>, Box<Detections>)> {
     let dir = config();
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).unwrap();
-    let mut q0 = vec![0.0; robot.model.dof()];
-    for arm in ["right_arm", "left_arm"] {
-        let q = robot.named_config(arm, "hang").unwrap().to_vec();
-        robot.group(arm).unwrap().scatter(&q, &mut q0);
-    }
-    robot.group("neck").unwrap().scatter(&[0.75], &mut q0);
+    let q0 = homearm_sim::start_configuration(&robot, "hang", homearm_sim::DEFAULT_NECK_RAD).unwrap();
     let sim = homearm_sim::Sim::new(robot, scene.clone(), homearm_sim::SimParams::default(), &q0, 1).unwrap();
     let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
     (1..=frames)
@@ -223,4 +218,43 @@ fn obstacle_mesh_budget_and_exclusion() {
     let without = p.mesh(&frame, pose.as_ref(), &est, Some(can.id));
     assert_eq!(inside(&without), 0);
     assert!(without.triangles.len() <= s.mesh.triangle_budget);
+}
+
+/// The service's edge: a frame claiming more pixels than the message holds, or a pose that is
+/// not rigid, fails the wire validation; the service still answers, with the status saying why.
+#[test]
+fn service_answers_invalid_frames_with_their_status() {
+    use homearm_ipc_types::perception::SceneStatus;
+    use homearm_perception::service::{CameraKinematics, PerceptionService};
+    let robot = homearm_urdf::Robot::from_settings(&config().join("robot.toml")).unwrap();
+    let k = CameraKinematics::new(robot.model, homearm_perception::CAMERA_LINK).unwrap();
+    let mut svc = PerceptionService::new(settings(), k);
+    let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
+    let (depth, dets) = frames(&scene, 1).remove(0);
+    let mut wide = depth.clone();
+    wide.width = 2 * DEPTH_WIDTH as u32;
+    let mut bent = depth.clone();
+    bent.base_from_camera_quat = [0.0, 0.0, 0.0, 1.5];
+    for (frame, want) in [
+        (&wide, SceneStatus::BadFrameSize),
+        (&bent, SceneStatus::BadCameraPose),
+    ] {
+        let valid = homearm_ipc_types::Payload::validate(&**frame).is_ok();
+        assert!(!valid);
+        assert!(
+            svc.on_depth(frame, valid, 5).is_none(),
+            "waits for its detections"
+        );
+        let out = svc.on_detections(&dets, 6).expect("answered");
+        assert_eq!(out.scene.status, want as u32);
+        assert_eq!(out.scene.n_objects, 0);
+        assert_eq!(out.mesh.n_triangles, 0);
+    }
+    // A frame whose detections never come is processed when the next frame arrives.
+    assert!(svc.on_depth(&depth, true, 7).is_none());
+    let out = svc
+        .on_depth(&depth, true, 8)
+        .expect("the first frame, without detections");
+    assert_eq!(out.scene.status, SceneStatus::Ok as u32);
+    assert_eq!(out.scene.n_objects, 4);
 }

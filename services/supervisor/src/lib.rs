@@ -1,6 +1,7 @@
 //! The supervisor CLI's logic, as plain functions; `main.rs` only parses arguments and prints.
 
 pub mod bench;
+pub mod bench_perception;
 pub mod bench_plan;
 pub mod cleanup;
 pub mod grasp_cli;

@@ -229,6 +229,24 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The perception pipeline on sim-rendered frames of generated cluttered scenes: time per
+    /// frame on one core, objects found, centre/radius/height errors against ground truth.
+    Perception {
+        /// Generated scenes.
+        #[arg(long, default_value_t = 20)]
+        scenes: usize,
+        /// Seed of the first scene (scene i uses seed + i).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Objects per scene.
+        #[arg(long, default_value_t = 10)]
+        objects: usize,
+        /// Frames per scene.
+        #[arg(long, default_value_t = 10)]
+        frames: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time the simulator's 640x480 depth render (one core) on a scene.
     Depth {
         /// Scene (default: config/scenes/kitchen_table.toml).
@@ -437,13 +455,15 @@ fn deadline_arg(ms: u64) -> Result<std::time::Duration, InputError> {
     Ok(std::time::Duration::from_millis(ms))
 }
 
-/// A progress bar on stderr (stdout stays JSON-only) for `total` plans.
-fn progress_bar(total: usize) -> indicatif::ProgressBar {
+/// A progress bar on stderr (stdout stays JSON-only) for `total` steps named `unit`.
+fn progress_bar(total: usize, unit: &str) -> indicatif::ProgressBar {
     let bar =
         indicatif::ProgressBar::with_draw_target(Some(total as u64), indicatif::ProgressDrawTarget::stderr());
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} plans {elapsed} {msg}")
-            .expect("valid template"),
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {unit} {{elapsed}} {{msg}}"
+        ))
+        .expect("valid template"),
     );
     bar
 }
@@ -714,7 +734,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let deadline = deadline_arg(deadline_ms)?;
             let dir = robot_cli::config_dir(cfg);
             let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
-            let bar = progress_bar(total);
+            let bar = progress_bar(total, "plans");
             let v = homearm_supervisor::bench_plan::heuristic(&dir, quick, deadline, |_| bar.inc(1))?;
             bar.finish_and_clear();
             if json {
@@ -742,7 +762,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let deadline = deadline_arg(deadline_ms)?;
             let dir = robot_cli::config_dir(cfg);
             let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
-            let bar = progress_bar(total);
+            let bar = progress_bar(total, "plans");
             let v = homearm_supervisor::bench_plan::ik_choice(&dir, quick, deadline, seed, |_| bar.inc(1))?;
             bar.finish_and_clear();
             if json {
@@ -790,7 +810,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
                 .collect::<Result<Vec<_>, _>>()?;
             let dir = robot_cli::config_dir(cfg);
-            let bar = progress_bar(poses * triangles.len() * planners.len());
+            let bar = progress_bar(poses * triangles.len() * planners.len(), "plans");
             let v = bench_plan::triangles(&dir, &triangles, poses, &planners, deadline, piece_cell_m, |m| {
                 bar.set_message(m.to_string());
                 bar.inc(1);
@@ -864,7 +884,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 starts: vec!["hang".into(), "wing".into()],
             };
             let total = bench_plan::table2_grid(quick).len() * o.starts.len() * planners.len();
-            let bar = progress_bar(total);
+            let bar = progress_bar(total, "plans");
             let (v, runs) = bench_plan::table2(&dir, &o, |r| {
                 bar.set_message(format!(
                     "{} from {}: {} {:.0} ms",
@@ -899,6 +919,44 @@ fn run(cli: Cli) -> Result<(), Failure> {
                         r["max_ms"].as_f64().unwrap_or(f64::NAN)
                     );
                 }
+            }
+        }
+        Command::Bench(BenchCommand::Perception {
+            scenes,
+            seed,
+            objects,
+            frames,
+            json,
+        }) => {
+            let dir = robot_cli::config_dir(cfg);
+            let o = homearm_supervisor::bench_perception::Options {
+                scenes,
+                seed,
+                objects,
+                frames,
+            };
+            let bar = progress_bar(scenes, "scenes");
+            let v = homearm_supervisor::bench_perception::perception(&dir, &o, || bar.inc(1))?;
+            bar.finish_and_clear();
+            if json {
+                print_json(&v);
+            } else {
+                let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+                println!(
+                    "{} frames: median {:.2} ms, p99 {:.2} ms per frame; found {:.1}% of {} visible objects; \
+                     centre error median {:.1} mm ({:.1} mm fully seen), radius {:.1} mm, height {:.1} mm; \
+                     {} false positives",
+                    v["frames"],
+                    f("median_ms"),
+                    f("p99_ms"),
+                    f("found_rate") * 100.0,
+                    v["objects"],
+                    f("center_err_mm_median"),
+                    f("center_err_mm_median_fully_seen"),
+                    f("radius_err_mm_median"),
+                    f("height_err_mm_median_fully_seen"),
+                    v["false_positives"]
+                );
             }
         }
         Command::Bench(BenchCommand::Depth { scene, frames, json }) => {

@@ -426,7 +426,8 @@ pub fn replay(
 }
 
 /// The services `homearm replay --service` knows (each service issue adds its own), built from
-/// the configuration folder: `grasp-ik` on the default scene, as the service runs by default.
+/// the configuration folder: `grasp-ik` on the default scene, as the service runs by default;
+/// `perception`; every planner pool member.
 pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputError> {
     let robot = homearm_urdf::Robot::from_settings(&config_dir.join("robot.toml"))
         .map_err(|e| InputError(e.to_string()))?;
@@ -437,7 +438,16 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())
         .map_err(InputError)?;
     let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene.clone()).map_err(InputError)?;
-    let mut services: Vec<Box<dyn ReplayService>> = vec![Box::new(grasp)];
+    let perception_settings =
+        homearm_perception::settings::PerceptionSettings::load(&config_dir.join("perception.toml"))
+            .map_err(|e| InputError(e.to_string()))?;
+    let kinematics = homearm_perception::service::CameraKinematics::new(
+        pool_robot.model.clone(),
+        homearm_perception::CAMERA_LINK,
+    )
+    .map_err(InputError)?;
+    let perception = homearm_perception::service::PerceptionService::new(perception_settings, kinematics);
+    let mut services: Vec<Box<dyn ReplayService>> = vec![Box::new(grasp), Box::new(perception)];
     // Every pool member of the default pool: each TrajOpt seed and BiRRT.
     let settings = homearm_planner::PlannerSettings::load(&config_dir.join("planner.toml"))
         .map_err(|e| InputError(e.to_string()))?;
