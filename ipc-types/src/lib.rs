@@ -39,6 +39,7 @@ macro_rules! with_all_payloads {
             $crate::sim::DepthFrame,
             $crate::sim::Detections,
             $crate::sim::TrajectoryStatus,
+            $crate::sim::GroundTruth,
             $crate::command::JointTrajectory,
             $crate::command::HandCommand,
             $crate::perception::SceneEstimate,

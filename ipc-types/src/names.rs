@@ -75,6 +75,8 @@ topics! {
     detections => "sim/detections": crate::sim::Detections,
     /// Progress of the executing trajectory.
     trajectory_status => "sim/trajectory_status": crate::sim::TrajectoryStatus,
+    /// The sim's true object poses, 10 Hz (checks and benchmarks only).
+    ground_truth => "sim/ground_truth": crate::sim::GroundTruth,
     /// Joint trajectory commands to the sim.
     joint_trajectory => "sim/cmd/joint_trajectory": crate::command::JointTrajectory,
     /// Hand commands to the sim.

@@ -21,6 +21,11 @@ impl PlannerKind {
     pub const MAX: u32 = 2;
 }
 
+/// `scene_seq`: plan among the objects perception saw last.
+pub const LATEST_SCENE: u64 = 0;
+/// `scene_seq`: plan among the objects of the member's scene file.
+pub const SCENE_FILE: u64 = u64::MAX;
+
 /// Plan from `start` to the first reachable of the ranked `goals` before the deadline.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -30,7 +35,9 @@ pub struct PlanRequest {
     pub request_id: u64,
     /// Time allowed from receipt, nanoseconds.
     pub deadline_ns: u64,
-    /// Sequence number of the scene estimate to plan in (0: the latest).
+    /// Which scene to plan in: [`LATEST_SCENE`] (perception's latest usable estimate, the
+    /// member's scene file until one has arrived) or [`SCENE_FILE`] (the member's scene file,
+    /// whose object ids `homearm plan` uses).
     pub scene_seq: u64,
     pub start: [f64; MAX_GOAL_JOINTS],
     pub goals: [[f64; MAX_GOAL_JOINTS]; MAX_IK_GOALS],

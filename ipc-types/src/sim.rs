@@ -197,3 +197,32 @@ payload!(TrajectoryStatus, "homearm::TrajectoryStatus::v2", |s, c| {
     c.finite("progress", &[s.progress, s.tracking_error_rad])?;
     c.code("state", s.state, ExecutionState::MAX)
 });
+
+/// Capacity of objects in a ground-truth message.
+pub const MAX_TRUTH_OBJECTS: usize = 32;
+
+/// The simulator's true object poses (for checks and benchmarks; a real robot has no such topic).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("homearm::GroundTruth::v1")]
+pub struct GroundTruth {
+    pub header: Header,
+    pub n_objects: u32,
+    pub _pad: u32,
+    /// Scene object ids.
+    pub ids: [u32; MAX_TRUTH_OBJECTS],
+    /// Id of the object each hand holds (index: [`Arm`]), 0 for none.
+    pub held: [u32; 2],
+    /// Object centres, base frame.
+    pub positions: [Vec3; MAX_TRUTH_OBJECTS],
+    pub quats: [Quat; MAX_TRUTH_OBJECTS],
+}
+
+payload!(GroundTruth, "homearm::GroundTruth::v1", |s, c| {
+    let n = c.len("n_objects", s.n_objects, MAX_TRUTH_OBJECTS)?;
+    for i in 0..n {
+        c.finite(&format!("positions[{i}]"), &s.positions[i])?;
+        c.unit_quat(&format!("quats[{i}]"), &s.quats[i])?;
+    }
+    Ok(())
+});

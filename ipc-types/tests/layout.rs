@@ -89,6 +89,12 @@ fn sim_payloads() {
         8,
         [Header, [f64; 2], [f64; 2], [f64; 2], [u8; 4], [u8; 4]]
     );
+    let _ = layout!(
+        GroundTruth,
+        "homearm::GroundTruth::v1",
+        8,
+        [Header, u32, u32, [u32; 32], [u32; 2], [Vec3; 32], [Quat; 32]]
+    );
     let n = layout!(
         DepthFrame,
         "homearm::DepthFrame::v2",

@@ -1,5 +1,6 @@
-//! `homearm-grasp-ik`: answers grasp requests with ranked IK goals over iceoryx2. Until the
-//! perception service lands, objects come from the scene file given (`--scene`).
+//! `homearm-grasp-ik`: answers grasp requests with ranked IK goals over iceoryx2. Objects come
+//! from the latest usable scene estimate of perception (by track id), or from the scene file
+//! given (`--scene`) until one arrives; the scene file's static geometry is used throughout.
 
 use std::path::PathBuf;
 
@@ -7,13 +8,15 @@ use clap::Parser;
 use homearm_grasp_ik::request::Grasper;
 use homearm_ipc_types::Source;
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
+use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::sim::JointState;
 use homearm_runtime::{Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, run_loop};
 
 #[derive(Parser)]
 #[command(name = "homearm-grasp-ik", about = "Grasp heuristic and IK service")]
 struct Args {
-    /// Scene file the objects come from (default: config/scenes/kitchen_table.toml).
+    /// Scene file of the static geometry, and of the objects until perception reports
+    /// (default: config/scenes/kitchen_table.toml).
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Configuration folder (robot.toml, scenes/).
@@ -49,6 +52,9 @@ fn run(args: Args) -> Result<(), String> {
     let states = rt
         .subscriber::<JointState>(&rt.names.joint_state())
         .map_err(|e| e.to_string())?;
+    let scenes = rt
+        .subscriber::<SceneEstimate>(&rt.names.scene_estimate())
+        .map_err(|e| e.to_string())?;
     let goals = rt
         .publisher::<IkGoals>(&rt.names.ik_goals())
         .map_err(|e| e.to_string())?;
@@ -61,6 +67,10 @@ fn run(args: Args) -> Result<(), String> {
         // The robot as the latest joint state has it.
         if let Some(s) = states.latest()? {
             logic.observe(&s);
+        }
+        // The objects as perception last saw them.
+        if let Some(e) = scenes.latest()? {
+            logic.observe_scene(&e);
         }
         for r in pending {
             let answer = logic.answer(&r, rt.clock.now_ns());

@@ -1,7 +1,9 @@
 //! The grasp/IK service's logic as a replayable service: recorded grasp requests (and joint
-//! states, for the robot's configuration) in, ranked IK goals out.
+//! states, for the robot's configuration, and scene estimates, for the objects) in, ranked IK
+//! goals out.
 
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
+use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::JointState;
 use homearm_ipc_types::{Header, Payload, Source};
@@ -27,9 +29,12 @@ pub fn default_configuration(robot: &homearm_urdf::Robot) -> Result<Vec<f64>, St
     Ok(q)
 }
 
-/// The service's state between messages: the robot's last known configuration.
+/// The service's state between messages: the robot's last known configuration, and the scene
+/// (the scene file's objects until a usable scene estimate arrives, then perception's, under
+/// their track ids).
 pub struct GraspReplay {
     grasper: Grasper,
+    base_scene: Scene,
     scene: Scene,
     q: Vec<f64>,
     seq: u64,
@@ -40,6 +45,7 @@ impl GraspReplay {
         let q = default_configuration(&grasper.robot)?;
         Ok(Self {
             grasper,
+            base_scene: scene.clone(),
             scene,
             q,
             seq: 0,
@@ -51,6 +57,13 @@ impl GraspReplay {
         let n = self.q.len();
         if s.len as usize == n {
             self.q.copy_from_slice(&s.position[..n]);
+        }
+    }
+
+    /// Takes the objects of a usable scene estimate (others are ignored).
+    pub fn observe_scene(&mut self, e: &SceneEstimate) {
+        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.base_scene, e) {
+            self.scene = s;
         }
     }
 
@@ -69,7 +82,7 @@ impl ReplayService for GraspReplay {
         "grasp-ik"
     }
     fn inputs(&self) -> Vec<&'static str> {
-        vec!["grasp_ik/request", "sim/joint_state"]
+        vec!["grasp_ik/request", "sim/joint_state", "perception/scene"]
     }
     fn outputs(&self) -> Vec<&'static str> {
         vec!["grasp_ik/goals"]
@@ -78,6 +91,12 @@ impl ReplayService for GraspReplay {
         if input.topic == "sim/joint_state" {
             if let Some(s) = JointState::from_bytes(&input.data).filter(|s| s.validate().is_ok()) {
                 self.observe(&s);
+            }
+            return Ok(Vec::new());
+        }
+        if input.topic == "perception/scene" {
+            if let Some(e) = SceneEstimate::from_bytes(&input.data).filter(|e| e.validate().is_ok()) {
+                self.observe_scene(&e);
             }
             return Ok(Vec::new());
         }

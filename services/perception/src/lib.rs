@@ -12,6 +12,7 @@ pub mod eval;
 pub mod fit;
 pub mod mesh;
 pub mod plane;
+pub mod scene;
 pub mod service;
 pub mod settings;
 pub mod track;

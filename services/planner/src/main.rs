@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use clap::Parser;
 use homearm_ipc_types::Source;
+use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult};
 use homearm_planner::PlannerSettings;
 use homearm_planner::member::PoolMember;
@@ -51,12 +52,22 @@ fn run(args: Args) -> Result<(), String> {
     let requests = rt
         .subscriber::<PlanRequest>(&rt.names.plan_request())
         .map_err(|e| e.to_string())?;
+    let scenes = rt
+        .subscriber::<SceneEstimate>(&rt.names.scene_estimate())
+        .map_err(|e| e.to_string())?;
     let results = rt
         .publisher::<PlanResult>(&rt.names.plan_result())
         .map_err(|e| e.to_string())?;
     run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;
+        if pending.is_empty() {
+            return Ok(Control::Continue);
+        }
+        // The objects as perception last saw them.
+        if let Some(e) = scenes.latest()? {
+            member.observe_scene(&e);
+        }
         for r in pending {
             match member.answer(&r, rt.clock.now_ns()) {
                 Ok(Some(answer)) => results.publish(&rt.clock, r.header.stamp_ns, |out| {

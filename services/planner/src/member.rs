@@ -7,7 +7,8 @@ use std::time::Duration;
 use homearm_collision::CollisionWorld;
 use homearm_ipc_types::command::Group;
 use homearm_ipc_types::perception::NO_OBJECT;
-use homearm_ipc_types::plan::{PlanRequest, PlanResult};
+use homearm_ipc_types::perception::SceneEstimate;
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
@@ -24,6 +25,8 @@ pub struct PoolMember {
     acm: AllowedCollisionMatrix,
     settings: PlannerSettings,
     scene: Scene,
+    /// The scene with perception's objects, once a usable estimate has arrived.
+    perceived: Option<Scene>,
     pub method: Method,
     /// Index of the seed in the settings (the number of seeds for BiRRT).
     pub seed_index: u32,
@@ -65,6 +68,7 @@ impl PoolMember {
             acm,
             settings,
             scene,
+            perceived: None,
             method,
             seed_index,
             q_default,
@@ -89,6 +93,13 @@ impl PoolMember {
         Ok(self.planners.get_mut(&(group as u32)).expect("inserted"))
     }
 
+    /// Takes the objects of a usable scene estimate (others are ignored).
+    pub fn observe_scene(&mut self, e: &SceneEstimate) {
+        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.scene, e) {
+            self.perceived = Some(s);
+        }
+    }
+
     /// The member's result for a (validated) request, header included but for the send stamp and
     /// pid; `None` when the request is for another planner, or its group cannot be planned.
     pub fn answer(&mut self, r: &PlanRequest, stamp_ns: u64) -> Result<Option<Box<PlanResult>>, String> {
@@ -97,7 +108,10 @@ impl PoolMember {
         }
         let group = Group::from_code(r.group).unwrap_or(Group::RightArm);
         let term = Termination::after(Duration::from_nanos(r.deadline_ns.max(1)));
-        let scene = self.scene.clone();
+        let scene = match (&self.perceived, r.scene_seq) {
+            (Some(p), s) if s != SCENE_FILE => p.clone(),
+            _ => self.scene.clone(),
+        };
         let q_default = self.q_default.clone();
         let method = self.method.clone();
         let p = self.planner(group)?;
@@ -150,12 +164,18 @@ impl ReplayService for PlannerReplay {
         self.name
     }
     fn inputs(&self) -> Vec<&'static str> {
-        vec!["planner/request"]
+        vec!["planner/request", "perception/scene"]
     }
     fn outputs(&self) -> Vec<&'static str> {
         vec!["planner/result"]
     }
     fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+        if input.topic == "perception/scene" {
+            if let Some(e) = SceneEstimate::from_bytes(&input.data).filter(|e| e.validate().is_ok()) {
+                self.member.observe_scene(&e);
+            }
+            return Ok(Vec::new());
+        }
         // Invalid requests are dropped at the service's edge, as live.
         let Some(r) = PlanRequest::from_bytes(&input.data).filter(|r| r.validate().is_ok()) else {
             return Ok(Vec::new());

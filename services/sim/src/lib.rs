@@ -845,6 +845,23 @@ impl Sim {
         }
     }
 
+    /// The true object poses and what each hand holds, as the sim publishes them.
+    pub fn fill_ground_truth(&self, m: &mut homearm_ipc_types::sim::GroundTruth) {
+        use homearm_ipc_types::sim::MAX_TRUTH_OBJECTS;
+        let n = self.objects.len().min(MAX_TRUTH_OBJECTS);
+        m.n_objects = n as u32;
+        for (k, o) in self.objects.iter().take(n).enumerate() {
+            let t = o.base_from_object.translation.vector;
+            let q = o.base_from_object.rotation;
+            m.ids[k] = o.id;
+            m.positions[k] = [t.x, t.y, t.z];
+            m.quats[k] = [q.i, q.j, q.k, q.w];
+        }
+        for arm in [Arm::Right, Arm::Left] {
+            m.held[arm as usize] = self.hand_state(arm).1.unwrap_or(0);
+        }
+    }
+
     /// Ground truth of an object's pose.
     pub fn object_pose(&self, id: u32) -> Option<Isometry3<f64>> {
         self.objects

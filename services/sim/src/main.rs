@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use clap::Parser;
 use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
 use homearm_ipc_types::sim::{
-    Arm, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, HandRange, JointState, TrajectoryStatus,
+    Arm, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, GroundTruth, HandRange, JointState,
+    TrajectoryStatus,
 };
 use homearm_ipc_types::system::{Fault, Severity};
 use homearm_ipc_types::{Label, Source};
@@ -113,6 +114,7 @@ fn run(args: Args) -> Result<(), String> {
     let e = |x: homearm_runtime::RuntimeError| x.to_string();
     let joint_state = rt.publisher::<JointState>(&rt.names.joint_state()).map_err(e)?;
     let hand_range = rt.publisher::<HandRange>(&rt.names.hand_range()).map_err(e)?;
+    let truth = rt.publisher::<GroundTruth>(&rt.names.ground_truth()).map_err(e)?;
     let status = rt
         .publisher::<TrajectoryStatus>(&rt.names.trajectory_status())
         .map_err(e)?;
@@ -266,6 +268,11 @@ fn run(args: Args) -> Result<(), String> {
                     ];
                     m.holding = [hr.is_some() as u8, hl.is_some() as u8, 0, 0];
                 })
+                .map_err(e)?;
+        }
+        if ms.is_multiple_of(100) {
+            truth
+                .publish(&clock, 0, |m| sim.fill_ground_truth(m))
                 .map_err(e)?;
         }
         if ms.is_multiple_of(20) {

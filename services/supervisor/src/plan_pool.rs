@@ -8,7 +8,7 @@ use homearm_ipc_types::Source;
 use homearm_ipc_types::command::Group;
 use homearm_ipc_types::grasp::{MAX_GOAL_JOINTS, MAX_IK_GOALS};
 use homearm_ipc_types::perception::NO_OBJECT;
-use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace};
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace, SCENE_FILE};
 use homearm_planner::race::{RaceResult, failure_rank};
 use homearm_planner::{Method, Outcome, Plan, wire};
 use homearm_runtime::Runtime;
@@ -89,7 +89,7 @@ fn race(
         .publish(&rt.clock, 0, |r| {
             r.request_id = request_id;
             r.deadline_ns = deadline.as_nanos() as u64;
-            r.scene_seq = 0;
+            r.scene_seq = SCENE_FILE;
             r.start = [0.0; MAX_GOAL_JOINTS];
             r.start[..n].copy_from_slice(&p.start[..n]);
             r.goals = [[0.0; MAX_GOAL_JOINTS]; MAX_IK_GOALS];
