@@ -7,6 +7,7 @@ pub mod cleanup;
 pub mod grasp_cli;
 pub mod latency;
 pub mod lifecycle;
+pub mod pick;
 pub mod plan_cli;
 pub mod plan_pool;
 pub mod plots;

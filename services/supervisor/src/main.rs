@@ -98,6 +98,26 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Pick an object through the running system (started, and stopped after, if none runs):
+    /// ready pose, perception, grasp/IK, the planner pool, execution, palm-sensor approach, grasp,
+    /// 10 cm lift, checked in the sim's ground truth. Exit 0 when lifted, 1 on any other outcome,
+    /// 2 on unusable arguments or files.
+    Pick {
+        #[command(flatten)]
+        system: SystemArg,
+        /// Scene the system runs on when this command starts it (default: the system file's).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// A detection label (bottle, can, ...) or a perception track id (default: the nearest
+        /// graspable cylinder).
+        #[arg(long)]
+        object: Option<String>,
+        /// Planning time allowed (default: config/planner.toml's default_deadline_ms).
+        #[arg(long)]
+        deadline_ms: Option<u64>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Inverse kinematics.
     #[command(subcommand)]
     Ik(IkCommand),
@@ -1071,6 +1091,52 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 );
             }
             if !plan_cli::succeeded(&result) {
+                return Err(Failure::Quiet);
+            }
+        }
+        Command::Pick {
+            system,
+            scene,
+            object,
+            deadline_ms,
+            json,
+        } => {
+            use homearm_supervisor::pick;
+            let target = pick::TargetChoice::parse(object.as_deref())?;
+            let dir = robot_cli::config_dir(cfg);
+            let settings = homearm_planner::PlannerSettings::load(&dir.join("planner.toml"))
+                .map_err(|e| InputError(e.to_string()))?;
+            let deadline = match deadline_ms {
+                Some(ms) => deadline_arg(ms)?,
+                None => std::time::Duration::from_millis(settings.default_deadline_ms),
+            };
+            let sys = system.load(cfg)?;
+            let o = pick::PickOptions { target, deadline };
+            let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
+            let v = r.json();
+            if json {
+                print_json(&v);
+            } else {
+                let stages: Vec<String> = pick::STAGES
+                    .iter()
+                    .filter_map(|s| r.stages_ms.get(s).map(|ms| format!("{s} {ms:.0}")))
+                    .collect();
+                println!(
+                    "{}{}: lifted {:.3} m; stages ms: {}{}",
+                    r.outcome.name(),
+                    r.object
+                        .map(|o| format!(" ({} {})", o.label.as_str().unwrap_or(""), o.id))
+                        .unwrap_or_default(),
+                    r.lifted_m,
+                    stages.join(", "),
+                    if r.detail.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {}", r.detail)
+                    }
+                );
+            }
+            if r.outcome != pick::PickOutcome::Success {
                 return Err(Failure::Quiet);
             }
         }

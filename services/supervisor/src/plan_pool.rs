@@ -34,6 +34,32 @@ pub fn plan_through_pool(
         PlannerChoice::BiRrt => PlannerKind::BiRrt,
         PlannerChoice::Portfolio => PlannerKind::Portfolio,
     } as u32;
+    let members = pool_members(system, kind, choice)?;
+    let started_here = running_supervisor(system).is_none();
+    if started_here {
+        let dir = system.path.parent().map(|d| d.to_path_buf()).unwrap_or_default();
+        up_detached(system, &dir, STARTUP)?;
+    }
+    let ask = PoolAsk {
+        start: &p.start,
+        goals: &p.goals,
+        target_object: p.target_object,
+        scene_seq: SCENE_FILE,
+        seed_names: p.planner.seed_names(),
+    };
+    let result = race(system, &ask, kind, &members, deadline);
+    if started_here {
+        down(system, Duration::from_secs(10))?;
+    }
+    result.map_err(LifecycleError::Failed)
+}
+
+/// The pool members of `system` that run `kind` (a [`PlannerKind`] code), with their methods.
+pub fn pool_members(
+    system: &System,
+    kind: u32,
+    choice: PlannerChoice,
+) -> Result<Vec<(String, Method)>, LifecycleError> {
     let members: Vec<(String, Method)> = system
         .instances
         .iter()
@@ -47,21 +73,28 @@ pub fn plan_through_pool(
             choice.name()
         ))));
     }
-    let started_here = running_supervisor(system).is_none();
-    if started_here {
-        let dir = system.path.parent().map(|d| d.to_path_buf()).unwrap_or_default();
-        up_detached(system, &dir, STARTUP)?;
-    }
-    let result = race(system, p, kind, &members, deadline);
-    if started_here {
-        down(system, Duration::from_secs(10))?;
-    }
-    result.map_err(LifecycleError::Failed)
+    Ok(members)
 }
 
-fn race(
+/// What one race asks of the pool.
+pub struct PoolAsk<'a> {
+    /// Right-arm start configuration.
+    pub start: &'a [f64],
+    /// Ranked goal configurations.
+    pub goals: &'a [Vec<f64>],
+    /// Left out of the collision world.
+    pub target_object: Option<u32>,
+    /// [`homearm_ipc_types::plan::LATEST_SCENE`] or [`SCENE_FILE`].
+    pub scene_seq: u64,
+    /// The TrajOpt seeds in settings order (results name their seed by index).
+    pub seed_names: Vec<String>,
+}
+
+/// Broadcasts `ask` to a running pool and waits for the first valid success (or every member's
+/// failure); the result, the supervisor's kill time (ms) and the killed pids.
+pub fn race(
     system: &System,
-    p: &Prepared,
+    p: &PoolAsk<'_>,
     kind: u32,
     members: &[(String, Method)],
     deadline: Duration,
@@ -89,7 +122,7 @@ fn race(
         .publish(&rt.clock, 0, |r| {
             r.request_id = request_id;
             r.deadline_ns = deadline.as_nanos() as u64;
-            r.scene_seq = SCENE_FILE;
+            r.scene_seq = p.scene_seq;
             r.start = [0.0; MAX_GOAL_JOINTS];
             r.start[..n].copy_from_slice(&p.start[..n]);
             r.goals = [[0.0; MAX_GOAL_JOINTS]; MAX_IK_GOALS];
@@ -124,7 +157,7 @@ fn race(
                     wire::planner_code(m) == r.planner
                         && match m {
                             Method::TrajOpt { seed } => {
-                                p.planner.seed_names().iter().position(|s| s == seed) == Some(r.seed as usize)
+                                p.seed_names.iter().position(|s| s == seed) == Some(r.seed as usize)
                             }
                             Method::BiRrt => true,
                         }

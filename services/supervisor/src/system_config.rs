@@ -267,3 +267,44 @@ impl System {
         })
     }
 }
+
+impl System {
+    /// This system with every process's `--scene` argument replaced by `scene` (an absolute
+    /// path), written beside the state (`<state_dir>/scene-system.toml`) and loaded from there;
+    /// the state folder stays the same, so it is the same system to `up`, `down` and `status`.
+    pub fn with_scene(&self, scene: &Path) -> Result<System, InputError> {
+        let fail = |m: String| InputError(format!("{}: {m}", self.path.display()));
+        let scene = std::fs::canonicalize(scene)
+            .map_err(|e| InputError(format!("--scene {}: {e}", scene.display())))?;
+        let text = std::fs::read_to_string(&self.path).map_err(|e| fail(format!("cannot read: {e}")))?;
+        let mut doc: toml::Table = toml::from_str(&text).map_err(|e| fail(e.to_string()))?;
+        if let Some(toml::Value::Array(procs)) = doc.get_mut("process") {
+            for p in procs.iter_mut() {
+                if let Some(toml::Value::Array(args)) = p.get_mut("args")
+                    && let Some(k) = args.iter().position(|a| a.as_str() == Some("--scene"))
+                    && k + 1 < args.len()
+                {
+                    args[k + 1] = toml::Value::String(scene.display().to_string());
+                }
+            }
+        }
+        let sup = doc
+            .entry("supervisor")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if let toml::Value::Table(t) = sup {
+            t.insert(
+                "state_dir".into(),
+                toml::Value::String(self.state_dir.display().to_string()),
+            );
+        }
+        std::fs::create_dir_all(&self.state_dir)
+            .map_err(|e| fail(format!("{}: {e}", self.state_dir.display())))?;
+        let out = self.state_dir.join("scene-system.toml");
+        crate::supervise::write_atomic(
+            &out,
+            toml::to_string(&doc).map_err(|e| fail(e.to_string()))?.as_bytes(),
+        )
+        .map_err(|e| fail(format!("{}: {e}", out.display())))?;
+        System::load(&out)
+    }
+}

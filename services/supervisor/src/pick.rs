@@ -1,0 +1,665 @@
+//! `homearm pick`: the paper's whole pipeline through the running processes. The arm goes to the
+//! ready (wing) configuration, perception's next estimate gives the target, grasp/IK its ranked
+//! goals, the planner pool races a trajectory that stops short of it, the sim executes it, the
+//! palm range sensor servos the final approach, the hand closes, the arm lifts by 10 cm, and the
+//! sim's ground truth tells whether the object rose with the hand.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use serde_json::{Value, json};
+
+use homearm_grasp_ik::ik::{IkOptions, IkSolver};
+use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory, MAX_TRAJ_POINTS};
+use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, MAX_IK_GOALS, TargetKind};
+use homearm_ipc_types::perception::{ObjectEstimate, ObjectKind, SceneEstimate, SceneStatus};
+use homearm_ipc_types::plan::{LATEST_SCENE, PlannerKind};
+use homearm_ipc_types::sim::{Arm, ExecutionState, GroundTruth, HandRange, JointState, TrajectoryStatus};
+use homearm_ipc_types::{Payload, Source};
+use homearm_planner::Outcome;
+use homearm_planner::settings::PlannerSettings;
+use homearm_planner::timing::{Timed, parameterize};
+use homearm_runtime::{Publisher, Runtime, Subscriber};
+use homearm_urdf::Robot;
+
+use crate::InputError;
+use crate::lifecycle::LifecycleError;
+use crate::plan_cli::PlannerChoice;
+use crate::plan_pool::{PoolAsk, pool_members, race};
+use crate::system_config::System;
+
+/// Which object to pick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TargetChoice {
+    /// The nearest graspable cylinder to the right shoulder.
+    Nearest,
+    /// An object whose detection label is this.
+    Label(String),
+    /// A perception track id.
+    Id(u32),
+}
+
+impl TargetChoice {
+    /// `--object LABEL|ID` (none: the nearest graspable cylinder).
+    pub fn parse(s: Option<&str>) -> Result<Self, InputError> {
+        match s {
+            None => Ok(Self::Nearest),
+            Some(t) if t.trim().is_empty() => Err(InputError("--object '': give a label or an id".into())),
+            Some(t) => Ok(match t.parse::<u32>() {
+                Ok(id) => Self::Id(id),
+                Err(_) => Self::Label(t.to_string()),
+            }),
+        }
+    }
+}
+
+/// How a pick ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PickOutcome {
+    Success,
+    /// No usable scene estimate (no table, no valid depth) in time.
+    PerceptionFailed,
+    ObjectNotFound,
+    NoReachableGrasp,
+    PlanningFailed,
+    /// The sim rejected or aborted a trajectory.
+    ExecutionFailed,
+    /// The fingers closed on nothing.
+    GraspMissed,
+    /// Held, but the ground truth says the object did not rise with the hand.
+    NotLifted,
+}
+
+impl PickOutcome {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Success => "Success",
+            Self::PerceptionFailed => "PerceptionFailed",
+            Self::ObjectNotFound => "ObjectNotFound",
+            Self::NoReachableGrasp => "NoReachableGrasp",
+            Self::PlanningFailed => "PlanningFailed",
+            Self::ExecutionFailed => "ExecutionFailed",
+            Self::GraspMissed => "GraspMissed",
+            Self::NotLifted => "NotLifted",
+        }
+    }
+}
+
+/// The stages timed, in order.
+pub const STAGES: [&str; 8] = [
+    "perceive",
+    "grasp_ik",
+    "plan",
+    "kill_losers",
+    "execute",
+    "approach",
+    "grasp",
+    "lift",
+];
+
+/// What a pick reports.
+#[derive(Debug, Clone)]
+pub struct PickReport {
+    pub outcome: PickOutcome,
+    pub detail: String,
+    pub object: Option<ObjectEstimate>,
+    pub stages_ms: BTreeMap<&'static str, f64>,
+    /// From the depth frame's capture to the plan in hand.
+    pub sensor_to_plan_ms: Option<f64>,
+    /// How far the true object rose (ground truth), metres.
+    pub lifted_m: f64,
+    /// Whether the arm is back at ready after a failure.
+    pub returned_to_ready: bool,
+}
+
+impl PickReport {
+    /// The `homearm pick` JSON.
+    pub fn json(&self) -> Value {
+        let object = self.object.map(|o| {
+            json!({
+                "id": o.id,
+                "label": o.label.as_str().unwrap_or(""),
+                "kind": if o.kind == ObjectKind::Cylinder as u32 { "cylinder" } else { "box" },
+                "position": o.position,
+                "dimensions": o.dimensions,
+                "flags": o.flags,
+            })
+        });
+        json!({
+            "outcome": self.outcome.name(),
+            "object": object,
+            "stages_ms": self.stages_ms,
+            "lifted_m": self.lifted_m,
+            "sensor_to_plan_ms": self.sensor_to_plan_ms,
+            "returned_to_ready": self.returned_to_ready,
+            "detail": self.detail,
+        })
+    }
+}
+
+/// Options of one pick.
+#[derive(Debug, Clone)]
+pub struct PickOptions {
+    pub target: TargetChoice,
+    /// Planning time allowed.
+    pub deadline: Duration,
+}
+
+/// Lift height, metres.
+pub const LIFT_M: f64 = 0.10;
+/// A pick succeeds when the object rose by at least this share of the lift.
+const LIFTED_SHARE: f64 = 0.8;
+/// Cylinders wider than this do not fit the hand, metres.
+const MAX_GRASP_RADIUS_M: f64 = 0.05;
+/// The right shoulder in the base frame (urdf: torso at 0.7 m, shoulder 0.17 m right, 0.4 up).
+const RIGHT_SHOULDER: [f64; 3] = [0.0, -0.17, 1.1];
+/// Distance from the palm range sensor to the tool point along the approach (urdf), metres.
+const PALM_TO_TOOL_M: f64 = 0.064;
+/// Approach steps at most, and when the palm reading is close enough, metres.
+const APPROACH_STEPS: usize = 3;
+const APPROACH_TOL_M: f64 = 0.004;
+/// Share of the planner's joint speeds used for the ready, approach and lift moves.
+const SLOW: f64 = 0.4;
+/// Time allowed for messages that should come at once (a grasp answer, a fresh estimate).
+const ANSWER_WAIT: Duration = Duration::from_secs(5);
+
+/// The ports and models one pick uses.
+struct Pick<'a> {
+    rt: Runtime,
+    system: &'a System,
+    robot: Robot,
+    settings: PlannerSettings,
+    chain: homearm_urdf::Chain,
+    vmax: Vec<f64>,
+    trajectories: Publisher<JointTrajectory>,
+    hands: Publisher<HandCommand>,
+    grasps: Publisher<GraspRequest>,
+    joints: Subscriber<JointState>,
+    status: Subscriber<TrajectoryStatus>,
+    range: Subscriber<HandRange>,
+    scenes: Subscriber<SceneEstimate>,
+    goals: Subscriber<IkGoals>,
+    truth: Subscriber<GroundTruth>,
+    next_id: u64,
+}
+
+type Step<T> = Result<T, (PickOutcome, String)>;
+
+impl<'a> Pick<'a> {
+    fn new(system: &'a System, config_dir: &Path) -> Result<Self, String> {
+        let robot = Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| e.to_string())?;
+        let settings = PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| e.to_string())?;
+        let chain = robot
+            .group(Group::RightArm.name())
+            .map_err(|e| e.to_string())?
+            .clone();
+        let vmax = chain
+            .joints
+            .iter()
+            .map(|&j| robot.model.joints[j].limits.velocity * settings.timing.velocity_scale * SLOW)
+            .collect();
+        let rt = Runtime::new(
+            &system.config.ipc,
+            &format!("pick-{}", std::process::id()),
+            Source::Tool,
+            0,
+        )
+        .map_err(|e| e.to_string())?;
+        let e = |e: homearm_runtime::RuntimeError| e.to_string();
+        Ok(Self {
+            trajectories: rt.publisher(&rt.names.joint_trajectory()).map_err(e)?,
+            hands: rt.publisher(&rt.names.hand_command()).map_err(e)?,
+            grasps: rt.publisher(&rt.names.grasp_request()).map_err(e)?,
+            joints: rt.subscriber(&rt.names.joint_state()).map_err(e)?,
+            status: rt.subscriber(&rt.names.trajectory_status()).map_err(e)?,
+            range: rt.subscriber(&rt.names.hand_range()).map_err(e)?,
+            scenes: rt.subscriber(&rt.names.scene_estimate()).map_err(e)?,
+            goals: rt.subscriber(&rt.names.ik_goals()).map_err(e)?,
+            truth: rt.subscriber(&rt.names.ground_truth()).map_err(e)?,
+            rt,
+            system,
+            robot,
+            settings,
+            chain,
+            vmax,
+            next_id: (std::process::id() as u64) << 32,
+        })
+    }
+
+    /// Polls `f` on new messages until it gives a value or `limit` passes.
+    fn wait<T>(
+        &self,
+        limit: Duration,
+        mut f: impl FnMut(&Self) -> Result<Option<T>, String>,
+    ) -> Result<Option<T>, String> {
+        let until = Instant::now() + limit;
+        loop {
+            if let Some(v) = f(self)? {
+                return Ok(Some(v));
+            }
+            if Instant::now() > until {
+                return Ok(None);
+            }
+            let _ = self.rt.node().wait(Duration::from_millis(1));
+        }
+    }
+
+    /// The latest joint state's right-arm configuration (waits for one).
+    fn arm_q(&self) -> Step<Vec<f64>> {
+        let s = self
+            .wait(ANSWER_WAIT, |p| p.joints.latest().map_err(|e| e.to_string()))
+            .map_err(|e| (PickOutcome::ExecutionFailed, e))?
+            .ok_or((
+                PickOutcome::ExecutionFailed,
+                "no joint state from the sim".to_string(),
+            ))?;
+        if s.len as usize != self.robot.model.dof() {
+            return Err((
+                PickOutcome::ExecutionFailed,
+                format!(
+                    "joint state of {} joints, the model has {}",
+                    s.len,
+                    self.robot.model.dof()
+                ),
+            ));
+        }
+        Ok(self.chain.gather(&s.position[..s.len as usize]))
+    }
+
+    /// Sends a timed right-arm trajectory and waits until the sim has executed it.
+    fn execute(&mut self, t: &Timed) -> Step<()> {
+        self.next_id += 1;
+        let id = self.next_id;
+        let n = self.chain.dof();
+        let points = t.t.len().min(MAX_TRAJ_POINTS);
+        self.trajectories
+            .publish(&self.rt.clock, 0, |m| {
+                m.trajectory_id = id;
+                m.group = Group::RightArm as u32;
+                m.n_joints = n as u32;
+                m.n_points = points as u32;
+                for i in 0..points {
+                    m.time_s[i] = t.t[i];
+                    m.positions[i][..n].copy_from_slice(&t.q[i][..n]);
+                    m.velocities[i][..n].copy_from_slice(&t.qd[i][..n]);
+                }
+            })
+            .map_err(|e| (PickOutcome::ExecutionFailed, e.to_string()))?;
+        let limit = Duration::from_secs_f64(t.duration() + 3.0);
+        let state = self
+            .wait(limit, |p| {
+                let mut done = None;
+                p.status
+                    .receive(|s| {
+                        if s.trajectory_id == id && s.state != ExecutionState::Executing as u32 {
+                            done = Some(s.state);
+                        }
+                    })
+                    .map_err(|e| e.to_string())?;
+                Ok(done)
+            })
+            .map_err(|e| (PickOutcome::ExecutionFailed, e))?;
+        match state {
+            Some(s) if s == ExecutionState::Succeeded as u32 => Ok(()),
+            Some(s) => Err((
+                PickOutcome::ExecutionFailed,
+                format!("trajectory {id} ended in state {s} (rejected or aborted; see the sim's faults)"),
+            )),
+            None => Err((
+                PickOutcome::ExecutionFailed,
+                format!("trajectory {id} not finished within {:.1} s", limit.as_secs_f64()),
+            )),
+        }
+    }
+
+    /// A slow straight joint-space move from the current configuration to `to`.
+    fn move_to(&mut self, to: &[f64]) -> Step<()> {
+        let from = self.arm_q()?;
+        if from.iter().zip(to).all(|(a, b)| (a - b).abs() < 1e-3) {
+            return Ok(());
+        }
+        let t = parameterize(
+            &[from, to.to_vec()],
+            &self.vmax,
+            &self.settings.timing,
+            MAX_TRAJ_POINTS,
+        );
+        self.execute(&t)
+    }
+
+    /// Moves the tool by `delta` (base frame) keeping its orientation, through IK.
+    fn move_tool(&mut self, delta: &Vector3<f64>) -> Step<()> {
+        let q = self.arm_q()?;
+        let mut target = self.chain.fk(&q);
+        target.translation.vector += delta;
+        let mut ik = IkSolver::new(self.chain.clone(), IkOptions::default());
+        let to = ik.solve(&target, &q).ok_or((
+            PickOutcome::ExecutionFailed,
+            format!("no IK solution moving the tool by {:.3} m", delta.norm()),
+        ))?;
+        self.move_to(&to)
+    }
+
+    fn hand(&self, mode: HandMode, closure_rad: f64) -> Step<()> {
+        self.hands
+            .publish(&self.rt.clock, 0, |h| {
+                h.arm = Arm::Right as u32;
+                h.mode = mode as u32;
+                h.closure_rad = closure_rad;
+                h.max_effort_nm = 1.0;
+            })
+            .map_err(|e| (PickOutcome::ExecutionFailed, e.to_string()))
+    }
+
+    fn latest_range(&self) -> Step<HandRange> {
+        self.wait(ANSWER_WAIT, |p| p.range.latest().map_err(|e| e.to_string()))
+            .map_err(|e| (PickOutcome::ExecutionFailed, e))?
+            .map(|b| *b)
+            .ok_or((PickOutcome::ExecutionFailed, "no hand range reading".to_string()))
+    }
+
+    /// The next ground-truth message.
+    fn truth(&self) -> Step<GroundTruth> {
+        let _ = self.truth.latest();
+        self.wait(ANSWER_WAIT, |p| p.truth.latest().map_err(|e| e.to_string()))
+            .map_err(|e| (PickOutcome::NotLifted, e))?
+            .map(|b| *b)
+            .ok_or((PickOutcome::NotLifted, "no ground truth from the sim".to_string()))
+    }
+
+    /// The first usable scene estimate captured after `after_ns` (system clock).
+    fn perceive(&self, after_ns: u64) -> Step<Box<SceneEstimate>> {
+        let mut last_status = None;
+        let found = self
+            .wait(ANSWER_WAIT, |p| {
+                let mut got = None;
+                p.scenes
+                    .receive(|s| {
+                        if s.header.source_stamp_ns > after_ns {
+                            last_status = Some(s.status);
+                            if s.status == SceneStatus::Ok as u32 {
+                                let mut b = SceneEstimate::boxed_zeroed();
+                                *b = *s;
+                                got = Some(b);
+                            }
+                        }
+                    })
+                    .map_err(|e| e.to_string())?;
+                Ok(got)
+            })
+            .map_err(|e| (PickOutcome::PerceptionFailed, e))?;
+        found.ok_or_else(|| {
+            (
+                PickOutcome::PerceptionFailed,
+                match last_status {
+                    Some(s) => format!("no usable scene estimate: the last had status {s}"),
+                    None => "no scene estimate from perception".to_string(),
+                },
+            )
+        })
+    }
+
+    /// Ranked goals for an object of the latest estimate.
+    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<Vec<f64>>> {
+        self.next_id += 1;
+        let id = self.next_id;
+        self.grasps
+            .publish(&self.rt.clock, 0, |r| {
+                r.request_id = id;
+                r.target_kind = TargetKind::Object as u32;
+                r.object_id = object.id;
+                r.target_position = object.position;
+                r.arm = Arm::Right as u32;
+                r.goal_choice = GoalChoice::Natural as u32;
+                r.max_goals = MAX_IK_GOALS as u32;
+            })
+            .map_err(|e| (PickOutcome::NoReachableGrasp, e.to_string()))?;
+        let answer = self
+            .wait(ANSWER_WAIT, |p| {
+                let mut got = None;
+                p.goals
+                    .receive(|g| {
+                        if g.request_id == id {
+                            got = Some(*g);
+                        }
+                    })
+                    .map_err(|e| e.to_string())?;
+                Ok(got)
+            })
+            .map_err(|e| (PickOutcome::NoReachableGrasp, e))?
+            .ok_or((
+                PickOutcome::NoReachableGrasp,
+                "grasp-ik did not answer".to_string(),
+            ))?;
+        if answer.status != GraspStatus::Ok as u32 || answer.n_goals == 0 {
+            return Err((
+                PickOutcome::NoReachableGrasp,
+                format!("grasp-ik: status {} with {} goals", answer.status, answer.n_goals),
+            ));
+        }
+        Ok(answer.goals[..answer.n_goals as usize]
+            .iter()
+            .map(|g| g.q[..g.n_joints as usize].to_vec())
+            .collect())
+    }
+
+    /// Races the pool from the current configuration to one of `goals`; the trajectory and the
+    /// kill time.
+    fn plan(&self, goals: &[Vec<f64>], target: Option<u32>, deadline: Duration) -> Step<(Timed, f64)> {
+        let start = self.arm_q()?;
+        let kind = PlannerKind::TrajOpt as u32;
+        let members = pool_members(self.system, kind, PlannerChoice::TrajOpt).map_err(|e| match e {
+            LifecycleError::Input(i) => (PickOutcome::PlanningFailed, i.0),
+            LifecycleError::Failed(m) => (PickOutcome::PlanningFailed, m),
+        })?;
+        let ask = PoolAsk {
+            start: &start,
+            goals,
+            target_object: target,
+            scene_seq: LATEST_SCENE,
+            seed_names: self.settings.seeds.iter().map(|s| s.name.clone()).collect(),
+        };
+        let (r, kill_ms, _) = race(self.system, &ask, kind, &members, deadline)
+            .map_err(|e| (PickOutcome::PlanningFailed, e))?;
+        match (r.plan.outcome, r.plan.trajectory) {
+            (Outcome::Success, Some(t)) => Ok((t, kill_ms)),
+            (o, _) => Err((PickOutcome::PlanningFailed, format!("{o:?}: {}", r.plan.detail))),
+        }
+    }
+}
+
+/// The object `choice` names among an estimate's objects.
+pub fn select_target(est: &SceneEstimate, choice: &TargetChoice) -> Result<ObjectEstimate, String> {
+    let objects = &est.objects[..(est.n_objects as usize).min(est.objects.len())];
+    let seen = || {
+        objects
+            .iter()
+            .map(|o| format!("{} ({})", o.id, o.label.as_str().unwrap_or("")))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let shoulder = Vector3::from(RIGHT_SHOULDER);
+    let by_distance = |a: &&ObjectEstimate, b: &&ObjectEstimate| {
+        let d = |o: &ObjectEstimate| (Vector3::from(o.position) - shoulder).norm();
+        d(a).total_cmp(&d(b))
+    };
+    let found = match choice {
+        TargetChoice::Id(id) => objects.iter().find(|o| o.id == *id),
+        TargetChoice::Label(l) => objects
+            .iter()
+            .filter(|o| o.label.as_str() == Some(l.as_str()))
+            .min_by(by_distance),
+        TargetChoice::Nearest => objects
+            .iter()
+            .filter(|o| o.kind == ObjectKind::Cylinder as u32 && o.dimensions[0] <= MAX_GRASP_RADIUS_M)
+            .min_by(by_distance),
+    };
+    found.copied().ok_or_else(|| match choice {
+        TargetChoice::Id(id) => format!("no object with track id {id}; seen: {}", seen()),
+        TargetChoice::Label(l) => format!("no object labelled '{l}'; seen: {}", seen()),
+        TargetChoice::Nearest => format!("no graspable cylinder; seen: {}", seen()),
+    })
+}
+
+/// Runs one pick on a running system.
+pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickReport, String> {
+    let mut p = Pick::new(system, config_dir)?;
+    let mut report = PickReport {
+        outcome: PickOutcome::Success,
+        detail: String::new(),
+        object: None,
+        stages_ms: BTreeMap::new(),
+        sensor_to_plan_ms: None,
+        lifted_m: 0.0,
+        returned_to_ready: false,
+    };
+    let ready = p
+        .robot
+        .named_config(Group::RightArm.name(), "wing")
+        .map_err(|e| e.to_string())?
+        .to_vec();
+    let result = run(&mut p, &ready, o, &mut report);
+    if let Err((outcome, detail)) = result {
+        report.outcome = outcome;
+        report.detail = detail;
+        // Back to ready: open the hand, and plan back unless the arm is there already.
+        let _ = p.hand(HandMode::Open, -0.2);
+        let here = p.arm_q().unwrap_or_default();
+        let at_ready = here.iter().zip(&ready).all(|(a, b)| (a - b).abs() < 0.02);
+        report.returned_to_ready = at_ready
+            || p.plan(std::slice::from_ref(&ready), None, o.deadline)
+                .and_then(|(t, _)| p.execute(&t))
+                .is_ok();
+    }
+    Ok(report)
+}
+
+fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
+    report.stages_ms.insert(name, t0.elapsed().as_secs_f64() * 1e3);
+}
+
+fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport) -> Step<()> {
+    p.hand(HandMode::Open, -0.2)?;
+    p.move_to(ready)?;
+    let t0 = Instant::now();
+    let est = p.perceive(p.rt.clock.now_ns())?;
+    stage(report, "perceive", t0);
+    let target = select_target(&est, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
+    report.object = Some(target);
+    let t0 = Instant::now();
+    let goals = p.grasp(&target)?;
+    stage(report, "grasp_ik", t0);
+    let t0 = Instant::now();
+    let (trajectory, kill_ms) = p.plan(&goals, Some(target.id), o.deadline)?;
+    stage(report, "plan", t0);
+    report.stages_ms.insert("kill_losers", kill_ms);
+    report.sensor_to_plan_ms =
+        Some(p.rt.clock.now_ns().saturating_sub(est.header.source_stamp_ns) as f64 / 1e6);
+    let t0 = Instant::now();
+    p.execute(&trajectory)?;
+    stage(report, "execute", t0);
+    // Final approach along the tool's axis, servoed on the palm sensor: the tool point on the
+    // object's axis reads the palm-to-tool distance less the radius.
+    let t0 = Instant::now();
+    let want = (PALM_TO_TOOL_M - target.dimensions[0]).max(0.005);
+    for _ in 0..APPROACH_STEPS {
+        let q = p.arm_q()?;
+        let tool = p.chain.fk(&q);
+        let axis = tool.rotation * Vector3::z();
+        let r = p.latest_range()?;
+        let step = if r.valid[0] == 1 {
+            r.palm_m[0] - want
+        } else {
+            // Nothing in the palm sensor's range: go by the estimate (horizontal distance).
+            let d = Vector3::from(target.position) - tool.translation.vector;
+            Vector3::new(d.x, d.y, 0.0).norm()
+        };
+        if step.abs() < APPROACH_TOL_M {
+            break;
+        }
+        p.move_tool(&(axis * step))?;
+    }
+    stage(report, "approach", t0);
+    let t0 = Instant::now();
+    let before = p.truth()?;
+    p.hand(HandMode::Close, 1.4)?;
+    let held = p
+        .wait(Duration::from_secs(3), |p| {
+            let mut h = None;
+            p.range
+                .receive(|r| {
+                    if r.holding[0] == 1 {
+                        h = Some(());
+                    }
+                })
+                .map_err(|e| e.to_string())?;
+            Ok(h)
+        })
+        .map_err(|e| (PickOutcome::GraspMissed, e))?;
+    stage(report, "grasp", t0);
+    if held.is_none() {
+        return Err((PickOutcome::GraspMissed, "the fingers closed on nothing".into()));
+    }
+    let t0 = Instant::now();
+    p.move_tool(&Vector3::new(0.0, 0.0, LIFT_M))?;
+    stage(report, "lift", t0);
+    let after = p.truth()?;
+    let held_id = after.held[Arm::Right as usize];
+    let z = |g: &GroundTruth| {
+        (0..g.n_objects as usize)
+            .find(|&k| g.ids[k] == held_id)
+            .map(|k| g.positions[k][2])
+    };
+    report.lifted_m = match (z(&before), z(&after)) {
+        (Some(a), Some(b)) => b - a,
+        _ => 0.0,
+    };
+    if held_id == 0 || report.lifted_m < LIFT_M * LIFTED_SHARE {
+        return Err((
+            PickOutcome::NotLifted,
+            format!(
+                "the object rose {:.3} m with the hand (held id {held_id})",
+                report.lifted_m
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Time allowed for a system this command starts to come up.
+const STARTUP: Duration = Duration::from_secs(30);
+
+/// `homearm pick`: attaches to the running system, or starts it (on `scene` when given) and
+/// stops it afterwards.
+pub fn pick_with_system(
+    system: &System,
+    config_dir: &Path,
+    scene: Option<&Path>,
+    o: &PickOptions,
+) -> Result<PickReport, LifecycleError> {
+    let running = crate::lifecycle::running_supervisor(system).is_some();
+    if let Some(s) = scene {
+        homearm_scene::Scene::load(s).map_err(|e| LifecycleError::Input(InputError(e.to_string())))?;
+        if running {
+            return Err(LifecycleError::Input(InputError(format!(
+                "--scene {}: a system already runs for prefix '{}' on its own scene; `homearm down` first, or drop --scene",
+                s.display(),
+                system.config.ipc.prefix
+            ))));
+        }
+    }
+    let sys = match scene {
+        Some(s) => system.with_scene(s).map_err(LifecycleError::Input)?,
+        None => system.clone(),
+    };
+    if !running {
+        crate::lifecycle::up_detached(&sys, config_dir, STARTUP)?;
+    }
+    let r = pick(&sys, config_dir, o).map_err(LifecycleError::Failed);
+    if !running {
+        crate::lifecycle::down(&sys, Duration::from_secs(10))?;
+    }
+    r
+}
