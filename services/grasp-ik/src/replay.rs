@@ -62,7 +62,7 @@ impl GraspReplay {
 
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.base_scene, e) {
+        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.base_scene, e, false) {
             self.scene = s;
         }
     }

@@ -141,6 +141,9 @@ pub struct Grasper {
     pub options: RequestOptions,
 }
 
+/// Step of the approach reachability check, metres.
+const APPROACH_STEP_M: f64 = 0.02;
+
 impl Grasper {
     /// Loads the allowed-collision matrix from `cache_dir` (computing it once if needed).
     pub fn new(robot: Robot, options: RequestOptions, cache_dir: &Path) -> Result<Self, String> {
@@ -235,6 +238,7 @@ impl Grasper {
             grasps,
             choice,
             q_full,
+            go.standoff_m,
         )
     }
 
@@ -257,10 +261,11 @@ impl Grasper {
             theta_rad: theta,
             base_from_tool: *pose,
         }];
-        self.solve(scene, None, side, chain, theta, grasps, choice, q_full)
+        self.solve(scene, None, side, chain, theta, grasps, choice, q_full, 0.0)
     }
 
     #[allow(clippy::too_many_arguments)]
+    /// `approach_m`: the distance the tool must be able to advance along its z from each goal.
     fn solve(
         &self,
         scene: &Scene,
@@ -271,6 +276,7 @@ impl Grasper {
         grasps: Vec<GraspPose>,
         choice: GoalChoice,
         q_full: &[f64],
+        approach_m: f64,
     ) -> Result<Answer, GraspFailure> {
         let m = &self.robot.model;
         let mut chain = chain.clone();
@@ -289,6 +295,10 @@ impl Grasper {
         let collider = SceneCollider::new(scene, exclude);
         let links = self.moving_links(&chain);
         let mut solver = IkSolver::new(chain.clone(), self.options.ik);
+        // The final approach (the standoff, along the tool's z) must be reachable from a goal in
+        // small local steps, or the servoed approach that follows the plan cannot finish.
+        let mut approach = IkSolver::new(chain.clone(), self.options.ik);
+        let approach_steps = (approach_m / APPROACH_STEP_M).ceil() as usize;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(match choice {
             GoalChoice::Random(s) => s,
             GoalChoice::Natural => 0,
@@ -297,6 +307,7 @@ impl Grasper {
         let mut poses = vec![Pose::identity(); m.links.len()];
         let mut candidates = Vec::new();
         for g in grasps {
+            let axis = g.base_from_tool.rotation * Vector3::z();
             let sols = solver.solve_many(
                 &g.base_from_tool,
                 &[natural.clone(), wing.clone()],
@@ -305,7 +316,21 @@ impl Grasper {
                 |qa| {
                     chain.scatter(qa, &mut q);
                     m.forward_kinematics(&q, &mut poses);
-                    !collider.hits_scene(m, &poses, &links) && !hits_self(m, &self.acm, &poses, &links)
+                    if collider.hits_scene(m, &poses, &links) || hits_self(m, &self.acm, &poses, &links) {
+                        return false;
+                    }
+                    let mut here = qa.to_vec();
+                    (1..=approach_steps).all(|k| {
+                        let mut target = g.base_from_tool;
+                        target.translation.vector += axis * (approach_m * k as f64 / approach_steps as f64);
+                        match approach.descend(&target, here.clone()) {
+                            Some(next) => {
+                                here = next;
+                                true
+                            }
+                            None => false,
+                        }
+                    })
                 },
             );
             let mut goals: Vec<Goal> = sols

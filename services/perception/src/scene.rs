@@ -12,8 +12,9 @@ use homearm_scene::{ObjectKind, PlacedObject, Scene};
 pub const CUT_EXTRA_HEIGHT_M: f64 = 0.15;
 
 /// `base` with its objects replaced by those of `est`; `None` unless the estimate is usable
-/// (status `Ok`).
-pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate) -> Option<Scene> {
+/// (status `Ok`). With `grow_cut` (for collision worlds; not for grasping, which needs the seen
+/// size), objects flagged as cut are [`CUT_EXTRA_HEIGHT_M`] taller.
+pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, grow_cut: bool) -> Option<Scene> {
     if est.status != SceneStatus::Ok as u32 {
         return None;
     }
@@ -33,7 +34,7 @@ pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate) -> Option<Scene
             };
             let hk = if cylinder { 1 } else { 2 };
             let bottom = o.position[2] - dims[hk] / 2.0;
-            if o.flags & OBJECT_TOO_CLOSE != 0 {
+            if grow_cut && o.flags & OBJECT_TOO_CLOSE != 0 {
                 // Grow upwards from the bottom: the centre rises by half the extra height.
                 dims[hk] += CUT_EXTRA_HEIGHT_M;
                 pose.translation.vector += rot * nalgebra::Vector3::z() * (CUT_EXTRA_HEIGHT_M / 2.0);
@@ -88,7 +89,7 @@ mod tests {
         let base = Scene::load(&dir).unwrap();
         let mut est = SceneEstimate::boxed_zeroed();
         assert!(
-            with_perceived_objects(&base, &est).is_some(),
+            with_perceived_objects(&base, &est, true).is_some(),
             "status Ok, no objects"
         );
         est.n_objects = 2;
@@ -103,7 +104,9 @@ mod tests {
         est.objects[1].kind = WireKind::Box as u32;
         est.objects[1].flags = 0;
         est.objects[1].dimensions = [0.1, 0.05, 0.2];
-        let s = with_perceived_objects(&base, &est).unwrap();
+        let s = with_perceived_objects(&base, &est, true).unwrap();
+        let seen = with_perceived_objects(&base, &est, false).unwrap();
+        assert_eq!(seen.objects[0].dimensions, [0.035, 0.2, 0.0]);
         assert_eq!(s.boxes, base.boxes);
         assert_eq!(s.objects.iter().map(|o| o.id).collect::<Vec<_>>(), vec![7, 8]);
         assert_eq!(s.objects[0].surface, "table");
@@ -113,6 +116,6 @@ mod tests {
         assert!((cut.base_from_object.translation.z - (0.74 + cut.dimensions[1] / 2.0)).abs() < 1e-12);
         assert_eq!(s.objects[1].dimensions, [0.1, 0.05, 0.2]);
         est.status = SceneStatus::NoTable as u32;
-        assert!(with_perceived_objects(&base, &est).is_none());
+        assert!(with_perceived_objects(&base, &est, true).is_none());
     }
 }

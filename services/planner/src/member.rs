@@ -95,7 +95,7 @@ impl PoolMember {
 
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.scene, e) {
+        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.scene, e, true) {
             self.perceived = Some(s);
         }
     }

@@ -160,6 +160,8 @@ const PALM_TO_TOOL_M: f64 = 0.064;
 /// Approach steps at most, and when the palm reading is close enough, metres.
 const APPROACH_STEPS: usize = 3;
 const APPROACH_TOL_M: f64 = 0.004;
+/// Cartesian moves (approach, lift) are solved in steps of this, metres.
+const CARTESIAN_STEP_M: f64 = 0.01;
 /// Share of the planner's joint speeds used for the ready, approach and lift moves.
 const SLOW: f64 = 0.4;
 /// Time allowed for messages that should come at once (a grasp answer, a fresh estimate).
@@ -329,17 +331,29 @@ impl<'a> Pick<'a> {
         self.execute(&t)
     }
 
-    /// Moves the tool by `delta` (base frame) keeping its orientation, through IK.
-    fn move_tool(&mut self, delta: &Vector3<f64>) -> Step<()> {
+    /// Moves the tool by `delta` (base frame) in a straight line keeping its orientation: IK in
+    /// steps of at most 1 cm, each from the last (no jump to another arm branch). An unreachable
+    /// step fails with `outcome`.
+    fn move_tool(&mut self, delta: &Vector3<f64>, outcome: PickOutcome) -> Step<()> {
         let q = self.arm_q()?;
-        let mut target = self.chain.fk(&q);
-        target.translation.vector += delta;
+        let start = self.chain.fk(&q);
+        let steps = ((delta.norm() / CARTESIAN_STEP_M).ceil() as usize).max(1);
         let mut ik = IkSolver::new(self.chain.clone(), IkOptions::default());
-        let to = ik.solve(&target, &q).ok_or((
-            PickOutcome::ExecutionFailed,
-            format!("no IK solution moving the tool by {:.3} m", delta.norm()),
-        ))?;
-        self.move_to(&to)
+        let mut path = vec![q.clone()];
+        for k in 1..=steps {
+            let mut target = start;
+            target.translation.vector += delta * (k as f64 / steps as f64);
+            let next = ik.descend(&target, path[path.len() - 1].clone()).ok_or((
+                outcome,
+                format!(
+                    "no IK solution moving the tool by {:.3} m (step {k} of {steps})",
+                    delta.norm()
+                ),
+            ))?;
+            path.push(next);
+        }
+        let t = parameterize(&path, &self.vmax, &self.settings.timing, MAX_TRAJ_POINTS);
+        self.execute(&t)
     }
 
     fn hand(&self, mode: HandMode, closure_rad: f64) -> Step<()> {
@@ -579,7 +593,7 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
         if step.abs() < APPROACH_TOL_M {
             break;
         }
-        p.move_tool(&(axis * step))?;
+        p.move_tool(&(axis * step), PickOutcome::NoReachableGrasp)?;
     }
     stage(report, "approach", t0);
     let t0 = Instant::now();
@@ -603,7 +617,7 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
         return Err((PickOutcome::GraspMissed, "the fingers closed on nothing".into()));
     }
     let t0 = Instant::now();
-    p.move_tool(&Vector3::new(0.0, 0.0, LIFT_M))?;
+    p.move_tool(&Vector3::new(0.0, 0.0, LIFT_M), PickOutcome::ExecutionFailed)?;
     stage(report, "lift", t0);
     let after = p.truth()?;
     let held_id = after.held[Arm::Right as usize];
