@@ -118,6 +118,10 @@ pub struct RequestOptions {
     pub solutions_per_grasp: usize,
     /// IK starts per grasp pose (natural and wing first, then random). Default 10.
     pub attempts_per_grasp: usize,
+    /// Keep only goals from which the tool can advance by the standoff along its z (the final
+    /// approach a pick servos) in local IK steps. Default false (the paper's protocol plans to
+    /// every pre-grasp goal).
+    pub require_approach: bool,
 }
 
 impl Default for RequestOptions {
@@ -130,6 +134,7 @@ impl Default for RequestOptions {
             },
             solutions_per_grasp: 8,
             attempts_per_grasp: 10,
+            require_approach: false,
         }
     }
 }
@@ -238,7 +243,11 @@ impl Grasper {
             grasps,
             choice,
             q_full,
-            go.standoff_m,
+            if self.options.require_approach {
+                go.standoff_m
+            } else {
+                0.0
+            },
         )
     }
 

@@ -29,11 +29,20 @@ struct Ik {
     attempts_per_grasp: usize,
 }
 
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Service {
+    #[serde(default)]
+    require_approach: bool,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
     heuristic: Heuristic,
     ik: Ik,
+    #[serde(default)]
+    service: Service,
 }
 
 /// Reads the settings; every error names the file and the field and says what is accepted.
@@ -99,5 +108,6 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
         },
         solutions_per_grasp: f.ik.solutions_per_grasp,
         attempts_per_grasp: f.ik.attempts_per_grasp,
+        require_approach: f.service.require_approach,
     })
 }

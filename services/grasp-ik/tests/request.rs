@@ -114,6 +114,7 @@ fn pose_targets_get_goals() {
 fn grasp_settings_load_and_bad_values_are_named() {
     let o = homearm_grasp_ik::settings::load(&repo().join("config/grasp.toml")).unwrap();
     assert_eq!(o.grasp.step_deg, 10.0);
+    assert!(o.require_approach);
     let dir = std::env::temp_dir().join(format!("homearm-grasp-settings-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = std::fs::read_to_string(repo().join("config/grasp.toml")).unwrap();
@@ -121,6 +122,11 @@ fn grasp_settings_load_and_bad_values_are_named() {
         ("step_deg = 10.0", "step_deg = 0.0", "heuristic.step_deg"),
         ("standoff_m = 0.06", "standoff_m = 6", "heuristic.standoff_m"),
         ("[ik]", "[ik]\ncolour = 1", "colour"),
+        (
+            "require_approach = true",
+            "require_approach = \"yes\"",
+            "require_approach",
+        ),
     ] {
         let p = dir.join("grasp.toml");
         std::fs::write(&p, good.replace(from, to)).unwrap();

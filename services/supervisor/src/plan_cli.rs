@@ -146,7 +146,11 @@ impl Loaded {
             Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
         let settings =
             PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| InputError(e.to_string()))?;
-        let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+        let mut options =
+            homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+        // The paper's protocol: plan to every pre-grasp goal (the service's approach check is for
+        // picks).
+        options.require_approach = false;
         let grasper =
             Grasper::new(robot.clone(), options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
         Ok(Self {
