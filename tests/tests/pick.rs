@@ -1,0 +1,153 @@
+//! `homearm pick` through the real processes (sim, perception, grasp-ik, the planner pool): the
+//! default pick lifts the bottle in the sim's ground truth; failures (a missing label, an
+//! unreachable object) say which, return the arm to ready and leave the system running; bad
+//! arguments exit 2.
+
+use std::path::Path;
+use std::time::Duration;
+
+use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use serde_json::Value;
+
+const WATCHDOG: Duration = Duration::from_secs(60);
+
+fn repo() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A system file for the whole pipeline under its own prefix, on `scene`.
+fn system(dir: &Path, prefix: &str, scene: &Path) -> String {
+    let config = repo().join("config").display().to_string();
+    let scene = scene.display().to_string();
+    let path = dir.join("system.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             [[process]]\nname = \"perception\"\nbinary = \"homearm-perception\"\nargs = [\"--config\", {config:?}]\n\
+             [[process]]\nname = \"grasp-ik\"\nbinary = \"homearm-grasp-ik\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             seeds = [\"straight\", \"wing\"]\n"
+        ),
+    )
+    .unwrap();
+    path.display().to_string()
+}
+
+fn pick(args: &[&str]) -> (Option<i32>, Value) {
+    let mut a = vec!["pick", "--json"];
+    a.extend_from_slice(args);
+    let out = homearm(&a);
+    let v = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    (out.status.code(), v)
+}
+
+#[test]
+fn pick_lifts_the_bottle_through_the_processes() {
+    let prefix = unique_prefix("pick");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let sys = system(&dir.0, &prefix, &config.join("scenes/kitchen_table.toml"));
+    // No system runs: pick starts it, and stops it after.
+    let (code, v) = pick(&["--system", &sys, "--config", config.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["outcome"], "Success", "{v}");
+    assert_eq!(v["object"]["label"], "bottle", "{v}");
+    let lifted = v["lifted_m"].as_f64().unwrap();
+    assert!(lifted >= 0.08, "lifted {lifted} m in the ground truth");
+    for s in [
+        "perceive",
+        "grasp_ik",
+        "plan",
+        "kill_losers",
+        "execute",
+        "approach",
+        "grasp",
+        "lift",
+    ] {
+        assert!(v["stages_ms"][s].as_f64().is_some(), "{s} missing: {v}");
+    }
+    let out = homearm(&["status", "--system", &sys, "--json"]);
+    let st: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        st["services"]
+            .as_array()
+            .is_none_or(|s| s.iter().all(|x| x["alive"] != true)),
+        "stopped after: {st}"
+    );
+}
+
+#[test]
+fn pick_failures_say_why_and_leave_the_system_running() {
+    let prefix = unique_prefix("pickfail");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let far = repo().join("tests/fixtures/far_bottle.toml");
+    let sys = system(&dir.0, &prefix, &far);
+    let cfg = config.to_str().unwrap();
+    assert!(
+        homearm(&["up", "--detach", "--system", &sys, "--config", cfg])
+            .status
+            .success()
+    );
+    let alive = || {
+        let out = homearm(&["status", "--system", &sys, "--json"]);
+        let st: Value = serde_json::from_slice(&out.stdout).ok()?;
+        let s = st["services"].as_array()?.clone();
+        (s.len() == 5 && s.iter().all(|x| x["alive"] == true)).then_some(())
+    };
+    wait_for("the system alive", WATCHDOG, alive);
+    let (code, v) = pick(&["--system", &sys, "--config", cfg, "--object", "teapot"]);
+    assert_eq!(
+        (code, v["outcome"].as_str()),
+        (Some(1), Some("ObjectNotFound")),
+        "{v}"
+    );
+    assert!(
+        v["detail"].as_str().unwrap().contains("bottle"),
+        "names what it saw: {v}"
+    );
+    assert_eq!(v["returned_to_ready"], true);
+    let (code, v) = pick(&["--system", &sys, "--config", cfg]);
+    assert_eq!(
+        (code, v["outcome"].as_str()),
+        (Some(1), Some("NoReachableGrasp")),
+        "{v}"
+    );
+    assert_eq!(v["object"]["label"], "bottle");
+    assert_eq!(v["returned_to_ready"], true);
+    wait_for("the system still alive", WATCHDOG, alive);
+    // A scene cannot be given to a running system.
+    let out = homearm(&[
+        "pick",
+        "--system",
+        &sys,
+        "--config",
+        cfg,
+        "--scene",
+        far.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(homearm(&["down", "--system", &sys]).status.success());
+}
+
+#[test]
+fn pick_bad_arguments_exit_2() {
+    for args in [
+        &["pick", "--object", ""][..],
+        &["pick", "--deadline-ms", "0"],
+        &["pick", "--scene", "/nonexistent/scene.toml"],
+        &["pick", "--bogus"],
+    ] {
+        let out = homearm(args);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+}
