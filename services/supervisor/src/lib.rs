@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_perception;
+pub mod bench_pick;
 pub mod bench_plan;
 pub mod cleanup;
 pub mod grasp_cli;

@@ -267,6 +267,25 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// `homearm pick` (the nearest graspable cylinder) on generated cluttered scenes, each on a
+    /// freshly started system: success rate, failure reasons, stage latencies, and the time from
+    /// a depth frame's capture to a plan ready.
+    Pick {
+        #[command(flatten)]
+        system: SystemArg,
+        #[arg(long, default_value_t = 20)]
+        scenes: usize,
+        /// Seed of the first scene (scene i uses seed + i).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Objects per scene.
+        #[arg(long, default_value_t = 10)]
+        objects: usize,
+        #[arg(long)]
+        deadline_ms: Option<u64>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time the simulator's 640x480 depth render (one core) on a scene.
     Depth {
         /// Scene (default: config/scenes/kitchen_table.toml).
@@ -976,6 +995,47 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     f("radius_err_mm_median"),
                     f("height_err_mm_median_fully_seen"),
                     v["false_positives"]
+                );
+            }
+        }
+        Command::Bench(BenchCommand::Pick {
+            system,
+            scenes,
+            seed,
+            objects,
+            deadline_ms,
+            json,
+        }) => {
+            let dir = robot_cli::config_dir(cfg);
+            let settings = homearm_planner::PlannerSettings::load(&dir.join("planner.toml"))
+                .map_err(|e| InputError(e.to_string()))?;
+            let deadline = match deadline_ms {
+                Some(ms) => deadline_arg(ms)?,
+                None => std::time::Duration::from_millis(settings.default_deadline_ms),
+            };
+            let sys = system.load(cfg)?;
+            let o = homearm_supervisor::bench_pick::Options {
+                scenes,
+                seed,
+                objects,
+                deadline,
+            };
+            let bar = progress_bar(scenes, "picks");
+            let v = homearm_supervisor::bench_pick::bench_pick(&sys, &dir, &o, |r| {
+                bar.set_message(r.name());
+                bar.inc(1)
+            })?;
+            bar.finish_and_clear();
+            if json {
+                print_json(&v);
+            } else {
+                println!(
+                    "{} scenes: success {:.0}%, failures {}; sensor to plan p50 {:.1} ms, p95 {:.1} ms",
+                    v["scenes"],
+                    v["success_rate"].as_f64().unwrap_or(0.0) * 100.0,
+                    v["failures"],
+                    v["sensor_to_plan_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
+                    v["sensor_to_plan_ms"]["p95"].as_f64().unwrap_or(f64::NAN)
                 );
             }
         }

@@ -164,6 +164,8 @@ const APPROACH_TOL_M: f64 = 0.004;
 const CARTESIAN_STEP_M: f64 = 0.01;
 /// Share of the planner's joint speeds used for the ready, approach and lift moves.
 const SLOW: f64 = 0.4;
+/// Candidate objects tried for a reachable grasp.
+const MAX_CANDIDATES: usize = 5;
 /// Time allowed for messages that should come at once (a grasp answer, a fresh estimate).
 const ANSWER_WAIT: Duration = Duration::from_secs(5);
 
@@ -484,8 +486,10 @@ impl<'a> Pick<'a> {
     }
 }
 
-/// The object `choice` names among an estimate's objects.
-pub fn select_target(est: &SceneEstimate, choice: &TargetChoice) -> Result<ObjectEstimate, String> {
+/// The objects `choice` may mean among an estimate's objects, best first: the one with the id;
+/// those with the label, nearest the right shoulder first; every graspable cylinder, nearest
+/// first.
+pub fn select_targets(est: &SceneEstimate, choice: &TargetChoice) -> Result<Vec<ObjectEstimate>, String> {
     let objects = &est.objects[..(est.n_objects as usize).min(est.objects.len())];
     let seen = || {
         objects
@@ -499,18 +503,22 @@ pub fn select_target(est: &SceneEstimate, choice: &TargetChoice) -> Result<Objec
         let d = |o: &ObjectEstimate| (Vector3::from(o.position) - shoulder).norm();
         d(a).total_cmp(&d(b))
     };
-    let found = match choice {
-        TargetChoice::Id(id) => objects.iter().find(|o| o.id == *id),
-        TargetChoice::Label(l) => objects
-            .iter()
-            .filter(|o| o.label.as_str() == Some(l.as_str()))
-            .min_by(by_distance),
-        TargetChoice::Nearest => objects
-            .iter()
-            .filter(|o| o.kind == ObjectKind::Cylinder as u32 && o.dimensions[0] <= MAX_GRASP_RADIUS_M)
-            .min_by(by_distance),
-    };
-    found.copied().ok_or_else(|| match choice {
+    let mut found: Vec<ObjectEstimate> = objects
+        .iter()
+        .filter(|o| match choice {
+            TargetChoice::Id(id) => o.id == *id,
+            TargetChoice::Label(l) => o.label.as_str() == Some(l.as_str()),
+            TargetChoice::Nearest => {
+                o.kind == ObjectKind::Cylinder as u32 && o.dimensions[0] <= MAX_GRASP_RADIUS_M
+            }
+        })
+        .copied()
+        .collect();
+    found.sort_by(|a, b| by_distance(&a, &b));
+    if !found.is_empty() {
+        return Ok(found);
+    }
+    Err(match choice {
         TargetChoice::Id(id) => format!("no object with track id {id}; seen: {}", seen()),
         TargetChoice::Label(l) => format!("no object labelled '{l}'; seen: {}", seen()),
         TargetChoice::Nearest => format!("no graspable cylinder; seen: {}", seen()),
@@ -560,11 +568,24 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
     let t0 = Instant::now();
     let est = p.perceive(p.rt.clock.now_ns())?;
     stage(report, "perceive", t0);
-    let target = select_target(&est, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
-    report.object = Some(target);
+    let candidates = select_targets(&est, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
+    // The first candidate with a reachable grasp (with no --object: the nearest graspable
+    // cylinder, up to MAX_CANDIDATES of them).
     let t0 = Instant::now();
-    let goals = p.grasp(&target)?;
+    let mut chosen = None;
+    let mut last = (PickOutcome::NoReachableGrasp, String::new());
+    for target in candidates.into_iter().take(MAX_CANDIDATES) {
+        report.object = Some(target);
+        match p.grasp(&target) {
+            Ok(goals) => {
+                chosen = Some((target, goals));
+                break;
+            }
+            Err(e) => last = e,
+        }
+    }
     stage(report, "grasp_ik", t0);
+    let (target, goals) = chosen.ok_or(last)?;
     let t0 = Instant::now();
     let (trajectory, kill_ms) = p.plan(&goals, Some(target.id), o.deadline)?;
     stage(report, "plan", t0);

@@ -227,12 +227,7 @@ impl Supervisor {
     fn start(&mut self, k: usize) {
         let logs = self.system.state_dir.join("logs");
         let ipc = self.system.config.ipc.clone();
-        let config_dir = self
-            .system
-            .path
-            .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default();
+        let config_dir = self.system.config_dir.clone();
         match spawn(&self.slots[k].instance, &ipc, &logs, &config_dir) {
             Ok(child) => {
                 let s = &mut self.slots[k];

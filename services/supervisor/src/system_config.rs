@@ -36,6 +36,10 @@ pub struct SupervisorSettings {
     /// folder. Default: `/tmp/homearm-<prefix>`.
     #[serde(default)]
     pub state_dir: Option<PathBuf>,
+    /// The configuration folder the services get (`HOMEARM_CONFIG`); relative to the system
+    /// file's folder. Default: the system file's folder.
+    #[serde(default)]
+    pub config_dir: Option<PathBuf>,
 }
 
 fn default_poll_ms() -> u64 {
@@ -55,6 +59,7 @@ impl Default for SupervisorSettings {
             heartbeat_timeout_ms: default_heartbeat_timeout_ms(),
             stop_timeout_ms: default_stop_timeout_ms(),
             state_dir: None,
+            config_dir: None,
         }
     }
 }
@@ -117,6 +122,8 @@ pub struct System {
     pub config: SystemConfig,
     pub instances: Vec<Instance>,
     pub state_dir: PathBuf,
+    /// The services' configuration folder.
+    pub config_dir: PathBuf,
 }
 
 /// Finds an executable: a path as given, or a bare name next to the running binary, then on PATH.
@@ -259,11 +266,16 @@ impl System {
             Some(d) => dir.join(d),
             None => std::env::temp_dir().join(format!("homearm-{}", config.ipc.prefix)),
         };
+        let config_dir = match &s.config_dir {
+            Some(d) => dir.join(d),
+            None => dir.to_path_buf(),
+        };
         Ok(Self {
             path: path.to_path_buf(),
             config,
             instances,
             state_dir,
+            config_dir,
         })
     }
 }
@@ -271,7 +283,8 @@ impl System {
 impl System {
     /// This system with every process's `--scene` argument replaced by `scene` (an absolute
     /// path), written beside the state (`<state_dir>/scene-system.toml`) and loaded from there;
-    /// the state folder stays the same, so it is the same system to `up`, `down` and `status`.
+    /// the state and configuration folders stay the same, so it is the same system to `up`,
+    /// `down` and `status`, and its services read the same configuration.
     pub fn with_scene(&self, scene: &Path) -> Result<System, InputError> {
         let fail = |m: String| InputError(format!("{}: {m}", self.path.display()));
         let scene = std::fs::canonicalize(scene)
@@ -292,9 +305,14 @@ impl System {
             .entry("supervisor")
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         if let toml::Value::Table(t) = sup {
+            let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
             t.insert(
                 "state_dir".into(),
-                toml::Value::String(self.state_dir.display().to_string()),
+                toml::Value::String(abs(&self.state_dir).display().to_string()),
+            );
+            t.insert(
+                "config_dir".into(),
+                toml::Value::String(abs(&self.config_dir).display().to_string()),
             );
         }
         std::fs::create_dir_all(&self.state_dir)
