@@ -147,6 +147,8 @@ pub struct PickOptions {
     pub deadline: Duration,
 }
 
+/// Finger closure of the open hand (the sim's fully splayed), rad.
+const OPEN_RAD: f64 = homearm_sim::FINGER_OPEN;
 /// Lift height, metres.
 pub const LIFT_M: f64 = 0.10;
 /// A pick succeeds when the object rose by at least this share of the lift.
@@ -369,6 +371,29 @@ impl<'a> Pick<'a> {
             .map_err(|e| (PickOutcome::ExecutionFailed, e.to_string()))
     }
 
+    /// Opens the hand fully and waits until the fingers are open (a closed or half-open hand
+    /// approaching a wide object would start with its fingers inside it).
+    fn open_hand(&self) -> Step<()> {
+        let opened = self
+            .wait(Duration::from_secs(3), |p| {
+                p.hand(HandMode::Open, OPEN_RAD).map_err(|e| e.1)?;
+                let mut open = None;
+                p.range
+                    .receive(|r| {
+                        if r.closure_rad[Arm::Right as usize] <= OPEN_RAD + 0.05 {
+                            open = Some(());
+                        }
+                    })
+                    .map_err(|e| e.to_string())?;
+                if open.is_none() {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Ok(open)
+            })
+            .map_err(|e| (PickOutcome::ExecutionFailed, e))?;
+        opened.ok_or((PickOutcome::ExecutionFailed, "the hand did not open".to_string()))
+    }
+
     fn latest_range(&self) -> Step<HandRange> {
         self.wait(ANSWER_WAIT, |p| p.range.latest().map_err(|e| e.to_string()))
             .map_err(|e| (PickOutcome::ExecutionFailed, e))?
@@ -547,7 +572,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         report.outcome = outcome;
         report.detail = detail;
         // Back to ready: open the hand, and plan back unless the arm is there already.
-        let _ = p.hand(HandMode::Open, -0.2);
+        let _ = p.hand(HandMode::Open, OPEN_RAD);
         let here = p.arm_q().unwrap_or_default();
         let at_ready = here.iter().zip(&ready).all(|(a, b)| (a - b).abs() < 0.02);
         report.returned_to_ready = at_ready
@@ -563,7 +588,7 @@ fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
 }
 
 fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport) -> Step<()> {
-    p.hand(HandMode::Open, -0.2)?;
+    p.open_hand()?;
     p.move_to(ready)?;
     let t0 = Instant::now();
     let est = p.perceive(p.rt.clock.now_ns())?;
