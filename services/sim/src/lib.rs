@@ -573,12 +573,21 @@ impl Sim {
                 if step == 0.0 {
                     continue;
                 }
-                self.hands[h].fingers[f] = cur + step;
                 if step > 0.0 {
+                    // A finger that already overlaps an object before this step (the hand has no
+                    // collision, so it can be placed with a splayed finger inside a neighbour)
+                    // passes through it: only surfaces it moves into stop it.
+                    let before: Vec<u32> = self
+                        .objects
+                        .iter()
+                        .filter(|o| self.finger_touches(h, f, o))
+                        .map(|o| o.id)
+                        .collect();
+                    self.hands[h].fingers[f] = cur + step;
                     let touched = self
                         .objects
                         .iter()
-                        .find(|o| self.finger_touches(h, f, o))
+                        .find(|o| !before.contains(&o.id) && self.finger_touches(h, f, o))
                         .map(|o| o.id);
                     if let Some(id) = touched {
                         // Stop at contact: this finger waits, the others go on (underactuation).
@@ -586,6 +595,8 @@ impl Sim {
                         self.hands[h].blocked[f] = true;
                         self.hands[h].contact[f] = Some(id);
                     }
+                } else {
+                    self.hands[h].fingers[f] = cur + step;
                 }
             }
             // Enclosed: the thumb and at least one opposing finger stopped on the same object.

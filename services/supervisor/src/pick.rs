@@ -166,6 +166,9 @@ const APPROACH_TOL_M: f64 = 0.004;
 const CARTESIAN_STEP_M: f64 = 0.01;
 /// Share of the planner's joint speeds used for the ready, approach and lift moves.
 const SLOW: f64 = 0.4;
+/// Grasps tried (approach angles) before GraspMissed, and how far the hand backs off between.
+const GRASP_ATTEMPTS: usize = 2;
+const RETREAT_M: f64 = 0.06;
 /// Candidate objects tried for a reachable grasp.
 const MAX_CANDIDATES: usize = 5;
 /// Time allowed for messages that should come at once (a grasp answer, a fresh estimate).
@@ -336,9 +339,10 @@ impl<'a> Pick<'a> {
     }
 
     /// Moves the tool by `delta` (base frame) in a straight line keeping its orientation: IK in
-    /// steps of at most 1 cm, each from the last (no jump to another arm branch). An unreachable
-    /// step fails with `outcome`.
-    fn move_tool(&mut self, delta: &Vector3<f64>, outcome: PickOutcome) -> Step<()> {
+    /// steps of at most 1 cm, each from the last (no jump to another arm branch). When a step is
+    /// unreachable the move goes as far as it can if that is at least `min_share` of it, else
+    /// fails with `outcome`.
+    fn move_tool(&mut self, delta: &Vector3<f64>, min_share: f64, outcome: PickOutcome) -> Step<()> {
         let q = self.arm_q()?;
         let start = self.chain.fk(&q);
         let steps = ((delta.norm() / CARTESIAN_STEP_M).ceil() as usize).max(1);
@@ -347,14 +351,19 @@ impl<'a> Pick<'a> {
         for k in 1..=steps {
             let mut target = start;
             target.translation.vector += delta * (k as f64 / steps as f64);
-            let next = ik.descend(&target, path[path.len() - 1].clone()).ok_or((
-                outcome,
-                format!(
-                    "no IK solution moving the tool by {:.3} m (step {k} of {steps})",
-                    delta.norm()
-                ),
-            ))?;
-            path.push(next);
+            match ik.descend(&target, path[path.len() - 1].clone()) {
+                Some(next) => path.push(next),
+                None if (k - 1) as f64 >= min_share * steps as f64 => break,
+                None => {
+                    return Err((
+                        outcome,
+                        format!(
+                            "no IK solution moving the tool by {:.3} m (step {k} of {steps})",
+                            delta.norm()
+                        ),
+                    ));
+                }
+            }
         }
         let t = parameterize(&path, &self.vmax, &self.settings.timing, MAX_TRAJ_POINTS);
         self.execute(&t)
@@ -442,8 +451,9 @@ impl<'a> Pick<'a> {
         })
     }
 
-    /// Ranked goals for an object of the latest estimate.
-    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<Vec<f64>>> {
+    /// Ranked goals for an object of the latest estimate, each with its grasp pose's index (its
+    /// approach angle).
+    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<(Vec<f64>, u32)>> {
         self.next_id += 1;
         let id = self.next_id;
         self.grasps
@@ -482,13 +492,13 @@ impl<'a> Pick<'a> {
         }
         Ok(answer.goals[..answer.n_goals as usize]
             .iter()
-            .map(|g| g.q[..g.n_joints as usize].to_vec())
+            .map(|g| (g.q[..g.n_joints as usize].to_vec(), g.grasp_index))
             .collect())
     }
 
-    /// Races the pool from the current configuration to one of `goals`; the trajectory and the
-    /// kill time.
-    fn plan(&self, goals: &[Vec<f64>], target: Option<u32>, deadline: Duration) -> Step<(Timed, f64)> {
+    /// Races the pool from the current configuration to one of `goals`; the trajectory, the kill
+    /// time and the index of the goal reached.
+    fn plan(&self, goals: &[Vec<f64>], target: Option<u32>, deadline: Duration) -> Step<(Timed, f64, usize)> {
         let start = self.arm_q()?;
         let kind = PlannerKind::TrajOpt as u32;
         let members = pool_members(self.system, kind, PlannerChoice::TrajOpt).map_err(|e| match e {
@@ -505,7 +515,7 @@ impl<'a> Pick<'a> {
         let (r, kill_ms, _) = race(self.system, &ask, kind, &members, deadline)
             .map_err(|e| (PickOutcome::PlanningFailed, e))?;
         match (r.plan.outcome, r.plan.trajectory) {
-            (Outcome::Success, Some(t)) => Ok((t, kill_ms)),
+            (Outcome::Success, Some(t)) => Ok((t, kill_ms, r.plan.goal_index.unwrap_or(0))),
             (o, _) => Err((PickOutcome::PlanningFailed, format!("{o:?}: {}", r.plan.detail))),
         }
     }
@@ -577,14 +587,61 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         let at_ready = here.iter().zip(&ready).all(|(a, b)| (a - b).abs() < 0.02);
         report.returned_to_ready = at_ready
             || p.plan(std::slice::from_ref(&ready), None, o.deadline)
-                .and_then(|(t, _)| p.execute(&t))
+                .and_then(|(t, _, _)| p.execute(&t))
                 .is_ok();
     }
     Ok(report)
 }
 
+/// Adds the time since `t0` to a stage (a retried grasp runs some stages twice).
 fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
-    report.stages_ms.insert(name, t0.elapsed().as_secs_f64() * 1e3);
+    *report.stages_ms.entry(name).or_default() += t0.elapsed().as_secs_f64() * 1e3;
+}
+
+/// The final approach along the tool's axis, servoed on the palm sensor: the tool point on the
+/// object's axis reads the palm-to-tool distance less the radius. Returns the approach axis.
+fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
+    let want = (PALM_TO_TOOL_M - target.dimensions[0]).max(0.005);
+    let mut axis = Vector3::z();
+    for _ in 0..APPROACH_STEPS {
+        let q = p.arm_q()?;
+        let tool = p.chain.fk(&q);
+        axis = tool.rotation * Vector3::z();
+        let r = p.latest_range()?;
+        let step = if r.valid[0] == 1 {
+            r.palm_m[0] - want
+        } else {
+            // Nothing in the palm sensor's range: go by the estimate (horizontal distance).
+            let d = Vector3::from(target.position) - tool.translation.vector;
+            Vector3::new(d.x, d.y, 0.0).norm()
+        };
+        if step.abs() < APPROACH_TOL_M {
+            break;
+        }
+        p.move_tool(&(axis * step), 1.0, PickOutcome::NoReachableGrasp)?;
+    }
+    Ok(axis)
+}
+
+/// Closes the hand; `None` once it holds an object, else the closure it stopped at.
+fn close_hand(p: &mut Pick<'_>) -> Step<Option<f64>> {
+    p.hand(HandMode::Close, homearm_sim::FINGER_CLOSED)?;
+    let mut closure = 0.0;
+    let held = p
+        .wait(Duration::from_secs(3), |p| {
+            let mut h = None;
+            p.range
+                .receive(|r| {
+                    closure = r.closure_rad[Arm::Right as usize];
+                    if r.holding[Arm::Right as usize] == 1 {
+                        h = Some(());
+                    }
+                })
+                .map_err(|e| e.to_string())?;
+            Ok(h)
+        })
+        .map_err(|e| (PickOutcome::GraspMissed, e))?;
+    Ok(if held.is_some() { None } else { Some(closure) })
 }
 
 fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport) -> Step<()> {
@@ -610,60 +667,56 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
         }
     }
     stage(report, "grasp_ik", t0);
-    let (target, goals) = chosen.ok_or(last)?;
-    let t0 = Instant::now();
-    let (trajectory, kill_ms) = p.plan(&goals, Some(target.id), o.deadline)?;
-    stage(report, "plan", t0);
-    report.stages_ms.insert("kill_losers", kill_ms);
-    report.sensor_to_plan_ms =
-        Some(p.rt.clock.now_ns().saturating_sub(est.header.source_stamp_ns) as f64 / 1e6);
-    let t0 = Instant::now();
-    p.execute(&trajectory)?;
-    stage(report, "execute", t0);
-    // Final approach along the tool's axis, servoed on the palm sensor: the tool point on the
-    // object's axis reads the palm-to-tool distance less the radius.
-    let t0 = Instant::now();
-    let want = (PALM_TO_TOOL_M - target.dimensions[0]).max(0.005);
-    for _ in 0..APPROACH_STEPS {
-        let q = p.arm_q()?;
-        let tool = p.chain.fk(&q);
-        let axis = tool.rotation * Vector3::z();
-        let r = p.latest_range()?;
-        let step = if r.valid[0] == 1 {
-            r.palm_m[0] - want
-        } else {
-            // Nothing in the palm sensor's range: go by the estimate (horizontal distance).
-            let d = Vector3::from(target.position) - tool.translation.vector;
-            Vector3::new(d.x, d.y, 0.0).norm()
-        };
-        if step.abs() < APPROACH_TOL_M {
-            break;
+    let (target, mut goals) = chosen.ok_or(last)?;
+    let mut attempt = 0;
+    let before = loop {
+        attempt += 1;
+        let t0 = Instant::now();
+        let qs: Vec<Vec<f64>> = goals.iter().map(|g| g.0.clone()).collect();
+        let (trajectory, kill_ms, reached) = p.plan(&qs, Some(target.id), o.deadline)?;
+        stage(report, "plan", t0);
+        if attempt == 1 {
+            report.stages_ms.insert("kill_losers", kill_ms);
+            report.sensor_to_plan_ms =
+                Some(p.rt.clock.now_ns().saturating_sub(est.header.source_stamp_ns) as f64 / 1e6);
         }
-        p.move_tool(&(axis * step), PickOutcome::NoReachableGrasp)?;
-    }
-    stage(report, "approach", t0);
+        let t0 = Instant::now();
+        p.execute(&trajectory)?;
+        stage(report, "execute", t0);
+        let t0 = Instant::now();
+        let axis = approach(p, &target)?;
+        stage(report, "approach", t0);
+        let t0 = Instant::now();
+        let before = p.truth()?;
+        let closure = close_hand(p)?;
+        stage(report, "grasp", t0);
+        let Some(closure) = closure else {
+            break before;
+        };
+        let why = format!(
+            "the fingers closed on nothing (closure {closure:.2} rad{})",
+            if closure >= homearm_sim::FINGER_CLOSED - 0.05 {
+                ", fully closed: the object was not between them"
+            } else {
+                ", stopped on something not enclosed"
+            }
+        );
+        // Another approach angle: back off, open, drop the goals of this grasp pose, replan.
+        let angle = goals[reached.min(goals.len() - 1)].1;
+        goals.retain(|g| g.1 != angle);
+        if attempt >= GRASP_ATTEMPTS || goals.is_empty() {
+            return Err((PickOutcome::GraspMissed, why));
+        }
+        p.open_hand()?;
+        p.move_tool(&(-axis * RETREAT_M), 1.0, PickOutcome::GraspMissed)
+            .map_err(|(o, d)| (o, format!("{why}; backing off: {d}")))?;
+    };
     let t0 = Instant::now();
-    let before = p.truth()?;
-    p.hand(HandMode::Close, 1.4)?;
-    let held = p
-        .wait(Duration::from_secs(3), |p| {
-            let mut h = None;
-            p.range
-                .receive(|r| {
-                    if r.holding[0] == 1 {
-                        h = Some(());
-                    }
-                })
-                .map_err(|e| e.to_string())?;
-            Ok(h)
-        })
-        .map_err(|e| (PickOutcome::GraspMissed, e))?;
-    stage(report, "grasp", t0);
-    if held.is_none() {
-        return Err((PickOutcome::GraspMissed, "the fingers closed on nothing".into()));
-    }
-    let t0 = Instant::now();
-    p.move_tool(&Vector3::new(0.0, 0.0, LIFT_M), PickOutcome::ExecutionFailed)?;
+    p.move_tool(
+        &Vector3::new(0.0, 0.0, LIFT_M),
+        LIFTED_SHARE,
+        PickOutcome::ExecutionFailed,
+    )?;
     stage(report, "lift", t0);
     let after = p.truth()?;
     let held_id = after.held[Arm::Right as usize];
