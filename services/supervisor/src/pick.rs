@@ -27,7 +27,7 @@ use homearm_urdf::Robot;
 use crate::InputError;
 use crate::lifecycle::LifecycleError;
 use crate::plan_cli::PlannerChoice;
-use crate::plan_pool::{PoolAsk, pool_members, race};
+use crate::plan_pool::{PoolAsk, PoolClient, pool_members};
 use crate::system_config::System;
 
 /// Which object to pick.
@@ -191,6 +191,9 @@ struct Pick<'a> {
     scenes: Subscriber<SceneEstimate>,
     goals: Subscriber<IkGoals>,
     truth: Subscriber<GroundTruth>,
+    pool: PoolClient,
+    /// When the last race's winning plan arrived.
+    plan_ready_at: Option<Instant>,
     next_id: u64,
 }
 
@@ -227,6 +230,8 @@ impl<'a> Pick<'a> {
             scenes: rt.subscriber(&rt.names.scene_estimate()).map_err(e)?,
             goals: rt.subscriber(&rt.names.ik_goals()).map_err(e)?,
             truth: rt.subscriber(&rt.names.ground_truth()).map_err(e)?,
+            pool: PoolClient::new(system)?,
+            plan_ready_at: None,
             rt,
             system,
             robot,
@@ -498,7 +503,12 @@ impl<'a> Pick<'a> {
 
     /// Races the pool from the current configuration to one of `goals`; the trajectory, the kill
     /// time and the index of the goal reached.
-    fn plan(&self, goals: &[Vec<f64>], target: Option<u32>, deadline: Duration) -> Step<(Timed, f64, usize)> {
+    fn plan(
+        &mut self,
+        goals: &[Vec<f64>],
+        target: Option<u32>,
+        deadline: Duration,
+    ) -> Step<(Timed, f64, usize)> {
         let start = self.arm_q()?;
         let kind = PlannerKind::TrajOpt as u32;
         let members = pool_members(self.system, kind, PlannerChoice::TrajOpt).map_err(|e| match e {
@@ -512,8 +522,12 @@ impl<'a> Pick<'a> {
             scene_seq: LATEST_SCENE,
             seed_names: self.settings.seeds.iter().map(|s| s.name.clone()).collect(),
         };
-        let (r, kill_ms, _) = race(self.system, &ask, kind, &members, deadline)
+        let raced = self
+            .pool
+            .race(&ask, kind, &members, deadline)
             .map_err(|e| (PickOutcome::PlanningFailed, e))?;
+        self.plan_ready_at = raced.winner_at;
+        let (r, kill_ms) = (raced.result, raced.kill_ms);
         match (r.plan.outcome, r.plan.trajectory) {
             (Outcome::Success, Some(t)) => Ok((t, kill_ms, r.plan.goal_index.unwrap_or(0))),
             (o, _) => Err((PickOutcome::PlanningFailed, format!("{o:?}: {}", r.plan.detail))),
@@ -674,11 +688,21 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
         let t0 = Instant::now();
         let qs: Vec<Vec<f64>> = goals.iter().map(|g| g.0.clone()).collect();
         let (trajectory, kill_ms, reached) = p.plan(&qs, Some(target.id), o.deadline)?;
-        stage(report, "plan", t0);
+        // Planning ends with the winner's result; the kill report after it is kill_losers.
+        let planned = p
+            .plan_ready_at
+            .map(|w| w.duration_since(t0))
+            .unwrap_or(t0.elapsed());
+        *report.stages_ms.entry("plan").or_default() += planned.as_secs_f64() * 1e3;
         if attempt == 1 {
             report.stages_ms.insert("kill_losers", kill_ms);
-            report.sensor_to_plan_ms =
-                Some(p.rt.clock.now_ns().saturating_sub(est.header.source_stamp_ns) as f64 / 1e6);
+            // From the frame's capture to the winning plan's arrival (not to the kill report).
+            let since_ready = p
+                .plan_ready_at
+                .map(|t| t.elapsed().as_nanos() as u64)
+                .unwrap_or(0);
+            let ready_ns = p.rt.clock.now_ns().saturating_sub(since_ready);
+            report.sensor_to_plan_ms = Some(ready_ns.saturating_sub(est.header.source_stamp_ns) as f64 / 1e6);
         }
         let t0 = Instant::now();
         p.execute(&trajectory)?;

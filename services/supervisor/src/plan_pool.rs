@@ -11,7 +11,7 @@ use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace, SCENE_FILE};
 use homearm_planner::race::{RaceResult, failure_rank};
 use homearm_planner::{Method, Outcome, Plan, wire};
-use homearm_runtime::Runtime;
+use homearm_runtime::{Publisher, Runtime, Subscriber};
 
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
 use crate::plan_cli::{PlannerChoice, Prepared};
@@ -90,8 +90,64 @@ pub struct PoolAsk<'a> {
     pub seed_names: Vec<String>,
 }
 
-/// Broadcasts `ask` to a running pool and waits for the first valid success (or every member's
-/// failure); the result, the supervisor's kill time (ms) and the killed pids.
+/// The ports a client of the pool races through (made once, reused for many races).
+pub struct PoolClient {
+    rt: Runtime,
+    requests: Publisher<PlanRequest>,
+    results: Subscriber<PlanResult>,
+    reports: Subscriber<PoolRace>,
+    races: u64,
+}
+
+/// One race's outcome: the result, the supervisor's kill time (ms), the killed pids, and when
+/// the winner's result arrived.
+pub struct Raced {
+    pub result: RaceResult,
+    pub kill_ms: f64,
+    pub killed: Vec<u32>,
+    pub winner_at: Option<Instant>,
+}
+
+impl PoolClient {
+    pub fn new(system: &System) -> Result<Self, String> {
+        let rt = Runtime::new(
+            &system.config.ipc,
+            &format!("plan-cli-{}", std::process::id()),
+            Source::Tool,
+            0,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(Self {
+            requests: rt
+                .publisher::<PlanRequest>(&rt.names.plan_request())
+                .map_err(|e| e.to_string())?,
+            results: rt
+                .subscriber::<PlanResult>(&rt.names.plan_result())
+                .map_err(|e| e.to_string())?,
+            reports: rt
+                .subscriber::<PoolRace>(&rt.names.pool_race())
+                .map_err(|e| e.to_string())?,
+            rt,
+            races: 0,
+        })
+    }
+
+    /// Broadcasts `p` to the running pool and waits for the first valid success (or every
+    /// member's failure), then for the supervisor's report of the losers it killed.
+    pub fn race(
+        &mut self,
+        p: &PoolAsk<'_>,
+        kind: u32,
+        members: &[(String, Method)],
+        deadline: Duration,
+    ) -> Result<Raced, String> {
+        self.races += 1;
+        race_on(self, p, kind, members, deadline)
+    }
+}
+
+/// Broadcasts `ask` to a running pool (through a client made for this race); the result, the
+/// supervisor's kill time (ms) and the killed pids.
 pub fn race(
     system: &System,
     p: &PoolAsk<'_>,
@@ -99,23 +155,22 @@ pub fn race(
     members: &[(String, Method)],
     deadline: Duration,
 ) -> Result<(RaceResult, f64, Vec<u32>), String> {
-    let rt = Runtime::new(
-        &system.config.ipc,
-        &format!("plan-cli-{}", std::process::id()),
-        Source::Tool,
-        0,
-    )
-    .map_err(|e| e.to_string())?;
-    let requests = rt
-        .publisher::<PlanRequest>(&rt.names.plan_request())
-        .map_err(|e| e.to_string())?;
-    let results = rt
-        .subscriber::<PlanResult>(&rt.names.plan_result())
-        .map_err(|e| e.to_string())?;
-    let reports = rt
-        .subscriber::<PoolRace>(&rt.names.pool_race())
-        .map_err(|e| e.to_string())?;
-    let request_id = (std::process::id() as u64) << 32 | (rt.clock.now_ns() & 0xffff_ffff);
+    let r = PoolClient::new(system)?.race(p, kind, members, deadline)?;
+    Ok((r.result, r.kill_ms, r.killed))
+}
+
+fn race_on(
+    c: &PoolClient,
+    p: &PoolAsk<'_>,
+    kind: u32,
+    members: &[(String, Method)],
+    deadline: Duration,
+) -> Result<Raced, String> {
+    let (rt, requests, results, reports) = (&c.rt, &c.requests, &c.results, &c.reports);
+    // Results and reports of earlier races are not this one's.
+    results.receive(|_| {}).map_err(|e| e.to_string())?;
+    reports.receive(|_| {}).map_err(|e| e.to_string())?;
+    let request_id = (std::process::id() as u64) << 32 | ((rt.clock.now_ns() + c.races) & 0xffff_ffff);
     let n = p.start.len().min(MAX_GOAL_JOINTS);
     let began = Instant::now();
     requests
@@ -139,6 +194,7 @@ pub fn race(
     let until = began + deadline + GRACE;
     let mut answered: Vec<Plan> = Vec::new();
     let mut winner: Option<Plan> = None;
+    let mut winner_at = None;
     while winner.is_none() && answered.len() < members.len() && Instant::now() < until {
         let _ = rt.node().wait(Duration::from_micros(200));
         let mut got = Vec::new();
@@ -168,6 +224,7 @@ pub fn race(
                 // The race's time: from the request to the winner's result, here.
                 plan.plan_ms = began.elapsed().as_secs_f64() * 1e3;
                 winner = Some(plan.clone());
+                winner_at = Some(Instant::now());
             }
             answered.push(plan);
         }
@@ -209,13 +266,14 @@ pub fn race(
                 ..Plan::empty(&members[0].1)
             }),
     };
-    Ok((
-        RaceResult {
+    Ok(Raced {
+        result: RaceResult {
             plan,
             members: answered,
             stop_losers_ms: kill_ms,
         },
         kill_ms,
         killed,
-    ))
+        winner_at,
+    })
 }
