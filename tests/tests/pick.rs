@@ -140,6 +140,8 @@ fn pick_bad_arguments_exit_2() {
         &["pick", "--deadline-ms", "0"],
         &["pick", "--scene", "/nonexistent/scene.toml"],
         &["pick", "--bogus"],
+        &["bench", "pick", "--scenes", "0"],
+        &["bench", "pick", "--objects", "0"],
     ] {
         let out = homearm(args);
         assert_eq!(

@@ -17,6 +17,24 @@ pub struct Truth {
     pub dimensions: [f64; 3],
 }
 
+/// The true objects of a scene.
+pub fn truths_of(scene: &homearm_scene::Scene) -> Vec<Truth> {
+    scene
+        .objects
+        .iter()
+        .map(|o| Truth {
+            id: o.id,
+            label: o.label.clone(),
+            shape: match o.kind {
+                homearm_scene::ObjectKind::Cylinder => Shape::Cylinder,
+                homearm_scene::ObjectKind::Box => Shape::Box,
+            },
+            position: o.base_from_object.translation.vector,
+            dimensions: o.dimensions,
+        })
+        .collect()
+}
+
 /// A matched pair's errors.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Match {

@@ -157,19 +157,22 @@ pub fn convex_hull(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
     hull
 }
 
+/// The smallest and largest coordinates of `pts` along the axes turned by `yaw`.
+fn extents(pts: &[[f64; 2]], yaw: f64) -> ([f64; 2], [f64; 2]) {
+    let (s, c) = yaw.sin_cos();
+    pts.iter().fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
+        let (u, v) = (c * p[0] + s * p[1], -s * p[0] + c * p[1]);
+        ([lo[0].min(u), lo[1].min(v)], [hi[0].max(u), hi[1].max(v)])
+    })
+}
+
 /// The yaw in [-pi/4, pi/4) of the minimum-area rectangle around a convex hull.
 pub fn min_area_yaw(hull: &[[f64; 2]]) -> f64 {
     let mut best = (f64::MAX, 0.0);
     for i in 0..hull.len() {
         let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
         let yaw = (b[1] - a[1]).atan2(b[0] - a[0]);
-        let (s, c) = yaw.sin_cos();
-        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-        for p in hull {
-            let (u, v) = (c * p[0] + s * p[1], -s * p[0] + c * p[1]);
-            lo = [lo[0].min(u), lo[1].min(v)];
-            hi = [hi[0].max(u), hi[1].max(v)];
-        }
+        let (lo, hi) = extents(hull, yaw);
         let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
         if area < best.0 {
             best = (area, yaw);
@@ -188,12 +191,7 @@ pub fn best_side_yaw(hull: &[[f64; 2]], side: &[[f64; 2]]) -> f64 {
         let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
         let yaw = wrap_quarter((b[1] - a[1]).atan2(b[0] - a[0]));
         let (s, c) = yaw.sin_cos();
-        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-        for p in hull {
-            let (u, v) = (c * p[0] + s * p[1], -s * p[0] + c * p[1]);
-            lo = [lo[0].min(u), lo[1].min(v)];
-            hi = [hi[0].max(u), hi[1].max(v)];
-        }
+        let (lo, hi) = extents(hull, yaw);
         let cost: f64 = side
             .iter()
             .map(|p| {

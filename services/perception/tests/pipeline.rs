@@ -3,31 +3,13 @@
 
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections};
-use homearm_perception::eval::{Truth, score};
-use homearm_perception::fit::Shape;
+use homearm_perception::eval::{score, truths_of};
 use homearm_perception::settings::PerceptionSettings;
 use homearm_perception::{Perception, Status, wire};
 use homearm_sim::camera::{CameraParams, DetectorParams, render_into};
 
 fn config() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
-}
-
-fn truths(scene: &homearm_scene::Scene) -> Vec<Truth> {
-    scene
-        .objects
-        .iter()
-        .map(|o| Truth {
-            id: o.id,
-            label: o.label.clone(),
-            shape: match o.kind {
-                homearm_scene::ObjectKind::Cylinder => Shape::Cylinder,
-                homearm_scene::ObjectKind::Box => Shape::Box,
-            },
-            position: o.base_from_object.translation.vector,
-            dimensions: o.dimensions,
-        })
-        .collect()
 }
 
 /// Renders `frames` frames of a scene from the sim's start pose.
@@ -77,7 +59,7 @@ fn pose_of(d: &DepthFrame) -> Option<nalgebra::Isometry3<f64>> {
 fn kitchen_table_objects_within_tolerance() {
     let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
     let mut p = Perception::new(settings());
-    let truth = truths(&scene);
+    let truth = truths_of(&scene);
     let mut ids_first: Option<Vec<(u32, u32)>> = None;
     for (k, (depth, dets)) in frames(&scene, 3).iter().enumerate() {
         let frame = wire::frame_of(depth).unwrap();

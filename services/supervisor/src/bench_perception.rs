@@ -9,8 +9,7 @@ use serde_json::{Value, json};
 
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections};
-use homearm_perception::eval::{Truth, score};
-use homearm_perception::fit::Shape;
+use homearm_perception::eval::{Truth, score, truths_of};
 use homearm_perception::settings::PerceptionSettings;
 use homearm_perception::{OBJECT_AT_FRAME_EDGE, OBJECT_TOO_CLOSE, Perception, Status, wire};
 use homearm_sim::camera::{CameraParams, DetectorParams, render_into};
@@ -33,23 +32,6 @@ pub struct Options {
 const MIN_VISIBLE_PIXELS: usize = 200;
 /// Estimates match true objects within this horizontal distance, metres.
 const MATCH_RADIUS_M: f64 = 0.05;
-
-fn truths(scene: &homearm_scene::Scene) -> Vec<Truth> {
-    scene
-        .objects
-        .iter()
-        .map(|o| Truth {
-            id: o.id,
-            label: o.label.clone(),
-            shape: match o.kind {
-                homearm_scene::ObjectKind::Cylinder => Shape::Cylinder,
-                homearm_scene::ObjectKind::Box => Shape::Box,
-            },
-            position: o.base_from_object.translation.vector,
-            dimensions: o.dimensions,
-        })
-        .collect()
-}
 
 fn median(v: &mut [f64]) -> Option<f64> {
     quantile(v, 0.5)
@@ -91,7 +73,7 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
     for i in 0..o.scenes {
         let scene_seed = o.seed.wrapping_add(i as u64);
         let scene = homearm_scene::generate(scene_seed, o.objects).map_err(|e| InputError(e.to_string()))?;
-        let truth = truths(&scene);
+        let truth = truths_of(&scene);
         let sim = homearm_sim::Sim::new(
             robot.clone(),
             scene,

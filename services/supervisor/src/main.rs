@@ -252,15 +252,8 @@ enum BenchCommand {
     /// The perception pipeline on sim-rendered frames of generated cluttered scenes: time per
     /// frame on one core, objects found, centre/radius/height errors against ground truth.
     Perception {
-        /// Generated scenes.
-        #[arg(long, default_value_t = 20)]
-        scenes: usize,
-        /// Seed of the first scene (scene i uses seed + i).
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Objects per scene.
-        #[arg(long, default_value_t = 10)]
-        objects: usize,
+        #[command(flatten)]
+        generated: GeneratedScenes,
         /// Frames per scene.
         #[arg(long, default_value_t = 10)]
         frames: usize,
@@ -273,14 +266,9 @@ enum BenchCommand {
     Pick {
         #[command(flatten)]
         system: SystemArg,
-        #[arg(long, default_value_t = 20)]
-        scenes: usize,
-        /// Seed of the first scene (scene i uses seed + i).
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Objects per scene.
-        #[arg(long, default_value_t = 10)]
-        objects: usize,
+        #[command(flatten)]
+        generated: GeneratedScenes,
+        /// Planning time allowed per pick (default: config/planner.toml's default_deadline_ms).
         #[arg(long)]
         deadline_ms: Option<u64>,
         #[arg(long)]
@@ -403,6 +391,20 @@ impl SystemArg {
     }
 }
 
+/// The generated scenes a benchmark runs on.
+#[derive(Args)]
+struct GeneratedScenes {
+    /// Generated scenes.
+    #[arg(long, default_value_t = 20)]
+    scenes: usize,
+    /// Seed of the first scene (scene i uses seed + i).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Objects per scene.
+    #[arg(long, default_value_t = 10)]
+    objects: usize,
+}
+
 #[derive(Args)]
 struct RobotArg {
     /// A URDF file to use instead of our robot (config/robot.toml).
@@ -492,6 +494,21 @@ fn deadline_arg(ms: u64) -> Result<std::time::Duration, InputError> {
         return Err(InputError("--deadline-ms 0: must be above 0".into()));
     }
     Ok(std::time::Duration::from_millis(ms))
+}
+
+/// `--deadline-ms`, or config/planner.toml's default_deadline_ms.
+fn planning_deadline(
+    config_dir: &std::path::Path,
+    ms: Option<u64>,
+) -> Result<std::time::Duration, InputError> {
+    match ms {
+        Some(ms) => deadline_arg(ms),
+        None => {
+            let settings = homearm_planner::PlannerSettings::load(&config_dir.join("planner.toml"))
+                .map_err(|e| InputError(e.to_string()))?;
+            Ok(std::time::Duration::from_millis(settings.default_deadline_ms))
+        }
+    }
 }
 
 /// A progress bar on stderr (stdout stays JSON-only) for `total` steps named `unit`.
@@ -961,9 +978,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
         }
         Command::Bench(BenchCommand::Perception {
-            scenes,
-            seed,
-            objects,
+            generated:
+                GeneratedScenes {
+                    scenes,
+                    seed,
+                    objects,
+                },
             frames,
             json,
         }) => {
@@ -1000,19 +1020,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Bench(BenchCommand::Pick {
             system,
-            scenes,
-            seed,
-            objects,
+            generated:
+                GeneratedScenes {
+                    scenes,
+                    seed,
+                    objects,
+                },
             deadline_ms,
             json,
         }) => {
             let dir = robot_cli::config_dir(cfg);
-            let settings = homearm_planner::PlannerSettings::load(&dir.join("planner.toml"))
-                .map_err(|e| InputError(e.to_string()))?;
-            let deadline = match deadline_ms {
-                Some(ms) => deadline_arg(ms)?,
-                None => std::time::Duration::from_millis(settings.default_deadline_ms),
-            };
+            let deadline = planning_deadline(&dir, deadline_ms)?;
             let sys = system.load(cfg)?;
             let o = homearm_supervisor::bench_pick::Options {
                 scenes,
@@ -1164,12 +1182,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             use homearm_supervisor::pick;
             let target = pick::TargetChoice::parse(object.as_deref())?;
             let dir = robot_cli::config_dir(cfg);
-            let settings = homearm_planner::PlannerSettings::load(&dir.join("planner.toml"))
-                .map_err(|e| InputError(e.to_string()))?;
-            let deadline = match deadline_ms {
-                Some(ms) => deadline_arg(ms)?,
-                None => std::time::Duration::from_millis(settings.default_deadline_ms),
-            };
+            let deadline = planning_deadline(&dir, deadline_ms)?;
             let sys = system.load(cfg)?;
             let o = pick::PickOptions { target, deadline };
             let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
