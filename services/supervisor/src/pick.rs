@@ -615,7 +615,15 @@ fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
 /// The final approach along the tool's axis, servoed on the palm sensor: the tool point on the
 /// object's axis reads the palm-to-tool distance less the radius. Returns the approach axis.
 fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
-    let want = (PALM_TO_TOOL_M - target.dimensions[0]).max(0.005);
+    // The object's half-width across the fingers: a cylinder's radius, a box's narrower half side
+    // (grasp-ik grasps boxes across their narrow side).
+    let d = target.dimensions;
+    let half_width = if target.kind == ObjectKind::Cylinder as u32 {
+        d[0]
+    } else {
+        d[0].min(d[1]) / 2.0
+    };
+    let want = (PALM_TO_TOOL_M - half_width).max(0.005);
     let mut axis = Vector3::z();
     for _ in 0..APPROACH_STEPS {
         let q = p.arm_q()?;
