@@ -387,6 +387,7 @@ impl SystemArg {
             Some(p) => p.clone(),
             None => robot_cli::config_dir(cfg).join("system.toml"),
         };
+        homearm_supervisor::system_config::build_missing_binaries(&path)?;
         System::load(&path)
     }
 }

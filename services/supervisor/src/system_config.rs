@@ -326,3 +326,58 @@ impl System {
         System::load(&out)
     }
 }
+
+/// `cargo run --release --bin homearm -- pick` on a fresh checkout builds only the `homearm`
+/// binary; the services it starts are other packages' binaries. When some binary of the system
+/// file is missing next to `homearm` and `homearm` runs from a cargo target folder of a
+/// workspace, this builds the workspace's binaries once (`cargo build --bins`, same profile),
+/// its output on stderr so that stdout stays JSON-only.
+pub fn build_missing_binaries(system_file: &Path) -> Result<(), InputError> {
+    let Ok(text) = std::fs::read_to_string(system_file) else {
+        return Ok(());
+    };
+    let Ok(doc) = toml::from_str::<toml::Table>(&text) else {
+        return Ok(());
+    };
+    let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    else {
+        return Ok(());
+    };
+    let missing = doc
+        .get("process")
+        .and_then(|p| p.as_array())
+        .into_iter()
+        .flatten()
+        .filter_map(|p| p.get("binary").and_then(|b| b.as_str()))
+        .any(|b| Path::new(b).components().count() == 1 && !dir.join(b).is_file());
+    let profile = dir.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let target = dir.parent();
+    let root = target.and_then(Path::parent);
+    let in_cargo_target = matches!(profile, "release" | "debug")
+        && target.and_then(|t| t.file_name()).is_some_and(|n| n == "target")
+        && root.is_some_and(|r| r.join("Cargo.toml").is_file());
+    if !missing || !in_cargo_target {
+        return Ok(());
+    }
+    let root = root.expect("checked");
+    eprintln!("homearm: building the service binaries once (cargo build --bins)...");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.current_dir(root).args(["build", "--workspace", "--bins"]);
+    if profile == "release" {
+        cmd.arg("--release");
+    }
+    let status = cmd
+        .stdout(std::process::Stdio::from(std::io::stderr()))
+        .status()
+        .map_err(|e| InputError(format!("cannot run cargo to build the services: {e}")))?;
+    if !status.success() {
+        return Err(InputError(format!(
+            "building the services failed ({status}); run `cargo build --release` in {}",
+            root.display()
+        )));
+    }
+    Ok(())
+}
