@@ -595,10 +595,16 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
     if let Err((outcome, detail)) = result {
         report.outcome = outcome;
         report.detail = detail;
-        // Back to ready: open the hand, and plan back unless the arm is there already.
+        // Back to ready: open the hand, back off along the tool's axis (the hand may be at the
+        // target, which is in the planner's world for this plan), and plan back unless the arm
+        // is there already.
         let _ = p.hand(HandMode::Open, OPEN_RAD);
         let here = p.arm_q().unwrap_or_default();
         let at_ready = here.iter().zip(&ready).all(|(a, b)| (a - b).abs() < 0.02);
+        if !at_ready && here.len() == p.chain.dof() {
+            let axis = p.chain.fk(&here).rotation * Vector3::z();
+            let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome);
+        }
         report.returned_to_ready = at_ready
             || p.plan(std::slice::from_ref(&ready), None, o.deadline)
                 .and_then(|(t, _, _)| p.execute(&t))
