@@ -56,7 +56,9 @@ fn perception_process_estimates_and_replays_byte_for_byte() {
 
     // The frames: the default scene from the sim's start pose, as the sim renders it.
     let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
-    let q0 = homearm_sim::start_configuration(&robot, "hang", homearm_sim::DEFAULT_NECK_RAD).unwrap();
+    let q0 = robot
+        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .unwrap();
     let scene = homearm_scene::Scene::load(&config.join("scenes/kitchen_table.toml")).unwrap();
     let sim = homearm_sim::Sim::new(robot, scene, homearm_sim::SimParams::default(), &q0, 1).unwrap();
     let plan = [

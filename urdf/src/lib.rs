@@ -18,4 +18,4 @@ pub use chain::{Chain, ChainState};
 pub use error::ModelError;
 pub use geometry::{CollisionShape, Geometry};
 pub use model::{Joint, JointKind, Limits, Link, LoadOptions, RobotModel};
-pub use settings::{DEFAULT_GROUP, Robot, RobotSettings, joint_weights};
+pub use settings::{DEFAULT_GROUP, DEFAULT_NECK_RAD, Robot, RobotSettings, joint_weights};

@@ -9,6 +9,8 @@ use crate::chain::Chain;
 use crate::error::ModelError;
 use crate::model::{LoadOptions, RobotModel};
 
+/// The neck tilt the robot starts with, rad: the table in front in view.
+pub const DEFAULT_NECK_RAD: f64 = 0.75;
 /// One joint group: a chain from `base` to `tip` whose variables are `joints`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -168,6 +170,18 @@ impl Robot {
                     .unwrap_or_default()
             ))
         })
+    }
+
+    /// Both arms at their named configuration `arms` (`hang`, `wing`, ...), the neck tilted by
+    /// `neck_rad` (positive looks down), every other joint at zero: how the sim starts, and the
+    /// configuration the services assume until a joint state says otherwise.
+    pub fn both_arms_at(&self, arms: &str, neck_rad: f64) -> Result<Vec<f64>, ModelError> {
+        let mut q = vec![0.0; self.model.dof()];
+        for arm in ["right_arm", "left_arm"] {
+            self.group(arm)?.scatter(self.named_config(arm, arms)?, &mut q);
+        }
+        self.group("neck")?.scatter(&[neck_rad], &mut q);
+        Ok(q)
     }
 
     /// Joint weights of a group from its link geometry; see [`joint_weights`].

@@ -14,19 +14,9 @@ use crate::request::Grasper;
 /// Both arms hanging, the neck looking at the table: the configuration assumed until a joint
 /// state says otherwise (the simulator starts there).
 pub fn default_configuration(robot: &homearm_urdf::Robot) -> Result<Vec<f64>, String> {
-    let mut q = vec![0.0; robot.model.dof()];
-    for arm in ["right_arm", "left_arm"] {
-        let g = robot.group(arm).map_err(|e| e.to_string())?;
-        g.scatter(
-            robot.named_config(arm, "hang").map_err(|e| e.to_string())?,
-            &mut q,
-        );
-    }
     robot
-        .group("neck")
-        .map_err(|e| e.to_string())?
-        .scatter(&[0.75], &mut q);
-    Ok(q)
+        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .map_err(|e| e.to_string())
 }
 
 /// The service's state between messages: the robot's last known configuration, and the scene

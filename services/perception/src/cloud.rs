@@ -24,8 +24,6 @@ pub struct Frame<'a> {
 pub enum FrameProblem {
     /// Not the configured size, or fewer pixels than it claims, or bad intrinsics.
     BadSize,
-    /// Not a rigid transform (non-unit quaternion, or not finite).
-    BadPose,
     /// No valid depth pixel.
     NoValidDepth,
 }

@@ -169,7 +169,6 @@ impl Perception {
         cloud::unproject(frame, pose, &s.cloud, &mut self.cloud).map_err(|p| {
             let status = match p {
                 FrameProblem::BadSize => Status::BadFrameSize,
-                FrameProblem::BadPose => Status::BadCameraPose,
                 FrameProblem::NoValidDepth => Status::NoValidDepth,
             };
             (status, None)

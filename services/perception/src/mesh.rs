@@ -22,7 +22,8 @@ pub struct Exclusion {
 }
 
 impl Exclusion {
-    fn contains(&self, p: &Vector3<f64>) -> bool {
+    /// Whether a base-frame point lies in the box.
+    pub fn contains(&self, p: &Vector3<f64>) -> bool {
         let l = self.base_from_box.inverse_transform_point(&(*p).into());
         l.x.abs() <= self.half_extents.x
             && l.y.abs() <= self.half_extents.y

@@ -16,7 +16,9 @@ fn config() -> std::path::PathBuf {
 fn frames(scene: &homearm_scene::Scene, frames: u64) -> Vec<(Box<DepthFrame>, Box<Detections>)> {
     let dir = config();
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).unwrap();
-    let q0 = homearm_sim::start_configuration(&robot, "hang", homearm_sim::DEFAULT_NECK_RAD).unwrap();
+    let q0 = robot
+        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .unwrap();
     let sim = homearm_sim::Sim::new(robot, scene.clone(), homearm_sim::SimParams::default(), &q0, 1).unwrap();
     let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
     (1..=frames)
@@ -186,14 +188,7 @@ fn obstacle_mesh_budget_and_exclusion() {
     let inside = |m: &homearm_perception::mesh::Mesh| {
         m.vertices
             .iter()
-            .filter(|v| {
-                let l = cut.base_from_box.inverse_transform_point(&nalgebra::Point3::new(
-                    v[0] as f64,
-                    v[1] as f64,
-                    v[2] as f64,
-                ));
-                (0..3).all(|k| l[k].abs() <= cut.half_extents[k])
-            })
+            .filter(|v| cut.contains(&nalgebra::Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64)))
             .count()
     };
     assert!(inside(&full) > 0);

@@ -20,30 +20,6 @@ use homearm_urdf::{Chain, Pose, Robot};
 use joint::{JointParams, JointState};
 use world::WorldShape;
 
-/// The robot's configuration at start: both arms at the named configuration `start` (`hang`,
-/// `wing`, ...), the neck tilted by `neck_rad` (positive looks down), everything else at zero.
-pub fn start_configuration(
-    robot: &homearm_urdf::Robot,
-    start: &str,
-    neck_rad: f64,
-) -> Result<Vec<f64>, String> {
-    let mut q0 = vec![0.0; robot.model.dof()];
-    for arm in ["right_arm", "left_arm"] {
-        let q = robot
-            .named_config(arm, start)
-            .map_err(|e| format!("--start: {e}"))?;
-        robot.group(arm).map_err(|e| e.to_string())?.scatter(q, &mut q0);
-    }
-    robot
-        .group("neck")
-        .map_err(|e| e.to_string())?
-        .scatter(&[neck_rad], &mut q0);
-    Ok(q0)
-}
-
-/// The neck tilt the sim starts with, rad: the table in front in view.
-pub const DEFAULT_NECK_RAD: f64 = 0.75;
-
 /// Simulator settings, each with its default.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimParams {

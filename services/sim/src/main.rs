@@ -30,7 +30,7 @@ struct Args {
     #[arg(long, default_value = "hang")]
     start: String,
     /// Neck tilt at start, rad (positive looks down).
-    #[arg(long, default_value_t = homearm_sim::DEFAULT_NECK_RAD)]
+    #[arg(long, default_value_t = homearm_urdf::DEFAULT_NECK_RAD)]
     neck: f64,
     /// Joint-state rate, Hz (the physics always steps at 1 kHz).
     #[arg(long, default_value_t = 1000.0)]
@@ -105,7 +105,9 @@ fn run(args: Args) -> Result<(), String> {
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
-    let q0 = homearm_sim::start_configuration(&robot, &args.start, args.neck)?;
+    let q0 = robot
+        .both_arms_at(&args.start, args.neck)
+        .map_err(|e| format!("--start: {e}"))?;
     let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
 
     let ipc = IpcConfig::from_env("homearm");

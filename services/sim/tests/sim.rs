@@ -22,15 +22,9 @@ fn robot() -> Robot {
 
 /// Both arms at `config`, the neck looking down at the table.
 fn start(robot: &Robot, config: &str) -> Vec<f64> {
-    let mut q = vec![0.0; robot.model.dof()];
-    for arm in ["right_arm", "left_arm"] {
-        robot
-            .group(arm)
-            .unwrap()
-            .scatter(robot.named_config(arm, config).unwrap(), &mut q);
-    }
-    robot.group("neck").unwrap().scatter(&[0.75], &mut q);
-    q
+    robot
+        .both_arms_at(config, homearm_urdf::DEFAULT_NECK_RAD)
+        .unwrap()
 }
 
 fn sim(config: &str) -> Sim {

@@ -21,7 +21,7 @@ pub fn depth(robot_toml: &Path, scene: &Path, frames: usize) -> Result<Value, In
     robot
         .group("neck")
         .map_err(|e| InputError(e.to_string()))?
-        .scatter(&[0.75], &mut q);
+        .scatter(&[homearm_urdf::DEFAULT_NECK_RAD], &mut q);
     let sim =
         homearm_sim::Sim::new(robot, scene, homearm_sim::SimParams::default(), &q, 1).map_err(InputError)?;
     let cam = CameraParams::default();

@@ -56,8 +56,9 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
         .map_err(|e| InputError(e.to_string()))?;
     let settings = PerceptionSettings::load(&config_dir.join("perception.toml"))
         .map_err(|e| InputError(e.to_string()))?;
-    let q0 = homearm_sim::start_configuration(&robot, "hang", homearm_sim::DEFAULT_NECK_RAD)
-        .map_err(InputError)?;
+    let q0 = robot
+        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .map_err(|e| InputError(e.to_string()))?;
     let cam = CameraParams::default();
     let detector = DetectorParams::default();
     let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
@@ -200,7 +201,7 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
         "mesh_triangles_median": median(&mut triangles),
         "protocol": {
             "start": "hang",
-            "neck_rad": homearm_sim::DEFAULT_NECK_RAD,
+            "neck_rad": homearm_urdf::DEFAULT_NECK_RAD,
             "visible_min_pixels": MIN_VISIBLE_PIXELS,
             "match_radius_m": MATCH_RADIUS_M,
         },
