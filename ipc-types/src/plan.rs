@@ -29,7 +29,7 @@ pub const SCENE_FILE: u64 = u64::MAX;
 /// Plan from `start` to the first reachable of the ranked `goals` before the deadline.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::PlanRequest::v2")]
+#[type_name("homearm::PlanRequest::v3")]
 pub struct PlanRequest {
     pub header: Header,
     pub request_id: u64,
@@ -49,15 +49,22 @@ pub struct PlanRequest {
     pub planner: u32,
     /// The grasp target, left out of the collision world ([`crate::perception::NO_OBJECT`]: none).
     pub target_object_id: u32,
-    pub _pad: u32,
+    /// Entries of `robot` in use: the model's joint count, or 0 for the member's default (both
+    /// arms hanging, the neck at the table).
+    pub n_robot: u32,
+    /// The whole robot's configuration (model joint order) around the planned group, whose own
+    /// joints `start` overrides: where the other arm, the waist and the neck are.
+    pub robot: [f64; crate::sim::MAX_JOINTS],
 }
 
-payload!(PlanRequest, "homearm::PlanRequest::v2", |s, c| {
+payload!(PlanRequest, "homearm::PlanRequest::v3", |s, c| {
     c.code("group", s.group, crate::command::Group::MAX)?;
     c.code("planner", s.planner, PlannerKind::MAX)?;
     let j = c.len("n_joints", s.n_joints, MAX_GOAL_JOINTS)?;
     let n = c.len("n_goals", s.n_goals, MAX_IK_GOALS)?;
     c.finite("start", &s.start[..j])?;
+    let r = c.len("n_robot", s.n_robot, crate::sim::MAX_JOINTS)?;
+    c.finite("robot", &s.robot[..r])?;
     for (i, g) in s.goals[..n].iter().enumerate() {
         c.finite(&format!("goals[{i}]"), &g[..j])?;
     }

@@ -208,7 +208,7 @@ fn grasp_and_plan_payloads() {
     );
     let _ = layout!(
         PlanRequest,
-        "homearm::PlanRequest::v2",
+        "homearm::PlanRequest::v3",
         8,
         [
             Header,
@@ -222,7 +222,8 @@ fn grasp_and_plan_payloads() {
             u32,
             u32,
             u32,
-            u32
+            u32,
+            [f64; 32]
         ]
     );
     let _ = layout!(

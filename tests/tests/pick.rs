@@ -55,6 +55,7 @@ fn pick_lifts_the_bottle_through_the_processes() {
     assert_eq!(code, Some(0), "{v}");
     assert_eq!(v["outcome"], "Success", "{v}");
     assert_eq!(v["object"]["label"], "bottle", "{v}");
+    assert_eq!(v["arm"], "right", "the right arm is tried first: {v}");
     let lifted = v["lifted_m"].as_f64().unwrap();
     assert!(lifted >= 0.08, "lifted {lifted} m in the ground truth");
     for s in [
@@ -76,6 +77,25 @@ fn pick_lifts_the_bottle_through_the_processes() {
             .as_array()
             .is_none_or(|s| s.iter().all(|x| x["alive"] != true)),
         "stopped after: {st}"
+    );
+}
+
+/// An object only the left arm reaches is picked with the left arm (the right is tried first),
+/// and the right arm's own configuration is what the left arm's plan avoids.
+#[test]
+fn pick_uses_the_left_arm_where_the_right_reaches_no_grasp() {
+    let prefix = unique_prefix("pickleft");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let sys = system(&dir.0, &prefix, &repo().join("tests/fixtures/left_cup.toml"));
+    let (code, v) = pick(&["--system", &sys, "--config", config.to_str().unwrap()]);
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    assert_eq!(v["arm"], "left", "{v}");
+    assert_eq!(v["object"]["label"], "cup", "{v}");
+    assert!(v["lifted_m"].as_f64().unwrap() >= 0.08, "{v}");
+    assert!(
+        v["detail"].as_str().unwrap().is_empty(),
+        "a success has no failure detail: {v}"
     );
 }
 
@@ -118,6 +138,15 @@ fn pick_failures_say_why_and_leave_the_system_running() {
     );
     assert_eq!(v["object"]["label"], "bottle");
     assert_eq!(v["returned_to_ready"], true);
+    let detail = v["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("right arm") && detail.contains("left arm"),
+        "both arms tried: {v}"
+    );
+    // With --arm, only that arm.
+    let (code, v) = pick(&["--system", &sys, "--config", cfg, "--arm", "left"]);
+    assert_eq!((code, v["arm"].as_str()), (Some(1), Some("left")), "{v}");
+    assert!(!v["detail"].as_str().unwrap().contains("right arm"), "{v}");
     wait_for("the system still alive", WATCHDOG, alive);
     // A scene cannot be given to a running system.
     let out = homearm(&[
@@ -137,6 +166,7 @@ fn pick_failures_say_why_and_leave_the_system_running() {
 fn pick_bad_arguments_exit_2() {
     for args in [
         &["pick", "--object", ""][..],
+        &["pick", "--arm", "middle"],
         &["pick", "--deadline-ms", "0"],
         &["pick", "--scene", "/nonexistent/scene.toml"],
         &["pick", "--bogus"],

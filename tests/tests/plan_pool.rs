@@ -205,6 +205,13 @@ fn planner_member_replays_byte_for_byte() {
     }
     asks.push((asks[0].0.clone(), Vec::new(), 1));
     asks.push((vec![9.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], asks[0].1.clone(), 1));
+    // The last request also says where the rest of the robot is: the waist bent forward.
+    let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
+    let mut around = robot
+        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .unwrap();
+    robot.group("torso").unwrap().scatter(&[0.5], &mut around);
+    asks.push(asks[0].clone());
     let rt = Runtime::new(&IpcConfig::new(&prefix), "plan-replay-test", Source::Tool, 0).unwrap();
     let requests = rt.publisher::<PlanRequest>(&rt.names.plan_request()).unwrap();
     let file = dir.0.join("planner.mcap");
@@ -228,6 +235,10 @@ fn planner_member_replays_byte_for_byte() {
                         r.group = Group::RightArm as u32;
                         r.planner = PlannerKind::TrajOpt as u32;
                         r.target_object_id = *object;
+                        if k == asks.len() - 1 {
+                            r.n_robot = around.len() as u32;
+                            r.robot[..around.len()].copy_from_slice(&around);
+                        }
                     })
                     .unwrap();
             }

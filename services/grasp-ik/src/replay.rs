@@ -2,7 +2,7 @@
 //! states, for the robot's configuration, and scene estimates, for the objects) in, ranked IK
 //! goals out.
 
-use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
+use homearm_ipc_types::grasp::{GraspRequest, IkGoals, TargetKind};
 use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::JointState;
@@ -25,7 +25,14 @@ pub fn default_configuration(robot: &homearm_urdf::Robot) -> Result<Vec<f64>, St
 pub struct GraspReplay {
     grasper: Grasper,
     base_scene: Scene,
+    /// The obstacles as the planner pool sees them (objects cut by the sensor's minimum range
+    /// grown upward), so that goals are free in the planner's world too.
     scene: Scene,
+    /// Perception's objects as estimated: a target's own size for the grasp heuristic.
+    estimated: Scene,
+    /// Ids of the estimated objects cut by the sensor's minimum range (their height is only a
+    /// lower bound).
+    cut: Vec<u32>,
     q: Vec<f64>,
     seq: u64,
 }
@@ -36,6 +43,8 @@ impl GraspReplay {
         Ok(Self {
             grasper,
             base_scene: scene.clone(),
+            estimated: scene.clone(),
+            cut: Vec::new(),
             scene,
             q,
             seq: 0,
@@ -52,19 +61,74 @@ impl GraspReplay {
 
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.base_scene, e, false) {
-            self.scene = s;
+        use homearm_perception::scene::with_perceived_objects;
+        if let (Some(grown), Some(estimated)) = (
+            with_perceived_objects(&self.base_scene, e, true),
+            with_perceived_objects(&self.base_scene, e, false),
+        ) {
+            (self.scene, self.estimated) = (grown, estimated);
+            let n = (e.n_objects as usize).min(e.objects.len());
+            self.cut = e.objects[..n]
+                .iter()
+                .filter(|o| o.flags & homearm_ipc_types::perception::OBJECT_TOO_CLOSE != 0)
+                .map(|o| o.id)
+                .collect();
         }
     }
 
     /// Answers a request as the service does, header included (sequence, source, source stamp).
     pub fn answer(&mut self, r: &GraspRequest, stamp_ns: u64) -> Box<IkGoals> {
         let mut out = IkGoals::boxed_zeroed();
-        crate::wire::answer(&self.grasper, &self.scene, r, &self.q, &mut out);
+        // The target as estimated among the grown obstacles (the target is no obstacle).
+        let target = (r.target_kind == TargetKind::Object as u32)
+            .then(|| self.estimated.object(r.object_id))
+            .flatten()
+            .map(|t| {
+                if self.cut.contains(&t.id) {
+                    grasp_height_within_seen(t, &self.grasper.options.grasp)
+                } else {
+                    t.clone()
+                }
+            });
+        let scene = match target {
+            Some(t) if self.scene.object(t.id) != Some(&t) => {
+                let mut s = self.scene.clone();
+                for o in s.objects.iter_mut().filter(|o| o.id == t.id) {
+                    *o = t.clone();
+                }
+                std::borrow::Cow::Owned(s)
+            }
+            _ => std::borrow::Cow::Borrowed(&self.scene),
+        };
+        crate::wire::answer(&self.grasper, &scene, r, &self.q, &mut out);
         self.seq += 1;
         out.header = Header::answer(Source::GraspIk, 0, self.seq, stamp_ns, r.header.stamp_ns);
         out
     }
+}
+
+/// How far below the top of a cut object's seen part its grasp goes, metres.
+const CUT_GRASP_BELOW_TOP_M: f64 = 0.01;
+
+/// A target whose top the sensor did not see (nearer than its minimum range), made as tall as
+/// puts the heuristic's grasp height just below the top of the part seen: the object is at
+/// least that tall, and the heuristic's share of the seen height alone can put the hand so low
+/// that it hits the table. The bottom stays where it was seen.
+pub fn grasp_height_within_seen(
+    t: &homearm_scene::PlacedObject,
+    o: &crate::grasp::GraspOptions,
+) -> homearm_scene::PlacedObject {
+    let k = match t.kind {
+        homearm_scene::ObjectKind::Cylinder => 1,
+        homearm_scene::ObjectKind::Box => 2,
+    };
+    let seen = t.dimensions[k];
+    let grasp = (seen - CUT_GRASP_BELOW_TOP_M).max(seen * o.grasp_height_fraction);
+    let height = (grasp / o.grasp_height_fraction.max(1e-6)).max(seen);
+    let mut out = t.clone();
+    out.dimensions[k] = height;
+    out.base_from_object.translation.vector.z += (height - seen) / 2.0;
+    out
 }
 
 impl ReplayService for GraspReplay {

@@ -135,3 +135,24 @@ fn grasp_settings_load_and_bad_values_are_named() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A target cut by the sensor's minimum range (only its lower part seen) is grasped just below
+/// the top of the part seen, not at the heuristic's share of that part (which can put the hand
+/// into the table), and keeps its bottom; the 0.12 m cap still holds for a tall seen part.
+#[test]
+fn cut_targets_are_grasped_below_the_top_seen() {
+    use homearm_grasp_ik::grasp::GraspOptions;
+    use homearm_grasp_ik::replay::grasp_height_within_seen;
+    let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    let o = GraspOptions::default();
+    let mut cup = scene.object(1).unwrap().clone();
+    let bottom = |t: &homearm_scene::PlacedObject| t.base_from_object.translation.vector.z - t.dimensions[1] / 2.0;
+    for (seen, grasp_at) in [(0.05, 0.04), (0.2, o.max_grasp_height_m)] {
+        cup.dimensions[1] = seen;
+        let t = grasp_height_within_seen(&cup, &o);
+        assert!((bottom(&t) - bottom(&cup)).abs() < 1e-12);
+        let h = (t.dimensions[1] * o.grasp_height_fraction).min(o.max_grasp_height_m);
+        assert!((h - grasp_at).abs() < 1e-9, "seen {seen}: grasp at {h}");
+        assert!(t.dimensions[1] >= seen);
+    }
+}

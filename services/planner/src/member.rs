@@ -30,7 +30,8 @@ pub struct PoolMember {
     pub method: Method,
     /// Index of the seed in the settings (the number of seeds for BiRRT).
     pub seed_index: u32,
-    /// The robot outside the planned group: both arms hanging, the neck at the table.
+    /// The robot outside the planned group when a request does not give it: both arms hanging,
+    /// the neck at the table.
     q_default: Vec<f64>,
     planners: BTreeMap<u32, Planner>,
     seq: u64,
@@ -112,7 +113,12 @@ impl PoolMember {
             (Some(p), s) if s != SCENE_FILE => p.clone(),
             _ => self.scene.clone(),
         };
-        let q_default = self.q_default.clone();
+        // The rest of the robot as the request says, else both arms hanging.
+        let q_default = if r.n_robot as usize == self.q_default.len() {
+            r.robot[..r.n_robot as usize].to_vec()
+        } else {
+            self.q_default.clone()
+        };
         let method = self.method.clone();
         let p = self.planner(group)?;
         let exclude = (r.target_object_id != NO_OBJECT).then_some(r.target_object_id);
@@ -198,5 +204,73 @@ impl ReplayService for PlannerReplay {
         if data.len() == std::mem::size_of::<PlanResult>() {
             data[plan_ns_range()].fill(0);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use homearm_ipc_types::plan::PlannerKind;
+    use std::path::Path;
+
+    fn config(file: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config")
+            .join(file)
+    }
+
+    /// A right-arm request from hang to wing, with `robot` around the arm when given.
+    fn request(m: &PoolMember, robot: Option<&[f64]>) -> Box<PlanRequest> {
+        let chain = m.robot.group("right_arm").unwrap();
+        let mut r = PlanRequest::boxed_zeroed();
+        r.request_id = 1;
+        r.deadline_ns = 5_000_000_000;
+        r.scene_seq = SCENE_FILE;
+        r.group = Group::RightArm as u32;
+        r.planner = PlannerKind::TrajOpt as u32;
+        r.target_object_id = NO_OBJECT;
+        r.n_joints = chain.dof() as u32;
+        r.start[..7].copy_from_slice(m.robot.named_config("right_arm", "hang").unwrap());
+        r.n_goals = 1;
+        r.goals[0][..7].copy_from_slice(m.robot.named_config("right_arm", "wing").unwrap());
+        if let Some(q) = robot {
+            r.n_robot = q.len() as u32;
+            r.robot[..q.len()].copy_from_slice(q);
+        }
+        r
+    }
+
+    /// The request's configuration of the rest of the robot is the one planned around: the same
+    /// arm move succeeds with the robot the member assumes, and its goal (wing) is in collision
+    /// with the table once the request says the waist is bent fully forward.
+    #[test]
+    fn requests_place_the_rest_of_the_robot() {
+        let robot = Robot::from_settings(&config("robot.toml")).unwrap();
+        let settings = PlannerSettings::load(&config("planner.toml")).unwrap();
+        let scene = Scene::load(&config("scenes/kitchen_table.toml")).unwrap();
+        let cache = std::env::temp_dir().join(format!("homearm-member-test-{}", std::process::id()));
+        let mut m = PoolMember::new(robot.clone(), settings, scene, "straight", &cache).unwrap();
+        let outcome = |m: &mut PoolMember, r: &PlanRequest| {
+            let out = m.answer(r, 0).unwrap().expect("a TrajOpt member answers TrajOpt");
+            out.outcome
+        };
+        let default = m.q_default.clone();
+        let r = request(&m, Some(&default));
+        let unset = request(&m, None);
+        assert_eq!(outcome(&mut m, &r), outcome(&mut m, &unset));
+        assert_eq!(
+            outcome(&mut m, &r),
+            homearm_ipc_types::plan::PlanOutcome::Success as u32
+        );
+        let mut bent = default.clone();
+        let waist = robot.model.require_joint("waist_joint").unwrap();
+        let upper = robot.model.joints[waist].limits.upper;
+        robot.group("torso").unwrap().scatter(&[upper], &mut bent);
+        let r = request(&m, Some(&bent));
+        assert_eq!(
+            outcome(&mut m, &r),
+            homearm_ipc_types::plan::PlanOutcome::GoalInCollision as u32
+        );
+        let _ = std::fs::remove_dir_all(cache);
     }
 }

@@ -71,6 +71,7 @@ pub fn bench_pick(
             &PickOptions {
                 target: TargetChoice::Nearest,
                 deadline: o.deadline,
+                arm: None,
             },
         );
         down(&sys, Duration::from_secs(10))?;

@@ -112,6 +112,9 @@ enum Command {
         /// graspable cylinder).
         #[arg(long)]
         object: Option<String>,
+        /// right or left (default: the right, else the left when the right reaches no grasp).
+        #[arg(long)]
+        arm: Option<String>,
         /// Planning time allowed (default: config/planner.toml's default_deadline_ms).
         #[arg(long)]
         deadline_ms: Option<u64>,
@@ -1177,15 +1180,21 @@ fn run(cli: Cli) -> Result<(), Failure> {
             system,
             scene,
             object,
+            arm,
             deadline_ms,
             json,
         } => {
             use homearm_supervisor::pick;
             let target = pick::TargetChoice::parse(object.as_deref())?;
+            let arm = pick::parse_arm(arm.as_deref())?;
             let dir = robot_cli::config_dir(cfg);
             let deadline = planning_deadline(&dir, deadline_ms)?;
             let sys = system.load(cfg)?;
-            let o = pick::PickOptions { target, deadline };
+            let o = pick::PickOptions {
+                target,
+                deadline,
+                arm,
+            };
             let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
             let v = r.json();
             if json {

@@ -33,7 +33,7 @@ use crate::system_config::System;
 /// Which object to pick.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TargetChoice {
-    /// The nearest graspable cylinder to the right shoulder.
+    /// The graspable cylinder nearest the right shoulder.
     Nearest,
     /// An object whose detection label is this.
     Label(String),
@@ -105,6 +105,8 @@ pub struct PickReport {
     pub outcome: PickOutcome,
     pub detail: String,
     pub object: Option<ObjectEstimate>,
+    /// The arm that picked (or last tried).
+    pub arm: Arm,
     pub stages_ms: BTreeMap<&'static str, f64>,
     /// From the depth frame's capture to the plan in hand.
     pub sensor_to_plan_ms: Option<f64>,
@@ -130,6 +132,7 @@ impl PickReport {
         json!({
             "outcome": self.outcome.name(),
             "object": object,
+            "arm": arm_name(self.arm),
             "stages_ms": self.stages_ms,
             "lifted_m": self.lifted_m,
             "sensor_to_plan_ms": self.sensor_to_plan_ms,
@@ -145,6 +148,33 @@ pub struct PickOptions {
     pub target: TargetChoice,
     /// Planning time allowed.
     pub deadline: Duration,
+    /// The arm to pick with; `None`: the right (the primary arm, as in the paper's experiments),
+    /// else the left when the right has no reachable grasp.
+    pub arm: Option<Arm>,
+}
+
+/// `--arm right|left` (none: either).
+pub fn parse_arm(s: Option<&str>) -> Result<Option<Arm>, InputError> {
+    match s {
+        None => Ok(None),
+        Some("right") => Ok(Some(Arm::Right)),
+        Some("left") => Ok(Some(Arm::Left)),
+        Some(other) => Err(InputError(format!("--arm '{other}': accepted right, left"))),
+    }
+}
+
+fn arm_name(arm: Arm) -> &'static str {
+    match arm {
+        Arm::Right => "right",
+        Arm::Left => "left",
+    }
+}
+
+fn arm_group(arm: Arm) -> Group {
+    match arm {
+        Arm::Right => Group::RightArm,
+        Arm::Left => Group::LeftArm,
+    }
 }
 
 /// Finger closure of the open hand (the sim's fully splayed), rad.
@@ -164,6 +194,9 @@ const APPROACH_STEPS: usize = 3;
 const APPROACH_TOL_M: f64 = 0.004;
 /// Cartesian moves (approach, lift) are solved in steps of this, metres.
 const CARTESIAN_STEP_M: f64 = 0.01;
+/// Turns about the vertical a lift step may add (first none), and the lift's largest turn, rad.
+const YAW_STEPS_RAD: [f64; 5] = [0.0, 0.05, -0.05, 0.1, -0.1];
+const MAX_YAW_RAD: f64 = 0.8;
 /// Share of the planner's joint speeds used for the ready, approach and lift moves.
 const SLOW: f64 = 0.4;
 /// Grasps tried (approach angles) before GraspMissed, and how far the hand backs off between.
@@ -180,8 +213,12 @@ struct Pick<'a> {
     system: &'a System,
     robot: Robot,
     settings: PlannerSettings,
+    /// The arm picking, its group's chain and the joint speeds of the slow moves.
+    arm: Arm,
     chain: homearm_urdf::Chain,
     vmax: Vec<f64>,
+    /// Whether this pick has moved the arm yet.
+    moved: bool,
     trajectories: Publisher<JointTrajectory>,
     hands: Publisher<HandCommand>,
     grasps: Publisher<GraspRequest>,
@@ -203,15 +240,7 @@ impl<'a> Pick<'a> {
     fn new(system: &'a System, config_dir: &Path) -> Result<Self, String> {
         let robot = Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| e.to_string())?;
         let settings = PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| e.to_string())?;
-        let chain = robot
-            .group(Group::RightArm.name())
-            .map_err(|e| e.to_string())?
-            .clone();
-        let vmax = chain
-            .joints
-            .iter()
-            .map(|&j| robot.model.joints[j].limits.velocity * settings.timing.velocity_scale * SLOW)
-            .collect();
+        let (chain, vmax) = arm_chain(&robot, &settings, Arm::Right)?;
         let rt = Runtime::new(
             &system.config.ipc,
             &format!("pick-{}", std::process::id()),
@@ -236,10 +265,30 @@ impl<'a> Pick<'a> {
             system,
             robot,
             settings,
+            arm: Arm::Right,
             chain,
             vmax,
+            moved: false,
             next_id: (std::process::id() as u64) << 32,
         })
+    }
+
+    /// Picks with `arm` from now on.
+    fn set_arm(&mut self, arm: Arm) -> Step<()> {
+        if arm != self.arm {
+            let (chain, vmax) = arm_chain(&self.robot, &self.settings, arm)
+                .map_err(|e| (PickOutcome::NoReachableGrasp, e))?;
+            (self.arm, self.chain, self.vmax) = (arm, chain, vmax);
+        }
+        Ok(())
+    }
+
+    /// The picking arm's ready (wing) configuration.
+    fn ready(&self) -> Result<Vec<f64>, String> {
+        self.robot
+            .named_config(arm_group(self.arm).name(), "wing")
+            .map(|q| q.to_vec())
+            .map_err(|e| e.to_string())
     }
 
     /// Polls `f` on new messages until it gives a value or `limit` passes.
@@ -260,8 +309,13 @@ impl<'a> Pick<'a> {
         }
     }
 
-    /// The latest joint state's right-arm configuration (waits for one).
+    /// The latest joint state's configuration of the picking arm (waits for one).
     fn arm_q(&self) -> Step<Vec<f64>> {
+        Ok(self.chain.gather(&self.robot_q()?))
+    }
+
+    /// The latest joint state's whole configuration, model joint order (waits for one).
+    fn robot_q(&self) -> Step<Vec<f64>> {
         let s = self
             .wait(ANSWER_WAIT, |p| p.joints.latest().map_err(|e| e.to_string()))
             .map_err(|e| (PickOutcome::ExecutionFailed, e))?
@@ -279,10 +333,10 @@ impl<'a> Pick<'a> {
                 ),
             ));
         }
-        Ok(self.chain.gather(&s.position[..s.len as usize]))
+        Ok(s.position[..s.len as usize].to_vec())
     }
 
-    /// Sends a timed right-arm trajectory and waits until the sim has executed it.
+    /// Sends a timed trajectory of the picking arm and waits until the sim has executed it.
     fn execute(&mut self, t: &Timed) -> Step<()> {
         self.next_id += 1;
         let id = self.next_id;
@@ -291,7 +345,7 @@ impl<'a> Pick<'a> {
         self.trajectories
             .publish(&self.rt.clock, 0, |m| {
                 m.trajectory_id = id;
-                m.group = Group::RightArm as u32;
+                m.group = arm_group(self.arm) as u32;
                 m.n_joints = n as u32;
                 m.n_points = points as u32;
                 for i in 0..points {
@@ -301,6 +355,7 @@ impl<'a> Pick<'a> {
                 }
             })
             .map_err(|e| (PickOutcome::ExecutionFailed, e.to_string()))?;
+        self.moved = true;
         let limit = Duration::from_secs_f64(t.duration() + 3.0);
         let state = self
             .wait(limit, |p| {
@@ -344,20 +399,42 @@ impl<'a> Pick<'a> {
     }
 
     /// Moves the tool by `delta` (base frame) in a straight line keeping its orientation: IK in
-    /// steps of at most 1 cm, each from the last (no jump to another arm branch). When a step is
+    /// steps of at most 1 cm, each from the last (no jump to another arm branch). With
+    /// `yaw_free` the tool may also turn about the vertical, a few degrees a step, where the
+    /// unturned step is out of reach (a lift: a held object stays upright). When a step is
     /// unreachable the move goes as far as it can if that is at least `min_share` of it, else
     /// fails with `outcome`.
-    fn move_tool(&mut self, delta: &Vector3<f64>, min_share: f64, outcome: PickOutcome) -> Step<()> {
+    fn move_tool(
+        &mut self,
+        delta: &Vector3<f64>,
+        min_share: f64,
+        outcome: PickOutcome,
+        yaw_free: bool,
+    ) -> Step<()> {
         let q = self.arm_q()?;
         let start = self.chain.fk(&q);
         let steps = ((delta.norm() / CARTESIAN_STEP_M).ceil() as usize).max(1);
         let mut ik = IkSolver::new(self.chain.clone(), IkOptions::default());
         let mut path = vec![q.clone()];
+        let turns: &[f64] = if yaw_free { &YAW_STEPS_RAD } else { &[0.0] };
+        let mut yaw = 0.0;
         for k in 1..=steps {
-            let mut target = start;
-            target.translation.vector += delta * (k as f64 / steps as f64);
-            match ik.descend(&target, path[path.len() - 1].clone()) {
-                Some(next) => path.push(next),
+            let mut reached = None;
+            for &d in turns.iter().filter(|d| (yaw + **d).abs() <= MAX_YAW_RAD) {
+                let mut target = start;
+                target.translation.vector += delta * (k as f64 / steps as f64);
+                target.rotation =
+                    nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw + d) * start.rotation;
+                if let Some(next) = ik.descend(&target, path[path.len() - 1].clone()) {
+                    reached = Some((next, yaw + d));
+                    break;
+                }
+            }
+            match reached {
+                Some((next, y)) => {
+                    path.push(next);
+                    yaw = y;
+                }
                 None if (k - 1) as f64 >= min_share * steps as f64 => break,
                 None => {
                     return Err((
@@ -377,7 +454,7 @@ impl<'a> Pick<'a> {
     fn hand(&self, mode: HandMode, closure_rad: f64) -> Step<()> {
         self.hands
             .publish(&self.rt.clock, 0, |h| {
-                h.arm = Arm::Right as u32;
+                h.arm = self.arm as u32;
                 h.mode = mode as u32;
                 h.closure_rad = closure_rad;
                 h.max_effort_nm = 1.0;
@@ -394,7 +471,7 @@ impl<'a> Pick<'a> {
                 let mut open = None;
                 p.range
                     .receive(|r| {
-                        if r.closure_rad[Arm::Right as usize] <= OPEN_RAD + 0.05 {
+                        if r.closure_rad[p.arm as usize] <= OPEN_RAD + 0.05 {
                             open = Some(());
                         }
                     })
@@ -467,7 +544,7 @@ impl<'a> Pick<'a> {
                 r.target_kind = TargetKind::Object as u32;
                 r.object_id = object.id;
                 r.target_position = object.position;
-                r.arm = Arm::Right as u32;
+                r.arm = self.arm as u32;
                 r.goal_choice = GoalChoice::Natural as u32;
                 r.max_goals = MAX_IK_GOALS as u32;
             })
@@ -492,7 +569,13 @@ impl<'a> Pick<'a> {
         if answer.status != GraspStatus::Ok as u32 || answer.n_goals == 0 {
             return Err((
                 PickOutcome::NoReachableGrasp,
-                format!("grasp-ik: status {} with {} goals", answer.status, answer.n_goals),
+                format!(
+                    "grasp-ik, object {} with the {} arm: status {} with {} goals",
+                    object.id,
+                    arm_name(self.arm),
+                    answer.status,
+                    answer.n_goals
+                ),
             ));
         }
         Ok(answer.goals[..answer.n_goals as usize]
@@ -509,14 +592,17 @@ impl<'a> Pick<'a> {
         target: Option<u32>,
         deadline: Duration,
     ) -> Step<(Timed, f64, usize)> {
-        let start = self.arm_q()?;
+        let robot = self.robot_q()?;
+        let start = self.chain.gather(&robot);
         let kind = PlannerKind::TrajOpt as u32;
         let members = pool_members(self.system, kind, PlannerChoice::TrajOpt).map_err(|e| match e {
             LifecycleError::Input(i) => (PickOutcome::PlanningFailed, i.0),
             LifecycleError::Failed(m) => (PickOutcome::PlanningFailed, m),
         })?;
         let ask = PoolAsk {
+            group: arm_group(self.arm),
             start: &start,
+            robot: Some(&robot),
             goals,
             target_object: target,
             scene_seq: LATEST_SCENE,
@@ -533,6 +619,24 @@ impl<'a> Pick<'a> {
             (o, _) => Err((PickOutcome::PlanningFailed, format!("{o:?}: {}", r.plan.detail))),
         }
     }
+}
+
+/// The chain of `arm`'s group and its joint speeds for the slow moves.
+fn arm_chain(
+    robot: &Robot,
+    settings: &PlannerSettings,
+    arm: Arm,
+) -> Result<(homearm_urdf::Chain, Vec<f64>), String> {
+    let chain = robot
+        .group(arm_group(arm).name())
+        .map_err(|e| e.to_string())?
+        .clone();
+    let vmax = chain
+        .joints
+        .iter()
+        .map(|&j| robot.model.joints[j].limits.velocity * settings.timing.velocity_scale * SLOW)
+        .collect();
+    Ok((chain, vmax))
 }
 
 /// The objects `choice` may mean among an estimate's objects, best first: the one with the id;
@@ -581,34 +685,40 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         outcome: PickOutcome::Success,
         detail: String::new(),
         object: None,
+        arm: Arm::Right,
         stages_ms: BTreeMap::new(),
         sensor_to_plan_ms: None,
         lifted_m: 0.0,
         returned_to_ready: false,
     };
-    let ready = p
-        .robot
-        .named_config(Group::RightArm.name(), "wing")
-        .map_err(|e| e.to_string())?
-        .to_vec();
-    let result = run(&mut p, &ready, o, &mut report);
+    if let Some(arm) = o.arm {
+        p.set_arm(arm).map_err(|e| e.1)?;
+    }
+    let result = run(&mut p, o, &mut report);
+    report.arm = p.arm;
     if let Err((outcome, detail)) = result {
         report.outcome = outcome;
         report.detail = detail;
-        // Back to ready: open the hand, back off along the tool's axis (the hand may be at the
-        // target, which is in the planner's world for this plan), and plan back unless the arm
-        // is there already.
+        // Back to ready: open the hand; an arm this pick has not moved goes there straight, as
+        // a pick starts; one that moved backs off along the tool's axis (the hand may be at the
+        // target, which is in the planner's world for this plan) and plans back unless it is
+        // there already.
+        let ready = p.ready()?;
         let _ = p.hand(HandMode::Open, OPEN_RAD);
         let here = p.arm_q().unwrap_or_default();
         let at_ready = here.iter().zip(&ready).all(|(a, b)| (a - b).abs() < 0.02);
-        if !at_ready && here.len() == p.chain.dof() {
-            let axis = p.chain.fk(&here).rotation * Vector3::z();
-            let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome);
-        }
         report.returned_to_ready = at_ready
-            || p.plan(std::slice::from_ref(&ready), None, o.deadline)
-                .and_then(|(t, _, _)| p.execute(&t))
-                .is_ok();
+            || if !p.moved {
+                p.move_to(&ready).is_ok()
+            } else {
+                if here.len() == p.chain.dof() {
+                    let axis = p.chain.fk(&here).rotation * Vector3::z();
+                    let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome, false);
+                }
+                p.plan(std::slice::from_ref(&ready), None, o.deadline)
+                    .and_then(|(t, _, _)| p.execute(&t))
+                    .is_ok()
+            };
     }
     Ok(report)
 }
@@ -636,8 +746,9 @@ fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
         let tool = p.chain.fk(&q);
         axis = tool.rotation * Vector3::z();
         let r = p.latest_range()?;
-        let step = if r.valid[0] == 1 {
-            r.palm_m[0] - want
+        let k = p.arm as usize;
+        let step = if r.valid[2 * k] == 1 {
+            r.palm_m[k] - want
         } else {
             // Nothing in the palm sensor's range: go by the estimate (horizontal distance).
             let d = Vector3::from(target.position) - tool.translation.vector;
@@ -646,7 +757,7 @@ fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
         if step.abs() < APPROACH_TOL_M {
             break;
         }
-        p.move_tool(&(axis * step), 1.0, PickOutcome::NoReachableGrasp)?;
+        p.move_tool(&(axis * step), 1.0, PickOutcome::NoReachableGrasp, false)?;
     }
     Ok(axis)
 }
@@ -660,8 +771,8 @@ fn close_hand(p: &mut Pick<'_>) -> Step<Option<f64>> {
             let mut h = None;
             p.range
                 .receive(|r| {
-                    closure = r.closure_rad[Arm::Right as usize];
-                    if r.holding[Arm::Right as usize] == 1 {
+                    closure = r.closure_rad[p.arm as usize];
+                    if r.holding[p.arm as usize] == 1 {
                         h = Some(());
                     }
                 })
@@ -672,30 +783,53 @@ fn close_hand(p: &mut Pick<'_>) -> Step<Option<f64>> {
     Ok(if held.is_some() { None } else { Some(closure) })
 }
 
-fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport) -> Step<()> {
-    p.open_hand()?;
-    p.move_to(ready)?;
+fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
+    // Survey from where the arms are: the target, and the arm that has a reachable grasp of it.
     let t0 = Instant::now();
-    let est = p.perceive(p.rt.clock.now_ns())?;
+    let survey = p.perceive(p.rt.clock.now_ns())?;
     stage(report, "perceive", t0);
-    let candidates = select_targets(&est, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
+    let candidates = select_targets(&survey, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
     // The first candidate with a reachable grasp (with no --object: the nearest graspable
-    // cylinder, up to MAX_CANDIDATES of them).
+    // cylinder, up to MAX_CANDIDATES of them), by the right arm, else the left.
     let t0 = Instant::now();
     let mut chosen = None;
-    let mut last = (PickOutcome::NoReachableGrasp, String::new());
-    for target in candidates.into_iter().take(MAX_CANDIDATES) {
+    let mut tried = Vec::new();
+    'search: for target in candidates.into_iter().take(MAX_CANDIDATES) {
         report.object = Some(target);
-        match p.grasp(&target) {
-            Ok(goals) => {
-                chosen = Some((target, goals));
-                break;
+        let arms = match o.arm {
+            Some(a) => vec![a],
+            None => vec![Arm::Right, Arm::Left],
+        };
+        for arm in arms {
+            p.set_arm(arm)?;
+            match p.grasp(&target) {
+                Ok(goals) => {
+                    chosen = Some((target, goals));
+                    break 'search;
+                }
+                Err(e) => tried.push(e.1),
             }
-            Err(e) => last = e,
         }
     }
     stage(report, "grasp_ik", t0);
-    let (target, mut goals) = chosen.ok_or(last)?;
+    let (target, survey_goals) = chosen.ok_or_else(|| (PickOutcome::NoReachableGrasp, tried.join("; ")))?;
+    // To ready, then a fresh estimate and goals from there: the plan starts from this frame.
+    p.open_hand()?;
+    p.move_to(&p.ready().map_err(|e| (PickOutcome::ExecutionFailed, e))?)?;
+    let t0 = Instant::now();
+    let est = p.perceive(p.rt.clock.now_ns())?;
+    stage(report, "perceive", t0);
+    let n = (est.n_objects as usize).min(est.objects.len());
+    let target = est.objects[..n]
+        .iter()
+        .find(|e| e.id == target.id)
+        .copied()
+        .unwrap_or(target);
+    report.object = Some(target);
+    let t0 = Instant::now();
+    // The survey's goals when the target is no longer seen (the arm may hide it now).
+    let mut goals = p.grasp(&target).unwrap_or(survey_goals);
+    stage(report, "grasp_ik", t0);
     let mut attempt = 0;
     let before = loop {
         attempt += 1;
@@ -746,7 +880,7 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
             return Err((PickOutcome::GraspMissed, why));
         }
         p.open_hand()?;
-        p.move_tool(&(-axis * RETREAT_M), 1.0, PickOutcome::GraspMissed)
+        p.move_tool(&(-axis * RETREAT_M), 1.0, PickOutcome::GraspMissed, false)
             .map_err(|(o, d)| (o, format!("{why}; backing off: {d}")))?;
     };
     let t0 = Instant::now();
@@ -754,10 +888,11 @@ fn run(p: &mut Pick<'_>, ready: &[f64], o: &PickOptions, report: &mut PickReport
         &Vector3::new(0.0, 0.0, LIFT_M),
         LIFTED_SHARE,
         PickOutcome::ExecutionFailed,
+        true,
     )?;
     stage(report, "lift", t0);
     let after = p.truth()?;
-    let held_id = after.held[Arm::Right as usize];
+    let held_id = after.held[p.arm as usize];
     let z = |g: &GroundTruth| {
         (0..g.n_objects as usize)
             .find(|&k| g.ids[k] == held_id)

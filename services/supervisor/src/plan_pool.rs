@@ -41,7 +41,9 @@ pub fn plan_through_pool(
         up_detached(system, &dir, STARTUP)?;
     }
     let ask = PoolAsk {
+        group: Group::RightArm,
         start: &p.start,
+        robot: None,
         goals: &p.goals,
         target_object: p.target_object,
         scene_seq: SCENE_FILE,
@@ -78,8 +80,13 @@ pub fn pool_members(
 
 /// What one race asks of the pool.
 pub struct PoolAsk<'a> {
-    /// Right-arm start configuration.
+    /// The planned group.
+    pub group: Group,
+    /// The group's start configuration.
     pub start: &'a [f64],
+    /// The whole robot's configuration around the group (model joint order); `None`: the
+    /// members' default (both arms hanging, the neck at the table).
+    pub robot: Option<&'a [f64]>,
     /// Ranked goal configurations.
     pub goals: &'a [Vec<f64>],
     /// Left out of the collision world.
@@ -184,7 +191,16 @@ fn race_on(
             for (k, g) in p.goals.iter().take(MAX_IK_GOALS).enumerate() {
                 r.goals[k][..n].copy_from_slice(&g[..n]);
             }
-            r.group = Group::RightArm as u32;
+            r.group = p.group as u32;
+            let robot = p.robot.unwrap_or(&[]);
+            let k = if robot.len() <= r.robot.len() {
+                robot.len()
+            } else {
+                0
+            };
+            r.n_robot = k as u32;
+            r.robot = [0.0; homearm_ipc_types::sim::MAX_JOINTS];
+            r.robot[..k].copy_from_slice(&robot[..k]);
             r.n_joints = n as u32;
             r.n_goals = p.goals.len().min(MAX_IK_GOALS) as u32;
             r.planner = kind;
