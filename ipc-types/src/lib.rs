@@ -40,6 +40,7 @@ macro_rules! with_all_payloads {
             $crate::sim::Detections,
             $crate::sim::TrajectoryStatus,
             $crate::sim::GroundTruth,
+            $crate::sim::CommandApplied,
             $crate::command::JointTrajectory,
             $crate::command::HandCommand,
             $crate::perception::SceneEstimate,

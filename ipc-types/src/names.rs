@@ -77,6 +77,8 @@ topics! {
     trajectory_status => "sim/trajectory_status": crate::sim::TrajectoryStatus,
     /// The sim's true object poses, 10 Hz (checks and benchmarks only).
     ground_truth => "sim/ground_truth": crate::sim::GroundTruth,
+    /// The step at which the sim took each command (what replaying the sim needs).
+    command_applied => "sim/applied": crate::sim::CommandApplied,
     /// Joint trajectory commands to the sim.
     joint_trajectory => "sim/cmd/joint_trajectory": crate::command::JointTrajectory,
     /// Hand commands to the sim.

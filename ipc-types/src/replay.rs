@@ -25,6 +25,11 @@ pub trait ReplayService {
     fn outputs(&self) -> Vec<&'static str>;
     /// Handles one input message; returns the messages the service publishes in response.
     fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String>;
+    /// Called once after the last input: the messages the service publishes then (a service
+    /// that needs the whole recording before it can run, as the sim does). Default: none.
+    fn finish(&mut self) -> Result<Vec<ReplayMessage>, String> {
+        Ok(Vec::new())
+    }
     /// Whether a recorded output message is this service's (several instances may share a
     /// topic, as the planner pool's members do). Default: all are.
     fn owns(&self, _topic: &str, _data: &[u8]) -> bool {

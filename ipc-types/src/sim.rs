@@ -198,6 +198,32 @@ payload!(TrajectoryStatus, "homearm::TrajectoryStatus::v2", |s, c| {
     c.code("state", s.state, ExecutionState::MAX)
 });
 
+/// `CommandApplied.kind`: a joint trajectory.
+pub const APPLIED_TRAJECTORY: u32 = 0;
+/// `CommandApplied.kind`: a hand command.
+pub const APPLIED_HAND: u32 = 1;
+
+/// The sim took a command at this step (accepted or rejected: the faults and the trajectory
+/// status say which). With the commands themselves this is what replaying the sim needs: at
+/// which step each command took effect.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("homearm::CommandApplied::v1")]
+pub struct CommandApplied {
+    pub header: Header,
+    /// Simulated milliseconds stepped before the command was applied.
+    pub sim_ms: u64,
+    /// The command's header: sequence number and publisher pid.
+    pub command_seq: u64,
+    pub command_pid: u32,
+    /// [`APPLIED_TRAJECTORY`] or [`APPLIED_HAND`].
+    pub kind: u32,
+}
+
+payload!(CommandApplied, "homearm::CommandApplied::v1", |s, c| {
+    c.code("kind", s.kind, APPLIED_HAND)
+});
+
 /// Capacity of objects in a ground-truth message.
 pub const MAX_TRUTH_OBJECTS: usize = 32;
 

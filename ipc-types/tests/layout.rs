@@ -90,6 +90,12 @@ fn sim_payloads() {
         [Header, [f64; 2], [f64; 2], [f64; 2], [u8; 4], [u8; 4]]
     );
     let _ = layout!(
+        CommandApplied,
+        "homearm::CommandApplied::v1",
+        8,
+        [Header, u64, u64, u32, u32]
+    );
+    let _ = layout!(
         GroundTruth,
         "homearm::GroundTruth::v1",
         8,

@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod joint;
+pub mod service;
 pub mod world;
 
 use nalgebra::{Isometry3, Vector3};

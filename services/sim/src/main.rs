@@ -6,15 +6,16 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
+use homearm_ipc_types::command::{HandCommand, JointTrajectory};
 use homearm_ipc_types::sim::{
-    Arm, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, GroundTruth, HandRange, JointState,
-    TrajectoryStatus,
+    APPLIED_HAND, APPLIED_TRAJECTORY, CommandApplied, DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections,
+    GroundTruth, HandRange, JointState, TrajectoryStatus,
 };
 use homearm_ipc_types::system::{Fault, Severity};
 use homearm_ipc_types::{Label, Source};
 use homearm_runtime::{Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime};
 use homearm_sim::camera::{self, CameraParams, DetectorParams};
+use homearm_sim::service::{Output, SimLoop};
 use homearm_sim::{Sim, SimParams};
 
 #[derive(Parser)]
@@ -108,7 +109,7 @@ fn run(args: Args) -> Result<(), String> {
     let q0 = robot
         .both_arms_at(&args.start, args.neck)
         .map_err(|e| format!("--start: {e}"))?;
-    let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
+    let sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
 
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
@@ -121,6 +122,9 @@ fn run(args: Args) -> Result<(), String> {
         .publisher::<TrajectoryStatus>(&rt.names.trajectory_status())
         .map_err(e)?;
     let faults = rt.publisher::<Fault>(&rt.names.fault()).map_err(e)?;
+    let applied = rt
+        .publisher::<CommandApplied>(&rt.names.command_applied())
+        .map_err(e)?;
     let trajectories = rt
         .subscriber::<JointTrajectory>(&rt.names.joint_trajectory())
         .map_err(e)?;
@@ -138,10 +142,6 @@ fn run(args: Args) -> Result<(), String> {
         Clock::sim(epoch)
     };
     let cam = CameraParams::default();
-    let camera_period_ns = 1_000_000_000 / 30;
-    let publish_every_ms = (1000.0 / args.rate_hz).round().max(1.0) as u64;
-    let mut next_camera_ns = 0u64;
-    let mut frame_seq = 0u64;
     let (tx, rx) = std::sync::mpsc::sync_channel::<camera::RenderJob>(1);
     // Real time: the camera renders on its own thread (and node) so the 1 kHz loop never waits
     // for a frame. As fast as possible: inline, in step with sim time, deterministic.
@@ -186,16 +186,17 @@ fn run(args: Args) -> Result<(), String> {
     if args.realtime {
         realtime_priority();
     }
+    let mut sim = SimLoop::new(sim, args.rate_hz);
     let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
     let mut dropped_seen = 0;
     let mut deadline = homearm_runtime::monotonic_ns();
     let limit_ms = args.duration.map(|d| (d * 1000.0) as u64);
-    let mut ms: u64 = 0;
+    let mut due = Vec::new();
     loop {
-        if rt.termination_requested() || limit_ms.is_some_and(|l| ms >= l) {
+        if rt.termination_requested() || limit_ms.is_some_and(|l| sim.ms() >= l) {
             break;
         }
-        // Commands arriving since the last step.
+        // Commands arriving since the last step, each announced with the step it took effect at.
         let mut cmds: Vec<Box<JointTrajectory>> = Vec::new();
         trajectories
             .receive(|t| {
@@ -204,23 +205,23 @@ fn run(args: Args) -> Result<(), String> {
                 cmds.push(b);
             })
             .map_err(e)?;
+        let announce = |kind: u32, h: &homearm_ipc_types::Header, ms: u64| {
+            applied.publish(&clock, 0, |a| {
+                a.sim_ms = ms;
+                a.command_seq = h.seq;
+                a.command_pid = h.publisher_pid;
+                a.kind = kind;
+            })
+        };
         for t in cmds {
-            let _ = sim.command_trajectory(&t);
+            sim.apply_trajectory(&t);
+            announce(APPLIED_TRAJECTORY, &t.header, sim.ms()).map_err(e)?;
         }
         let mut hcmds = Vec::new();
         hands.receive(|h| hcmds.push(*h)).map_err(e)?;
         for h in hcmds {
-            let arm = if h.arm == Arm::Left as u32 {
-                Arm::Left
-            } else {
-                Arm::Right
-            };
-            let mode = match h.mode {
-                0 => HandMode::Open,
-                1 => HandMode::Close,
-                _ => HandMode::Hold,
-            };
-            sim.command_hand(arm, mode, h.closure_rad);
+            sim.apply_hand(&h);
+            announce(APPLIED_HAND, &h.header, sim.ms()).map_err(e)?;
         }
         // Invalid commands (NaN, bad lengths) were dropped at the edge: say so with a fault.
         let dropped = rt.dropped_invalid();
@@ -240,70 +241,49 @@ fn run(args: Args) -> Result<(), String> {
             .map_err(e)?;
         }
 
-        sim.step_ms();
-        ms += 1;
-        let now = epoch + sim.time_ns();
+        due.clear();
+        sim.step(&mut due);
+        let now = epoch + sim.sim.time_ns();
         clock.advance_to(now);
-        for f in sim.take_faults() {
-            publish_fault(&faults, &clock, f.code, &f.text).map_err(e)?;
-        }
-        if ms.is_multiple_of(publish_every_ms) {
-            joint_state
-                .publish(&clock, 0, |m| sim.fill_joint_state(m))
-                .map_err(e)?;
-        }
-        if ms.is_multiple_of(10) {
-            let (pr, br) = sim.range_readings(Arm::Right);
-            let (pl, bl) = sim.range_readings(Arm::Left);
-            let (cr, hr) = sim.hand_state(Arm::Right);
-            let (cl, hl) = sim.hand_state(Arm::Left);
-            hand_range
-                .publish(&clock, 0, |m| {
-                    m.palm_m = [pr.unwrap_or(0.0), pl.unwrap_or(0.0)];
-                    m.bottom_m = [br.unwrap_or(0.0), bl.unwrap_or(0.0)];
-                    m.closure_rad = [cr, cl];
-                    m.valid = [
-                        pr.is_some() as u8,
-                        br.is_some() as u8,
-                        pl.is_some() as u8,
-                        bl.is_some() as u8,
-                    ];
-                    m.holding = [hr.is_some() as u8, hl.is_some() as u8, 0, 0];
-                })
-                .map_err(e)?;
-        }
-        if ms.is_multiple_of(100) {
-            truth
-                .publish(&clock, 0, |m| sim.fill_ground_truth(m))
-                .map_err(e)?;
-        }
-        if ms.is_multiple_of(20) {
-            let (id, state, progress, err) = sim.execution();
-            status
-                .publish(&clock, 0, |s| {
-                    s.trajectory_id = id;
-                    s.state = state as u32;
-                    s.progress = progress;
-                    s.tracking_error_rad = err;
-                })
-                .map_err(e)?;
-        }
-        if sim.time_ns() >= next_camera_ns {
-            next_camera_ns += camera_period_ns;
-            frame_seq += 1;
-            let job = sim.render_job(now, args.seed ^ frame_seq);
-            match (&depth_inline, &dets_inline) {
-                (Some(dp), Some(dt)) => {
-                    let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
-                    dp.publish_reusing(&clock, now, |d| {
-                        camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
+        for o in due.drain(..) {
+            match o {
+                Output::Fault(f) => publish_fault(&faults, &clock, f.code, &f.text).map_err(e)?,
+                Output::JointState => joint_state
+                    .publish(&clock, 0, |m| sim.sim.fill_joint_state(m))
+                    .map_err(e)?,
+                Output::HandRange(r) => hand_range
+                    .publish(&clock, 0, |m| {
+                        let h = m.header;
+                        *m = r;
+                        m.header = h;
                     })
-                    .map_err(e)?;
-                    dt.publish(&clock, now, |p| copy_detections(p, &det)).map_err(e)?;
-                }
-                // A frame still rendering: skip this one rather than block the control loop.
-                _ => {
-                    let _ = tx.try_send(job);
+                    .map_err(e)?,
+                Output::GroundTruth => truth
+                    .publish(&clock, 0, |m| sim.sim.fill_ground_truth(m))
+                    .map_err(e)?,
+                Output::Status(s) => status
+                    .publish(&clock, 0, |m| {
+                        let h = m.header;
+                        *m = s;
+                        m.header = h;
+                    })
+                    .map_err(e)?,
+                Output::Camera { frame_seq } => {
+                    let job = sim.sim.render_job(now, args.seed ^ frame_seq);
+                    match (&depth_inline, &dets_inline) {
+                        (Some(dp), Some(dt)) => {
+                            let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
+                            dp.publish_reusing(&clock, now, |d| {
+                                camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
+                            })
+                            .map_err(e)?;
+                            dt.publish(&clock, now, |p| copy_detections(p, &det)).map_err(e)?;
+                        }
+                        // A frame still rendering: skip this one rather than block the control loop.
+                        _ => {
+                            let _ = tx.try_send(job);
+                        }
+                    }
                 }
             }
         }
@@ -322,7 +302,7 @@ fn run(args: Args) -> Result<(), String> {
     if let Some(t) = camera_thread {
         t.join().map_err(|_| "camera thread panicked".to_string())??;
     }
-    eprintln!("{name}: stopped after {ms} ms of sim time");
+    eprintln!("{name}: stopped after {} ms of sim time", sim.ms());
     Ok(())
 }
 

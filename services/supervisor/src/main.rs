@@ -724,8 +724,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 );
             };
             let rec = homearm_supervisor::recording::read_recording(&file)?;
-            let report =
-                homearm_supervisor::recording::replay(svc.as_mut(), &rec, check).map_err(Failure::Failed)?;
+            let report = homearm_supervisor::recording::replay(svc.as_mut(), &rec, check)
+                .map_err(|e| InputError(format!("{}: {e}", file.display())))?;
             if json {
                 print_json(&serde_json::to_value(&report).expect("serialisable"));
             } else {

@@ -384,6 +384,11 @@ pub fn replay(
             }
         }
     }
+    for out in service.finish()? {
+        let mut b = comparable(&out.data);
+        service.normalize(&out.topic, &mut b);
+        produced.entry(out.topic).or_default().push(b);
+    }
     for list in produced.values_mut().chain(recorded.values_mut()) {
         renumber(list);
     }
@@ -427,7 +432,7 @@ pub fn replay(
 
 /// The services `homearm replay --service` knows (each service issue adds its own), built from
 /// the configuration folder: `grasp-ik` on the default scene, as the service runs by default;
-/// `perception`; every planner pool member.
+/// `perception`; `sim` as it starts by default; every planner pool member.
 pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputError> {
     let robot = homearm_urdf::Robot::from_settings(&config_dir.join("robot.toml"))
         .map_err(|e| InputError(e.to_string()))?;
@@ -447,7 +452,22 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     )
     .map_err(InputError)?;
     let perception = homearm_perception::service::PerceptionService::new(perception_settings, kinematics);
-    let mut services: Vec<Box<dyn ReplayService>> = vec![Box::new(grasp), Box::new(perception)];
+    // The sim as `homearm-sim` starts by default: the default scene, both arms hanging, seed 1,
+    // joint states at 1 kHz.
+    let q0 = pool_robot
+        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .map_err(|e| InputError(e.to_string()))?;
+    let sim = homearm_sim::Sim::new(
+        pool_robot.clone(),
+        scene.clone(),
+        homearm_sim::SimParams::default(),
+        &q0,
+        1,
+    )
+    .map_err(InputError)?;
+    let sim = homearm_sim::service::SimReplay::new(homearm_sim::service::SimLoop::new(sim, 1000.0));
+    let mut services: Vec<Box<dyn ReplayService>> =
+        vec![Box::new(grasp), Box::new(perception), Box::new(sim)];
     // Every pool member of the default pool: each TrajOpt seed and BiRRT.
     let settings = homearm_planner::PlannerSettings::load(&config_dir.join("planner.toml"))
         .map_err(|e| InputError(e.to_string()))?;
