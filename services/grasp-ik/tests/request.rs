@@ -146,7 +146,8 @@ fn cut_targets_are_grasped_below_the_top_seen() {
     let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
     let o = GraspOptions::default();
     let mut cup = scene.object(1).unwrap().clone();
-    let bottom = |t: &homearm_scene::PlacedObject| t.base_from_object.translation.vector.z - t.dimensions[1] / 2.0;
+    let bottom =
+        |t: &homearm_scene::PlacedObject| t.base_from_object.translation.vector.z - t.dimensions[1] / 2.0;
     for (seen, grasp_at) in [(0.05, 0.04), (0.2, o.max_grasp_height_m)] {
         cup.dimensions[1] = seen;
         let t = grasp_height_within_seen(&cup, &o);
