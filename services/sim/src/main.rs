@@ -192,6 +192,7 @@ fn run(args: Args) -> Result<(), String> {
     let mut deadline = homearm_runtime::monotonic_ns();
     let limit_ms = args.duration.map(|d| (d * 1000.0) as u64);
     let mut due = Vec::new();
+    let mut lateness = Lateness::default();
     loop {
         if rt.termination_requested() || limit_ms.is_some_and(|l| sim.ms() >= l) {
             break;
@@ -290,7 +291,7 @@ fn run(args: Args) -> Result<(), String> {
         rt.heartbeat_if_due().map_err(e)?;
         if args.realtime {
             deadline += 1_000_000;
-            sleep_until(deadline);
+            sleep_until(deadline, &mut lateness);
             // Far behind (suspended, say): resynchronise instead of racing to catch up.
             let now = homearm_runtime::monotonic_ns();
             if now > deadline + 50_000_000 {
@@ -302,7 +303,14 @@ fn run(args: Args) -> Result<(), String> {
     if let Some(t) = camera_thread {
         t.join().map_err(|_| "camera thread panicked".to_string())??;
     }
-    eprintln!("{name}: stopped after {} ms of sim time", sim.ms());
+    eprintln!(
+        "{name}: stopped after {} ms of sim time; periods woken more than {} us late: {}, stalls over {} us while spinning: {}",
+        sim.ms(),
+        STALL_NS / 1000,
+        lateness.woke_late,
+        STALL_NS / 1000,
+        lateness.stalled
+    );
     Ok(())
 }
 
@@ -321,15 +329,37 @@ fn realtime_priority() {
 /// by up to a few hundred microseconds, more than the 1 kHz loop's jitter budget.
 const SPIN_NS: u64 = 250_000;
 
+/// A gap between two clock reads of the spinning loop longer than this means the thread did not
+/// run (with SCHED_FIFO: the virtual CPU itself was descheduled), ns.
+const STALL_NS: u64 = 100_000;
+
+/// Where the loop's late periods come from, counted over the run (reported at exit).
+#[derive(Default)]
+struct Lateness {
+    /// The timer woke the loop after the deadline.
+    woke_late: u64,
+    /// The thread stopped running for more than [`STALL_NS`] while it spun.
+    stalled: u64,
+}
+
 /// Waits until the monotonic clock reads `deadline_ns` (absolute, so periods do not drift):
 /// sleeps until shortly before, then spins.
-fn sleep_until(deadline_ns: u64) {
+fn sleep_until(deadline_ns: u64, l: &mut Lateness) {
     let wake = deadline_ns.saturating_sub(SPIN_NS);
     if homearm_runtime::monotonic_ns() < wake {
         sleep_absolute(wake);
     }
-    while homearm_runtime::monotonic_ns() < deadline_ns {
+    let mut last = homearm_runtime::monotonic_ns();
+    if last > deadline_ns + STALL_NS {
+        l.woke_late += 1;
+    }
+    while last < deadline_ns {
         std::hint::spin_loop();
+        let now = homearm_runtime::monotonic_ns();
+        if now - last > STALL_NS {
+            l.stalled += 1;
+        }
+        last = now;
     }
 }
 
