@@ -99,6 +99,27 @@ fn pick_uses_the_left_arm_where_the_right_reaches_no_grasp() {
     );
 }
 
+/// A box picked by its label: grasp-ik's box grasps (toward an end face, the fingers across
+/// the narrow side) and the palm approach to the end face lift it.
+#[test]
+fn pick_lifts_a_box_by_label() {
+    let prefix = unique_prefix("pickbox");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let sys = system(&dir.0, &prefix, &repo().join("tests/fixtures/tea_box.toml"));
+    let (code, v) = pick(&[
+        "--system",
+        &sys,
+        "--config",
+        config.to_str().unwrap(),
+        "--object",
+        "tea_box",
+    ]);
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    assert_eq!(v["object"]["kind"], "box", "{v}");
+    assert!(v["lifted_m"].as_f64().unwrap() >= 0.08, "{v}");
+}
+
 #[test]
 fn pick_failures_say_why_and_leave_the_system_running() {
     let prefix = unique_prefix("pickfail");

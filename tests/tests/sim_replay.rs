@@ -9,10 +9,10 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use homearm_e2e::{Scratch, bin_dir, homearm, unique_prefix};
+use homearm_ipc_types::Payload;
 use homearm_ipc_types::Source;
 use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory};
 use homearm_ipc_types::sim::{Arm, CommandApplied, JointState};
-use homearm_ipc_types::Payload;
 use homearm_runtime::{ENV_PREFIX, IpcConfig, Runtime};
 use serde_json::Value;
 

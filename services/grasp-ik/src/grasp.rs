@@ -21,6 +21,9 @@ pub struct GraspOptions {
     pub grasp_height_fraction: f64,
     /// Default 0.12 m.
     pub max_grasp_height_m: f64,
+    /// The grasp is at least this high (lower, the hand meets the table), or 1 cm below the top
+    /// of an object shorter than that. Default 0.038 m.
+    pub min_grasp_height_m: f64,
     /// The approach vector's tilt below the table plane, degrees (Algorithm 1's `A`; 0 is
     /// horizontal). Default 0.
     pub approach_elevation_deg: f64,
@@ -35,6 +38,7 @@ impl Default for GraspOptions {
             standoff_m: 0.06,
             grasp_height_fraction: 0.45,
             max_grasp_height_m: 0.12,
+            min_grasp_height_m: 0.038,
             approach_elevation_deg: 0.0,
         }
     }
@@ -59,6 +63,17 @@ pub fn heuristic_angles(theta_best: f64, o: &GraspOptions) -> Vec<f64> {
         out.push(theta_best - d);
     }
     out
+}
+
+/// How far below an object's top a grasp raised to `min_grasp_height_m` may go, metres.
+const BELOW_TOP_M: f64 = 0.01;
+
+/// The grasp height above the bottom of an object `height` tall: the heuristic's share of it,
+/// at least `min_grasp_height_m` (at most 1 cm below the top), at most `max_grasp_height_m`.
+pub fn grasp_height(height: f64, o: &GraspOptions) -> f64 {
+    (height * o.grasp_height_fraction)
+        .max(o.min_grasp_height_m.min(height - BELOW_TOP_M))
+        .min(o.max_grasp_height_m)
 }
 
 /// `theta_best`: the angle in the table plane from the upper-arm centre (joint 3 in the ready
@@ -92,7 +107,7 @@ pub fn cylinder_grasps(
     o: &GraspOptions,
 ) -> (f64, Vec<GraspPose>) {
     let best = theta_best(joint3, bottom_center, o);
-    let h = (height * o.grasp_height_fraction).min(o.max_grasp_height_m);
+    let h = grasp_height(height, o);
     let c = bottom_center + Vector3::z() * h;
     let grasps = heuristic_angles(best, o)
         .into_iter()
@@ -104,9 +119,18 @@ pub fn cylinder_grasps(
     (best, grasps)
 }
 
-/// Candidate grasps of a box: side grasps across its narrower footprint side first (the rule:
-/// a box is held like a cylinder whose radius is half its smaller side, approached along the
-/// heuristic angles snapped to the box's faces), then a top grasp.
+/// How far behind the face it approaches a box grasp's tool point (the centre between the
+/// fingers) may go, metres: the palm is 0.064 m behind the tool point, less a margin.
+pub const BOX_GRASP_DEPTH_M: f64 = 0.05;
+
+/// A box side grasp's approach may be this far off the end face's normal, degrees (the fingers
+/// still close across the narrow side).
+pub const BOX_APPROACH_SKEW_DEG: f64 = 20.0;
+
+/// Candidate grasps of a box: side grasps with the fingers across its narrower footprint side
+/// first (approached along the longer side: the heuristic angles within
+/// [`BOX_APPROACH_SKEW_DEG`] of the two end faces' normals; the tool point at the box's centre,
+/// or [`BOX_GRASP_DEPTH_M`] behind the end face of a longer box), then a top grasp.
 pub fn box_grasps(
     joint3: &Vector3<f64>,
     center_bottom: &Vector3<f64>,
@@ -115,35 +139,40 @@ pub fn box_grasps(
     o: &GraspOptions,
 ) -> (f64, Vec<GraspPose>) {
     let best = theta_best(joint3, center_bottom, o);
-    let h = (size[2] * o.grasp_height_fraction).min(o.max_grasp_height_m);
+    let h = grasp_height(size[2], o);
     let c = center_bottom + Vector3::z() * h;
-    // Faces whose normal is along the box's longer side are approached across the narrow side.
-    let across = if size[0] <= size[1] {
-        yaw
+    // The end faces (normal along the longer side) are approached: the fingers close across the
+    // narrow side.
+    let (along, half_long) = if size[0] >= size[1] {
+        (yaw, size[0] / 2.0)
     } else {
-        yaw + std::f64::consts::FRAC_PI_2
+        (yaw + std::f64::consts::FRAC_PI_2, size[1] / 2.0)
     };
+    let back = (half_long - BOX_GRASP_DEPTH_M).max(0.0);
     let mut grasps = Vec::new();
     for t in heuristic_angles(best, o) {
-        // Snap to the nearest face normal of the narrow side (either direction).
-        let snapped = [across, across + std::f64::consts::PI]
+        // The nearest end face's normal (either direction).
+        let snapped = [along, along + std::f64::consts::PI]
             .into_iter()
             .min_by(|a, b| angle_diff(*a, t).abs().total_cmp(&angle_diff(*b, t).abs()))
             .expect("two candidates");
-        if angle_diff(snapped, t).abs() <= o.step_deg.to_radians() / 2.0 + 1e-9 {
+        if angle_diff(snapped, t).abs() <= BOX_APPROACH_SKEW_DEG.to_radians() + 1e-9 {
+            // The grasp centre moves toward the hand where the box is longer than the hand is deep.
+            let toward = Vector3::new(snapped.cos(), snapped.sin(), 0.0);
+            let centre = c - toward * back;
             grasps.push(GraspPose {
-                theta_rad: snapped,
-                base_from_tool: side_grasp(&c, snapped, o.approach_elevation_deg.to_radians(), o.standoff_m),
+                theta_rad: t,
+                base_from_tool: side_grasp(&centre, t, o.approach_elevation_deg.to_radians(), o.standoff_m),
             });
         }
     }
     // Top grasp: approach straight down onto the box top, fingers across the narrow side.
     let top = center_bottom + Vector3::z() * (size[2] + o.standoff_m);
     let z = -Vector3::z();
-    let x = Vector3::new(across.cos(), across.sin(), 0.0);
+    let x = Vector3::new(along.cos(), along.sin(), 0.0);
     let y = z.cross(&x);
     grasps.push(GraspPose {
-        theta_rad: across,
+        theta_rad: along,
         base_from_tool: Pose::from_parts(
             Translation3::from(top),
             Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z])),

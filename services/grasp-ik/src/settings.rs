@@ -17,6 +17,7 @@ struct Heuristic {
     standoff_m: f64,
     grasp_height_fraction: f64,
     max_grasp_height_m: f64,
+    min_grasp_height_m: f64,
     approach_elevation_deg: f64,
 }
 
@@ -71,6 +72,12 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
     )?;
     range("heuristic.max_grasp_height_m", h.max_grasp_height_m, 0.0, 1.0)?;
     range(
+        "heuristic.min_grasp_height_m",
+        h.min_grasp_height_m,
+        0.0,
+        h.max_grasp_height_m,
+    )?;
+    range(
         "heuristic.approach_elevation_deg",
         h.approach_elevation_deg,
         -60.0,
@@ -99,6 +106,7 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
             standoff_m: h.standoff_m,
             grasp_height_fraction: h.grasp_height_fraction,
             max_grasp_height_m: h.max_grasp_height_m,
+            min_grasp_height_m: h.min_grasp_height_m,
             approach_elevation_deg: h.approach_elevation_deg,
         },
         ik: IkOptions {

@@ -107,6 +107,7 @@ fn algorithm_1_order_and_angles_worked_by_hand() {
     assert!((z.y.atan2(z.x) - best).abs() < 1e-12 && z.z.abs() < 1e-12);
     assert!(((p.rotation * Vector3::x()) - Vector3::z()).norm() < 1e-12);
     let h = (0.25 * o.grasp_height_fraction).min(o.max_grasp_height_m);
+    assert_eq!(homearm_grasp_ik::grasp::grasp_height(0.25, &o), h);
     assert!((p.translation.z - (0.74 + h)).abs() < 1e-12);
     let back = Vector3::new(0.6, -0.22, 0.74 + h) - p.translation.vector;
     assert!((back.norm() - o.standoff_m).abs() < 1e-12);

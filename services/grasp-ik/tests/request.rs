@@ -121,6 +121,11 @@ fn grasp_settings_load_and_bad_values_are_named() {
     for (from, to, needle) in [
         ("step_deg = 10.0", "step_deg = 0.0", "heuristic.step_deg"),
         ("standoff_m = 0.06", "standoff_m = 6", "heuristic.standoff_m"),
+        (
+            "min_grasp_height_m = 0.038",
+            "min_grasp_height_m = 0.5",
+            "heuristic.min_grasp_height_m",
+        ),
         ("[ik]", "[ik]\ncolour = 1", "colour"),
         (
             "require_approach = true",
@@ -152,8 +157,62 @@ fn cut_targets_are_grasped_below_the_top_seen() {
         cup.dimensions[1] = seen;
         let t = grasp_height_within_seen(&cup, &o);
         assert!((bottom(&t) - bottom(&cup)).abs() < 1e-12);
-        let h = (t.dimensions[1] * o.grasp_height_fraction).min(o.max_grasp_height_m);
+        let h = homearm_grasp_ik::grasp::grasp_height(t.dimensions[1], &o);
         assert!((h - grasp_at).abs() < 1e-9, "seen {seen}: grasp at {h}");
         assert!(t.dimensions[1] >= seen);
+    }
+}
+
+/// The grasp height: the heuristic's share, raised to the minimum for low objects (never above
+/// 1 cm under the top), capped for tall ones.
+#[test]
+fn grasp_heights_clear_the_table_and_stay_on_the_object() {
+    use homearm_grasp_ik::grasp::{GraspOptions, grasp_height};
+    let o = GraspOptions::default();
+    for (height, want) in [(0.25, 0.1125), (0.4, 0.12), (0.07, 0.038), (0.04, 0.03)] {
+        assert!((grasp_height(height, &o) - want).abs() < 1e-12, "{height}");
+    }
+}
+
+/// A box is approached toward an end face, fingers across its narrow side: the side grasps'
+/// approach is within 20 degrees of the long axis, and the grasp centre of a box longer than the
+/// hand is deep moves toward the hand.
+#[test]
+fn box_side_grasps_approach_the_end_faces() {
+    use homearm_grasp_ik::grasp::{BOX_GRASP_DEPTH_M, GraspOptions, box_grasps, grasp_height};
+    use nalgebra::Vector3;
+    let o = GraspOptions::default();
+    let j3 = Vector3::new(0.0, -0.25, 1.0);
+    let bottom = Vector3::new(0.6, -0.2, 0.74);
+    for (yaw_deg, size) in [
+        (0.0, [0.19, 0.07, 0.28]),
+        (90.0, [0.07, 0.19, 0.28]),
+        (20.0, [0.09, 0.06, 0.1]),
+    ] {
+        let yaw: f64 = f64::to_radians(yaw_deg);
+        let (_, grasps) = box_grasps(&j3, &bottom, yaw, size, &o);
+        let long = Vector3::new(yaw.cos(), yaw.sin(), 0.0) * if size[0] >= size[1] { 1.0 } else { 0.0 }
+            + Vector3::new(-yaw.sin(), yaw.cos(), 0.0) * if size[0] >= size[1] { 0.0 } else { 1.0 };
+        let sides: Vec<_> = grasps
+            .iter()
+            .filter(|g| (g.base_from_tool.rotation * Vector3::z()).z.abs() < 1e-9)
+            .collect();
+        assert!(sides.len() >= 3, "yaw {yaw_deg}: {} side grasps", sides.len());
+        let back = (size[0].max(size[1]) / 2.0 - BOX_GRASP_DEPTH_M).max(0.0);
+        for g in sides {
+            let z = g.base_from_tool.rotation * Vector3::z();
+            assert!(
+                z.dot(&long).abs() >= 20f64.to_radians().cos() - 1e-9,
+                "yaw {yaw_deg}: approach {z:?}"
+            );
+            // The tool point, advanced by the standoff, lies on the long axis `back` short of the centre.
+            let p = g.base_from_tool.translation.vector + z * o.standoff_m;
+            let rel = p - bottom - Vector3::z() * grasp_height(size[2], &o);
+            let along = rel.dot(&long);
+            assert!(
+                (along.abs() - back).abs() < 1e-9 && (rel - long * along).norm() < 1e-9,
+                "yaw {yaw_deg}: {rel:?}"
+            );
+        }
     }
 }

@@ -493,7 +493,7 @@ pub fn heuristic_free_target(loaded: &Loaded, scene: &Scene) -> Result<nalgebra:
     let g = &loaded.grasper.options.grasp;
     let c = o.base_from_object.translation.vector;
     let h = o.dimensions[1];
-    let z = c.z - h / 2.0 + (g.grasp_height_fraction * h).min(g.max_grasp_height_m);
+    let z = c.z - h / 2.0 + homearm_grasp_ik::grasp::grasp_height(h, g);
     let toward_robot = -nalgebra::Vector3::new(c.x, c.y, 0.0).normalize();
     Ok(nalgebra::Vector3::new(c.x, c.y, z) + toward_robot * g.standoff_m)
 }

@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 
+use homearm_grasp_ik::grasp::BOX_GRASP_DEPTH_M;
 use homearm_grasp_ik::ik::{IkOptions, IkSolver};
 use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory, MAX_TRAJ_POINTS};
 use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, MAX_IK_GOALS, TargetKind};
@@ -731,13 +732,18 @@ fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
 /// The final approach along the tool's axis, servoed on the palm sensor: the tool point on the
 /// object's axis reads the palm-to-tool distance less the radius. Returns the approach axis.
 fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
-    // The object's half-width across the fingers: a cylinder's radius, a box's narrower half side
-    // (grasp-ik grasps boxes across their narrow side).
+    // How far the face the palm approaches lies before the grasp centre: a cylinder's radius; for
+    // a box (approached toward an end face, the fingers across its narrow side) half its longer
+    // side, at most the depth grasp-ik puts the grasp centre behind the face.
     let d = target.dimensions;
-    let half_width = if target.kind == ObjectKind::Cylinder as u32 {
-        d[0]
+    let (half_width, back) = if target.kind == ObjectKind::Cylinder as u32 {
+        (d[0], 0.0)
     } else {
-        d[0].min(d[1]) / 2.0
+        let half_long = d[0].max(d[1]) / 2.0;
+        (
+            half_long.min(BOX_GRASP_DEPTH_M),
+            (half_long - BOX_GRASP_DEPTH_M).max(0.0),
+        )
     };
     let want = (PALM_TO_TOOL_M - half_width).max(0.005);
     let mut axis = Vector3::z();
@@ -752,7 +758,7 @@ fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
         } else {
             // Nothing in the palm sensor's range: go by the estimate (horizontal distance).
             let d = Vector3::from(target.position) - tool.translation.vector;
-            Vector3::new(d.x, d.y, 0.0).norm()
+            Vector3::new(d.x, d.y, 0.0).norm() - back
         };
         if step.abs() < APPROACH_TOL_M {
             break;
