@@ -99,6 +99,49 @@ fn pick_uses_the_left_arm_where_the_right_reaches_no_grasp() {
     );
 }
 
+/// Picks one after another on a running system: the second starts with the arm up where the
+/// first lifted the bottle, fails (a missing label), and takes the arm back to ready from there
+/// (backing off the bottle it lets go of, then a planned move); the arm is at ready after it.
+#[test]
+fn a_failure_away_from_ready_plans_the_arm_back() {
+    use homearm_ipc_types::Source;
+    use homearm_ipc_types::sim::JointState;
+    use homearm_runtime::{IpcConfig, Runtime};
+    let prefix = unique_prefix("pickback");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let cfg = config.to_str().unwrap();
+    let sys = system(&dir.0, &prefix, &config.join("scenes/kitchen_table.toml"));
+    assert!(
+        homearm(&["up", "--detach", "--system", &sys, "--config", cfg])
+            .status
+            .success()
+    );
+    let (code, v) = pick(&["--system", &sys, "--config", cfg]);
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
+    let arm = robot.group("right_arm").unwrap();
+    let wing = robot.named_config("right_arm", "wing").unwrap();
+    let rt = Runtime::new(&IpcConfig::new(&prefix), "pick-test", Source::Tool, 0).unwrap();
+    let states = rt.subscriber::<JointState>(&rt.names.joint_state()).unwrap();
+    let at_wing = || {
+        let s = wait_for("a joint state", WATCHDOG, || states.latest().unwrap());
+        let q = arm.gather(&s.position[..s.len as usize]);
+        q.iter().zip(wing).all(|(a, b)| (a - b).abs() < 0.02)
+    };
+    assert!(!at_wing(), "the arm is up where it lifted the bottle");
+    let (code, v) = pick(&["--system", &sys, "--config", cfg, "--object", "teapot"]);
+    assert_eq!(
+        (code, v["outcome"].as_str()),
+        (Some(1), Some("ObjectNotFound")),
+        "{v}"
+    );
+    assert_eq!(v["returned_to_ready"], true, "{v}");
+    assert!(at_wing(), "back at ready");
+    drop((states, rt));
+    assert!(homearm(&["down", "--system", &sys]).status.success());
+}
+
 /// A box picked by its label: grasp-ik's box grasps (toward an end face, the fingers across
 /// the narrow side) and the palm approach to the end face lift it.
 #[test]

@@ -218,8 +218,6 @@ struct Pick<'a> {
     arm: Arm,
     chain: homearm_urdf::Chain,
     vmax: Vec<f64>,
-    /// Whether this pick has moved the arm yet.
-    moved: bool,
     trajectories: Publisher<JointTrajectory>,
     hands: Publisher<HandCommand>,
     grasps: Publisher<GraspRequest>,
@@ -269,7 +267,6 @@ impl<'a> Pick<'a> {
             arm: Arm::Right,
             chain,
             vmax,
-            moved: false,
             next_id: (std::process::id() as u64) << 32,
         })
     }
@@ -356,7 +353,6 @@ impl<'a> Pick<'a> {
                 }
             })
             .map_err(|e| (PickOutcome::ExecutionFailed, e.to_string()))?;
-        self.moved = true;
         let limit = Duration::from_secs_f64(t.duration() + 3.0);
         let state = self
             .wait(limit, |p| {
@@ -700,28 +696,35 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
     if let Err((outcome, detail)) = result {
         report.outcome = outcome;
         report.detail = detail;
-        // Back to ready: open the hand; an arm this pick has not moved goes there straight, as
-        // a pick starts; one that moved backs off along the tool's axis (the hand may be at the
-        // target, which is in the planner's world for this plan) and plans back unless it is
-        // there already.
-        let ready = p.ready()?;
         let _ = p.hand(HandMode::Open, OPEN_RAD);
-        let here = p.arm_q().unwrap_or_default();
-        let at_ready = here.iter().zip(&ready).all(|(a, b)| (a - b).abs() < 0.02);
-        report.returned_to_ready = at_ready
-            || if !p.moved {
-                p.move_to(&ready).is_ok()
-            } else {
-                if here.len() == p.chain.dof() {
-                    let axis = p.chain.fk(&here).rotation * Vector3::z();
-                    let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome, false);
-                }
-                p.plan(std::slice::from_ref(&ready), None, o.deadline)
-                    .and_then(|(t, _, _)| p.execute(&t))
-                    .is_ok()
-            };
+        report.returned_to_ready = go_ready(&mut p, o.deadline, outcome).is_ok();
     }
     Ok(report)
+}
+
+/// Takes the picking arm to ready: nothing when it is there; straight from hang (the start
+/// pose, clear of the table); from anywhere else (a grasp or a lift, the hand perhaps still
+/// around an object, which is in the planner's world) it backs off along the tool's axis as far
+/// as it can, up to 6 cm, and the pool plans the way back.
+fn go_ready(p: &mut Pick<'_>, deadline: Duration, outcome: PickOutcome) -> Step<()> {
+    let ready = p.ready().map_err(|e| (outcome, e))?;
+    let hang = p
+        .robot
+        .named_config(arm_group(p.arm).name(), "hang")
+        .map_err(|e| (outcome, e.to_string()))?
+        .to_vec();
+    let here = p.arm_q()?;
+    let near = |q: &[f64]| here.iter().zip(q).all(|(a, b)| (a - b).abs() < 0.02);
+    if near(&ready) {
+        return Ok(());
+    }
+    if near(&hang) {
+        return p.move_to(&ready);
+    }
+    let axis = p.chain.fk(&here).rotation * Vector3::z();
+    let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome, false);
+    let (t, _, _) = p.plan(std::slice::from_ref(&ready), None, deadline)?;
+    p.execute(&t)
 }
 
 /// Adds the time since `t0` to a stage (a retried grasp runs some stages twice).
@@ -821,7 +824,7 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
     let (target, survey_goals) = chosen.ok_or_else(|| (PickOutcome::NoReachableGrasp, tried.join("; ")))?;
     // To ready, then a fresh estimate and goals from there: the plan starts from this frame.
     p.open_hand()?;
-    p.move_to(&p.ready().map_err(|e| (PickOutcome::ExecutionFailed, e))?)?;
+    go_ready(p, o.deadline, PickOutcome::ExecutionFailed)?;
     let t0 = Instant::now();
     let est = p.perceive(p.rt.clock.now_ns())?;
     stage(report, "perceive", t0);
