@@ -130,3 +130,48 @@ impl ReplayService for RelayReplay {
         }])
     }
 }
+
+/// `homearm replay FILE --service NAME --check --json --config CONFIG`, which must succeed with no
+/// differences: its report.
+pub fn replay_matches(file: &Path, service: &str, config: &Path) -> serde_json::Value {
+    let out = homearm(&[
+        "replay",
+        file.to_str().expect("utf-8 path"),
+        "--service",
+        service,
+        "--check",
+        "--json",
+        "--config",
+        config.to_str().expect("utf-8 path"),
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    assert!(out.status.success(), "{report}");
+    assert_eq!(report["differences"], serde_json::json!([]), "{report}");
+    report
+}
+
+/// A smooth (cubic) right-arm trajectory from `from` to `to` (group order) over `secs`, 60 points.
+pub fn smooth_trajectory(
+    id: u64,
+    from: &[f64],
+    to: &[f64],
+    secs: f64,
+    t: &mut homearm_ipc_types::command::JointTrajectory,
+) {
+    t.trajectory_id = id;
+    t.group = homearm_ipc_types::command::Group::RightArm as u32;
+    t.n_joints = 7;
+    let n = 60;
+    t.n_points = n as u32;
+    for i in 0..n {
+        let u = i as f64 / (n - 1) as f64;
+        let s = 3.0 * u * u - 2.0 * u * u * u;
+        let ds = (6.0 * u - 6.0 * u * u) / secs;
+        t.time_s[i] = u * secs;
+        for k in 0..7 {
+            t.positions[i][k] = from[k] + (to[k] - from[k]) * s;
+            t.velocities[i][k] = (to[k] - from[k]) * ds;
+        }
+    }
+}

@@ -141,19 +141,9 @@ fn grasp_service_answers_requests() {
         answered == 4
     })
     .unwrap();
-    let out = homearm(&[
-        "replay",
-        file.to_str().unwrap(),
-        "--service",
-        "grasp-ik",
-        "--check",
-        "--json",
-    ]);
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(out.status.success(), "{report}");
+    let report = homearm_e2e::replay_matches(&file, "grasp-ik", &repo().join("config"));
     assert_eq!(report["inputs"], 4);
     assert_eq!(report["produced"]["grasp_ik/goals"], 4);
-    assert_eq!(report["differences"], serde_json::json!([]));
     drop((requests, answers, rt));
     assert!(homearm(&["down", "--system", system]).status.success());
 }

@@ -194,22 +194,9 @@ fn perception_process_estimates_and_replays_byte_for_byte() {
             assert_eq!(s.n_objects, 0, "frame {k}: no stale objects");
         }
     }
-    let out = homearm(&[
-        "replay",
-        file.to_str().unwrap(),
-        "--service",
-        "perception",
-        "--check",
-        "--json",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
-    let report: Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
-    assert!(out.status.success(), "{report}");
+    let report = homearm_e2e::replay_matches(&file, "perception", &config);
     assert_eq!(report["produced"]["perception/scene"], plan.len());
     assert_eq!(report["produced"]["perception/obstacle_mesh"], plan.len());
-    assert_eq!(report["differences"], serde_json::json!([]));
     drop((joints, depth, dets, rt));
     assert!(homearm(&["down", "--system", system]).status.success());
 }

@@ -254,21 +254,9 @@ fn planner_member_replays_byte_for_byte() {
         answered == asks.len()
     })
     .unwrap();
-    let out = homearm(&[
-        "replay",
-        file.to_str().unwrap(),
-        "--service",
-        "planner-straight",
-        "--check",
-        "--json",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(out.status.success(), "{report}");
+    let report = homearm_e2e::replay_matches(&file, "planner-straight", &config);
     assert_eq!(report["inputs"], asks.len());
     assert_eq!(report["produced"]["planner/result"], asks.len());
-    assert_eq!(report["differences"], serde_json::json!([]));
     drop((requests, rt));
     assert!(homearm(&["down", "--system", system]).status.success());
 }

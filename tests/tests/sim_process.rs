@@ -4,9 +4,9 @@
 use std::path::Path;
 use std::time::Duration;
 
-use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use homearm_e2e::{Scratch, homearm, smooth_trajectory, unique_prefix, wait_for};
 use homearm_ipc_types::Source;
-use homearm_ipc_types::command::{Group, JointTrajectory};
+use homearm_ipc_types::command::JointTrajectory;
 use homearm_ipc_types::sim::{DepthFrame, ExecutionState, JointState, TrajectoryStatus};
 use homearm_ipc_types::system::Fault;
 use homearm_runtime::{IpcConfig, Runtime};
@@ -15,25 +15,6 @@ const WATCHDOG: Duration = Duration::from_secs(30);
 
 fn repo() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// A smooth trajectory of the right arm from `from` to `to` (group order) over `secs`.
-fn trajectory(id: u64, from: &[f64], to: &[f64], secs: f64, t: &mut JointTrajectory) {
-    t.trajectory_id = id;
-    t.group = Group::RightArm as u32;
-    t.n_joints = 7;
-    let n = 60;
-    t.n_points = n as u32;
-    for i in 0..n {
-        let u = i as f64 / (n - 1) as f64;
-        let s = 3.0 * u * u - 2.0 * u * u * u;
-        let ds = (6.0 * u - 6.0 * u * u) / secs;
-        t.time_s[i] = u * secs;
-        for k in 0..7 {
-            t.positions[i][k] = from[k] + (to[k] - from[k]) * s;
-            t.velocities[i][k] = (to[k] - from[k]) * ds;
-        }
-    }
 }
 
 #[test]
@@ -85,7 +66,7 @@ fn sim_process_streams_state_and_executes_commands() {
     // A trajectory that moves too fast: rejected with a fault that says why.
     let wing = robot.named_config("right_arm", "wing").unwrap();
     commands
-        .publish(&rt.clock, 0, |t| trajectory(1, &here, wing, 0.2, t))
+        .publish(&rt.clock, 0, |t| smooth_trajectory(1, &here, wing, 0.2, t))
         .unwrap();
     let f = wait_for("a rejection fault", WATCHDOG, || {
         let mut got = None;
@@ -97,7 +78,7 @@ fn sim_process_streams_state_and_executes_commands() {
     // NaN: dropped at the edge, counted, and said in a fault.
     commands
         .publish(&rt.clock, 0, |t| {
-            trajectory(2, &here, wing, 3.0, t);
+            smooth_trajectory(2, &here, wing, 3.0, t);
             t.positions[5][1] = f64::NAN;
         })
         .unwrap();
@@ -110,7 +91,7 @@ fn sim_process_streams_state_and_executes_commands() {
 
     // A good one: executed to the end.
     commands
-        .publish(&rt.clock, 0, |t| trajectory(3, &here, wing, 2.0, t))
+        .publish(&rt.clock, 0, |t| smooth_trajectory(3, &here, wing, 2.0, t))
         .unwrap();
     wait_for("trajectory 3 to succeed", WATCHDOG, || {
         let mut done = None;

@@ -8,13 +8,12 @@ use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-use homearm_e2e::{Scratch, bin_dir, homearm, unique_prefix};
+use homearm_e2e::{Scratch, bin_dir, homearm, replay_matches, smooth_trajectory, unique_prefix};
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::Source;
-use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory};
+use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
 use homearm_ipc_types::sim::{Arm, CommandApplied, JointState};
 use homearm_runtime::{ENV_PREFIX, IpcConfig, Runtime};
-use serde_json::Value;
 
 const WATCHDOG: Duration = Duration::from_secs(60);
 /// Simulated (and, in real time, wall) seconds the sim runs.
@@ -22,25 +21,6 @@ const DURATION_S: f64 = 2.5;
 
 fn repo() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// A straight right-arm trajectory from `from` to `to` (group order) over `secs`.
-fn trajectory(id: u64, from: &[f64], to: &[f64], secs: f64, t: &mut JointTrajectory) {
-    t.trajectory_id = id;
-    t.group = Group::RightArm as u32;
-    t.n_joints = 7;
-    let n = 40;
-    t.n_points = n as u32;
-    for i in 0..n {
-        let u = i as f64 / (n - 1) as f64;
-        let s = 3.0 * u * u - 2.0 * u * u * u;
-        let ds = (6.0 * u - 6.0 * u * u) / secs;
-        t.time_s[i] = u * secs;
-        for k in 0..7 {
-            t.positions[i][k] = from[k] + (to[k] - from[k]) * s;
-            t.velocities[i][k] = (to[k] - from[k]) * ds;
-        }
-    }
 }
 
 struct Sim(Child);
@@ -131,10 +111,10 @@ fn sim_replays_its_recorded_stream() {
         if sent < plan.len() && last_state >= plan[sent].0 {
             match plan[sent].1 {
                 0 => commands
-                    .publish(&rt.clock, 0, |t| trajectory(1, &hang, &wing, 0.1, t))
+                    .publish(&rt.clock, 0, |t| smooth_trajectory(1, &hang, &wing, 0.1, t))
                     .unwrap(),
                 1 => commands
-                    .publish(&rt.clock, 0, |t| trajectory(2, &hang, &wing, 1.5, t))
+                    .publish(&rt.clock, 0, |t| smooth_trajectory(2, &hang, &wing, 1.5, t))
                     .unwrap(),
                 2 => hand(HandMode::Close),
                 _ => hand(HandMode::Open),
@@ -151,20 +131,7 @@ fn sim_replays_its_recorded_stream() {
     let status = sim.take().unwrap().0.wait().unwrap();
     assert!(status.success(), "{status}");
 
-    let out = homearm(&[
-        "replay",
-        file.to_str().unwrap(),
-        "--service",
-        "sim",
-        "--check",
-        "--json",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
-    let report: Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
-    assert!(out.status.success(), "{report}");
-    assert_eq!(report["differences"], serde_json::json!([]), "{report}");
+    let report = replay_matches(&file, "sim", &config);
     assert_eq!(report["produced"]["sim/joint_state"], last_expected, "{report}");
     assert_eq!(report["produced"]["sim/applied"], 4, "{report}");
     assert_eq!(
