@@ -38,7 +38,7 @@ impl GoalChoice {
 /// Ask grasp/IK for ranked goal configurations.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::GraspRequest::v2")]
+#[type_name("homearm::GraspRequest::v3")]
 pub struct GraspRequest {
     pub header: Header,
     pub request_id: u64,
@@ -54,7 +54,9 @@ pub struct GraspRequest {
     pub goal_choice: u32,
     /// How many goals to return (at most [`MAX_IK_GOALS`]).
     pub max_goals: u32,
-    pub _pad: u32,
+    /// 1: solve for the arm with the waist (the `*_arm_with_torso` group, 8 joints: the waist
+    /// first), which reaches further; 0: the arm alone.
+    pub with_torso: u32,
 }
 
 /// Capacity of the ranked goal list.
@@ -62,10 +64,11 @@ pub const MAX_IK_GOALS: usize = 16;
 /// Capacity of joints in a goal configuration.
 pub const MAX_GOAL_JOINTS: usize = 8;
 
-payload!(GraspRequest, "homearm::GraspRequest::v2", |s, c| {
+payload!(GraspRequest, "homearm::GraspRequest::v3", |s, c| {
     c.code("target_kind", s.target_kind, TargetKind::MAX)?;
     c.code("arm", s.arm, crate::sim::Arm::MAX)?;
     c.code("goal_choice", s.goal_choice, GoalChoice::MAX)?;
+    c.code("with_torso", s.with_torso, 1)?;
     c.len("max_goals", s.max_goals, MAX_IK_GOALS)?;
     c.finite("target_position", &s.target_position)?;
     if s.target_kind == TargetKind::Pose as u32 {

@@ -202,7 +202,7 @@ fn perception_payloads() {
 fn grasp_and_plan_payloads() {
     let _ = layout!(
         GraspRequest,
-        "homearm::GraspRequest::v2",
+        "homearm::GraspRequest::v3",
         8,
         [Header, u64, Vec3, Quat, u32, u32, u32, u32, u32, u32]
     );

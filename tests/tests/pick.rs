@@ -56,6 +56,10 @@ fn pick_lifts_the_bottle_through_the_processes() {
     assert_eq!(v["outcome"], "Success", "{v}");
     assert_eq!(v["object"]["label"], "bottle", "{v}");
     assert_eq!(v["arm"], "right", "the right arm is tried first: {v}");
+    assert_eq!(
+        v["torso"], false,
+        "the waist stays upright where the arm reaches: {v}"
+    );
     let lifted = v["lifted_m"].as_f64().unwrap();
     assert!(lifted >= 0.08, "lifted {lifted} m in the ground truth");
     for s in [
@@ -140,6 +144,31 @@ fn a_failure_away_from_ready_plans_the_arm_back() {
     assert!(at_wing(), "back at ready");
     drop((states, rt));
     assert!(homearm(&["down", "--system", &sys]).status.success());
+}
+
+/// The kitchen can stands beyond where either arm alone can follow the final approach: the
+/// right arm picks it with the waist bending.
+#[test]
+fn pick_bends_the_waist_to_reach_the_kitchen_can() {
+    let prefix = unique_prefix("picktorso");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let sys = system(&dir.0, &prefix, &config.join("scenes/kitchen_table.toml"));
+    let (code, v) = pick(&[
+        "--system",
+        &sys,
+        "--config",
+        config.to_str().unwrap(),
+        "--object",
+        "can",
+    ]);
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    assert_eq!(
+        (v["arm"].as_str(), v["torso"].as_bool()),
+        (Some("right"), Some(true)),
+        "{v}"
+    );
+    assert!(v["lifted_m"].as_f64().unwrap() >= 0.08, "{v}");
 }
 
 /// A box picked by its label: grasp-ik's box grasps (toward an end face, the fingers across

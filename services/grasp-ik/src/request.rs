@@ -29,6 +29,15 @@ impl Side {
             Side::Left => "left_arm",
         }
     }
+    /// The arm's group, or the arm with the waist (8 joints, the waist first).
+    pub fn group_with(self, torso: bool) -> &'static str {
+        match (self, torso) {
+            (Side::Right, false) => "right_arm",
+            (Side::Left, false) => "left_arm",
+            (Side::Right, true) => "right_arm_with_torso",
+            (Side::Left, true) => "left_arm_with_torso",
+        }
+    }
     fn prefix(self) -> &'static str {
         match self {
             Side::Right => "right",
@@ -196,6 +205,21 @@ impl Grasper {
         choice: GoalChoice,
         q_full: &[f64],
     ) -> Result<Answer, GraspFailure> {
+        self.request_with(scene, object, side, false, choice, q_full)
+    }
+
+    /// [`Grasper::request`], with `torso`: goals for the arm with the waist (8 joints, the waist
+    /// first), which reach further; the heuristic's angles still come from the arm's joint 3 in
+    /// wing.
+    pub fn request_with(
+        &self,
+        scene: &Scene,
+        object: u32,
+        side: Side,
+        torso: bool,
+        choice: GoalChoice,
+        q_full: &[f64],
+    ) -> Result<Answer, GraspFailure> {
         let o = scene.object(object).ok_or(GraspFailure::UnknownObject(object))?;
         let surface = scene.file.surfaces.iter().find(|s| s.name == o.surface);
         if !surface.is_some_and(|s| {
@@ -211,9 +235,10 @@ impl Grasper {
                 o.surface
             )));
         }
+        let group = side.group_with(torso);
         let chain = self
             .robot
-            .group(side.group())
+            .group(group)
             .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?;
         let j3 = self
             .joint3_in_wing(side, q_full)
@@ -237,7 +262,7 @@ impl Grasper {
         self.solve(
             scene,
             Some(object),
-            side,
+            group,
             chain,
             theta_best,
             grasps,
@@ -270,7 +295,17 @@ impl Grasper {
             theta_rad: theta,
             base_from_tool: *pose,
         }];
-        self.solve(scene, None, side, chain, theta, grasps, choice, q_full, 0.0)
+        self.solve(
+            scene,
+            None,
+            side.group(),
+            chain,
+            theta,
+            grasps,
+            choice,
+            q_full,
+            0.0,
+        )
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -279,7 +314,7 @@ impl Grasper {
         &self,
         scene: &Scene,
         exclude: Option<u32>,
-        side: Side,
+        group: &str,
         chain: &Chain,
         theta_best: f64,
         grasps: Vec<GraspPose>,
@@ -292,12 +327,12 @@ impl Grasper {
         chain.set_held(m, q_full);
         let natural = self
             .robot
-            .named_config(side.group(), "natural")
+            .named_config(group, "natural")
             .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?
             .to_vec();
         let wing = self
             .robot
-            .named_config(side.group(), "wing")
+            .named_config(group, "wing")
             .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?
             .to_vec();
         let weights = homearm_urdf::joint_weights(m, &chain);

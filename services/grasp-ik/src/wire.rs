@@ -28,11 +28,12 @@ pub fn answer(grasper: &Grasper, scene: &Scene, req: &GraspRequest, q_full: &[f6
     } else {
         GoalChoice::Natural
     };
+    let torso = req.with_torso == 1;
     let result = if req.target_kind == TargetKind::Object as u32 {
-        grasper.request(scene, req.object_id, side, choice, q_full)
+        grasper.request_with(scene, req.object_id, side, torso, choice, q_full)
     } else if req.target_kind == TargetKind::Position as u32 {
         position_target(scene, &Vector3::from(req.target_position))
-            .and_then(|(s, id)| grasper.request(&s, id, side, choice, q_full))
+            .and_then(|(s, id)| grasper.request_with(&s, id, side, torso, choice, q_full))
     } else {
         let q = req.target_quat;
         let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));

@@ -216,3 +216,40 @@ fn box_side_grasps_approach_the_end_faces() {
         }
     }
 }
+
+/// With the waist the arm reaches further: the kitchen can (0.66 m out, among the others) has
+/// grasp poses whose final approach the right arm alone cannot follow; with the waist it has
+/// more, with 8-value goals, the waist first and bent forward, each reaching its pose.
+#[test]
+fn the_waist_extends_the_reach() {
+    let (g, q) = setup();
+    let options = RequestOptions {
+        require_approach: true,
+        ..g.options
+    };
+    let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
+    let g = Grasper::new(g.robot, options, &cache).unwrap();
+    let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    let reachable =
+        |a: &homearm_grasp_ik::request::Answer| a.candidates.iter().filter(|c| !c.goals.is_empty()).count();
+    let alone = g
+        .request(&scene, 2, Side::Right, GoalChoice::Natural, &q)
+        .map(|a| reachable(&a))
+        .unwrap_or(0);
+    let a = g
+        .request_with(&scene, 2, Side::Right, true, GoalChoice::Natural, &q)
+        .unwrap();
+    assert!(
+        reachable(&a) > alone,
+        "{} with the waist, {alone} without",
+        reachable(&a)
+    );
+    let chain = g.robot.group("right_arm_with_torso").unwrap();
+    for c in &a.candidates {
+        for goal in &c.goals {
+            assert_eq!(goal.q.len(), 8);
+            assert!(goal.q[0] > 0.0, "bent forward: {}", goal.q[0]);
+            assert!(pose_error(&chain.fk(&goal.q), &c.grasp.base_from_tool).norm() < 0.01);
+        }
+    }
+}

@@ -172,6 +172,12 @@ impl Planner {
                         .map_err(|e| format!("seed '{}': {e}", s.name))?
                         .to_vec(),
                 ),
+                // An arm's via_q for a group with the waist before the arm: the waist as in the
+                // group's natural configuration.
+                (None, Some(q)) if q.len() < chain.dof() && chain.dof() - q.len() <= nominal.len() => {
+                    let lead = chain.dof() - q.len();
+                    Some(nominal[..lead].iter().chain(q).copied().collect())
+                }
                 (None, Some(q)) if q.len() != chain.dof() => {
                     return Err(format!(
                         "seed '{}': via_q has {} values; group {group} has {} joints",

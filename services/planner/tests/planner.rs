@@ -332,3 +332,43 @@ fn position_goal_is_reached() {
     );
     assert_eq!(b.outcome, Outcome::Infeasible);
 }
+
+/// The arm with the waist (8 joints, the waist first): every seed builds (the `over` seed's
+/// 7-value via_q gets the natural waist in front), and each plans a move that bends the waist,
+/// validated.
+#[test]
+fn the_arm_with_the_waist_plans_with_every_seed() {
+    let r = robot();
+    let group = "right_arm_with_torso";
+    let settings =
+        PlannerSettings::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/planner.toml"))
+            .unwrap();
+    let p = Planner::new(
+        &r,
+        &acm(&r),
+        group,
+        CollisionWorld::default(),
+        &q_base(&r),
+        settings.clone(),
+    )
+    .unwrap();
+    let start = r.named_config(group, "wing").unwrap().to_vec();
+    let mut goal = start.clone();
+    goal[0] = 0.15;
+    for s in &settings.seeds {
+        let plan = p.plan(
+            &start,
+            std::slice::from_ref(&goal),
+            &Method::TrajOpt { seed: s.name.clone() },
+            &Termination::after(Duration::from_secs(30)),
+        );
+        assert_eq!(plan.outcome, Outcome::Success, "seed {}: {}", s.name, plan.detail);
+        assert!(plan.checks.unwrap().valid);
+        let tr = plan.trajectory.unwrap();
+        assert!(tr.q.iter().all(|q| q.len() == 8));
+        assert!(
+            (tr.q.last().unwrap()[0] - 0.15).abs() < 1e-6,
+            "the waist bent to its goal"
+        );
+    }
+}

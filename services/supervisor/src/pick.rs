@@ -106,8 +106,9 @@ pub struct PickReport {
     pub outcome: PickOutcome,
     pub detail: String,
     pub object: Option<ObjectEstimate>,
-    /// The arm that picked (or last tried).
+    /// The arm that picked (or last tried), and whether the waist moved with it.
     pub arm: Arm,
+    pub torso: bool,
     pub stages_ms: BTreeMap<&'static str, f64>,
     /// From the depth frame's capture to the plan in hand.
     pub sensor_to_plan_ms: Option<f64>,
@@ -134,6 +135,7 @@ impl PickReport {
             "outcome": self.outcome.name(),
             "object": object,
             "arm": arm_name(self.arm),
+            "torso": self.torso,
             "stages_ms": self.stages_ms,
             "lifted_m": self.lifted_m,
             "sensor_to_plan_ms": self.sensor_to_plan_ms,
@@ -171,10 +173,13 @@ fn arm_name(arm: Arm) -> &'static str {
     }
 }
 
-fn arm_group(arm: Arm) -> Group {
-    match arm {
-        Arm::Right => Group::RightArm,
-        Arm::Left => Group::LeftArm,
+/// The group that moves `arm`, with the waist when `torso`.
+fn arm_group(arm: Arm, torso: bool) -> Group {
+    match (arm, torso) {
+        (Arm::Right, false) => Group::RightArm,
+        (Arm::Left, false) => Group::LeftArm,
+        (Arm::Right, true) => Group::RightArmWithTorso,
+        (Arm::Left, true) => Group::LeftArmWithTorso,
     }
 }
 
@@ -214,8 +219,10 @@ struct Pick<'a> {
     system: &'a System,
     robot: Robot,
     settings: PlannerSettings,
-    /// The arm picking, its group's chain and the joint speeds of the slow moves.
+    /// The arm picking, whether the waist moves with it, the group's chain and the joint
+    /// speeds of the slow moves.
     arm: Arm,
+    torso: bool,
     chain: homearm_urdf::Chain,
     vmax: Vec<f64>,
     trajectories: Publisher<JointTrajectory>,
@@ -239,7 +246,7 @@ impl<'a> Pick<'a> {
     fn new(system: &'a System, config_dir: &Path) -> Result<Self, String> {
         let robot = Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| e.to_string())?;
         let settings = PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| e.to_string())?;
-        let (chain, vmax) = arm_chain(&robot, &settings, Arm::Right)?;
+        let (chain, vmax) = arm_chain(&robot, &settings, arm_group(Arm::Right, false))?;
         let rt = Runtime::new(
             &system.config.ipc,
             &format!("pick-{}", std::process::id()),
@@ -265,26 +272,32 @@ impl<'a> Pick<'a> {
             robot,
             settings,
             arm: Arm::Right,
+            torso: false,
             chain,
             vmax,
             next_id: (std::process::id() as u64) << 32,
         })
     }
 
-    /// Picks with `arm` from now on.
-    fn set_arm(&mut self, arm: Arm) -> Step<()> {
-        if arm != self.arm {
-            let (chain, vmax) = arm_chain(&self.robot, &self.settings, arm)
+    /// Picks with `arm`, and the waist when `torso`, from now on.
+    fn set_arm(&mut self, arm: Arm, torso: bool) -> Step<()> {
+        if (arm, torso) != (self.arm, self.torso) {
+            let (chain, vmax) = arm_chain(&self.robot, &self.settings, arm_group(arm, torso))
                 .map_err(|e| (PickOutcome::NoReachableGrasp, e))?;
-            (self.arm, self.chain, self.vmax) = (arm, chain, vmax);
+            (self.arm, self.torso, self.chain, self.vmax) = (arm, torso, chain, vmax);
         }
         Ok(())
     }
 
-    /// The picking arm's ready (wing) configuration.
+    /// The group moving: the arm, with the waist when `torso`.
+    fn group(&self) -> Group {
+        arm_group(self.arm, self.torso)
+    }
+
+    /// The picking group's ready (wing) configuration (the waist upright).
     fn ready(&self) -> Result<Vec<f64>, String> {
         self.robot
-            .named_config(arm_group(self.arm).name(), "wing")
+            .named_config(self.group().name(), "wing")
             .map(|q| q.to_vec())
             .map_err(|e| e.to_string())
     }
@@ -343,7 +356,7 @@ impl<'a> Pick<'a> {
         self.trajectories
             .publish(&self.rt.clock, 0, |m| {
                 m.trajectory_id = id;
-                m.group = arm_group(self.arm) as u32;
+                m.group = self.group() as u32;
                 m.n_joints = n as u32;
                 m.n_points = points as u32;
                 for i in 0..points {
@@ -542,6 +555,7 @@ impl<'a> Pick<'a> {
                 r.object_id = object.id;
                 r.target_position = object.position;
                 r.arm = self.arm as u32;
+                r.with_torso = self.torso as u32;
                 r.goal_choice = GoalChoice::Natural as u32;
                 r.max_goals = MAX_IK_GOALS as u32;
             })
@@ -567,9 +581,10 @@ impl<'a> Pick<'a> {
             return Err((
                 PickOutcome::NoReachableGrasp,
                 format!(
-                    "grasp-ik, object {} with the {} arm: status {} with {} goals",
+                    "grasp-ik, object {} with the {} arm{}: status {} with {} goals",
                     object.id,
                     arm_name(self.arm),
+                    if self.torso { " and the waist" } else { "" },
                     answer.status,
                     answer.n_goals
                 ),
@@ -597,7 +612,7 @@ impl<'a> Pick<'a> {
             LifecycleError::Failed(m) => (PickOutcome::PlanningFailed, m),
         })?;
         let ask = PoolAsk {
-            group: arm_group(self.arm),
+            group: self.group(),
             start: &start,
             robot: Some(&robot),
             goals,
@@ -622,12 +637,9 @@ impl<'a> Pick<'a> {
 fn arm_chain(
     robot: &Robot,
     settings: &PlannerSettings,
-    arm: Arm,
+    group: Group,
 ) -> Result<(homearm_urdf::Chain, Vec<f64>), String> {
-    let chain = robot
-        .group(arm_group(arm).name())
-        .map_err(|e| e.to_string())?
-        .clone();
+    let chain = robot.group(group.name()).map_err(|e| e.to_string())?.clone();
     let vmax = chain
         .joints
         .iter()
@@ -683,16 +695,17 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         detail: String::new(),
         object: None,
         arm: Arm::Right,
+        torso: false,
         stages_ms: BTreeMap::new(),
         sensor_to_plan_ms: None,
         lifted_m: 0.0,
         returned_to_ready: false,
     };
     if let Some(arm) = o.arm {
-        p.set_arm(arm).map_err(|e| e.1)?;
+        p.set_arm(arm, false).map_err(|e| e.1)?;
     }
     let result = run(&mut p, o, &mut report);
-    report.arm = p.arm;
+    (report.arm, report.torso) = (p.arm, p.torso);
     if let Err((outcome, detail)) = result {
         report.outcome = outcome;
         report.detail = detail;
@@ -710,7 +723,7 @@ fn go_ready(p: &mut Pick<'_>, deadline: Duration, outcome: PickOutcome) -> Step<
     let ready = p.ready().map_err(|e| (outcome, e))?;
     let hang = p
         .robot
-        .named_config(arm_group(p.arm).name(), "hang")
+        .named_config(p.group().name(), "hang")
         .map_err(|e| (outcome, e.to_string()))?
         .to_vec();
     let here = p.arm_q()?;
@@ -799,7 +812,8 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
     stage(report, "perceive", t0);
     let candidates = select_targets(&survey, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
     // The first candidate with a reachable grasp (with no --object: the nearest graspable
-    // cylinder, up to MAX_CANDIDATES of them), by the right arm, else the left.
+    // cylinder, up to MAX_CANDIDATES of them), by the right arm, else the left, else either with
+    // the waist bending.
     let t0 = Instant::now();
     let mut chosen = None;
     let mut tried = Vec::new();
@@ -809,8 +823,11 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
             Some(a) => vec![a],
             None => vec![Arm::Right, Arm::Left],
         };
-        for arm in arms {
-            p.set_arm(arm)?;
+        for (torso, arm) in [false, true]
+            .into_iter()
+            .flat_map(|t| arms.iter().map(move |&a| (t, a)))
+        {
+            p.set_arm(arm, torso)?;
             match p.grasp(&target) {
                 Ok(goals) => {
                     chosen = Some((target, goals));
