@@ -715,6 +715,12 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
     Ok(report)
 }
 
+/// The arm is at ready within this per joint, rad.
+const READY_TOL_RAD: f64 = 0.02;
+/// The arm counts as hanging (and goes to ready straight) within this per joint, rad: the
+/// straight move from that close to hang passes where the one from hang does.
+const HANG_TOL_RAD: f64 = 0.1;
+
 /// Takes the picking arm to ready: nothing when it is there; straight from hang (the start
 /// pose, clear of the table); from anywhere else (a grasp or a lift, the hand perhaps still
 /// around an object, which is in the planner's world) it backs off along the tool's axis as far
@@ -727,11 +733,11 @@ fn go_ready(p: &mut Pick<'_>, deadline: Duration, outcome: PickOutcome) -> Step<
         .map_err(|e| (outcome, e.to_string()))?
         .to_vec();
     let here = p.arm_q()?;
-    let near = |q: &[f64]| here.iter().zip(q).all(|(a, b)| (a - b).abs() < 0.02);
-    if near(&ready) {
+    let near = |q: &[f64], tol: f64| here.iter().zip(q).all(|(a, b)| (a - b).abs() < tol);
+    if near(&ready, READY_TOL_RAD) {
         return Ok(());
     }
-    if near(&hang) {
+    if near(&hang, HANG_TOL_RAD) {
         return p.move_to(&ready);
     }
     let axis = p.chain.fk(&here).rotation * Vector3::z();
