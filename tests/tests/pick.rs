@@ -44,6 +44,24 @@ fn pick(args: &[&str]) -> (Option<i32>, Value) {
     (out.status.code(), v)
 }
 
+/// `homearm pick ARGS` on `scene` (a path under the repository) with no system running: it
+/// must succeed and lift the object in the ground truth; its JSON.
+fn lifts(tag: &str, scene: &str, args: &[&str]) -> Value {
+    let prefix = unique_prefix(tag);
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let sys = system(&dir.0, &prefix, &repo().join(scene));
+    let mut a = vec!["--system", &sys, "--config", config.to_str().unwrap()];
+    a.extend_from_slice(args);
+    let (code, v) = pick(&a);
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    assert!(
+        v["lifted_m"].as_f64().unwrap() >= 0.08,
+        "lifted in the ground truth: {v}"
+    );
+    v
+}
+
 #[test]
 fn pick_lifts_the_bottle_through_the_processes() {
     let prefix = unique_prefix("pick");
@@ -88,15 +106,9 @@ fn pick_lifts_the_bottle_through_the_processes() {
 /// and the right arm's own configuration is what the left arm's plan avoids.
 #[test]
 fn pick_uses_the_left_arm_where_the_right_reaches_no_grasp() {
-    let prefix = unique_prefix("pickleft");
-    let dir = Scratch::new(&prefix);
-    let config = repo().join("config");
-    let sys = system(&dir.0, &prefix, &repo().join("tests/fixtures/left_cup.toml"));
-    let (code, v) = pick(&["--system", &sys, "--config", config.to_str().unwrap()]);
-    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    let v = lifts("pickleft", "tests/fixtures/left_cup.toml", &[]);
     assert_eq!(v["arm"], "left", "{v}");
     assert_eq!(v["object"]["label"], "cup", "{v}");
-    assert!(v["lifted_m"].as_f64().unwrap() >= 0.08, "{v}");
     assert!(
         v["detail"].as_str().unwrap().is_empty(),
         "a success has no failure detail: {v}"
@@ -150,46 +162,24 @@ fn a_failure_away_from_ready_plans_the_arm_back() {
 /// right arm picks it with the waist bending.
 #[test]
 fn pick_bends_the_waist_to_reach_the_kitchen_can() {
-    let prefix = unique_prefix("picktorso");
-    let dir = Scratch::new(&prefix);
-    let config = repo().join("config");
-    let sys = system(&dir.0, &prefix, &config.join("scenes/kitchen_table.toml"));
-    let (code, v) = pick(&[
-        "--system",
-        &sys,
-        "--config",
-        config.to_str().unwrap(),
-        "--object",
-        "can",
-    ]);
-    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    let v = lifts(
+        "picktorso",
+        "config/scenes/kitchen_table.toml",
+        &["--object", "can"],
+    );
     assert_eq!(
         (v["arm"].as_str(), v["torso"].as_bool()),
         (Some("right"), Some(true)),
         "{v}"
     );
-    assert!(v["lifted_m"].as_f64().unwrap() >= 0.08, "{v}");
 }
 
 /// A box picked by its label: grasp-ik's box grasps (toward an end face, the fingers across
 /// the narrow side) and the palm approach to the end face lift it.
 #[test]
 fn pick_lifts_a_box_by_label() {
-    let prefix = unique_prefix("pickbox");
-    let dir = Scratch::new(&prefix);
-    let config = repo().join("config");
-    let sys = system(&dir.0, &prefix, &repo().join("tests/fixtures/tea_box.toml"));
-    let (code, v) = pick(&[
-        "--system",
-        &sys,
-        "--config",
-        config.to_str().unwrap(),
-        "--object",
-        "tea_box",
-    ]);
-    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    let v = lifts("pickbox", "tests/fixtures/tea_box.toml", &["--object", "tea_box"]);
     assert_eq!(v["object"]["kind"], "box", "{v}");
-    assert!(v["lifted_m"].as_f64().unwrap() >= 0.08, "{v}");
 }
 
 #[test]

@@ -153,7 +153,9 @@ fn sim_replays_its_recorded_stream() {
     });
     let t0 = Instant::now();
     homearm_supervisor::recording::record(&IpcConfig::new(&prefix), &late, &topics, |m| {
-        assert!(t0.elapsed() < WATCHDOG, "watchdog: recording the late run");
+        if t0.elapsed() > WATCHDOG {
+            panic!("watchdog: recording the late run");
+        }
         m.is_some_and(|(t, _)| t.ends_with("sim/joint_state"))
     })
     .unwrap();

@@ -20,6 +20,29 @@ pub struct Timed {
 }
 
 impl Timed {
+    /// Writes the points into a wire message's arrays, as many as they hold; the joints and
+    /// points written.
+    pub fn write_points<const J: usize>(
+        &self,
+        time_s: &mut [f64],
+        positions: &mut [[f64; J]],
+        velocities: &mut [[f64; J]],
+    ) -> (usize, usize) {
+        let n = self.q.first().map_or(0, |q| q.len()).min(J);
+        let np = self
+            .t
+            .len()
+            .min(time_s.len())
+            .min(positions.len())
+            .min(velocities.len());
+        for i in 0..np {
+            time_s[i] = self.t[i];
+            positions[i][..n].copy_from_slice(&self.q[i][..n]);
+            velocities[i][..n].copy_from_slice(&self.qd[i][..n]);
+        }
+        (n, np)
+    }
+
     pub fn duration(&self) -> f64 {
         *self.t.last().unwrap_or(&0.0)
     }

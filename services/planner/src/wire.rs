@@ -1,6 +1,5 @@
 //! Plans to and from the wire's `PlanResult`.
 
-use homearm_ipc_types::command::{MAX_TRAJ_JOINTS, MAX_TRAJ_POINTS};
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind};
 
 use crate::plan::{Method, Outcome, Plan};
@@ -44,15 +43,9 @@ pub fn fill_result(plan: &Plan, request_id: u64, seed_index: u32, out: &mut Plan
     out.n_joints = 0;
     out.n_points = 0;
     if let Some(t) = &plan.trajectory {
-        let n = t.q[0].len().min(MAX_TRAJ_JOINTS);
-        let np = t.t.len().min(MAX_TRAJ_POINTS);
+        let (n, np) = t.write_points(&mut out.time_s, &mut out.positions, &mut out.velocities);
         out.n_joints = n as u32;
         out.n_points = np as u32;
-        for i in 0..np {
-            out.time_s[i] = t.t[i];
-            out.positions[i][..n].copy_from_slice(&t.q[i][..n]);
-            out.velocities[i][..n].copy_from_slice(&t.qd[i][..n]);
-        }
     }
 }
 

@@ -351,19 +351,13 @@ impl<'a> Pick<'a> {
     fn execute(&mut self, t: &Timed) -> Step<()> {
         self.next_id += 1;
         let id = self.next_id;
-        let n = self.chain.dof();
-        let points = t.t.len().min(MAX_TRAJ_POINTS);
         self.trajectories
             .publish(&self.rt.clock, 0, |m| {
                 m.trajectory_id = id;
                 m.group = self.group() as u32;
+                let (n, points) = t.write_points(&mut m.time_s, &mut m.positions, &mut m.velocities);
                 m.n_joints = n as u32;
                 m.n_points = points as u32;
-                for i in 0..points {
-                    m.time_s[i] = t.t[i];
-                    m.positions[i][..n].copy_from_slice(&t.q[i][..n]);
-                    m.velocities[i][..n].copy_from_slice(&t.qd[i][..n]);
-                }
             })
             .map_err(|e| (PickOutcome::ExecutionFailed, e.to_string()))?;
         let limit = Duration::from_secs_f64(t.duration() + 3.0);
