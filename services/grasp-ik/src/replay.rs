@@ -3,7 +3,7 @@
 //! goals out.
 
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals, TargetKind};
-use homearm_ipc_types::perception::SceneEstimate;
+use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, SceneEstimate, SceneStatus};
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::JointState;
 use homearm_ipc_types::{Header, Payload, Source};
@@ -20,19 +20,12 @@ pub fn default_configuration(robot: &homearm_urdf::Robot) -> Result<Vec<f64>, St
 }
 
 /// The service's state between messages: the robot's last known configuration, and the scene
-/// (the scene file's objects until a usable scene estimate arrives, then perception's, under
-/// their track ids).
+/// file with perception's last usable estimate (the scene file's objects until one arrives, then
+/// perception's, under their track ids).
 pub struct GraspReplay {
     grasper: Grasper,
     base_scene: Scene,
-    /// The obstacles as the planner pool sees them (objects cut by the sensor's minimum range
-    /// grown upward), so that goals are free in the planner's world too.
-    scene: Scene,
-    /// Perception's objects as estimated: a target's own size for the grasp heuristic.
-    estimated: Scene,
-    /// Ids of the estimated objects cut by the sensor's minimum range (their height is only a
-    /// lower bound).
-    cut: Vec<u32>,
+    estimate: Option<Box<SceneEstimate>>,
     q: Vec<f64>,
     seq: u64,
 }
@@ -42,10 +35,8 @@ impl GraspReplay {
         let q = default_configuration(&grasper.robot)?;
         Ok(Self {
             grasper,
-            base_scene: scene.clone(),
-            estimated: scene.clone(),
-            cut: Vec::new(),
-            scene,
+            base_scene: scene,
+            estimate: None,
             q,
             seq: 0,
         })
@@ -59,47 +50,50 @@ impl GraspReplay {
         }
     }
 
-    /// Takes the objects of a usable scene estimate (others are ignored).
+    /// Keeps a usable scene estimate (others are ignored); its scenes are built when a request
+    /// comes, not for every frame.
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        use homearm_perception::scene::with_perceived_objects;
-        if let (Some(grown), Some(estimated)) = (
-            with_perceived_objects(&self.base_scene, e, true),
-            with_perceived_objects(&self.base_scene, e, false),
-        ) {
-            (self.scene, self.estimated) = (grown, estimated);
-            let n = (e.n_objects as usize).min(e.objects.len());
-            self.cut = e.objects[..n]
-                .iter()
-                .filter(|o| o.flags & homearm_ipc_types::perception::OBJECT_TOO_CLOSE != 0)
-                .map(|o| o.id)
-                .collect();
+        if e.status == SceneStatus::Ok as u32 {
+            let mut b = SceneEstimate::boxed_zeroed();
+            *b = *e;
+            self.estimate = Some(b);
         }
+    }
+
+    /// The scene a request is answered in: the obstacles as the planner pool sees them (objects
+    /// cut by the sensor's minimum range grown upward, so goals are free in the planner's world
+    /// too), with the target (`object`) as estimated, a cut one made as tall as puts its grasp
+    /// just below the top seen.
+    fn scene_for(&self, object: Option<u32>) -> Scene {
+        use homearm_perception::scene::with_perceived_objects;
+        let Some(e) = &self.estimate else {
+            return self.base_scene.clone();
+        };
+        let mut scene = with_perceived_objects(&self.base_scene, e, true).expect("kept only when usable");
+        let n = (e.n_objects as usize).min(e.objects.len());
+        let target = object.and_then(|id| e.objects[..n].iter().find(|o| o.id == id));
+        if let Some(t) = target {
+            let estimated =
+                with_perceived_objects(&self.base_scene, e, false).expect("kept only when usable");
+            if let (Some(seen), Some(slot)) = (
+                estimated.object(t.id),
+                scene.objects.iter_mut().find(|o| o.id == t.id),
+            ) {
+                *slot = if t.flags & OBJECT_TOO_CLOSE != 0 {
+                    grasp_height_within_seen(seen, &self.grasper.options.grasp)
+                } else {
+                    seen.clone()
+                };
+            }
+        }
+        scene
     }
 
     /// Answers a request as the service does, header included (sequence, source, source stamp).
     pub fn answer(&mut self, r: &GraspRequest, stamp_ns: u64) -> Box<IkGoals> {
         let mut out = IkGoals::boxed_zeroed();
-        // The target as estimated among the grown obstacles (the target is no obstacle).
-        let target = (r.target_kind == TargetKind::Object as u32)
-            .then(|| self.estimated.object(r.object_id))
-            .flatten()
-            .map(|t| {
-                if self.cut.contains(&t.id) {
-                    grasp_height_within_seen(t, &self.grasper.options.grasp)
-                } else {
-                    t.clone()
-                }
-            });
-        let scene = match target {
-            Some(t) if self.scene.object(t.id) != Some(&t) => {
-                let mut s = self.scene.clone();
-                for o in s.objects.iter_mut().filter(|o| o.id == t.id) {
-                    *o = t.clone();
-                }
-                std::borrow::Cow::Owned(s)
-            }
-            _ => std::borrow::Cow::Borrowed(&self.scene),
-        };
+        let target = (r.target_kind == TargetKind::Object as u32).then_some(r.object_id);
+        let scene = self.scene_for(target);
         crate::wire::answer(&self.grasper, &scene, r, &self.q, &mut out);
         self.seq += 1;
         out.header = Header::answer(Source::GraspIk, 0, self.seq, stamp_ns, r.header.stamp_ns);

@@ -252,23 +252,11 @@ fn run(args: Args) -> Result<(), String> {
                 Output::JointState => joint_state
                     .publish(&clock, 0, |m| sim.sim.fill_joint_state(m))
                     .map_err(e)?,
-                Output::HandRange(r) => hand_range
-                    .publish(&clock, 0, |m| {
-                        let h = m.header;
-                        *m = r;
-                        m.header = h;
-                    })
-                    .map_err(e)?,
+                Output::HandRange(r) => hand_range.publish(&clock, 0, |m| r.fill(m)).map_err(e)?,
                 Output::GroundTruth => truth
                     .publish(&clock, 0, |m| sim.sim.fill_ground_truth(m))
                     .map_err(e)?,
-                Output::Status(s) => status
-                    .publish(&clock, 0, |m| {
-                        let h = m.header;
-                        *m = s;
-                        m.header = h;
-                    })
-                    .map_err(e)?,
+                Output::Status(s) => status.publish(&clock, 0, |m| s.fill(m)).map_err(e)?,
                 Output::Camera { frame_seq } => {
                     let job = sim.sim.render_job(now, args.seed ^ frame_seq);
                     match (&depth_inline, &dets_inline) {

@@ -22,16 +22,60 @@ pub enum Output {
     Fault(SimFault),
     /// Fill from [`Sim::fill_joint_state`].
     JointState,
-    /// Header left to the publisher.
-    HandRange(HandRange),
+    HandRange(HandReadings),
     /// Fill from [`Sim::fill_ground_truth`].
     GroundTruth,
-    /// Header left to the publisher.
-    Status(TrajectoryStatus),
+    Status(Execution),
     /// A depth frame and detections are due (`frame_seq` counts from 1).
     Camera {
         frame_seq: u64,
     },
+}
+
+/// The hand range readings of one step (what a `HandRange` message carries), by value: the loop
+/// takes them without allocating.
+#[derive(Debug, Clone, Copy)]
+pub struct HandReadings {
+    /// Palm and bottom-of-hand distances per hand (`[R, L]`), `None` when nothing is in range.
+    pub palm: [Option<f64>; 2],
+    pub bottom: [Option<f64>; 2],
+    pub closure_rad: [f64; 2],
+    pub holding: [bool; 2],
+}
+
+impl HandReadings {
+    /// Fills a message's payload (its header is the publisher's).
+    pub fn fill(&self, m: &mut HandRange) {
+        m.palm_m = self.palm.map(|d| d.unwrap_or(0.0));
+        m.bottom_m = self.bottom.map(|d| d.unwrap_or(0.0));
+        m.closure_rad = self.closure_rad;
+        m.valid = [
+            self.palm[0].is_some() as u8,
+            self.bottom[0].is_some() as u8,
+            self.palm[1].is_some() as u8,
+            self.bottom[1].is_some() as u8,
+        ];
+        m.holding = [self.holding[0] as u8, self.holding[1] as u8, 0, 0];
+    }
+}
+
+/// The trajectory execution of one step (what a `TrajectoryStatus` message carries).
+#[derive(Debug, Clone, Copy)]
+pub struct Execution {
+    pub trajectory_id: u64,
+    pub state: u32,
+    pub progress: f64,
+    pub tracking_error_rad: f64,
+}
+
+impl Execution {
+    /// Fills a message's payload (its header is the publisher's).
+    pub fn fill(&self, s: &mut TrajectoryStatus) {
+        s.trajectory_id = self.trajectory_id;
+        s.state = self.state;
+        s.progress = self.progress;
+        s.tracking_error_rad = self.tracking_error_rad;
+    }
 }
 
 /// The loop's state around the simulation: steps taken and the publishing schedule.
@@ -101,30 +145,24 @@ impl SimLoop {
             let (pl, bl) = sim.range_readings(Arm::Left);
             let (cr, hr) = sim.hand_state(Arm::Right);
             let (cl, hl) = sim.hand_state(Arm::Left);
-            let mut m = HandRange::boxed_zeroed();
-            m.palm_m = [pr.unwrap_or(0.0), pl.unwrap_or(0.0)];
-            m.bottom_m = [br.unwrap_or(0.0), bl.unwrap_or(0.0)];
-            m.closure_rad = [cr, cl];
-            m.valid = [
-                pr.is_some() as u8,
-                br.is_some() as u8,
-                pl.is_some() as u8,
-                bl.is_some() as u8,
-            ];
-            m.holding = [hr.is_some() as u8, hl.is_some() as u8, 0, 0];
-            out.push(Output::HandRange(*m));
+            out.push(Output::HandRange(HandReadings {
+                palm: [pr, pl],
+                bottom: [br, bl],
+                closure_rad: [cr, cl],
+                holding: [hr.is_some(), hl.is_some()],
+            }));
         }
         if ms.is_multiple_of(100) {
             out.push(Output::GroundTruth);
         }
         if ms.is_multiple_of(20) {
             let (id, state, progress, err) = self.sim.execution();
-            let mut s = TrajectoryStatus::boxed_zeroed();
-            s.trajectory_id = id;
-            s.state = state as u32;
-            s.progress = progress;
-            s.tracking_error_rad = err;
-            out.push(Output::Status(*s));
+            out.push(Output::Status(Execution {
+                trajectory_id: id,
+                state: state as u32,
+                progress,
+                tracking_error_rad: err,
+            }));
         }
         if self.sim.time_ns() >= self.next_camera_ns {
             self.next_camera_ns += CAMERA_PERIOD_NS;
@@ -299,7 +337,7 @@ impl ReplayService for SimReplay {
                     }
                     Output::HandRange(h) => {
                         let mut m = HandRange::boxed_zeroed();
-                        *m = *h;
+                        h.fill(&mut m);
                         m.header = header(&mut seqs[1], stamp);
                         out.push(message("sim/hand_range", m.as_bytes()));
                     }
@@ -311,7 +349,7 @@ impl ReplayService for SimReplay {
                     }
                     Output::Status(s) => {
                         let mut m = TrajectoryStatus::boxed_zeroed();
-                        *m = *s;
+                        s.fill(&mut m);
                         m.header = header(&mut seqs[3], stamp);
                         out.push(message("sim/trajectory_status", m.as_bytes()));
                     }
