@@ -25,8 +25,9 @@ pub struct PoolMember {
     acm: AllowedCollisionMatrix,
     settings: PlannerSettings,
     scene: Scene,
-    /// The scene with perception's objects, once a usable estimate has arrived.
-    perceived: Option<Scene>,
+    /// The scene with perception's objects, once a usable estimate has arrived: with cut
+    /// objects grown (what members plan in), and as seen.
+    perceived: Option<(Scene, Scene)>,
     pub method: Method,
     /// Index of the seed in the settings (the number of seeds for BiRRT).
     pub seed_index: u32,
@@ -96,8 +97,12 @@ impl PoolMember {
 
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        if let Some(s) = homearm_perception::scene::with_perceived_objects(&self.scene, e, true) {
-            self.perceived = Some(s);
+        use homearm_perception::scene::with_perceived_objects;
+        if let (Some(grown), Some(seen)) = (
+            with_perceived_objects(&self.scene, e, true),
+            with_perceived_objects(&self.scene, e, false),
+        ) {
+            self.perceived = Some((grown, seen));
         }
     }
 
@@ -109,10 +114,6 @@ impl PoolMember {
         }
         let group = Group::from_code(r.group).unwrap_or(Group::RightArm);
         let term = Termination::after(Duration::from_nanos(r.deadline_ns.max(1)));
-        let scene = match (&self.perceived, r.scene_seq) {
-            (Some(p), s) if s != SCENE_FILE => p.clone(),
-            _ => self.scene.clone(),
-        };
         // The rest of the robot as the request says, else both arms hanging.
         let q_default = if r.n_robot as usize == self.q_default.len() {
             r.robot[..r.n_robot as usize].to_vec()
@@ -120,15 +121,21 @@ impl PoolMember {
             self.q_default.clone()
         };
         let method = self.method.clone();
+        let perceived = self.perceived.clone().filter(|_| r.scene_seq != SCENE_FILE);
+        let file_scene = self.scene.clone();
         let p = self.planner(group)?;
-        let exclude = (r.target_object_id != NO_OBJECT).then_some(r.target_object_id);
-        p.set_world(CollisionWorld::from_scene(&scene, exclude))?;
         let (start, goals) = wire::request_states(r);
         let mut q_base = q_default;
         if start.len() == p.checker.chain.dof() {
             p.checker.chain.scatter(&start, &mut q_base);
         }
         p.set_base(&q_base);
+        let scene = match perceived {
+            Some((grown, seen)) => p.ungrow_around(&start, &grown, &seen),
+            None => file_scene,
+        };
+        let exclude = (r.target_object_id != NO_OBJECT).then_some(r.target_object_id);
+        p.set_world(CollisionWorld::from_scene(&scene, exclude))?;
         let plan = p.plan(&start, &goals, &method, &term);
         let mut out = PlanResult::boxed_zeroed();
         wire::fill_result(&plan, r.request_id, self.seed_index, &mut out);
@@ -210,7 +217,8 @@ impl ReplayService for PlannerReplay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use homearm_ipc_types::plan::PlannerKind;
+    use homearm_ipc_types::plan::{PlanOutcome, PlannerKind};
+    use homearm_perception::scene::CUT_EXTRA_HEIGHT_M;
     use std::path::Path;
 
     fn config(file: &str) -> std::path::PathBuf {
@@ -271,6 +279,51 @@ mod tests {
             outcome(&mut m, &r),
             homearm_ipc_types::plan::PlanOutcome::GoalInCollision as u32
         );
+        let _ = std::fs::remove_dir_all(cache);
+    }
+
+    /// A cut object grown over where the arm starts (the grown part is only assumed) is planned
+    /// around at its seen size; grown, the same request starts in collision.
+    #[test]
+    fn a_grown_cut_object_around_the_start_is_taken_as_seen() {
+        let robot = Robot::from_settings(&config("robot.toml")).unwrap();
+        let settings = PlannerSettings::load(&config("planner.toml")).unwrap();
+        let scene = Scene::load(&config("scenes/kitchen_table.toml")).unwrap();
+        let cache = std::env::temp_dir().join(format!("homearm-member-grown-{}", std::process::id()));
+        let mut m = PoolMember::new(robot.clone(), settings, scene.clone(), "straight", &cache).unwrap();
+        let mut r = request(&m, None);
+        r.scene_seq = 7;
+        // The hanging hand's origin; a seen stub 8 cm under it, grown 15 cm up around it.
+        let hand = {
+            let p = m.planner(Group::RightArm).unwrap();
+            let mut ws = p.checker.workspace();
+            p.checker
+                .set_configuration(robot.named_config("right_arm", "hang").unwrap(), &mut ws);
+            ws.poses[p.ee_link].translation.vector
+        };
+        let stub = |height: f64| homearm_scene::PlacedObject {
+            id: 42,
+            label: "stub".into(),
+            kind: homearm_scene::ObjectKind::Cylinder,
+            base_from_object: nalgebra::Isometry3::translation(
+                hand.x,
+                hand.y,
+                hand.z - 0.08 - 0.1 + height / 2.0,
+            ),
+            dimensions: [0.03, height, 0.0],
+            surface: "none".into(),
+            support_z: hand.z - 0.18,
+        };
+        let with = |o| Scene {
+            objects: vec![o],
+            ..scene.clone()
+        };
+        let (seen, grown) = (with(stub(0.1)), with(stub(0.1 + CUT_EXTRA_HEIGHT_M)));
+        let outcome = |m: &mut PoolMember| m.answer(&r, 0).unwrap().expect("answers").outcome;
+        m.perceived = Some((grown.clone(), grown.clone()));
+        assert_eq!(outcome(&mut m), PlanOutcome::StartInCollision as u32);
+        m.perceived = Some((grown, seen));
+        assert_eq!(outcome(&mut m), PlanOutcome::Success as u32);
         let _ = std::fs::remove_dir_all(cache);
     }
 }

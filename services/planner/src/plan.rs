@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use homearm_collision::{CollisionChecker, CollisionWorld};
+use homearm_scene::Scene;
 use homearm_urdf::{AllowedCollisionMatrix, Robot};
 
 use crate::birrt::{self, BiRrtOutcome, Validity};
@@ -215,6 +216,44 @@ impl Planner {
     /// Holds the joints outside the group at `q_base` (model variables) from now on.
     pub fn set_base(&mut self, q_base: &[f64]) {
         self.checker.set_base(q_base);
+    }
+
+    /// `grown` (a perceived scene whose cut objects were assumed taller than `seen` shows them)
+    /// with each grown object that the group at `start` lies in taken at its seen size: where the
+    /// arm is, the assumed unseen top is not. Uses the rest of the robot as last set.
+    pub fn ungrow_around(&mut self, start: &[f64], grown: &Scene, seen: &Scene) -> Scene {
+        let mut out = grown.clone();
+        if start.len() != self.checker.chain.dof() {
+            return out;
+        }
+        let mut ws = self.checker.workspace();
+        self.checker.set_configuration(start, &mut ws);
+        let mut contacts = Vec::new();
+        for o in out.objects.iter_mut() {
+            let Some(small) = seen
+                .objects
+                .iter()
+                .find(|s| s.id == o.id && s.dimensions != o.dimensions)
+            else {
+                continue;
+            };
+            let alone = Scene {
+                boxes: Vec::new(),
+                objects: vec![o.clone()],
+                ..grown.clone()
+            };
+            let world = std::mem::replace(&mut self.checker.world, CollisionWorld::from_scene(&alone, None));
+            self.checker
+                .contacts(&ws, self.settings.validation.clearance_m, &mut contacts);
+            self.checker.world = world;
+            if contacts
+                .iter()
+                .any(|c| matches!(c.other, homearm_collision::Other::Obstacle(_)))
+            {
+                *o = small.clone();
+            }
+        }
+        out
     }
 
     /// Names of the seeds, in settings order.
