@@ -358,3 +358,97 @@ pub fn plot(path: &std::path::Path, rows: &[(String, RttStats)]) -> Result<(), S
         ],
     )
 }
+
+/// What a spinning real-time thread sees of its CPU (`homearm latency spin`): how often, and for
+/// how long, it does not run at all. A 1 kHz loop cannot be on time through such a gap, whatever
+/// it does, so this is the floor under the sim loop's missed periods on a machine.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpinFloor {
+    /// Whether the thread got SCHED_FIFO (priority 50, as the sim's loop).
+    pub realtime: bool,
+    pub cpu: Option<usize>,
+    /// Time spent spinning (the measured time), seconds.
+    pub spinning_s: f64,
+    pub clock_reads: u64,
+    /// Gaps between consecutive clock reads longer than 100 us (the sim counts these as stalls),
+    /// longer than 500 us (half a 1 kHz period), and the longest.
+    pub gaps_over_100us: u64,
+    pub gaps_over_500us: u64,
+    pub max_gap_us: f64,
+    /// Summed length of the gaps over 100 us, ms.
+    pub lost_ms: f64,
+}
+
+impl SpinFloor {
+    pub fn json(&self) -> Value {
+        json!({
+            "realtime": self.realtime,
+            "cpu": self.cpu,
+            "spinning_s": self.spinning_s,
+            "clock_reads": self.clock_reads,
+            "gaps_over_100us": self.gaps_over_100us,
+            "gaps_over_500us": self.gaps_over_500us,
+            "gaps_over_500us_per_minute": self.gaps_over_500us as f64 * 60.0 / self.spinning_s.max(1e-9),
+            "max_gap_us": self.max_gap_us,
+            "lost_ms": self.lost_ms,
+        })
+    }
+}
+
+/// Spinning windows and the pause between them: the kernel throttles real-time threads that run
+/// more than `sched_rt_runtime_us` (default 950 ms) of every second; pausing avoids measuring that.
+const SPIN_WINDOW: Duration = Duration::from_millis(800);
+const SPIN_PAUSE: Duration = Duration::from_millis(200);
+
+/// Spins a thread (SCHED_FIFO when allowed, on `cpu` when given) reading the monotonic clock for
+/// `spinning` in total, in windows of [`SPIN_WINDOW`]; gaps between reads are what it measures.
+pub fn spin_floor(spinning: Duration, cpu: Option<usize>) -> SpinFloor {
+    std::thread::spawn(move || {
+        if let Some(c) = cpu {
+            pin_to_cpu(c);
+        }
+        let param = libc::sched_param { sched_priority: 50 };
+        // SAFETY: sets this thread's scheduling policy; failure only means no real-time priority.
+        let realtime =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) } == 0;
+        let mut f = SpinFloor {
+            realtime,
+            cpu,
+            spinning_s: 0.0,
+            clock_reads: 0,
+            gaps_over_100us: 0,
+            gaps_over_500us: 0,
+            max_gap_us: 0.0,
+            lost_ms: 0.0,
+        };
+        let mut left = spinning;
+        while !left.is_zero() {
+            let window = left.min(SPIN_WINDOW);
+            let start = Instant::now();
+            let mut last = start;
+            while last - start < window {
+                std::hint::spin_loop();
+                let now = Instant::now();
+                let gap_us = (now - last).as_secs_f64() * 1e6;
+                f.clock_reads += 1;
+                f.max_gap_us = f.max_gap_us.max(gap_us);
+                if gap_us > 100.0 {
+                    f.gaps_over_100us += 1;
+                    f.lost_ms += gap_us / 1e3;
+                }
+                if gap_us > 500.0 {
+                    f.gaps_over_500us += 1;
+                }
+                last = now;
+            }
+            f.spinning_s += (last - start).as_secs_f64();
+            left = left.saturating_sub(window);
+            if !left.is_zero() {
+                std::thread::sleep(SPIN_PAUSE);
+            }
+        }
+        f
+    })
+    .join()
+    .expect("the spinning thread does not panic")
+}

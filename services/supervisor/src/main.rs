@@ -342,6 +342,19 @@ enum LatencyCommand {
         #[arg(long)]
         json: bool,
     },
+    /// How often a spinning real-time thread (SCHED_FIFO 50, as the sim's 1 kHz loop) does not
+    /// run on this machine: gaps over 100 and 500 us between clock reads. Run it with nothing else
+    /// running: no loop can be more punctual than this.
+    Spin {
+        /// Seconds to spin (in 0.8 s windows with 0.2 s pauses, under the kernel's real-time throttle).
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Pin the thread to this CPU.
+        #[arg(long)]
+        cpu: Option<usize>,
+        #[arg(long)]
+        json: bool,
+    },
     /// `homearm latency FILE.mcap [--json]`: the same from a recording.
     #[command(external_subcommand)]
     File(Vec<String>),
@@ -646,6 +659,38 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 print_json(&v);
             } else {
                 print!("{}", homearm_supervisor::traffic::text(&v));
+            }
+        }
+        Command::Latency(LatencyCommand::Spin { duration, cpu, json }) => {
+            if !(duration.is_finite() && duration > 0.0 && duration <= 3600.0) {
+                return Err(InputError(format!(
+                    "--duration {duration}: seconds, more than 0 and at most 3600"
+                ))
+                .into());
+            }
+            let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+            if let Some(c) = cpu.filter(|&c| c >= cpus) {
+                return Err(InputError(format!("--cpu {c}: this machine has CPUs 0 to {}", cpus - 1)).into());
+            }
+            let f =
+                homearm_supervisor::latency::spin_floor(std::time::Duration::from_secs_f64(duration), cpu);
+            if json {
+                print_json(&f.json());
+            } else {
+                println!(
+                    "spun {:.1} s{} ({}): {} gaps over 100 us, {} over 500 us (half a 1 kHz period), longest {:.0} us, {:.1} ms lost",
+                    f.spinning_s,
+                    cpu.map(|c| format!(" on CPU {c}")).unwrap_or_default(),
+                    if f.realtime {
+                        "SCHED_FIFO 50"
+                    } else {
+                        "normal priority: no real-time privilege"
+                    },
+                    f.gaps_over_100us,
+                    f.gaps_over_500us,
+                    f.max_gap_us,
+                    f.lost_ms
+                );
             }
         }
         Command::Latency(LatencyCommand::File(args)) => {
