@@ -67,6 +67,9 @@ pub struct PerceptionService {
     kinematics: CameraKinematics,
     joints: VecDeque<(u64, Vec<f64>)>,
     pending: Option<(Box<DepthFrame>, bool)>,
+    /// The last processed frame's buffer, reused for the next copy (a 600 kB allocation saved
+    /// per frame).
+    spare: Option<Box<DepthFrame>>,
     detections: VecDeque<Box<Detections>>,
     exclude: Option<u32>,
     seq: u64,
@@ -81,6 +84,7 @@ impl PerceptionService {
             kinematics,
             joints: VecDeque::new(),
             pending: None,
+            spare: None,
             detections: VecDeque::new(),
             exclude: None,
             seq: 0,
@@ -107,10 +111,23 @@ impl PerceptionService {
     /// processed now, without detections.
     pub fn on_depth(&mut self, f: &DepthFrame, valid: bool, now_ns: u64) -> Option<Outputs> {
         let previous = self.pending.take();
-        let mut copy: Box<DepthFrame> = DepthFrame::boxed_zeroed();
+        let mut copy = self.spare.take().unwrap_or_else(DepthFrame::boxed_zeroed);
         *copy = *f;
         self.pending = Some((copy, valid));
-        previous.map(|(frame, valid)| self.process(&frame, valid, None, now_ns))
+        previous.map(|(frame, valid)| self.process_then_keep(frame, valid, None, now_ns))
+    }
+
+    /// Processes `frame`, then keeps its buffer for the next copy.
+    fn process_then_keep(
+        &mut self,
+        frame: Box<DepthFrame>,
+        valid: bool,
+        dets: Option<&[crate::Detection2d]>,
+        now_ns: u64,
+    ) -> Outputs {
+        let out = self.process(&frame, valid, dets, now_ns);
+        self.spare = Some(frame);
+        out
     }
 
     /// Detections; the waiting frame they belong to is processed.
@@ -130,7 +147,7 @@ impl PerceptionService {
         }
         let (frame, valid) = self.pending.take().expect("pending frame");
         let dets = wire::detections_of(d);
-        Some(self.process(&frame, valid, Some(&dets), now_ns))
+        Some(self.process_then_keep(frame, valid, Some(&dets), now_ns))
     }
 
     /// The camera pose of a frame: FK of the joint state nearest its capture, else its own.
