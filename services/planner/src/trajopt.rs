@@ -183,6 +183,7 @@ impl<'a> TrajOpt<'a> {
             violation: ev.violation,
         };
         for _round in 0..s.penalty_rounds {
+            let mut accepted = false;
             loop {
                 if let Some(stop) = term.check() {
                     return finish(TrajOptStatus::Stopped(stop), &x, iterations, &ev);
@@ -209,11 +210,18 @@ impl<'a> TrajOpt<'a> {
                 if actual > 0.25 * predicted {
                     x = candidate;
                     ev = ev_new;
+                    accepted = true;
                     delta = (delta * 1.5).min(s.trust_region_rad * 4.0);
                     if ev.max_violation <= CONSTRAINT_TOL_M && actual < s.improve_ratio * merit.abs() {
                         break;
                     }
                 } else {
+                    // A feasible trajectory already improved in this round: a rejected step means
+                    // the model has stopped predicting well there; further shrunken steps improve
+                    // the merit by little at a QP and an evaluation each.
+                    if accepted && ev.max_violation <= CONSTRAINT_TOL_M {
+                        break;
+                    }
                     // Shrink below the rejected step, which may have been well inside the region.
                     let step = candidate
                         .iter()
