@@ -529,6 +529,38 @@ fn planning_deadline(
 }
 
 /// A progress bar on stderr (stdout stays JSON-only) for `total` steps named `unit`.
+/// A bench of four plans per Table II pose (`bench heuristic`, `bench ik-choice`): a progress
+/// bar, then the JSON, or a line per result.
+fn grid_bench(
+    cfg: Option<&std::path::Path>,
+    quick: bool,
+    deadline_ms: u64,
+    json: bool,
+    run: impl FnOnce(
+        &std::path::Path,
+        std::time::Duration,
+        &indicatif::ProgressBar,
+    ) -> Result<serde_json::Value, InputError>,
+    line: impl Fn(&serde_json::Value) -> String,
+) -> Result<(), Failure> {
+    let deadline = deadline_arg(deadline_ms)?;
+    let dir = robot_cli::config_dir(cfg);
+    let bar = progress_bar(
+        homearm_supervisor::bench_plan::table2_grid(quick).len() * 4,
+        "plans",
+    );
+    let v = run(&dir, deadline, &bar)?;
+    bar.finish_and_clear();
+    if json {
+        print_json(&v);
+    } else {
+        for r in v["results"].as_array().into_iter().flatten() {
+            println!("{}", line(r));
+        }
+    }
+    Ok(())
+}
+
 fn progress_bar(total: usize, unit: &str) -> indicatif::ProgressBar {
     let bar =
         indicatif::ProgressBar::with_draw_target(Some(total as u64), indicatif::ProgressDrawTarget::stderr());
@@ -835,58 +867,52 @@ fn run(cli: Cli) -> Result<(), Failure> {
             quick,
             deadline_ms,
             json,
-        }) => {
-            let deadline = deadline_arg(deadline_ms)?;
-            let dir = robot_cli::config_dir(cfg);
-            let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
-            let bar = progress_bar(total, "plans");
-            let v = homearm_supervisor::bench_plan::heuristic(&dir, quick, deadline, |_| bar.inc(1))?;
-            bar.finish_and_clear();
-            if json {
-                print_json(&v);
-            } else {
-                for r in v["results"].as_array().into_iter().flatten() {
-                    println!(
-                        "{:>17} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms",
-                        r["variant"].as_str().unwrap_or(""),
-                        r["start"].as_str().unwrap_or(""),
-                        r["success"],
-                        r["n"],
-                        r["median_ms"].as_f64().unwrap_or(f64::NAN),
-                        r["p95_ms"].as_f64().unwrap_or(f64::NAN)
-                    );
-                }
-            }
-        }
+        }) => grid_bench(
+            cfg,
+            quick,
+            deadline_ms,
+            json,
+            |dir, deadline, bar| {
+                homearm_supervisor::bench_plan::heuristic(dir, quick, deadline, |_| bar.inc(1))
+            },
+            |r| {
+                format!(
+                    "{:>17} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms",
+                    r["variant"].as_str().unwrap_or(""),
+                    r["start"].as_str().unwrap_or(""),
+                    r["success"],
+                    r["n"],
+                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                    r["p95_ms"].as_f64().unwrap_or(f64::NAN)
+                )
+            },
+        )?,
         Command::Bench(BenchCommand::IkChoice {
             quick,
             deadline_ms,
             seed,
             json,
-        }) => {
-            let deadline = deadline_arg(deadline_ms)?;
-            let dir = robot_cli::config_dir(cfg);
-            let total = homearm_supervisor::bench_plan::table2_grid(quick).len() * 4;
-            let bar = progress_bar(total, "plans");
-            let v = homearm_supervisor::bench_plan::ik_choice(&dir, quick, deadline, seed, |_| bar.inc(1))?;
-            bar.finish_and_clear();
-            if json {
-                print_json(&v);
-            } else {
-                for r in v["results"].as_array().into_iter().flatten() {
-                    println!(
-                        "{:>7} IK from {:<4}: {}/{} succeeded, median {:.1} ms, joint path {:.2} rad, natural deviation {:.2}",
-                        r["ik_choice"].as_str().unwrap_or(""),
-                        r["start"].as_str().unwrap_or(""),
-                        r["success"],
-                        r["n"],
-                        r["median_ms"].as_f64().unwrap_or(f64::NAN),
-                        r["quality"]["joint_path_len"].as_f64().unwrap_or(f64::NAN),
-                        r["quality"]["max_natural_dev"].as_f64().unwrap_or(f64::NAN)
-                    );
-                }
-            }
-        }
+        }) => grid_bench(
+            cfg,
+            quick,
+            deadline_ms,
+            json,
+            |dir, deadline, bar| {
+                homearm_supervisor::bench_plan::ik_choice(dir, quick, deadline, seed, |_| bar.inc(1))
+            },
+            |r| {
+                format!(
+                    "{:>7} IK from {:<4}: {}/{} succeeded, median {:.1} ms, joint path {:.2} rad, natural deviation {:.2}",
+                    r["ik_choice"].as_str().unwrap_or(""),
+                    r["start"].as_str().unwrap_or(""),
+                    r["success"],
+                    r["n"],
+                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                    r["quality"]["joint_path_len"].as_f64().unwrap_or(f64::NAN),
+                    r["quality"]["max_natural_dev"].as_f64().unwrap_or(f64::NAN)
+                )
+            },
+        )?,
         Command::Bench(BenchCommand::Triangles {
             poses,
             triangles,
