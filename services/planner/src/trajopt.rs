@@ -10,7 +10,9 @@
 //! point Jacobian, l1-penalised), end-effector step per axis <= a bound (linearised, l1-penalised).
 //! Solve: each QP at the current trajectory; the step is kept when the true merit improves by at
 //! least a quarter of the model's prediction (the trust region then grows), else the region
-//! shrinks. When no step helps, the penalty grows, up to a number of rounds.
+//! shrinks. A round ends at a feasible trajectory once a step improves it by less than
+//! `improve_ratio`, or once a step is rejected after one was kept. When no step helps, the
+//! penalty grows, up to a number of rounds.
 //! Reconstruct: the waypoints, with whether every constraint holds.
 
 use clarabel::algebra::CscMatrix;
