@@ -182,6 +182,27 @@ fn pick_lifts_a_box_by_label() {
     assert_eq!(v["object"]["kind"], "box", "{v}");
 }
 
+/// The kitchen cereal box: 7 cm across (the open fingers' V only just passes its end face, so
+/// the grasp stays shallower than for a narrow box), 0.8 m out (the waist bends) and taller than
+/// the sensor's minimum range lets perception see.
+#[test]
+fn pick_lifts_the_wide_cereal_box_with_the_waist() {
+    let v = lifts(
+        "pickcereal",
+        "config/scenes/kitchen_table.toml",
+        &["--object", "cereal_box"],
+    );
+    assert_eq!(
+        (
+            v["object"]["kind"].as_str(),
+            v["arm"].as_str(),
+            v["torso"].as_bool()
+        ),
+        (Some("box"), Some("right"), Some(true)),
+        "{v}"
+    );
+}
+
 #[test]
 fn pick_failures_say_why_and_leave_the_system_running() {
     let prefix = unique_prefix("pickfail");

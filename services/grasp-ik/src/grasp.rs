@@ -120,8 +120,36 @@ pub fn cylinder_grasps(
 }
 
 /// How far behind the face it approaches a box grasp's tool point (the centre between the
-/// fingers) may go, metres: the palm is 0.064 m behind the tool point, less a margin.
+/// fingers) may go at most, metres: the palm is [`PALM_TO_TOOL_M`] behind the tool point, less a
+/// margin. Wider boxes allow less: [`box_grasp_depth`].
 pub const BOX_GRASP_DEPTH_M: f64 = 0.05;
+
+/// The open hand of `urdf/robots/homearm.urdf`: the palm face (where the palm range sensor and
+/// the finger joints sit) lies this far behind the tool point, metres.
+pub const PALM_TO_TOOL_M: f64 = 0.064;
+/// The finger joints' offset either side of the tool axis (two fingers one side, the thumb the
+/// other), the proximal capsules' radius, and how far the open fingers splay out (the sim's
+/// open closure, -0.5 rad): open, the fingers form a V from the palm.
+const FINGER_BASE_OFFSET_M: f64 = 0.035;
+const FINGER_RADIUS_M: f64 = 0.011;
+const FINGER_SPLAY_RAD: f64 = 0.5;
+/// Room kept between the open fingers and a box's sides where they pass its end face, metres.
+const FINGER_CLEARANCE_M: f64 = 0.005;
+/// A box side grasp whose tool point could not go this far behind the end face holds nothing.
+const MIN_BOX_GRASP_DEPTH_M: f64 = 0.01;
+
+/// How far behind a box's face the tool point may go when the fingers close across `width`:
+/// the open fingers' V must pass the face outside the box's sides, so the wider the box, the
+/// farther out from the palm the face must stay. At most [`BOX_GRASP_DEPTH_M`]; `None` for a box
+/// too wide for the open hand (about 9 cm).
+pub fn box_grasp_depth(width: f64) -> Option<f64> {
+    // The inner edge of an open finger, `z` beyond the palm face, is
+    // offset - radius / cos(splay) + z tan(splay) from the tool axis.
+    let inner_at_palm = FINGER_BASE_OFFSET_M - FINGER_RADIUS_M / FINGER_SPLAY_RAD.cos();
+    let z = ((width / 2.0 + FINGER_CLEARANCE_M - inner_at_palm) / FINGER_SPLAY_RAD.tan()).max(0.0);
+    let depth = (PALM_TO_TOOL_M - z).min(BOX_GRASP_DEPTH_M);
+    (depth >= MIN_BOX_GRASP_DEPTH_M).then_some(depth)
+}
 
 /// A box side grasp's approach may be this far off the end face's normal, degrees (the fingers
 /// still close across the narrow side).
@@ -130,7 +158,8 @@ pub const BOX_APPROACH_SKEW_DEG: f64 = 20.0;
 /// Candidate grasps of a box: side grasps with the fingers across its narrower footprint side
 /// first (approached along the longer side: the heuristic angles within
 /// [`BOX_APPROACH_SKEW_DEG`] of the two end faces' normals; the tool point at the box's centre,
-/// or [`BOX_GRASP_DEPTH_M`] behind the end face of a longer box), then a top grasp.
+/// or [`box_grasp_depth`] behind the end face of a longer box), then a top grasp. None for a box
+/// too wide for the open hand.
 pub fn box_grasps(
     joint3: &Vector3<f64>,
     center_bottom: &Vector3<f64>,
@@ -148,7 +177,10 @@ pub fn box_grasps(
     } else {
         (yaw + std::f64::consts::FRAC_PI_2, size[1] / 2.0)
     };
-    let back = (half_long - BOX_GRASP_DEPTH_M).max(0.0);
+    let Some(depth) = box_grasp_depth(size[0].min(size[1])) else {
+        return (best, Vec::new());
+    };
+    let back = (half_long - depth).max(0.0);
     let mut grasps = Vec::new();
     for t in heuristic_angles(best, o) {
         // The nearest end face's normal (either direction).

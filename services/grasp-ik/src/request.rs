@@ -254,6 +254,13 @@ impl Grasper {
                 cylinder_grasps(&j3, &bottom, o.dimensions[1], &go)
             }
             ObjectKind::Box => {
+                let width = o.dimensions[0].min(o.dimensions[1]);
+                if crate::grasp::box_grasp_depth(width).is_none() {
+                    return Err(GraspFailure::InvalidTarget(format!(
+                        "object {object} is a box {:.0} mm across its narrow side: wider than the open hand",
+                        width * 1e3
+                    )));
+                }
                 let bottom = c - Vector3::z() * (o.dimensions[2] / 2.0);
                 let yaw = o.base_from_object.rotation.euler_angles().2;
                 box_grasps(&j3, &bottom, yaw, o.dimensions, &go)

@@ -179,7 +179,7 @@ fn grasp_heights_clear_the_table_and_stay_on_the_object() {
 /// hand is deep moves toward the hand.
 #[test]
 fn box_side_grasps_approach_the_end_faces() {
-    use homearm_grasp_ik::grasp::{BOX_GRASP_DEPTH_M, GraspOptions, box_grasps, grasp_height};
+    use homearm_grasp_ik::grasp::{GraspOptions, box_grasp_depth, box_grasps, grasp_height};
     use nalgebra::Vector3;
     let o = GraspOptions::default();
     let j3 = Vector3::new(0.0, -0.25, 1.0);
@@ -198,7 +198,7 @@ fn box_side_grasps_approach_the_end_faces() {
             .filter(|g| (g.base_from_tool.rotation * Vector3::z()).z.abs() < 1e-9)
             .collect();
         assert!(sides.len() >= 3, "yaw {yaw_deg}: {} side grasps", sides.len());
-        let back = (size[0].max(size[1]) / 2.0 - BOX_GRASP_DEPTH_M).max(0.0);
+        let back = (size[0].max(size[1]) / 2.0 - box_grasp_depth(size[0].min(size[1])).unwrap()).max(0.0);
         for g in sides {
             let z = g.base_from_tool.rotation * Vector3::z();
             assert!(
@@ -251,5 +251,94 @@ fn the_waist_extends_the_reach() {
             assert!(goal.q[0] > 0.0, "bent forward: {}", goal.q[0]);
             assert!(pose_error(&chain.fk(&goal.q), &c.grasp.base_from_tool).norm() < 0.01);
         }
+    }
+}
+
+/// `box_grasp_depth` against the hand of the URDF: with the tool point that deep behind the end
+/// face of a box that wide, no open finger (the sim's open closure, -0.5 rad) touches the box;
+/// 1.5 cm deeper, one does where the width limits the depth; a box wider than the open hand
+/// gets no depth, and no grasp request.
+#[test]
+fn box_grasp_depth_fits_the_open_fingers() {
+    use homearm_grasp_ik::grasp::{BOX_GRASP_DEPTH_M, box_grasp_depth};
+    use homearm_urdf::geometry::to_parry_pose;
+    use nalgebra::Vector3;
+    use parry3d_f64::query::intersection_test;
+    let (g, mut q) = setup();
+    let m = &g.robot.model;
+    let finger = m.require_joint("right_finger_a_proximal_joint").unwrap();
+    q[m.joints[finger].variable.unwrap()] = -0.5;
+    let poses = m.link_poses(&q);
+    let tool = poses[g.robot.group("right_arm").unwrap().tip];
+    let approach = tool.rotation * Vector3::z();
+    let link = |name: &str| m.require_link(name).unwrap();
+    let base = |f: &str| {
+        poses[link(&format!("right_finger_{f}_proximal_link"))]
+            .translation
+            .vector
+    };
+    // Across the fingers: from the thumb toward the two fingers, square to the approach.
+    let mid = (base("a") + base("b")) / 2.0;
+    let d = mid - base("thumb");
+    let spread = (d - approach * d.dot(&approach)).normalize();
+    let across = approach.cross(&spread);
+    let fingers: Vec<usize> = ["a", "b", "thumb"]
+        .iter()
+        .flat_map(|f| ["proximal", "distal"].map(|s| link(&format!("right_finger_{f}_{s}_link"))))
+        .collect();
+    // Whether an open finger meets a 0.19 m long, 0.3 m tall box `width` wide whose end face lies
+    // `depth` before the tool point.
+    let touches = |width: f64, depth: f64| {
+        let long = 0.19;
+        let centre = tool.translation.vector + approach * (long / 2.0 - depth);
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+            spread, across, approach,
+        ]));
+        let box_pose = to_parry_pose(&homearm_urdf::Pose::from_parts(centre.into(), rot));
+        let cuboid =
+            parry3d_f64::shape::Cuboid::new(parry3d_f64::math::Vector::new(width / 2.0, 0.15, long / 2.0));
+        fingers.iter().any(|&l| {
+            m.links[l].collision.iter().any(|c| {
+                intersection_test(
+                    &to_parry_pose(&(poses[l] * c.link_from_shape)),
+                    c.parry.as_ref(),
+                    &box_pose,
+                    &cuboid,
+                )
+                .unwrap()
+                .intersecting
+            })
+        })
+    };
+    let mut last = f64::INFINITY;
+    for width in [0.03, 0.05, 0.06, 0.07, 0.08, 0.09] {
+        let depth = box_grasp_depth(width).unwrap_or_else(|| panic!("a {width} m box fits"));
+        assert!(depth <= last, "narrower boxes allow at least as deep a grasp");
+        last = depth;
+        assert!(
+            !touches(width, depth),
+            "{width} m wide, {depth} m deep: a finger touches"
+        );
+        // The clearance kept (5 mm across) is about 9 mm of depth.
+        if depth < BOX_GRASP_DEPTH_M {
+            assert!(
+                touches(width, depth + 0.015),
+                "{width} m wide: the bound is not tight"
+            );
+        }
+    }
+    assert_eq!(box_grasp_depth(0.12), None);
+    // A box too wide for the hand is refused as a target, naming why.
+    let mut scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    let cereal = scene
+        .objects
+        .iter_mut()
+        .find(|o| o.label == "cereal_box")
+        .unwrap();
+    cereal.dimensions[1] = 0.12;
+    let id = cereal.id;
+    match g.request(&scene, id, Side::Right, GoalChoice::Natural, &q) {
+        Err(GraspFailure::InvalidTarget(why)) => assert!(why.contains("wider than the open hand"), "{why}"),
+        other => panic!("{other:?}"),
     }
 }

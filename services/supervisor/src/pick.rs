@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 
-use homearm_grasp_ik::grasp::BOX_GRASP_DEPTH_M;
+use homearm_grasp_ik::grasp::{PALM_TO_TOOL_M, box_grasp_depth};
 use homearm_grasp_ik::ik::{IkOptions, IkSolver};
 use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory, MAX_TRAJ_POINTS};
 use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, MAX_IK_GOALS, TargetKind};
@@ -193,8 +193,6 @@ const LIFTED_SHARE: f64 = 0.8;
 const MAX_GRASP_RADIUS_M: f64 = 0.05;
 /// The right shoulder in the base frame (urdf: torso at 0.7 m, shoulder 0.17 m right, 0.4 up).
 const RIGHT_SHOULDER: [f64; 3] = [0.0, -0.17, 1.1];
-/// Distance from the palm range sensor to the tool point along the approach (urdf), metres.
-const PALM_TO_TOOL_M: f64 = 0.064;
 /// Approach steps at most, and when the palm reading is close enough, metres.
 const APPROACH_STEPS: usize = 3;
 const APPROACH_TOL_M: f64 = 0.004;
@@ -750,16 +748,14 @@ fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
 fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
     // How far the face the palm approaches lies before the grasp centre: a cylinder's radius; for
     // a box (approached toward an end face, the fingers across its narrow side) half its longer
-    // side, at most the depth grasp-ik puts the grasp centre behind the face.
+    // side, at most the depth grasp-ik puts the grasp centre behind the face for its width.
     let d = target.dimensions;
     let (half_width, back) = if target.kind == ObjectKind::Cylinder as u32 {
         (d[0], 0.0)
     } else {
         let half_long = d[0].max(d[1]) / 2.0;
-        (
-            half_long.min(BOX_GRASP_DEPTH_M),
-            (half_long - BOX_GRASP_DEPTH_M).max(0.0),
-        )
+        let depth = box_grasp_depth(d[0].min(d[1])).unwrap_or(0.0);
+        (half_long.min(depth), (half_long - depth).max(0.0))
     };
     let want = (PALM_TO_TOOL_M - half_width).max(0.005);
     let mut axis = Vector3::z();
