@@ -90,6 +90,18 @@ pub enum GraspStatus {
 
 impl GraspStatus {
     pub const MAX: u32 = 4;
+
+    /// What a status code says, for messages (an unknown code says so).
+    pub fn describe(code: u32) -> &'static str {
+        match code {
+            0 => "goals found",
+            1 => "no collision-free IK solution for any grasp pose",
+            2 => "the object is not in grasp-ik's scene",
+            3 => "the object does not stand on a table, counter or shelf",
+            4 => "not a graspable target (e.g. a box too wide for the open hand, or a bad request)",
+            _ => "an unknown status",
+        }
+    }
 }
 
 /// One goal configuration with the grasp pose it reaches.

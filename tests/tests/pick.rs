@@ -247,6 +247,10 @@ fn pick_failures_say_why_and_leave_the_system_running() {
         detail.contains("right arm") && detail.contains("left arm"),
         "both arms tried: {v}"
     );
+    assert!(
+        detail.contains("no collision-free IK solution"),
+        "says why in words: {v}"
+    );
     // With --arm, only that arm.
     let (code, v) = pick(&["--system", &sys, "--config", cfg, "--arm", "left"]);
     assert_eq!((code, v["arm"].as_str()), (Some(1), Some("left")), "{v}");

@@ -573,12 +573,15 @@ impl<'a> Pick<'a> {
             return Err((
                 PickOutcome::NoReachableGrasp,
                 format!(
-                    "grasp-ik, object {} with the {} arm{}: status {} with {} goals",
+                    "grasp-ik, object {} with the {} arm{}: {}",
                     object.id,
                     arm_name(self.arm),
                     if self.torso { " and the waist" } else { "" },
-                    answer.status,
-                    answer.n_goals
+                    if answer.status == GraspStatus::Ok as u32 {
+                        "no goals"
+                    } else {
+                        GraspStatus::describe(answer.status)
+                    }
                 ),
             ));
         }
