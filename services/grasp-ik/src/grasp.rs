@@ -158,7 +158,7 @@ pub const BOX_APPROACH_SKEW_DEG: f64 = 20.0;
 /// Candidate grasps of a box: side grasps with the fingers across its narrower footprint side
 /// first (approached along the longer side: the heuristic angles within
 /// [`BOX_APPROACH_SKEW_DEG`] of the two end faces' normals; the tool point at the box's centre,
-/// or [`box_grasp_depth`] behind the end face of a longer box), then a top grasp. None for a box
+/// or [`box_grasp_depth`] behind the end face of a longer box), then a top grasp; none for a box
 /// too wide for the open hand.
 pub fn box_grasps(
     joint3: &Vector3<f64>,
