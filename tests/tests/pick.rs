@@ -44,7 +44,7 @@ fn pick(args: &[&str]) -> (Option<i32>, Value) {
     (out.status.code(), v)
 }
 
-/// `homearm pick ARGS` on `scene` (a path under the repository) with no system running: it
+/// `homearm pick ARGS` on `scene` (a path under the repository, or absolute) with no system running: it
 /// must succeed and lift the object in the ground truth; its JSON.
 fn lifts(tag: &str, scene: &str, args: &[&str]) -> Value {
     let prefix = unique_prefix(tag);
@@ -199,6 +199,37 @@ fn pick_lifts_the_wide_cereal_box_with_the_waist() {
             v["torso"].as_bool()
         ),
         (Some("box"), Some("right"), Some(true)),
+        "{v}"
+    );
+}
+
+/// Generated scene 213: the only cylinder the camera sees is a cup 0.78 m out and 11 cm tall,
+/// which no horizontal approach reaches, even with the waist; grasp-ik's second try, the
+/// approach tilted down 20 degrees, does, and the tilted palm approach and the lift follow.
+#[test]
+fn pick_reaches_a_far_low_cup_with_a_tilted_approach() {
+    let prefix = unique_prefix("picktiltscene");
+    let dir = Scratch::new(&prefix);
+    let scene = dir.0.join("scene213.toml");
+    let out = homearm(&[
+        "scene",
+        "generate",
+        "--seed",
+        "213",
+        "--objects",
+        "10",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = lifts("picktilt", scene.to_str().unwrap(), &[]);
+    assert_eq!(
+        (
+            v["object"]["label"].as_str(),
+            v["arm"].as_str(),
+            v["torso"].as_bool()
+        ),
+        (Some("cup"), Some("right"), Some(true)),
         "{v}"
     );
 }

@@ -233,7 +233,10 @@ impl AllowedCollisionMatrix {
             message: format!("cannot write the allowed-collision cache: {e}"),
         };
         std::fs::create_dir_all(cache_dir).map_err(io)?;
-        let tmp = file.with_extension(format!("tmp{}", std::process::id()));
+        // Unique per writer, threads of one process included: each renames its own whole file.
+        static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let tmp = file.with_extension(format!("tmp{}-{n}", std::process::id()));
         std::fs::write(&tmp, serde_json::to_string_pretty(&m).expect("serialisable")).map_err(io)?;
         std::fs::rename(&tmp, &file).map_err(io)?;
         Ok(m)

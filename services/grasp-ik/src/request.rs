@@ -131,6 +131,10 @@ pub struct RequestOptions {
     /// approach a pick servos) in local IK steps. Default false (the paper's protocol plans to
     /// every pre-grasp goal).
     pub require_approach: bool,
+    /// When no grasp with the heuristic's approach has a goal, the same grasps again with the
+    /// approach tilted down by this much, degrees (reaching far, low objects from above); 0:
+    /// never. Default 0 (the paper's protocol).
+    pub tilted_approach_deg: f64,
 }
 
 impl Default for RequestOptions {
@@ -144,6 +148,7 @@ impl Default for RequestOptions {
             solutions_per_grasp: 8,
             attempts_per_grasp: 10,
             require_approach: false,
+            tilted_approach_deg: 0.0,
         }
     }
 }
@@ -247,11 +252,34 @@ impl Grasper {
         if side == Side::Left {
             go.wrist_offset_deg = -go.wrist_offset_deg;
         }
+        let tilt = self.options.tilted_approach_deg;
+        let first = self.object_grasps(scene, o, group, chain, &j3, go, choice, q_full);
+        if tilt > go.approach_elevation_deg && matches!(first, Err(GraspFailure::NoIkSolution)) {
+            go.approach_elevation_deg = tilt;
+            return self.object_grasps(scene, o, group, chain, &j3, go, choice, q_full);
+        }
+        first
+    }
+
+    /// The heuristic's grasps of object `o` with options `go`, and their goals.
+    #[allow(clippy::too_many_arguments)]
+    fn object_grasps(
+        &self,
+        scene: &Scene,
+        o: &homearm_scene::PlacedObject,
+        group: &str,
+        chain: &Chain,
+        j3: &Vector3<f64>,
+        go: crate::grasp::GraspOptions,
+        choice: GoalChoice,
+        q_full: &[f64],
+    ) -> Result<Answer, GraspFailure> {
+        let object = o.id;
         let c = o.base_from_object.translation.vector;
         let (theta_best, grasps) = match o.kind {
             ObjectKind::Cylinder => {
                 let bottom = c - Vector3::z() * (o.dimensions[1] / 2.0);
-                cylinder_grasps(&j3, &bottom, o.dimensions[1], &go)
+                cylinder_grasps(j3, &bottom, o.dimensions[1], &go)
             }
             ObjectKind::Box => {
                 let width = o.dimensions[0].min(o.dimensions[1]);
@@ -263,7 +291,7 @@ impl Grasper {
                 }
                 let bottom = c - Vector3::z() * (o.dimensions[2] / 2.0);
                 let yaw = o.base_from_object.rotation.euler_angles().2;
-                box_grasps(&j3, &bottom, yaw, o.dimensions, &go)
+                box_grasps(j3, &bottom, yaw, o.dimensions, &go)
             }
         };
         self.solve(

@@ -35,6 +35,8 @@ struct Ik {
 struct Service {
     #[serde(default)]
     require_approach: bool,
+    #[serde(default)]
+    tilted_approach_deg: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -83,6 +85,12 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
         -60.0,
         60.0,
     )?;
+    range(
+        "service.tilted_approach_deg",
+        f.service.tilted_approach_deg,
+        0.0,
+        60.0,
+    )?;
     range("ik.position_tol_m", f.ik.position_tol_m, 1e-6, 0.05)?;
     range("ik.orientation_tol_rad", f.ik.orientation_tol_rad, 1e-5, 0.5)?;
     range(
@@ -117,5 +125,6 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
         solutions_per_grasp: f.ik.solutions_per_grasp,
         attempts_per_grasp: f.ik.attempts_per_grasp,
         require_approach: f.service.require_approach,
+        tilted_approach_deg: f.service.tilted_approach_deg,
     })
 }

@@ -115,6 +115,7 @@ fn grasp_settings_load_and_bad_values_are_named() {
     let o = homearm_grasp_ik::settings::load(&repo().join("config/grasp.toml")).unwrap();
     assert_eq!(o.grasp.step_deg, 10.0);
     assert!(o.require_approach);
+    assert_eq!(o.tilted_approach_deg, 20.0);
     let dir = std::env::temp_dir().join(format!("homearm-grasp-settings-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = std::fs::read_to_string(repo().join("config/grasp.toml")).unwrap();
@@ -131,6 +132,11 @@ fn grasp_settings_load_and_bad_values_are_named() {
             "require_approach = true",
             "require_approach = \"yes\"",
             "require_approach",
+        ),
+        (
+            "tilted_approach_deg = 20.0",
+            "tilted_approach_deg = 90.0",
+            "service.tilted_approach_deg",
         ),
     ] {
         let p = dir.join("grasp.toml");
@@ -340,5 +346,38 @@ fn box_grasp_depth_fits_the_open_fingers() {
     match g.request(&scene, id, Side::Right, GoalChoice::Natural, &q) {
         Err(GraspFailure::InvalidTarget(why)) => assert!(why.contains("wider than the open hand"), "{why}"),
         other => panic!("{other:?}"),
+    }
+}
+
+/// A cup 0.78 m out and 11 cm tall (generated scene 213) has no reachable grasp with the
+/// heuristic's horizontal approach, even with the waist; with the service's tilted second try it
+/// has, every grasp pose approaching tilted down by that much.
+#[test]
+fn a_far_low_cup_is_reached_with_the_approach_tilted() {
+    let (g, q) = setup();
+    let scene = homearm_scene::generate(213, 10).unwrap();
+    let cup = scene
+        .objects
+        .iter()
+        .find(|o| o.label == "cup" && o.base_from_object.translation.vector.x > 0.75)
+        .expect("scene 213 has its far cup")
+        .id;
+    let with_tilt = |tilt: f64| {
+        let options = RequestOptions {
+            require_approach: true,
+            tilted_approach_deg: tilt,
+            ..g.options
+        };
+        let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
+        Grasper::new(g.robot.clone(), options, &cache)
+            .unwrap()
+            .request_with(&scene, cup, Side::Right, true, GoalChoice::Natural, &q)
+    };
+    assert_eq!(with_tilt(0.0).unwrap_err(), GraspFailure::NoIkSolution);
+    let a = with_tilt(20.0).unwrap();
+    assert!(a.candidates.iter().any(|c| !c.goals.is_empty()));
+    for c in &a.candidates {
+        let z = c.grasp.base_from_tool.rotation * nalgebra::Vector3::z();
+        assert!((z.z + 20f64.to_radians().sin()).abs() < 1e-9, "approach {z:?}");
     }
 }

@@ -148,9 +148,10 @@ impl Loaded {
             PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| InputError(e.to_string()))?;
         let mut options =
             homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
-        // The paper's protocol: plan to every pre-grasp goal (the service's approach check is for
-        // picks).
+        // The paper's protocol: plan to every pre-grasp goal of the heuristic's approach (the
+        // service's approach check and tilted second try are for picks).
         options.require_approach = false;
+        options.tilted_approach_deg = 0.0;
         let grasper =
             Grasper::new(robot.clone(), options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
         Ok(Self {
