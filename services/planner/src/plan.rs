@@ -48,6 +48,21 @@ impl Outcome {
         }
     }
 
+    /// What the outcome means, for messages that have no planner detail (results over the wire).
+    pub fn describe(self) -> &'static str {
+        match self {
+            Outcome::Success => "a validated trajectory",
+            Outcome::NoIkSolution => "no goal configuration was given",
+            Outcome::StartInCollision => "the start is in collision or outside the joint limits",
+            Outcome::GoalInCollision => {
+                "every goal is in collision or outside the joint limits in the planner's world"
+            }
+            Outcome::Infeasible => "no collision-free trajectory was found to any goal",
+            Outcome::Timeout => "the deadline passed",
+            Outcome::Cancelled => "cancelled",
+        }
+    }
+
     /// The wire code (`homearm_ipc_types::plan::PlanOutcome`).
     pub fn code(self) -> u32 {
         self as u32

@@ -623,7 +623,17 @@ impl<'a> Pick<'a> {
         let (r, kill_ms) = (raced.result, raced.kill_ms);
         match (r.plan.outcome, r.plan.trajectory) {
             (Outcome::Success, Some(t)) => Ok((t, kill_ms, r.plan.goal_index.unwrap_or(0))),
-            (o, _) => Err((PickOutcome::PlanningFailed, format!("{o:?}: {}", r.plan.detail))),
+            (o, _) => Err((
+                PickOutcome::PlanningFailed,
+                format!(
+                    "{o:?}: {}",
+                    if r.plan.detail.is_empty() {
+                        o.describe()
+                    } else {
+                        &r.plan.detail
+                    }
+                ),
+            )),
         }
     }
 }
