@@ -235,6 +235,8 @@ struct Pick<'a> {
     pool: PoolClient,
     /// When the last race's winning plan arrived.
     plan_ready_at: Option<Instant>,
+    /// The outcome of the last pool race.
+    plan_outcome: Option<Outcome>,
     next_id: u64,
 }
 
@@ -265,6 +267,7 @@ impl<'a> Pick<'a> {
             truth: rt.subscriber(&rt.names.ground_truth()).map_err(e)?,
             pool: PoolClient::new(system)?,
             plan_ready_at: None,
+            plan_outcome: None,
             rt,
             system,
             robot,
@@ -621,6 +624,7 @@ impl<'a> Pick<'a> {
             .map_err(|e| (PickOutcome::PlanningFailed, e))?;
         self.plan_ready_at = raced.winner_at;
         let (r, kill_ms) = (raced.result, raced.kill_ms);
+        self.plan_outcome = Some(r.plan.outcome);
         match (r.plan.outcome, r.plan.trajectory) {
             (Outcome::Success, Some(t)) => Ok((t, kill_ms, r.plan.goal_index.unwrap_or(0))),
             (o, _) => Err((
@@ -756,6 +760,16 @@ fn stage(report: &mut PickReport, name: &'static str, t0: Instant) {
     *report.stages_ms.entry(name).or_default() += t0.elapsed().as_secs_f64() * 1e3;
 }
 
+/// `target` as estimate `est` has it (by track id), else as it was.
+fn tracked(est: &SceneEstimate, target: ObjectEstimate) -> ObjectEstimate {
+    let n = (est.n_objects as usize).min(est.objects.len());
+    est.objects[..n]
+        .iter()
+        .find(|e| e.id == target.id)
+        .copied()
+        .unwrap_or(target)
+}
+
 /// The final approach along the tool's axis, servoed on the palm sensor: the tool point on the
 /// object's axis reads the palm-to-tool distance less the radius. Returns the approach axis.
 fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
@@ -852,25 +866,45 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
     p.open_hand()?;
     go_ready(p, o.deadline, PickOutcome::ExecutionFailed)?;
     let t0 = Instant::now();
-    let est = p.perceive(p.rt.clock.now_ns())?;
+    let mut est = p.perceive(p.rt.clock.now_ns())?;
     stage(report, "perceive", t0);
-    let n = (est.n_objects as usize).min(est.objects.len());
-    let target = est.objects[..n]
-        .iter()
-        .find(|e| e.id == target.id)
-        .copied()
-        .unwrap_or(target);
+    let mut target = tracked(&est, target);
     report.object = Some(target);
     let t0 = Instant::now();
     // The survey's goals when the target is no longer seen (the arm may hide it now).
     let mut goals = p.grasp(&target).unwrap_or(survey_goals);
     stage(report, "grasp_ik", t0);
     let mut attempt = 0;
+    let mut asked_again = false;
     let before = loop {
         attempt += 1;
         let t0 = Instant::now();
         let qs: Vec<Vec<f64>> = goals.iter().map(|g| g.0.clone()).collect();
-        let (trajectory, kill_ms, reached) = p.plan(&qs, Some(target.id), o.deadline)?;
+        let (trajectory, kill_ms, reached) = match p.plan(&qs, Some(target.id), o.deadline) {
+            Ok(r) => r,
+            // The members plan in perception's latest estimate, grasp-ik answered from an
+            // earlier one: its goals may collide with an object seen a little differently now.
+            // Once, fresh goals from a fresh estimate.
+            Err((outcome, why))
+                if attempt == 1 && !asked_again && p.plan_outcome == Some(Outcome::GoalInCollision) =>
+            {
+                asked_again = true;
+                attempt = 0;
+                *report.stages_ms.entry("plan").or_default() += t0.elapsed().as_secs_f64() * 1e3;
+                let t0 = Instant::now();
+                est = p.perceive(p.rt.clock.now_ns())?;
+                stage(report, "perceive", t0);
+                target = tracked(&est, target);
+                report.object = Some(target);
+                let t0 = Instant::now();
+                goals = p
+                    .grasp(&target)
+                    .map_err(|(_, e)| (outcome, format!("{why}; asked grasp-ik again: {e}")))?;
+                stage(report, "grasp_ik", t0);
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         // Planning ends with the winner's result; the kill report after it is kill_losers.
         let planned = p
             .plan_ready_at
