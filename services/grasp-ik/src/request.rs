@@ -162,6 +162,10 @@ pub struct Grasper {
 
 /// Step of the approach reachability check, metres.
 const APPROACH_STEP_M: f64 = 0.02;
+/// The approach a goal must allow beyond the standoff: the palm-servoed approach may go further
+/// (the estimate is a little off), and the arm tracks its plan within a few millimetres; a goal
+/// at the very edge of the arm's reach fails there.
+const APPROACH_MARGIN_M: f64 = 0.02;
 
 impl Grasper {
     /// Loads the allowed-collision matrix from `cache_dir` (computing it once if needed).
@@ -304,7 +308,7 @@ impl Grasper {
             choice,
             q_full,
             if self.options.require_approach {
-                go.standoff_m
+                go.standoff_m + APPROACH_MARGIN_M
             } else {
                 0.0
             },
