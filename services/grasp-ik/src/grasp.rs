@@ -151,6 +151,20 @@ pub fn box_grasp_depth(width: f64) -> Option<f64> {
     (depth >= MIN_BOX_GRASP_DEPTH_M).then_some(depth)
 }
 
+/// Whether an upright cylinder of `radius` fits the open hand when the tool point is on its
+/// axis (the cylinder grasp): the open fingers' V must stay [`FINGER_CLEARANCE_M`] outside the
+/// cylinder at every depth between its front and its axis (up to about 4.6 cm).
+pub fn cylinder_fits_open_hand(radius: f64) -> bool {
+    let inner_at_palm = FINGER_BASE_OFFSET_M - FINGER_RADIUS_M / FINGER_SPLAY_RAD.cos();
+    (0..=100).all(|i| {
+        // From the cylinder's front (z = PALM_TO_TOOL_M - radius beyond the palm) to its axis.
+        let ahead = radius * (1.0 - i as f64 / 100.0);
+        let z = PALM_TO_TOOL_M - ahead;
+        let half_chord = (radius * radius - ahead * ahead).max(0.0).sqrt();
+        inner_at_palm + z * FINGER_SPLAY_RAD.tan() >= half_chord + FINGER_CLEARANCE_M
+    })
+}
+
 /// A box side grasp's approach may be this far off the end face's normal, degrees (the fingers
 /// still close across the narrow side).
 pub const BOX_APPROACH_SKEW_DEG: f64 = 20.0;

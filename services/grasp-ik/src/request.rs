@@ -282,6 +282,12 @@ impl Grasper {
         let c = o.base_from_object.translation.vector;
         let (theta_best, grasps) = match o.kind {
             ObjectKind::Cylinder => {
+                if !crate::grasp::cylinder_fits_open_hand(o.dimensions[0]) {
+                    return Err(GraspFailure::InvalidTarget(format!(
+                        "object {object} is a cylinder {:.0} mm across: wider than the open hand",
+                        o.dimensions[0] * 2e3
+                    )));
+                }
                 let bottom = c - Vector3::z() * (o.dimensions[1] / 2.0);
                 cylinder_grasps(j3, &bottom, o.dimensions[1], &go)
             }

@@ -263,10 +263,10 @@ fn the_waist_extends_the_reach() {
 /// `box_grasp_depth` against the hand of the URDF: with the tool point that deep behind the end
 /// face of a box that wide, no open finger (the sim's open closure, -0.5 rad) touches the box;
 /// 1.5 cm deeper, one does where the width limits the depth; a box wider than the open hand
-/// gets no depth, and no grasp request.
+/// gets no depth, and no grasp request. The same for cylinders grasped on their axis.
 #[test]
 fn box_grasp_depth_fits_the_open_fingers() {
-    use homearm_grasp_ik::grasp::{BOX_GRASP_DEPTH_M, box_grasp_depth};
+    use homearm_grasp_ik::grasp::{BOX_GRASP_DEPTH_M, box_grasp_depth, cylinder_fits_open_hand};
     use homearm_urdf::geometry::to_parry_pose;
     use nalgebra::Vector3;
     use parry3d_f64::query::intersection_test;
@@ -334,6 +334,36 @@ fn box_grasp_depth_fits_the_open_fingers() {
         }
     }
     assert_eq!(box_grasp_depth(0.12), None);
+    // Cylinders, the tool point on the axis: those that fit leave the open fingers free.
+    let cylinder_touches = |radius: f64| {
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+            spread, across, approach,
+        ]));
+        let pose = to_parry_pose(&homearm_urdf::Pose::from_parts(tool.translation, rot));
+        let cylinder = parry3d_f64::shape::Cylinder::new(0.15, radius);
+        fingers.iter().any(|&l| {
+            m.links[l].collision.iter().any(|c| {
+                intersection_test(
+                    &to_parry_pose(&(poses[l] * c.link_from_shape)),
+                    c.parry.as_ref(),
+                    &pose,
+                    &cylinder,
+                )
+                .unwrap()
+                .intersecting
+            })
+        })
+    };
+    for radius in [0.02, 0.035, 0.045] {
+        assert!(cylinder_fits_open_hand(radius), "{radius}");
+        assert!(
+            !cylinder_touches(radius),
+            "a {radius} m cylinder touches the open fingers"
+        );
+    }
+    // A 0.049 m radius (a generated scene's jar) leaves less than the 5 mm clearance; 0.052 touches.
+    assert!(!cylinder_fits_open_hand(0.049));
+    assert!(cylinder_touches(0.052));
     // A box too wide for the hand is refused as a target, naming why.
     let mut scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
     let cereal = scene

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 
-use homearm_grasp_ik::grasp::{PALM_TO_TOOL_M, box_grasp_depth};
+use homearm_grasp_ik::grasp::{PALM_TO_TOOL_M, box_grasp_depth, cylinder_fits_open_hand};
 use homearm_grasp_ik::ik::{IkOptions, IkSolver};
 use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory, MAX_TRAJ_POINTS};
 use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, MAX_IK_GOALS, TargetKind};
@@ -189,8 +189,6 @@ const OPEN_RAD: f64 = homearm_sim::FINGER_OPEN;
 pub const LIFT_M: f64 = 0.10;
 /// A pick succeeds when the object rose by at least this share of the lift.
 const LIFTED_SHARE: f64 = 0.8;
-/// Cylinders wider than this do not fit the hand, metres.
-const MAX_GRASP_RADIUS_M: f64 = 0.05;
 /// The right shoulder in the base frame (urdf: torso at 0.7 m, shoulder 0.17 m right, 0.4 up).
 const RIGHT_SHOULDER: [f64; 3] = [0.0, -0.17, 1.1];
 /// Approach steps at most, and when the palm reading is close enough, metres.
@@ -680,7 +678,7 @@ pub fn select_targets(est: &SceneEstimate, choice: &TargetChoice) -> Result<Vec<
             TargetChoice::Id(id) => o.id == *id,
             TargetChoice::Label(l) => o.label.as_str() == Some(l.as_str()),
             TargetChoice::Nearest => {
-                o.kind == ObjectKind::Cylinder as u32 && o.dimensions[0] <= MAX_GRASP_RADIUS_M
+                o.kind == ObjectKind::Cylinder as u32 && cylinder_fits_open_hand(o.dimensions[0])
             }
         })
         .copied()
