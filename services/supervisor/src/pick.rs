@@ -600,6 +600,7 @@ impl<'a> Pick<'a> {
         target: Option<u32>,
         deadline: Duration,
     ) -> Step<(Timed, f64, usize)> {
+        self.plan_outcome = None;
         let robot = self.robot_q()?;
         let start = self.chain.gather(&robot);
         let kind = PlannerKind::TrajOpt as u32;
