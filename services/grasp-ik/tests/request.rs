@@ -292,29 +292,33 @@ fn box_grasp_depth_fits_the_open_fingers() {
         .iter()
         .flat_map(|f| ["proximal", "distal"].map(|s| link(&format!("right_finger_{f}_{s}_link"))))
         .collect();
-    // Whether an open finger meets a 0.19 m long, 0.3 m tall box `width` wide whose end face lies
-    // `depth` before the tool point.
-    let touches = |width: f64, depth: f64| {
-        let long = 0.19;
-        let centre = tool.translation.vector + approach * (long / 2.0 - depth);
-        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-            spread, across, approach,
-        ]));
-        let box_pose = to_parry_pose(&homearm_urdf::Pose::from_parts(centre.into(), rot));
-        let cuboid =
-            parry3d_f64::shape::Cuboid::new(parry3d_f64::math::Vector::new(width / 2.0, 0.15, long / 2.0));
+    // The hand's frame with x across the fingers, y along the fingers' hinges, z the approach;
+    // whether an open finger meets `shape` centred `ahead` of the tool point in that frame.
+    let hand_axes = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+        spread, across, approach,
+    ]));
+    let meets = |ahead: f64, shape: &dyn parry3d_f64::shape::Shape| {
+        let centre = tool.translation.vector + approach * ahead;
+        let pose = to_parry_pose(&homearm_urdf::Pose::from_parts(centre.into(), hand_axes));
         fingers.iter().any(|&l| {
             m.links[l].collision.iter().any(|c| {
                 intersection_test(
                     &to_parry_pose(&(poses[l] * c.link_from_shape)),
                     c.parry.as_ref(),
-                    &box_pose,
-                    &cuboid,
+                    &pose,
+                    shape,
                 )
                 .unwrap()
                 .intersecting
             })
         })
+    };
+    // A 0.19 m long, 0.3 m tall box `width` wide whose end face lies `depth` before the tool point.
+    let touches = |width: f64, depth: f64| {
+        let long = 0.19;
+        let cuboid =
+            parry3d_f64::shape::Cuboid::new(parry3d_f64::math::Vector::new(width / 2.0, 0.15, long / 2.0));
+        meets(long / 2.0 - depth, &cuboid)
     };
     let mut last = f64::INFINITY;
     for width in [0.03, 0.05, 0.06, 0.07, 0.08, 0.09] {
@@ -335,25 +339,7 @@ fn box_grasp_depth_fits_the_open_fingers() {
     }
     assert_eq!(box_grasp_depth(0.12), None);
     // Cylinders, the tool point on the axis: those that fit leave the open fingers free.
-    let cylinder_touches = |radius: f64| {
-        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-            spread, across, approach,
-        ]));
-        let pose = to_parry_pose(&homearm_urdf::Pose::from_parts(tool.translation, rot));
-        let cylinder = parry3d_f64::shape::Cylinder::new(0.15, radius);
-        fingers.iter().any(|&l| {
-            m.links[l].collision.iter().any(|c| {
-                intersection_test(
-                    &to_parry_pose(&(poses[l] * c.link_from_shape)),
-                    c.parry.as_ref(),
-                    &pose,
-                    &cylinder,
-                )
-                .unwrap()
-                .intersecting
-            })
-        })
-    };
+    let cylinder_touches = |radius: f64| meets(0.0, &parry3d_f64::shape::Cylinder::new(0.15, radius));
     for radius in [0.02, 0.035, 0.045] {
         assert!(cylinder_fits_open_hand(radius), "{radius}");
         assert!(
