@@ -7,7 +7,7 @@ use std::time::Duration;
 use homearm_collision::CollisionWorld;
 use homearm_ipc_types::command::Group;
 use homearm_ipc_types::perception::NO_OBJECT;
-use homearm_ipc_types::perception::SceneEstimate;
+use homearm_ipc_types::perception::{SceneEstimate, SceneStatus};
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::{Header, Payload, Source};
@@ -25,9 +25,9 @@ pub struct PoolMember {
     acm: AllowedCollisionMatrix,
     settings: PlannerSettings,
     scene: Scene,
-    /// The scene with perception's objects, once a usable estimate has arrived: with cut
-    /// objects grown (what members plan in), and as seen.
-    perceived: Option<(Scene, Scene)>,
+    /// The latest usable scene estimate; its scenes are built when a request comes, not for
+    /// every frame.
+    estimate: Option<Box<SceneEstimate>>,
     pub method: Method,
     /// Index of the seed in the settings (the number of seeds for BiRRT).
     pub seed_index: u32,
@@ -70,7 +70,7 @@ impl PoolMember {
             acm,
             settings,
             scene,
-            perceived: None,
+            estimate: None,
             method,
             seed_index,
             q_default,
@@ -97,12 +97,10 @@ impl PoolMember {
 
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        use homearm_perception::scene::with_perceived_objects;
-        if let (Some(grown), Some(seen)) = (
-            with_perceived_objects(&self.scene, e, true),
-            with_perceived_objects(&self.scene, e, false),
-        ) {
-            self.perceived = Some((grown, seen));
+        if e.status == SceneStatus::Ok as u32 {
+            let mut b = SceneEstimate::boxed_zeroed();
+            *b = *e;
+            self.estimate = Some(b);
         }
     }
 
@@ -121,7 +119,18 @@ impl PoolMember {
             self.q_default.clone()
         };
         let method = self.method.clone();
-        let perceived = self.perceived.clone().filter(|_| r.scene_seq != SCENE_FILE);
+        // Perception's objects, with cut ones grown (what members plan in) and as seen.
+        let perceived = self
+            .estimate
+            .as_deref()
+            .filter(|_| r.scene_seq != SCENE_FILE)
+            .and_then(|e| {
+                use homearm_perception::scene::with_perceived_objects;
+                Some((
+                    with_perceived_objects(&self.scene, e, true)?,
+                    with_perceived_objects(&self.scene, e, false)?,
+                ))
+            });
         let file_scene = self.scene.clone();
         let p = self.planner(group)?;
         let (start, goals) = wire::request_states(r);
@@ -283,7 +292,7 @@ mod tests {
     }
 
     /// A cut object grown over where the arm starts (the grown part is only assumed) is planned
-    /// around at its seen size; grown, the same request starts in collision.
+    /// around at its seen size; seen that tall, the same request starts in collision.
     #[test]
     fn a_grown_cut_object_around_the_start_is_taken_as_seen() {
         let robot = Robot::from_settings(&config("robot.toml")).unwrap();
@@ -301,29 +310,27 @@ mod tests {
                 .set_configuration(robot.named_config("right_arm", "hang").unwrap(), &mut ws);
             ws.poses[p.ee_link].translation.vector
         };
-        let stub = |height: f64| homearm_scene::PlacedObject {
-            id: 42,
-            label: "stub".into(),
-            kind: homearm_scene::ObjectKind::Cylinder,
-            base_from_object: nalgebra::Isometry3::translation(
-                hand.x,
-                hand.y,
-                hand.z - 0.08 - 0.1 + height / 2.0,
-            ),
-            dimensions: [0.03, height, 0.0],
-            surface: "none".into(),
-            support_z: hand.z - 0.18,
-        };
-        let with = |o| Scene {
-            objects: vec![o],
-            ..scene.clone()
-        };
-        let (seen, grown) = (with(stub(0.1)), with(stub(0.1 + CUT_EXTRA_HEIGHT_M)));
+        // Perception saw 10 cm of a stub whose bottom is 18 cm under the hand and flags it cut:
+        // members grow it 15 cm, around the hand.
+        let mut e = SceneEstimate::boxed_zeroed();
+        e.status = SceneStatus::Ok as u32;
+        e.n_objects = 1;
+        let o = &mut e.objects[0];
+        o.id = 42;
+        o.kind = homearm_ipc_types::perception::ObjectKind::Cylinder as u32;
+        o.position = [hand.x, hand.y, hand.z - 0.13];
+        o.quat = [0.0, 0.0, 0.0, 1.0];
+        o.dimensions = [0.03, 0.1, 0.0];
+        o.flags = homearm_ipc_types::perception::OBJECT_TOO_CLOSE;
         let outcome = |m: &mut PoolMember| m.answer(&r, 0).unwrap().expect("answers").outcome;
-        m.perceived = Some((grown.clone(), grown.clone()));
-        assert_eq!(outcome(&mut m), PlanOutcome::StartInCollision as u32);
-        m.perceived = Some((grown, seen));
+        m.observe_scene(&e);
         assert_eq!(outcome(&mut m), PlanOutcome::Success as u32);
+        // Seen as tall as the grown one, the same stub is where the arm starts.
+        e.objects[0].dimensions[1] = 0.1 + CUT_EXTRA_HEIGHT_M;
+        e.objects[0].position[2] += CUT_EXTRA_HEIGHT_M / 2.0;
+        e.objects[0].flags = 0;
+        m.observe_scene(&e);
+        assert_eq!(outcome(&mut m), PlanOutcome::StartInCollision as u32);
         let _ = std::fs::remove_dir_all(cache);
     }
 }
