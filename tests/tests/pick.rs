@@ -311,6 +311,7 @@ fn pick_bad_arguments_exit_2() {
         &["pick", "--bogus"],
         &["bench", "pick", "--scenes", "0"],
         &["bench", "pick", "--objects", "0"],
+        &["bench", "pick", "--object", "teapot"],
     ] {
         let out = homearm(args);
         assert_eq!(
@@ -321,4 +322,30 @@ fn pick_bad_arguments_exit_2() {
         );
         assert!(out.stdout.is_empty(), "{args:?}");
     }
+}
+
+/// `bench pick --object LABEL` picks by label and skips the generated scenes without such an
+/// object (scene 4 holds no tea box): no system is started for them, and the rate is over none.
+#[test]
+fn bench_pick_by_label_skips_scenes_without_it() {
+    let prefix = unique_prefix("bench-pick-skip");
+    let dir = Scratch::new(&prefix);
+    let sys = system(&dir.0, &prefix, &repo().join("config/scenes/kitchen_table.toml"));
+    let out = homearm(&[
+        "bench", "pick", "--system", &sys, "--scenes", "1", "--seed", "4", "--object", "tea_box", "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let scene = homearm_scene::generate(4, 10).unwrap();
+    assert!(scene.objects.iter().all(|o| o.label != "tea_box"));
+    assert_eq!(v["skipped_seeds"], serde_json::json!([4]), "{v}");
+    assert_eq!(
+        (v["picks"].as_u64(), v["object"].as_str()),
+        (Some(0), Some("tea_box")),
+        "{v}"
+    );
+    assert!(
+        v["success_rate"].is_null() && v["runs"].as_array().unwrap().is_empty(),
+        "{v}"
+    );
 }

@@ -172,8 +172,9 @@ pub const BOX_APPROACH_SKEW_DEG: f64 = 20.0;
 /// Candidate grasps of a box: side grasps with the fingers across its narrower footprint side
 /// first (approached along the longer side: the heuristic angles within
 /// [`BOX_APPROACH_SKEW_DEG`] of the two end faces' normals; the tool point at the box's centre,
-/// or [`box_grasp_depth`] behind the end face of a longer box), then a top grasp; none for a box
-/// too wide for the open hand.
+/// or [`box_grasp_depth`] behind the end face of a longer box), then, when the longer side fits
+/// the open hand too, side grasps across it (approaching the long faces), then a top grasp; none
+/// for a box too wide for the open hand.
 pub fn box_grasps(
     joint3: &Vector3<f64>,
     center_bottom: &Vector3<f64>,
@@ -184,32 +185,48 @@ pub fn box_grasps(
     let best = theta_best(joint3, center_bottom, o);
     let h = grasp_height(size[2], o);
     let c = center_bottom + Vector3::z() * h;
-    // The end faces (normal along the longer side) are approached: the fingers close across the
-    // narrow side.
+    // The faces approached (normal along the longer side first: the fingers close across the
+    // narrow side), each with its half extent along the normal and the width across.
     let (along, half_long) = if size[0] >= size[1] {
         (yaw, size[0] / 2.0)
     } else {
         (yaw + std::f64::consts::FRAC_PI_2, size[1] / 2.0)
     };
-    let Some(depth) = box_grasp_depth(size[0].min(size[1])) else {
+    let half_short = size[0].min(size[1]) / 2.0;
+    let faces = [
+        (along, half_long, 2.0 * half_short),
+        (along + std::f64::consts::FRAC_PI_2, half_short, 2.0 * half_long),
+    ];
+    if box_grasp_depth(faces[0].2).is_none() {
         return (best, Vec::new());
-    };
-    let back = (half_long - depth).max(0.0);
+    }
     let mut grasps = Vec::new();
-    for t in heuristic_angles(best, o) {
-        // The nearest end face's normal (either direction).
-        let snapped = [along, along + std::f64::consts::PI]
-            .into_iter()
-            .min_by(|a, b| angle_diff(*a, t).abs().total_cmp(&angle_diff(*b, t).abs()))
-            .expect("two candidates");
-        if angle_diff(snapped, t).abs() <= BOX_APPROACH_SKEW_DEG.to_radians() + 1e-9 {
-            // The grasp centre moves toward the hand where the box is longer than the hand is deep.
-            let toward = Vector3::new(snapped.cos(), snapped.sin(), 0.0);
-            let centre = c - toward * back;
-            grasps.push(GraspPose {
-                theta_rad: t,
-                base_from_tool: side_grasp(&centre, t, o.approach_elevation_deg.to_radians(), o.standoff_m),
-            });
+    for (normal, half, width) in faces {
+        let Some(depth) = box_grasp_depth(width) else {
+            continue;
+        };
+        let back = (half - depth).max(0.0);
+        for t in heuristic_angles(best, o) {
+            // The nearest face's normal (either direction).
+            let snapped = [normal, normal + std::f64::consts::PI]
+                .into_iter()
+                .min_by(|a, b| angle_diff(*a, t).abs().total_cmp(&angle_diff(*b, t).abs()))
+                .expect("two candidates");
+            if angle_diff(snapped, t).abs() <= BOX_APPROACH_SKEW_DEG.to_radians() + 1e-9 {
+                // The grasp centre moves toward the hand where the box is longer than the hand is
+                // deep.
+                let toward = Vector3::new(snapped.cos(), snapped.sin(), 0.0);
+                let centre = c - toward * back;
+                grasps.push(GraspPose {
+                    theta_rad: t,
+                    base_from_tool: side_grasp(
+                        &centre,
+                        t,
+                        o.approach_elevation_deg.to_radians(),
+                        o.standoff_m,
+                    ),
+                });
+            }
         }
     }
     // Top grasp: approach straight down onto the box top, fingers across the narrow side.
@@ -225,6 +242,18 @@ pub fn box_grasps(
         ),
     });
     (best, grasps)
+}
+
+/// The face of a box (footprint `size[0]` along `box_x`, a horizontal unit vector, and `size[1]`
+/// across) that a side grasp approaching along `approach` meets: the half extent along its
+/// normal (from the box's centre to the face) and the width the fingers close across.
+pub fn box_face_toward(approach: &Vector3<f64>, box_x: &Vector3<f64>, size: [f64; 3]) -> (f64, f64) {
+    let box_y = Vector3::z().cross(box_x);
+    if approach.dot(box_x).abs() >= approach.dot(&box_y).abs() {
+        (size[0] / 2.0, size[1])
+    } else {
+        (size[1] / 2.0, size[0])
+    }
 }
 
 /// `a - b` wrapped into (-pi, pi].

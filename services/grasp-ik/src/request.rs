@@ -132,9 +132,12 @@ pub struct RequestOptions {
     /// every pre-grasp goal).
     pub require_approach: bool,
     /// When no grasp with the heuristic's approach has a goal, the same grasps again with the
-    /// approach tilted down by this much, degrees (reaching far, low objects from above); 0:
-    /// never. Default 0 (the paper's protocol).
+    /// approach tilted down by this much, degrees (reaching far, low objects from above), then
+    /// by twice this much, and so on, [`RequestOptions::tilted_approach_tries`] times; 0: never.
+    /// Default 0 (the paper's protocol).
     pub tilted_approach_deg: f64,
+    /// How many tilted tries (each tilted `tilted_approach_deg` more than the last). Default 1.
+    pub tilted_approach_tries: u32,
 }
 
 impl Default for RequestOptions {
@@ -149,6 +152,7 @@ impl Default for RequestOptions {
             attempts_per_grasp: 10,
             require_approach: false,
             tilted_approach_deg: 0.0,
+            tilted_approach_tries: 1,
         }
     }
 }
@@ -256,13 +260,17 @@ impl Grasper {
         if side == Side::Left {
             go.wrist_offset_deg = -go.wrist_offset_deg;
         }
-        let tilt = self.options.tilted_approach_deg;
-        let first = self.object_grasps(scene, o, group, chain, &j3, go, choice, q_full);
-        if tilt > go.approach_elevation_deg && matches!(first, Err(GraspFailure::NoIkSolution)) {
+        let mut answer = self.object_grasps(scene, o, group, chain, &j3, go, choice, q_full);
+        let level = go.approach_elevation_deg;
+        for k in 1..=self.options.tilted_approach_tries {
+            let tilt = self.options.tilted_approach_deg * f64::from(k);
+            if tilt <= level || !matches!(answer, Err(GraspFailure::NoIkSolution)) {
+                break;
+            }
             go.approach_elevation_deg = tilt;
-            return self.object_grasps(scene, o, group, chain, &j3, go, choice, q_full);
+            answer = self.object_grasps(scene, o, group, chain, &j3, go, choice, q_full);
         }
-        first
+        answer
     }
 
     /// The heuristic's grasps of object `o` with options `go`, and their goals.

@@ -37,6 +37,12 @@ struct Service {
     require_approach: bool,
     #[serde(default)]
     tilted_approach_deg: f64,
+    #[serde(default = "one")]
+    tilted_approach_tries: u32,
+}
+
+fn one() -> u32 {
+    1
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -91,6 +97,22 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
         0.0,
         60.0,
     )?;
+    range(
+        "service.tilted_approach_tries",
+        f64::from(f.service.tilted_approach_tries),
+        1.0,
+        6.0,
+    )?;
+    let steepest = f.service.tilted_approach_deg * f64::from(f.service.tilted_approach_tries);
+    if steepest > 60.0 {
+        return Err(fail(
+            "service.tilted_approach_tries",
+            format!(
+                "{} tries of {} degrees tilt the approach {steepest} degrees: at most 60 are accepted",
+                f.service.tilted_approach_tries, f.service.tilted_approach_deg
+            ),
+        ));
+    }
     range("ik.position_tol_m", f.ik.position_tol_m, 1e-6, 0.05)?;
     range("ik.orientation_tol_rad", f.ik.orientation_tol_rad, 1e-5, 0.5)?;
     range(
@@ -126,5 +148,6 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
         attempts_per_grasp: f.ik.attempts_per_grasp,
         require_approach: f.service.require_approach,
         tilted_approach_deg: f.service.tilted_approach_deg,
+        tilted_approach_tries: f.service.tilted_approach_tries,
     })
 }

@@ -115,7 +115,7 @@ fn grasp_settings_load_and_bad_values_are_named() {
     let o = homearm_grasp_ik::settings::load(&repo().join("config/grasp.toml")).unwrap();
     assert_eq!(o.grasp.step_deg, 10.0);
     assert!(o.require_approach);
-    assert_eq!(o.tilted_approach_deg, 20.0);
+    assert_eq!((o.tilted_approach_deg, o.tilted_approach_tries), (20.0, 2));
     let dir = std::env::temp_dir().join(format!("homearm-grasp-settings-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = std::fs::read_to_string(repo().join("config/grasp.toml")).unwrap();
@@ -137,6 +137,16 @@ fn grasp_settings_load_and_bad_values_are_named() {
             "tilted_approach_deg = 20.0",
             "tilted_approach_deg = 90.0",
             "service.tilted_approach_deg",
+        ),
+        (
+            "tilted_approach_tries = 2",
+            "tilted_approach_tries = 0",
+            "service.tilted_approach_tries",
+        ),
+        (
+            "tilted_approach_tries = 2",
+            "tilted_approach_tries = 4",
+            "at most 60",
         ),
     ] {
         let p = dir.join("grasp.toml");
@@ -180,43 +190,69 @@ fn grasp_heights_clear_the_table_and_stay_on_the_object() {
     }
 }
 
-/// A box is approached toward an end face, fingers across its narrow side: the side grasps'
-/// approach is within 20 degrees of the long axis, and the grasp centre of a box longer than the
-/// hand is deep moves toward the hand.
+/// A box is approached toward an end face first, fingers across its narrow side: those side
+/// grasps' approach is within 20 degrees of the long axis; then, when the long side fits the open
+/// hand too, toward a long face (within 20 degrees of the short axis). The grasp centre of a box
+/// deeper than the hand allows moves toward the hand; `box_face_toward` names the face each
+/// grasp meets.
 #[test]
-fn box_side_grasps_approach_the_end_faces() {
-    use homearm_grasp_ik::grasp::{GraspOptions, box_grasp_depth, box_grasps, grasp_height};
+fn box_side_grasps_approach_the_end_faces_first() {
+    use homearm_grasp_ik::grasp::{GraspOptions, box_face_toward, box_grasp_depth, box_grasps, grasp_height};
     use nalgebra::Vector3;
     let o = GraspOptions::default();
     let j3 = Vector3::new(0.0, -0.25, 1.0);
     let bottom = Vector3::new(0.6, -0.2, 0.74);
-    for (yaw_deg, size) in [
-        (0.0, [0.19, 0.07, 0.28]),
-        (90.0, [0.07, 0.19, 0.28]),
-        (20.0, [0.09, 0.06, 0.1]),
+    for (yaw_deg, size, long_faces) in [
+        (0.0, [0.19, 0.07, 0.28], false),
+        (90.0, [0.07, 0.19, 0.28], false),
+        (20.0, [0.09, 0.06, 0.1], true),
+        (-60.0, [0.07, 0.08, 0.07], true),
     ] {
         let yaw: f64 = f64::to_radians(yaw_deg);
         let (_, grasps) = box_grasps(&j3, &bottom, yaw, size, &o);
-        let long = Vector3::new(yaw.cos(), yaw.sin(), 0.0) * if size[0] >= size[1] { 1.0 } else { 0.0 }
-            + Vector3::new(-yaw.sin(), yaw.cos(), 0.0) * if size[0] >= size[1] { 0.0 } else { 1.0 };
+        let box_x = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+        let box_y = Vector3::new(-yaw.sin(), yaw.cos(), 0.0);
+        let (long, short) = if size[0] >= size[1] {
+            (box_x, box_y)
+        } else {
+            (box_y, box_x)
+        };
         let sides: Vec<_> = grasps
             .iter()
             .filter(|g| (g.base_from_tool.rotation * Vector3::z()).z.abs() < 1e-9)
             .collect();
-        assert!(sides.len() >= 3, "yaw {yaw_deg}: {} side grasps", sides.len());
-        let back = (size[0].max(size[1]) / 2.0 - box_grasp_depth(size[0].min(size[1])).unwrap()).max(0.0);
-        for g in sides {
+        let skew = 20f64.to_radians().cos() - 1e-9;
+        let toward_end = |z: &Vector3<f64>| z.dot(&long).abs() >= skew;
+        let ends = sides
+            .iter()
+            .take_while(|g| toward_end(&(g.base_from_tool.rotation * Vector3::z())))
+            .count();
+        assert!(ends >= 3, "yaw {yaw_deg}: {ends} end-face grasps");
+        assert_eq!(
+            ends < sides.len(),
+            long_faces,
+            "yaw {yaw_deg}: {} side grasps",
+            sides.len()
+        );
+        for (i, g) in sides.iter().enumerate() {
             let z = g.base_from_tool.rotation * Vector3::z();
-            assert!(
-                z.dot(&long).abs() >= 20f64.to_radians().cos() - 1e-9,
-                "yaw {yaw_deg}: approach {z:?}"
-            );
-            // The tool point, advanced by the standoff, lies on the long axis `back` short of the centre.
+            let normal = if i < ends { long } else { short };
+            assert!(z.dot(&normal).abs() >= skew, "yaw {yaw_deg}: approach {z:?}");
+            let (half, width) = box_face_toward(&z, &box_x, size);
+            let want = if normal == box_x {
+                (size[0] / 2.0, size[1])
+            } else {
+                (size[1] / 2.0, size[0])
+            };
+            assert_eq!((half, width), want, "yaw {yaw_deg}: the face met");
+            let back = (half - box_grasp_depth(width).unwrap()).max(0.0);
+            // The tool point, advanced by the standoff, lies on the face's normal `back` short of
+            // the centre.
             let p = g.base_from_tool.translation.vector + z * o.standoff_m;
             let rel = p - bottom - Vector3::z() * grasp_height(size[2], &o);
-            let along = rel.dot(&long);
+            let along = rel.dot(&normal);
             assert!(
-                (along.abs() - back).abs() < 1e-9 && (rel - long * along).norm() < 1e-9,
+                (along.abs() - back).abs() < 1e-9 && (rel - normal * along).norm() < 1e-9,
                 "yaw {yaw_deg}: {rel:?}"
             );
         }
@@ -395,5 +431,42 @@ fn a_far_low_cup_is_reached_with_the_approach_tilted() {
     for c in &a.candidates {
         let z = c.grasp.base_from_tool.rotation * nalgebra::Vector3::z();
         assert!((z.z + 20f64.to_radians().sin()).abs() < 1e-9, "approach {z:?}");
+    }
+}
+
+/// The service's tilted tries go steeper one by one: the tea box 0.8 m out in generated scene 6
+/// has no goal with the approach tilted 20 degrees (either arm, with the waist), but has with the
+/// second try's 40, every grasp pose approaching that steeply.
+#[test]
+fn a_second_tilted_try_goes_steeper() {
+    let (g, q) = setup();
+    let scene = homearm_scene::generate(6, 10).unwrap();
+    let tea = scene.object(7).expect("scene 6 has object 7");
+    assert_eq!(tea.label, "tea_box");
+    assert!(tea.base_from_object.translation.vector.x > 0.78);
+    let tries = |n: u32| {
+        let options = RequestOptions {
+            require_approach: true,
+            tilted_approach_deg: 20.0,
+            tilted_approach_tries: n,
+            ..g.options
+        };
+        let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
+        let g = Grasper::new(g.robot.clone(), options, &cache).unwrap();
+        [Side::Right, Side::Left].map(|side| g.request_with(&scene, 7, side, true, GoalChoice::Natural, &q))
+    };
+    assert!(tries(1).iter().all(|a| a == &Err(GraspFailure::NoIkSolution)));
+    let answers: Vec<_> = tries(2).into_iter().filter_map(Result::ok).collect();
+    assert!(!answers.is_empty());
+    for a in &answers {
+        assert!(a.candidates.iter().any(|c| !c.goals.is_empty()));
+        for c in &a.candidates {
+            let z = c.grasp.base_from_tool.rotation * nalgebra::Vector3::z();
+            // Side grasps tilt 40 degrees; the top grasp points straight down.
+            assert!(
+                (z.z + 40f64.to_radians().sin()).abs() < 1e-9 || (z.z + 1.0).abs() < 1e-9,
+                "approach {z:?}"
+            );
+        }
     }
 }

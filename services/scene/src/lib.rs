@@ -702,6 +702,11 @@ const GENERATED: [Template; 7] = [
     ("tea_box", ObjectKind::Box, (0.06, 0.12), (0.05, 0.10)),
 ];
 
+/// The labels [`generate`] gives its objects.
+pub fn generated_labels() -> impl Iterator<Item = &'static str> {
+    GENERATED.iter().map(|t| t.0)
+}
+
 /// Minimum gap between generated objects, so a hand fits between them.
 pub const GENERATED_GAP_M: f64 = 0.03;
 

@@ -263,14 +263,18 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
-    /// `homearm pick` (the nearest graspable cylinder) on generated cluttered scenes, each on a
-    /// freshly started system: success rate, failure reasons, stage latencies, and the time from
-    /// a depth frame's capture to a plan ready.
+    /// `homearm pick` (the nearest graspable cylinder, or `--object LABEL`) on generated cluttered
+    /// scenes, each on a freshly started system: success rate, failure reasons, stage latencies,
+    /// and the time from a depth frame's capture to a plan ready.
     Pick {
         #[command(flatten)]
         system: SystemArg,
         #[command(flatten)]
         generated: GeneratedScenes,
+        /// Pick an object with this detection label (bottle, can, cup, glass, jar, tea_box,
+        /// cereal_box) instead of the nearest graspable cylinder; scenes without one are skipped.
+        #[arg(long)]
+        object: Option<String>,
         /// Planning time allowed per pick (default: config/planner.toml's default_deadline_ms).
         #[arg(long)]
         deadline_ms: Option<u64>,
@@ -1101,6 +1105,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     seed,
                     objects,
                 },
+            object,
             deadline_ms,
             json,
         }) => {
@@ -1112,10 +1117,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 seed,
                 objects,
                 deadline,
+                label: object,
             };
             let bar = progress_bar(scenes, "picks");
             let v = homearm_supervisor::bench_pick::bench_pick(&sys, &dir, &o, |r| {
-                bar.set_message(r.name());
+                bar.set_message(r.map_or("skipped", |r| r.name()));
                 bar.inc(1)
             })?;
             bar.finish_and_clear();
@@ -1123,8 +1129,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 print_json(&v);
             } else {
                 println!(
-                    "{} scenes: success {:.0}%, failures {}; sensor to plan p50 {:.1} ms, p95 {:.1} ms",
+                    "{} scenes ({} skipped): success {:.0}%, failures {}; sensor to plan p50 {:.1} ms, p95 {:.1} ms",
                     v["scenes"],
+                    v["skipped_seeds"].as_array().map_or(0, Vec::len),
                     v["success_rate"].as_f64().unwrap_or(0.0) * 100.0,
                     v["failures"],
                     v["sensor_to_plan_ms"]["p50"].as_f64().unwrap_or(f64::NAN),

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 
-use homearm_grasp_ik::grasp::{PALM_TO_TOOL_M, box_grasp_depth, cylinder_fits_open_hand};
+use homearm_grasp_ik::grasp::{PALM_TO_TOOL_M, box_face_toward, box_grasp_depth, cylinder_fits_open_hand};
 use homearm_grasp_ik::ik::{IkOptions, IkSolver};
 use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory, MAX_TRAJ_POINTS};
 use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, MAX_IK_GOALS, TargetKind};
@@ -658,7 +658,9 @@ fn arm_chain(
 
 /// The objects `choice` may mean among an estimate's objects, best first: the one with the id;
 /// those with the label, nearest the right shoulder first; every graspable cylinder, nearest
-/// first.
+/// first. A box partly unseen (cut by the sensor's minimum range or the frame's edge) comes after
+/// every box seen whole: its footprint is a lower bound, and the hand closes across it (a cut
+/// cylinder's radius and axis come from the arc seen).
 pub fn select_targets(est: &SceneEstimate, choice: &TargetChoice) -> Result<Vec<ObjectEstimate>, String> {
     let objects = &est.objects[..(est.n_objects as usize).min(est.objects.len())];
     let seen = || {
@@ -684,7 +686,8 @@ pub fn select_targets(est: &SceneEstimate, choice: &TargetChoice) -> Result<Vec<
         })
         .copied()
         .collect();
-    found.sort_by(|a, b| by_distance(&a, &b));
+    let cut_box = |o: &ObjectEstimate| o.kind == ObjectKind::Box as u32 && o.flags != 0;
+    found.sort_by(|a, b| cut_box(a).cmp(&cut_box(b)).then_with(|| by_distance(&a, &b)));
     if !found.is_empty() {
         return Ok(found);
     }
@@ -773,18 +776,22 @@ fn tracked(est: &SceneEstimate, target: ObjectEstimate) -> ObjectEstimate {
 /// object's axis reads the palm-to-tool distance less the radius. Returns the approach axis.
 fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
     // How far the face the palm approaches lies before the grasp centre: a cylinder's radius; for
-    // a box (approached toward an end face, the fingers across its narrow side) half its longer
-    // side, at most the depth grasp-ik puts the grasp centre behind the face for its width.
+    // a box (its end face, or a long face when the box fits the hand that way too, whichever the
+    // tool points at) half the box's extent toward it, at most the depth grasp-ik puts the grasp
+    // centre behind the face for the width across.
     let d = target.dimensions;
+    let mut axis = p.chain.fk(&p.arm_q()?).rotation * Vector3::z();
     let (half_width, back) = if target.kind == ObjectKind::Cylinder as u32 {
         (d[0], 0.0)
     } else {
-        let half_long = d[0].max(d[1]) / 2.0;
-        let depth = box_grasp_depth(d[0].min(d[1])).unwrap_or(0.0);
-        (half_long.min(depth), (half_long - depth).max(0.0))
+        let q = target.quat;
+        let rot =
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+        let (half, width) = box_face_toward(&axis, &(rot * Vector3::x()), d);
+        let depth = box_grasp_depth(width).unwrap_or(0.0);
+        (half.min(depth), (half - depth).max(0.0))
     };
     let want = (PALM_TO_TOOL_M - half_width).max(0.005);
-    let mut axis = Vector3::z();
     for _ in 0..APPROACH_STEPS {
         let q = p.arm_q()?;
         let tool = p.chain.fk(&q);
@@ -1016,4 +1023,51 @@ pub fn pick_with_system(
         crate::lifecycle::down(&sys, Duration::from_secs(10))?;
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use homearm_ipc_types::perception::{OBJECT_AT_FRAME_EDGE, OBJECT_TOO_CLOSE};
+    use homearm_ipc_types::wire::Label;
+
+    fn object(id: u32, kind: ObjectKind, label: &str, x: f64, flags: u32) -> ObjectEstimate {
+        let mut e = SceneEstimate::boxed_zeroed();
+        let o = &mut e.objects[0];
+        o.id = id;
+        o.kind = kind as u32;
+        o.label = Label::new(label);
+        o.position = [x, RIGHT_SHOULDER[1], 0.78];
+        o.quat = [0.0, 0.0, 0.0, 1.0];
+        o.dimensions = if kind == ObjectKind::Box {
+            [0.08, 0.06, 0.07]
+        } else {
+            [0.03, 0.12, 0.0]
+        };
+        o.flags = flags;
+        *o
+    }
+
+    /// Nearest first, but a box partly unseen after every box seen whole; a cut cylinder keeps
+    /// its place.
+    #[test]
+    fn a_cut_box_is_picked_after_the_boxes_seen_whole() {
+        let mut e = SceneEstimate::boxed_zeroed();
+        let objects = [
+            object(1, ObjectKind::Box, "tea_box", 0.45, OBJECT_TOO_CLOSE),
+            object(2, ObjectKind::Box, "tea_box", 0.75, 0),
+            object(3, ObjectKind::Box, "tea_box", 0.55, OBJECT_AT_FRAME_EDGE),
+            object(4, ObjectKind::Box, "tea_box", 0.65, 0),
+            object(5, ObjectKind::Cylinder, "can", 0.45, OBJECT_TOO_CLOSE),
+            object(6, ObjectKind::Cylinder, "can", 0.60, 0),
+        ];
+        e.objects[..objects.len()].copy_from_slice(&objects);
+        e.n_objects = objects.len() as u32;
+        let ids =
+            |c: TargetChoice| -> Vec<u32> { select_targets(&e, &c).unwrap().iter().map(|o| o.id).collect() };
+        assert_eq!(ids(TargetChoice::Label("tea_box".into())), [4, 2, 1, 3]);
+        assert_eq!(ids(TargetChoice::Label("can".into())), [5, 6]);
+        assert_eq!(ids(TargetChoice::Nearest), [5, 6]);
+        assert!(select_targets(&e, &TargetChoice::Label("jar".into())).is_err());
+    }
 }
