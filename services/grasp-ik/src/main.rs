@@ -10,7 +10,9 @@ use homearm_ipc_types::Source;
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
 use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::sim::JointState;
-use homearm_runtime::{Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, run_loop};
+use homearm_runtime::{
+    Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, ServiceResult, run_loop, service_exit,
+};
 
 #[derive(Parser)]
 #[command(name = "homearm-grasp-ik", about = "Grasp heuristic and IK service")]
@@ -25,39 +27,25 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("homearm-grasp-ik: {e}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    service_exit("homearm-grasp-ik", run(Args::parse()))
 }
 
-fn run(args: Args) -> Result<(), String> {
+fn run(args: Args) -> ServiceResult {
     let dir = homearm_runtime::config_dir(args.config);
-    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
+    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml"))?;
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
-    let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
+    let scene = homearm_scene::Scene::load(&scene_path)?;
     let options = homearm_grasp_ik::settings::load(&dir.join("grasp.toml"))?;
     let grasper = Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())?;
     // The same logic as `homearm replay --service grasp-ik` runs.
     let mut logic = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene)?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "grasp-ik".into());
-    let rt = Runtime::new(&ipc, &name, Source::GraspIk, 0).map_err(|e| e.to_string())?;
-    let requests = rt
-        .subscriber::<GraspRequest>(&rt.names.grasp_request())
-        .map_err(|e| e.to_string())?;
-    let states = rt
-        .subscriber::<JointState>(&rt.names.joint_state())
-        .map_err(|e| e.to_string())?;
-    let scenes = rt
-        .subscriber::<SceneEstimate>(&rt.names.scene_estimate())
-        .map_err(|e| e.to_string())?;
-    let goals = rt
-        .publisher::<IkGoals>(&rt.names.ik_goals())
-        .map_err(|e| e.to_string())?;
+    let rt = Runtime::new(&ipc, &name, Source::GraspIk, 0)?;
+    let requests = rt.subscriber::<GraspRequest>(&rt.names.grasp_request())?;
+    let states = rt.subscriber::<JointState>(&rt.names.joint_state())?;
+    let scenes = rt.subscriber::<SceneEstimate>(&rt.names.scene_estimate())?;
+    let goals = rt.publisher::<IkGoals>(&rt.names.ik_goals())?;
     run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;
@@ -73,16 +61,11 @@ fn run(args: Args) -> Result<(), String> {
             logic.observe_scene(&e);
         }
         for r in pending {
-            let answer = logic.answer(&r, rt.clock.now_ns());
-            goals.publish(&rt.clock, r.header.stamp_ns, |out| {
-                // The header is the publisher's (sequence, source, stamp at send).
-                let header = out.header;
-                *out = *answer;
-                out.header = header;
-            })?;
+            // The header is the publisher's (sequence, source, stamp at send); the source stamp
+            // is the request's.
+            goals.publish_copy(&rt.clock, &logic.answer(&r, rt.clock.now_ns()))?;
         }
         Ok(Control::Continue)
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     Ok(())
 }

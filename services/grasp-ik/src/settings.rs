@@ -56,10 +56,10 @@ struct File {
 
 /// Reads the settings; every error names the file and the field and says what is accepted.
 pub fn load(path: &Path) -> Result<RequestOptions, String> {
-    let fail = |field: &str, m: String| format!("{}: {field}: {m}", path.display());
-    let text = std::fs::read_to_string(path).map_err(|e| fail("file", format!("cannot read: {e}")))?;
-    let f: File =
-        toml::from_str(&text).map_err(|e| fail("toml", e.to_string().trim_end().replace('\n', " ")))?;
+    let file = path.display().to_string();
+    let fail = |field: &str, m: String| homearm_settings::SettingsError::new(&file, field, m).to_string();
+    let text = homearm_settings::read(path).map_err(|e| e.to_string())?;
+    let f: File = homearm_settings::parse(&text, &file).map_err(|e| e.to_string())?;
     let range = |field: &str, v: f64, lo: f64, hi: f64| {
         if v.is_finite() && v >= lo && v <= hi {
             Ok(())

@@ -10,7 +10,9 @@ use homearm_ipc_types::perception::{ObstacleMesh, SceneEstimate};
 use homearm_ipc_types::sim::{DepthFrame, Detections, JointState};
 use homearm_perception::service::{CameraKinematics, Outputs, PerceptionService};
 use homearm_perception::settings::PerceptionSettings;
-use homearm_runtime::{Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Publisher, Runtime, run_loop};
+use homearm_runtime::{
+    Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Publisher, Runtime, ServiceResult, run_loop, service_exit,
+};
 
 #[derive(Parser)]
 #[command(name = "homearm-perception", about = "Depth perception service")]
@@ -21,13 +23,7 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("homearm-perception: {e}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    service_exit("homearm-perception", run(Args::parse()))
 }
 
 /// Publishes one frame's outputs with the publishers' headers, keeping the source stamp.
@@ -37,45 +33,25 @@ fn send(
     meshes: &Publisher<ObstacleMesh>,
     o: &Outputs,
 ) -> Result<(), homearm_runtime::RuntimeError> {
-    scenes.publish(&rt.clock, o.scene.header.source_stamp_ns, |out| {
-        let header = out.header;
-        *out = *o.scene;
-        out.header = header;
-    })?;
-    meshes.publish(&rt.clock, o.mesh.header.source_stamp_ns, |out| {
-        let header = out.header;
-        *out = *o.mesh;
-        out.header = header;
-    })
+    scenes.publish_copy(&rt.clock, &o.scene)?;
+    meshes.publish_copy(&rt.clock, &o.mesh)
 }
 
-fn run(args: Args) -> Result<(), String> {
+fn run(args: Args) -> ServiceResult {
     let dir = homearm_runtime::config_dir(args.config);
-    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
-    let settings = PerceptionSettings::load(&dir.join("perception.toml")).map_err(|e| e.to_string())?;
+    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml"))?;
+    let settings = PerceptionSettings::load(&dir.join("perception.toml"))?;
     let kinematics = CameraKinematics::new(robot.model, homearm_perception::CAMERA_LINK)?;
     let mut logic = PerceptionService::new(settings, kinematics);
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "perception".into());
-    let rt = Runtime::new(&ipc, &name, Source::Perception, 0).map_err(|e| e.to_string())?;
-    let depth = rt
-        .subscriber::<DepthFrame>(&rt.names.depth_frame())
-        .map_err(|e| e.to_string())?;
-    let detections = rt
-        .subscriber::<Detections>(&rt.names.detections())
-        .map_err(|e| e.to_string())?;
-    let joints = rt
-        .subscriber::<JointState>(&rt.names.joint_state())
-        .map_err(|e| e.to_string())?;
-    let grasps = rt
-        .subscriber::<GraspRequest>(&rt.names.grasp_request())
-        .map_err(|e| e.to_string())?;
-    let scenes = rt
-        .publisher::<SceneEstimate>(&rt.names.scene_estimate())
-        .map_err(|e| e.to_string())?;
-    let meshes = rt
-        .publisher::<ObstacleMesh>(&rt.names.obstacle_mesh())
-        .map_err(|e| e.to_string())?;
+    let rt = Runtime::new(&ipc, &name, Source::Perception, 0)?;
+    let depth = rt.subscriber::<DepthFrame>(&rt.names.depth_frame())?;
+    let detections = rt.subscriber::<Detections>(&rt.names.detections())?;
+    let joints = rt.subscriber::<JointState>(&rt.names.joint_state())?;
+    let grasps = rt.subscriber::<GraspRequest>(&rt.names.grasp_request())?;
+    let scenes = rt.publisher::<SceneEstimate>(&rt.names.scene_estimate())?;
+    let meshes = rt.publisher::<ObstacleMesh>(&rt.names.obstacle_mesh())?;
     run_loop(
         &rt,
         &[&depth, &detections, &grasps],
@@ -93,7 +69,6 @@ fn run(args: Args) -> Result<(), String> {
             }
             Ok(Control::Continue)
         },
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     Ok(())
 }

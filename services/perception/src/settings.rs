@@ -4,14 +4,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-/// A settings file that cannot be used: the file, the field, what is wrong and what is accepted.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}: {field}: {message}")]
-pub struct SettingsError {
-    pub file: String,
-    pub field: String,
-    pub message: String,
-}
+pub use homearm_settings::SettingsError;
 
 /// Point cloud and voxel grid.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -176,22 +169,12 @@ pub struct PerceptionSettings {
 impl PerceptionSettings {
     /// Reads and validates a settings file.
     pub fn load(path: &Path) -> Result<Self, SettingsError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SettingsError {
-            file: file.clone(),
-            field: "file".into(),
-            message: format!("cannot read: {e}"),
-        })?;
-        Self::parse(&text, &file)
+        Self::parse(&homearm_settings::read(path)?, &path.display().to_string())
     }
 
     /// Parses and validates settings text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, SettingsError> {
-        let s: Self = toml::from_str(text).map_err(|e| SettingsError {
-            file: file.into(),
-            field: "toml".into(),
-            message: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let s: Self = homearm_settings::parse(text, file)?;
         s.validate(file)?;
         Ok(s)
     }

@@ -11,7 +11,9 @@ use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult};
 use homearm_planner::PlannerSettings;
 use homearm_planner::member::PoolMember;
-use homearm_runtime::{Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, run_loop};
+use homearm_runtime::{
+    Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, ServiceResult, run_loop, service_exit,
+};
 use homearm_urdf::Robot;
 
 #[derive(Parser)]
@@ -29,35 +31,23 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("homearm-planner: {e}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    service_exit("homearm-planner", run(Args::parse()))
 }
 
-fn run(args: Args) -> Result<(), String> {
+fn run(args: Args) -> ServiceResult {
     let dir = homearm_runtime::config_dir(args.config);
-    let robot = Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
-    let settings = PlannerSettings::load(&dir.join("planner.toml")).map_err(|e| e.to_string())?;
+    let robot = Robot::from_settings(&dir.join("robot.toml"))?;
+    let settings = PlannerSettings::load(&dir.join("planner.toml"))?;
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
-    let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
+    let scene = homearm_scene::Scene::load(&scene_path)?;
     // The same logic as `homearm replay --service planner-SEED` runs, warm before the first request.
     let mut member = PoolMember::new(robot, settings, scene, &args.seed, &homearm_grasp_ik::cache_dir())?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| format!("planner-{}", args.seed));
-    let rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index).map_err(|e| e.to_string())?;
-    let requests = rt
-        .subscriber::<PlanRequest>(&rt.names.plan_request())
-        .map_err(|e| e.to_string())?;
-    let scenes = rt
-        .subscriber::<SceneEstimate>(&rt.names.scene_estimate())
-        .map_err(|e| e.to_string())?;
-    let results = rt
-        .publisher::<PlanResult>(&rt.names.plan_result())
-        .map_err(|e| e.to_string())?;
+    let rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index)?;
+    let requests = rt.subscriber::<PlanRequest>(&rt.names.plan_request())?;
+    let scenes = rt.subscriber::<SceneEstimate>(&rt.names.scene_estimate())?;
+    let results = rt.publisher::<PlanResult>(&rt.names.plan_result())?;
     run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;
@@ -70,18 +60,14 @@ fn run(args: Args) -> Result<(), String> {
         }
         for r in pending {
             match member.answer(&r, rt.clock.now_ns()) {
-                Ok(Some(answer)) => results.publish(&rt.clock, r.header.stamp_ns, |out| {
-                    // The header is the publisher's (sequence, source, stamp at send).
-                    let header = out.header;
-                    *out = *answer;
-                    out.header = header;
-                })?,
+                // The header is the publisher's (sequence, source, stamp at send); the source
+                // stamp is the request's.
+                Ok(Some(answer)) => results.publish_copy(&rt.clock, &answer)?,
                 Ok(None) => {}
                 Err(e) => eprintln!("homearm-planner: request {}: {e}", r.request_id),
             }
         }
         Ok(Control::Continue)
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     Ok(())
 }

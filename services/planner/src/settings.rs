@@ -224,34 +224,17 @@ impl Default for PlannerSettings {
     }
 }
 
-/// A settings error naming the file and the field.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}: {field}: {message}")]
-pub struct SettingsError {
-    pub file: String,
-    pub field: String,
-    pub message: String,
-}
+pub use homearm_settings::SettingsError;
 
 impl PlannerSettings {
     /// Reads and validates `config/planner.toml`.
     pub fn load(path: &Path) -> Result<Self, SettingsError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SettingsError {
-            file: file.clone(),
-            field: "file".into(),
-            message: format!("cannot read: {e}"),
-        })?;
-        Self::parse(&text, &file)
+        Self::parse(&homearm_settings::read(path)?, &path.display().to_string())
     }
 
     /// Parses and validates settings text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, SettingsError> {
-        let f: File = toml::from_str(text).map_err(|e| SettingsError {
-            file: file.into(),
-            field: "toml".into(),
-            message: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let f: File = homearm_settings::parse(text, file)?;
         let s = Self {
             trajopt: f.trajopt,
             seeds: if f.seed.is_empty() {
@@ -274,11 +257,8 @@ impl PlannerSettings {
                 .collect(),
             default_deadline_ms: f.default_deadline_ms,
         };
-        s.validate().map_err(|(field, message)| SettingsError {
-            file: file.into(),
-            field,
-            message,
-        })?;
+        s.validate()
+            .map_err(|(field, message)| SettingsError::new(file, &field, message))?;
         Ok(s)
     }
 

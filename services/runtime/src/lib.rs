@@ -30,6 +30,21 @@ use homearm_ipc_types::system::{Heartbeat, ServiceState};
 use homearm_ipc_types::{Label, ServiceNames, Source};
 use iceoryx2::prelude::*;
 
+/// What a service process's `run` returns: any error ends the process ([`service_exit`]).
+pub type ServiceResult = Result<(), Box<dyn std::error::Error>>;
+
+/// A service process's exit code: 0, else its error on stderr after `program` and 2 (its
+/// configuration or arguments are unusable, or its ports cannot be created).
+pub fn service_exit(program: &str, result: ServiceResult) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{program}: {e}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
 /// Removes the resources of dead nodes (processes killed with -9) of this system: creating a node
 /// cleans them up, and so does the explicit call for any left over.
 pub fn cleanup_dead_nodes(ipc: &IpcConfig) -> Result<(), RuntimeError> {

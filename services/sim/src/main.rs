@@ -13,7 +13,7 @@ use homearm_ipc_types::sim::{
 };
 use homearm_ipc_types::system::{Fault, Severity};
 use homearm_ipc_types::{Label, Source};
-use homearm_runtime::{Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime};
+use homearm_runtime::{Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime, ServiceResult, service_exit};
 use homearm_sim::camera::{self, CameraParams, DetectorParams};
 use homearm_sim::service::{Output, SimLoop};
 use homearm_sim::{Sim, SimParams};
@@ -75,26 +75,19 @@ fn publish_fault(
 }
 
 fn main() -> std::process::ExitCode {
-    let args = Args::parse();
-    match run(args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("homearm-sim: {e}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    service_exit("homearm-sim", run(Args::parse()))
 }
 
-fn run(args: Args) -> Result<(), String> {
+fn run(args: Args) -> ServiceResult {
     if !(args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 1000.0) {
-        return Err(format!("--rate-hz {}: accepted (0, 1000]", args.rate_hz));
+        return Err(format!("--rate-hz {}: accepted (0, 1000]", args.rate_hz).into());
     }
     for (name, v) in [
         ("--miss-rate", args.miss_rate),
         ("--false-positive-rate", args.false_positive_rate),
     ] {
         if !(0.0..=1.0).contains(&v) {
-            return Err(format!("{name} {v}: accepted 0..=1"));
+            return Err(format!("{name} {v}: accepted 0..=1").into());
         }
     }
     let detector = DetectorParams {
@@ -103,9 +96,9 @@ fn run(args: Args) -> Result<(), String> {
         ..DetectorParams::default()
     };
     let dir = homearm_runtime::config_dir(args.config);
-    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).map_err(|e| e.to_string())?;
+    let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml"))?;
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
-    let scene = homearm_scene::Scene::load(&scene_path).map_err(|e| e.to_string())?;
+    let scene = homearm_scene::Scene::load(&scene_path)?;
     let q0 = robot
         .both_arms_at(&args.start, args.neck)
         .map_err(|e| format!("--start: {e}"))?;
@@ -113,24 +106,15 @@ fn run(args: Args) -> Result<(), String> {
 
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
-    let rt = Runtime::new(&ipc, &name, Source::Sim, 0).map_err(|e| e.to_string())?;
-    let e = |x: homearm_runtime::RuntimeError| x.to_string();
-    let joint_state = rt.publisher::<JointState>(&rt.names.joint_state()).map_err(e)?;
-    let hand_range = rt.publisher::<HandRange>(&rt.names.hand_range()).map_err(e)?;
-    let truth = rt.publisher::<GroundTruth>(&rt.names.ground_truth()).map_err(e)?;
-    let status = rt
-        .publisher::<TrajectoryStatus>(&rt.names.trajectory_status())
-        .map_err(e)?;
-    let faults = rt.publisher::<Fault>(&rt.names.fault()).map_err(e)?;
-    let applied = rt
-        .publisher::<CommandApplied>(&rt.names.command_applied())
-        .map_err(e)?;
-    let trajectories = rt
-        .subscriber::<JointTrajectory>(&rt.names.joint_trajectory())
-        .map_err(e)?;
-    let hands = rt
-        .subscriber::<HandCommand>(&rt.names.hand_command())
-        .map_err(e)?;
+    let rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;
+    let joint_state = rt.publisher::<JointState>(&rt.names.joint_state())?;
+    let hand_range = rt.publisher::<HandRange>(&rt.names.hand_range())?;
+    let truth = rt.publisher::<GroundTruth>(&rt.names.ground_truth())?;
+    let status = rt.publisher::<TrajectoryStatus>(&rt.names.trajectory_status())?;
+    let faults = rt.publisher::<Fault>(&rt.names.fault())?;
+    let applied = rt.publisher::<CommandApplied>(&rt.names.command_applied())?;
+    let trajectories = rt.subscriber::<JointTrajectory>(&rt.names.joint_trajectory())?;
+    let hands = rt.subscriber::<HandCommand>(&rt.names.hand_command())?;
 
     // Sim time runs from the monotonic clock's reading at start. In real time messages carry the
     // wall clock (which the sim clock follows to within the loop's jitter, so the stamps show the
@@ -179,8 +163,8 @@ fn run(args: Args) -> Result<(), String> {
         (None, None)
     } else {
         (
-            Some(rt.publisher::<DepthFrame>(&rt.names.depth_frame()).map_err(e)?),
-            Some(rt.publisher::<Detections>(&rt.names.detections()).map_err(e)?),
+            Some(rt.publisher::<DepthFrame>(&rt.names.depth_frame())?),
+            Some(rt.publisher::<Detections>(&rt.names.detections())?),
         )
     };
     if args.realtime {
@@ -199,13 +183,11 @@ fn run(args: Args) -> Result<(), String> {
         }
         // Commands arriving since the last step, each announced with the step it took effect at.
         let mut cmds: Vec<Box<JointTrajectory>> = Vec::new();
-        trajectories
-            .receive(|t| {
-                let mut b: Box<JointTrajectory> = homearm_ipc_types::Payload::boxed_zeroed();
-                *b = *t;
-                cmds.push(b);
-            })
-            .map_err(e)?;
+        trajectories.receive(|t| {
+            let mut b: Box<JointTrajectory> = homearm_ipc_types::Payload::boxed_zeroed();
+            *b = *t;
+            cmds.push(b);
+        })?;
         let announce = |kind: u32, h: &homearm_ipc_types::Header, ms: u64| {
             applied.publish(&clock, 0, |a| {
                 a.sim_ms = ms;
@@ -216,13 +198,13 @@ fn run(args: Args) -> Result<(), String> {
         };
         for t in cmds {
             sim.apply_trajectory(&t);
-            announce(APPLIED_TRAJECTORY, &t.header, sim.ms()).map_err(e)?;
+            announce(APPLIED_TRAJECTORY, &t.header, sim.ms())?;
         }
         let mut hcmds = Vec::new();
-        hands.receive(|h| hcmds.push(*h)).map_err(e)?;
+        hands.receive(|h| hcmds.push(*h))?;
         for h in hcmds {
             sim.apply_hand(&h);
-            announce(APPLIED_HAND, &h.header, sim.ms()).map_err(e)?;
+            announce(APPLIED_HAND, &h.header, sim.ms())?;
         }
         // Invalid commands (NaN, bad lengths) were dropped at the edge: say so with a fault.
         let dropped = rt.dropped_invalid();
@@ -238,8 +220,7 @@ fn run(args: Args) -> Result<(), String> {
                 &clock,
                 homearm_sim::fault::INVALID_MESSAGE,
                 &format!("command dropped: {why}"),
-            )
-            .map_err(e)?;
+            )?;
         }
 
         due.clear();
@@ -248,15 +229,11 @@ fn run(args: Args) -> Result<(), String> {
         clock.advance_to(now);
         for o in due.drain(..) {
             match o {
-                Output::Fault(f) => publish_fault(&faults, &clock, f.code, &f.text).map_err(e)?,
-                Output::JointState => joint_state
-                    .publish(&clock, 0, |m| sim.sim.fill_joint_state(m))
-                    .map_err(e)?,
-                Output::HandRange(r) => hand_range.publish(&clock, 0, |m| r.fill(m)).map_err(e)?,
-                Output::GroundTruth => truth
-                    .publish(&clock, 0, |m| sim.sim.fill_ground_truth(m))
-                    .map_err(e)?,
-                Output::Status(s) => status.publish(&clock, 0, |m| s.fill(m)).map_err(e)?,
+                Output::Fault(f) => publish_fault(&faults, &clock, f.code, &f.text)?,
+                Output::JointState => joint_state.publish(&clock, 0, |m| sim.sim.fill_joint_state(m))?,
+                Output::HandRange(r) => hand_range.publish(&clock, 0, |m| r.fill(m))?,
+                Output::GroundTruth => truth.publish(&clock, 0, |m| sim.sim.fill_ground_truth(m))?,
+                Output::Status(s) => status.publish(&clock, 0, |m| s.fill(m))?,
                 Output::Camera { frame_seq } => {
                     let job = sim.sim.render_job(now, args.seed ^ frame_seq);
                     match (&depth_inline, &dets_inline) {
@@ -264,9 +241,8 @@ fn run(args: Args) -> Result<(), String> {
                             let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
                             dp.publish_reusing(&clock, now, |d| {
                                 camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
-                            })
-                            .map_err(e)?;
-                            dt.publish(&clock, now, |p| copy_detections(p, &det)).map_err(e)?;
+                            })?;
+                            dt.publish(&clock, now, |p| copy_detections(p, &det))?;
                         }
                         // A frame still rendering: skip this one rather than block the control loop.
                         _ => {
@@ -276,7 +252,7 @@ fn run(args: Args) -> Result<(), String> {
                 }
             }
         }
-        rt.heartbeat_if_due().map_err(e)?;
+        rt.heartbeat_if_due()?;
         if args.realtime {
             deadline += 1_000_000;
             sleep_until(deadline, &mut lateness);
