@@ -349,3 +349,39 @@ fn bench_pick_by_label_skips_scenes_without_it() {
         "{v}"
     );
 }
+
+/// Generated scene 7's tea box (6.4 x 5.8 cm, 0.69 m out, 6.5 cm tall) has no reachable grasp
+/// through its end faces; through a long face (the fingers across its 6.4 cm side) it has, and
+/// the pick lifts it that way.
+#[test]
+fn pick_lifts_a_tea_box_through_a_long_face() {
+    let prefix = unique_prefix("picktea");
+    let dir = Scratch::new(&prefix);
+    let scene = dir.0.join("scene7.toml");
+    let out = homearm(&[
+        "scene",
+        "generate",
+        "--seed",
+        "7",
+        "--objects",
+        "10",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let truth = homearm_scene::generate(7, 10).unwrap();
+    let tea: Vec<_> = truth.objects.iter().filter(|o| o.label == "tea_box").collect();
+    assert_eq!(tea.len(), 1);
+    let v = lifts("picktea", scene.to_str().unwrap(), &["--object", "tea_box"]);
+    assert_eq!(v["object"]["label"].as_str(), Some("tea_box"), "{v}");
+    let z: Vec<f64> = serde_json::from_value(v["approach_axis"].clone()).unwrap();
+    let horizontal = nalgebra::Vector3::new(z[0], z[1], 0.0).normalize();
+    // The long side is the box's x (its size is given long side first).
+    let t = tea[0];
+    assert!(t.dimensions[0] > t.dimensions[1]);
+    let long = t.base_from_object.rotation * nalgebra::Vector3::x();
+    assert!(
+        horizontal.dot(&long).abs() < 30f64.to_radians().sin(),
+        "approach {z:?}, the box's long side {long:?}: {v}"
+    );
+}

@@ -116,6 +116,8 @@ pub struct PickReport {
     pub lifted_m: f64,
     /// Whether the arm is back at ready after a failure.
     pub returned_to_ready: bool,
+    /// The tool's axis (base frame) at the end of the last final approach, if one ended.
+    pub approach_axis: Option<[f64; 3]>,
 }
 
 impl PickReport {
@@ -140,6 +142,7 @@ impl PickReport {
             "lifted_m": self.lifted_m,
             "sensor_to_plan_ms": self.sensor_to_plan_ms,
             "returned_to_ready": self.returned_to_ready,
+            "approach_axis": self.approach_axis,
             "detail": self.detail,
         })
     }
@@ -711,6 +714,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         sensor_to_plan_ms: None,
         lifted_m: 0.0,
         returned_to_ready: false,
+        approach_axis: None,
     };
     if let Some(arm) = o.arm {
         p.set_arm(arm, false).map_err(|e| e.1)?;
@@ -932,6 +936,7 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
         stage(report, "execute", t0);
         let t0 = Instant::now();
         let axis = approach(p, &target)?;
+        report.approach_axis = Some(axis.into());
         stage(report, "approach", t0);
         let t0 = Instant::now();
         let before = p.truth()?;
