@@ -127,3 +127,47 @@ fn bench_heuristic_quick_json() {
         }
     }
 }
+
+/// Output files the benchmarks cannot write are refused before any planning (exit 2, one line,
+/// nothing on stdout), not after a long run whose result would be lost.
+#[test]
+fn unwritable_outputs_are_refused_before_the_run() {
+    let cfg = config().display().to_string();
+    let dir = std::env::temp_dir().display().to_string();
+    for (args, needle) in [
+        (
+            &[
+                "bench",
+                "table2",
+                "--quick",
+                "--plot",
+                "/nonexistent-homearm/t.png",
+            ][..],
+            "does not exist",
+        ),
+        (
+            &["bench", "table2", "--quick", "--plot", "t.jpg"],
+            "accepted: a .png file",
+        ),
+        (&["bench", "table2", "--quick", "--csv", &dir], "is a folder"),
+        (
+            &["bench", "triangles", "--plot", "/nonexistent-homearm/t.png"],
+            "does not exist",
+        ),
+        (
+            &["latency", "transport", "--plot", "/nonexistent-homearm/l.png"],
+            "does not exist",
+        ),
+    ] {
+        let mut a = args.to_vec();
+        a.extend_from_slice(&["--json", "--config", &cfg]);
+        let out = homearm(&a);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+        assert!(
+            err.contains(needle) && err.trim().lines().count() == 1,
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -94,7 +94,15 @@ fn pool_race_kills_losers_and_refills() {
 #[test]
 fn plan_rejects_bad_arguments() {
     let config = repo().join("config").display().to_string();
-    let cases: [&[&str]; 8] = [
+    let cases: [&[&str]; 9] = [
+        &[
+            "--start",
+            "wing",
+            "--object",
+            "1",
+            "--out",
+            "/nonexistent-homearm/plan.json",
+        ],
         &["--start", "sideways", "--object", "1"],
         &["--start", "0.1,0.2", "--object", "1"],
         &["--start", "wing", "--object", "99"],

@@ -29,3 +29,55 @@ impl std::fmt::Display for InputError {
 }
 
 impl std::error::Error for InputError {}
+
+/// Checks before any work that option `flag` names a file that can be written: its folder
+/// exists, it is not itself a folder, and it ends in `.{extension}` when one is required (so a
+/// long benchmark does not run to lose its result at the end).
+pub fn check_output(flag: &str, path: &std::path::Path, extension: Option<&str>) -> Result<(), InputError> {
+    let fail = |why: &str| Err(InputError(format!("{flag} {}: {why}", path.display())));
+    if path.is_dir() {
+        return fail("is a folder; give a file");
+    }
+    let folder = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    if !folder.is_dir() {
+        return fail(&format!("the folder {} does not exist", folder.display()));
+    }
+    if let Some(ext) = extension
+        && !path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case(ext))
+    {
+        return fail(&format!("accepted: a .{ext} file"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_output;
+    use std::path::Path;
+
+    #[test]
+    fn outputs_are_checked_before_the_work() {
+        let dir = std::env::temp_dir();
+        assert_eq!(check_output("--plot", &dir.join("a.png"), Some("png")), Ok(()));
+        assert_eq!(check_output("--out", Path::new("plan.json"), None), Ok(()));
+        for (path, ext, needle) in [
+            (dir.clone(), None, "is a folder"),
+            (
+                dir.join("nonexistent-homearm-folder/a.png"),
+                Some("png"),
+                "does not exist",
+            ),
+            (dir.join("a.jpg"), Some("png"), "accepted: a .png file"),
+            (dir.join("a"), Some("png"), "accepted: a .png file"),
+        ] {
+            let e = check_output("--plot", &path, ext).unwrap_err();
+            assert!(e.0.starts_with("--plot ") && e.0.contains(needle), "{e}");
+        }
+    }
+}
