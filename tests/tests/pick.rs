@@ -385,3 +385,33 @@ fn pick_lifts_a_tea_box_through_a_long_face() {
         "approach {z:?}, the box's long side {long:?}: {v}"
     );
 }
+
+/// Generated scene 223: the graspable cylinder nearest the right shoulder, a 4.6 cm-radius jar,
+/// is reachable only with the approach tilted 40 degrees (grasp-ik's second tilted try), and
+/// such a steep grasp of it missed; pick asks for the other candidates first and takes the cup
+/// with the left arm's horizontal approach.
+#[test]
+fn pick_prefers_a_gentle_grasp_of_another_object_to_a_steep_one() {
+    let prefix = unique_prefix("picksteep");
+    let dir = Scratch::new(&prefix);
+    let scene = dir.0.join("scene223.toml");
+    let out = homearm(&[
+        "scene",
+        "generate",
+        "--seed",
+        "223",
+        "--objects",
+        "10",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = lifts("picksteep", scene.to_str().unwrap(), &[]);
+    assert_eq!(
+        (v["object"]["label"].as_str(), v["arm"].as_str()),
+        (Some("cup"), Some("left")),
+        "{v}"
+    );
+    let z: Vec<f64> = serde_json::from_value(v["approach_axis"].clone()).unwrap();
+    assert!(z[2].abs() < 0.05, "a horizontal approach: {z:?}");
+}

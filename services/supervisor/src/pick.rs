@@ -209,6 +209,8 @@ const GRASP_ATTEMPTS: usize = 2;
 const RETREAT_M: f64 = 0.06;
 /// Candidate objects tried for a reachable grasp.
 const MAX_CANDIDATES: usize = 5;
+/// Slack on "steeper than the first tilted try", degrees (the grasp pose's rotation round trip).
+const STEEP_TOL_DEG: f64 = 0.5;
 /// Time allowed for messages that should come at once (a grasp answer, a fresh estimate).
 const ANSWER_WAIT: Duration = Duration::from_secs(5);
 
@@ -238,6 +240,9 @@ struct Pick<'a> {
     plan_ready_at: Option<Instant>,
     /// The outcome of the last pool race.
     plan_outcome: Option<Outcome>,
+    /// grasp-ik's first tilted try (degrees) when it has steeper ones after it: answers steeper
+    /// than this are a last resort (see [`Pick::grasp`]).
+    gentle_tilt_deg: Option<f64>,
     next_id: u64,
 }
 
@@ -248,6 +253,9 @@ impl<'a> Pick<'a> {
         let robot = Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| e.to_string())?;
         let settings = PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| e.to_string())?;
         let (chain, vmax) = arm_chain(&robot, &settings, arm_group(Arm::Right, false))?;
+        let grasp = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml"))?;
+        let gentle_tilt_deg = (grasp.tilted_approach_deg > 0.0 && grasp.tilted_approach_tries > 1)
+            .then_some(grasp.tilted_approach_deg);
         let rt = Runtime::new(
             &system.config.ipc,
             &format!("pick-{}", std::process::id()),
@@ -269,6 +277,7 @@ impl<'a> Pick<'a> {
             pool: PoolClient::new(system)?,
             plan_ready_at: None,
             plan_outcome: None,
+            gentle_tilt_deg,
             rt,
             system,
             robot,
@@ -540,8 +549,8 @@ impl<'a> Pick<'a> {
     }
 
     /// Ranked goals for an object of the latest estimate, each with its grasp pose's index (its
-    /// approach angle).
-    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<(Vec<f64>, u32)>> {
+    /// approach angle) and how far its approach tilts below horizontal, degrees.
+    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<(Vec<f64>, u32, f64)>> {
         self.next_id += 1;
         let id = self.next_id;
         self.grasps
@@ -591,8 +600,23 @@ impl<'a> Pick<'a> {
         }
         Ok(answer.goals[..answer.n_goals as usize]
             .iter()
-            .map(|g| (g.q[..g.n_joints as usize].to_vec(), g.grasp_index))
+            .map(|g| {
+                let q = g.grasp_quat;
+                let z = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    q[3], q[0], q[1], q[2],
+                )) * Vector3::z();
+                let tilt_deg = (-z.z).clamp(-1.0, 1.0).asin().to_degrees();
+                (g.q[..g.n_joints as usize].to_vec(), g.grasp_index, tilt_deg)
+            })
             .collect())
+    }
+
+    /// Whether every goal of an answer approaches steeper than grasp-ik's first tilted try (its
+    /// later, steeper tries, or a box's top grasp): such grasps fail more often (the fingers
+    /// close on a tilted section), so pick takes one only when no target has a gentler one.
+    fn steep(&self, goals: &[(Vec<f64>, u32, f64)]) -> bool {
+        self.gentle_tilt_deg
+            .is_some_and(|gentle| goals.iter().all(|g| g.2 > gentle + STEEP_TOL_DEG))
     }
 
     /// Races the pool from the current configuration to one of `goals`; the trajectory, the kill
@@ -847,8 +871,10 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
     // The first candidate with a reachable grasp (with no --object: the nearest graspable
     // cylinder, up to MAX_CANDIDATES of them), by the right arm, else the left, else either with
     // the waist bending.
+    // A steep answer (see `Pick::steep`) is kept until every candidate has been asked.
     let t0 = Instant::now();
     let mut chosen = None;
+    let mut steep = None;
     let mut tried = Vec::new();
     'search: for target in candidates.into_iter().take(MAX_CANDIDATES) {
         report.object = Some(target);
@@ -862,6 +888,9 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
         {
             p.set_arm(arm, torso)?;
             match p.grasp(&target) {
+                Ok(goals) if p.steep(&goals) => {
+                    steep = steep.or(Some((target, goals, arm, torso)));
+                }
                 Ok(goals) => {
                     chosen = Some((target, goals));
                     break 'search;
@@ -869,6 +898,13 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
                 Err(e) => tried.push(e.1),
             }
         }
+    }
+    if chosen.is_none()
+        && let Some((target, goals, arm, torso)) = steep
+    {
+        p.set_arm(arm, torso)?;
+        report.object = Some(target);
+        chosen = Some((target, goals));
     }
     stage(report, "grasp_ik", t0);
     let (target, survey_goals) = chosen.ok_or_else(|| (PickOutcome::NoReachableGrasp, tried.join("; ")))?;
