@@ -35,6 +35,25 @@ fn system(dir: &Path, prefix: &str, scene: &Path) -> String {
     path.display().to_string()
 }
 
+/// Generated scene `seed` of 10 objects (as `homearm bench pick` makes them), written by
+/// `homearm scene generate` into a scratch folder (kept while the first value lives).
+fn generated_scene(tag: &str, seed: u64) -> (Scratch, std::path::PathBuf) {
+    let dir = Scratch::new(&unique_prefix(tag));
+    let scene = dir.0.join(format!("scene{seed}.toml"));
+    let out = homearm(&[
+        "scene",
+        "generate",
+        "--seed",
+        &seed.to_string(),
+        "--objects",
+        "10",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    (dir, scene)
+}
+
 fn pick(args: &[&str]) -> (Option<i32>, Value) {
     let mut a = vec!["pick", "--json"];
     a.extend_from_slice(args);
@@ -208,20 +227,7 @@ fn pick_lifts_the_wide_cereal_box_with_the_waist() {
 /// approach tilted down 20 degrees, does, and the tilted palm approach and the lift follow.
 #[test]
 fn pick_reaches_a_far_low_cup_with_a_tilted_approach() {
-    let prefix = unique_prefix("picktiltscene");
-    let dir = Scratch::new(&prefix);
-    let scene = dir.0.join("scene213.toml");
-    let out = homearm(&[
-        "scene",
-        "generate",
-        "--seed",
-        "213",
-        "--objects",
-        "10",
-        "--out",
-        scene.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_dir, scene) = generated_scene("picktiltscene", 213);
     let v = lifts("picktilt", scene.to_str().unwrap(), &[]);
     assert_eq!(
         (
@@ -355,20 +361,7 @@ fn bench_pick_by_label_skips_scenes_without_it() {
 /// the pick lifts it that way.
 #[test]
 fn pick_lifts_a_tea_box_through_a_long_face() {
-    let prefix = unique_prefix("picktea");
-    let dir = Scratch::new(&prefix);
-    let scene = dir.0.join("scene7.toml");
-    let out = homearm(&[
-        "scene",
-        "generate",
-        "--seed",
-        "7",
-        "--objects",
-        "10",
-        "--out",
-        scene.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_dir, scene) = generated_scene("picktea", 7);
     let truth = homearm_scene::generate(7, 10).unwrap();
     let tea: Vec<_> = truth.objects.iter().filter(|o| o.label == "tea_box").collect();
     assert_eq!(tea.len(), 1);
@@ -392,20 +385,7 @@ fn pick_lifts_a_tea_box_through_a_long_face() {
 /// with the left arm's horizontal approach.
 #[test]
 fn pick_prefers_a_gentle_grasp_of_another_object_to_a_steep_one() {
-    let prefix = unique_prefix("picksteep");
-    let dir = Scratch::new(&prefix);
-    let scene = dir.0.join("scene223.toml");
-    let out = homearm(&[
-        "scene",
-        "generate",
-        "--seed",
-        "223",
-        "--objects",
-        "10",
-        "--out",
-        scene.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_dir, scene) = generated_scene("picksteep", 223);
     let v = lifts("picksteep", scene.to_str().unwrap(), &[]);
     assert_eq!(
         (v["object"]["label"].as_str(), v["arm"].as_str()),
