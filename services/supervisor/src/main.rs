@@ -1141,14 +1141,18 @@ fn run(cli: Cli) -> Result<(), Failure> {
             if json {
                 print_json(&v);
             } else {
+                let ms = |x: &serde_json::Value| x.as_f64().map_or("-".to_string(), |m| format!("{m:.1} ms"));
                 println!(
-                    "{} scenes ({} skipped): success {:.0}%, failures {}; sensor to plan p50 {:.1} ms, p95 {:.1} ms",
+                    "{} scenes: {} picks, {} skipped (no such object); success {}, failures {}; sensor to plan p50 {}, p95 {}",
                     v["scenes"],
+                    v["picks"],
                     v["skipped_seeds"].as_array().map_or(0, Vec::len),
-                    v["success_rate"].as_f64().unwrap_or(0.0) * 100.0,
+                    v["success_rate"]
+                        .as_f64()
+                        .map_or("-".to_string(), |r| format!("{:.0}%", r * 100.0)),
                     v["failures"],
-                    v["sensor_to_plan_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
-                    v["sensor_to_plan_ms"]["p95"].as_f64().unwrap_or(f64::NAN)
+                    ms(&v["sensor_to_plan_ms"]["p50"]),
+                    ms(&v["sensor_to_plan_ms"]["p95"])
                 );
             }
         }
