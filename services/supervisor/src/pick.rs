@@ -19,6 +19,7 @@ use homearm_ipc_types::perception::{ObjectEstimate, ObjectKind, SceneEstimate, S
 use homearm_ipc_types::plan::{LATEST_SCENE, PlannerKind};
 use homearm_ipc_types::sim::{Arm, ExecutionState, GroundTruth, HandRange, JointState, TrajectoryStatus};
 use homearm_ipc_types::{Payload, Source};
+use homearm_perception::cloud::rigid_pose;
 use homearm_planner::Outcome;
 use homearm_planner::settings::PlannerSettings;
 use homearm_planner::timing::{Timed, parameterize};
@@ -241,7 +242,7 @@ struct Pick<'a> {
     /// The outcome of the last pool race.
     plan_outcome: Option<Outcome>,
     /// grasp-ik's first tilted try (degrees) when it has steeper ones after it: answers steeper
-    /// than this are a last resort (see [`Pick::grasp`]).
+    /// than this are a last resort (see [`Pick::steep`]).
     gentle_tilt_deg: Option<f64>,
     next_id: u64,
 }
@@ -601,11 +602,13 @@ impl<'a> Pick<'a> {
         Ok(answer.goals[..answer.n_goals as usize]
             .iter()
             .map(|g| {
-                let q = g.grasp_quat;
-                let z = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                    q[3], q[0], q[1], q[2],
-                )) * Vector3::z();
-                let tilt_deg = (-z.z).clamp(-1.0, 1.0).asin().to_degrees();
+                // The answer is validated: its grasp poses are rigid.
+                let tilt_deg = rigid_pose(&g.grasp_position, &g.grasp_quat).map_or(0.0, |pose| {
+                    (-(pose.rotation * Vector3::z()).z)
+                        .clamp(-1.0, 1.0)
+                        .asin()
+                        .to_degrees()
+                });
                 (g.q[..g.n_joints as usize].to_vec(), g.grasp_index, tilt_deg)
             })
             .collect())
@@ -812,10 +815,10 @@ fn approach(p: &mut Pick<'_>, target: &ObjectEstimate) -> Step<Vector3<f64>> {
     let (half_width, back) = if target.kind == ObjectKind::Cylinder as u32 {
         (d[0], 0.0)
     } else {
-        let q = target.quat;
-        let rot =
-            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
-        let (half, width) = box_face_toward(&axis, &(rot * Vector3::x()), d);
+        // The estimate is validated: its pose is rigid.
+        let box_x = rigid_pose(&target.position, &target.quat)
+            .map_or(Vector3::x(), |pose| pose.rotation * Vector3::x());
+        let (half, width) = box_face_toward(&axis, &box_x, d);
         let depth = box_grasp_depth(width).unwrap_or(0.0);
         (half.min(depth), (half - depth).max(0.0))
     };
