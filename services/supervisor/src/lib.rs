@@ -30,10 +30,17 @@ impl std::fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
-/// Checks before any work that option `flag` names a file that can be written: its folder
-/// exists, it is not itself a folder, and it ends in `.{extension}` when one is required (so a
-/// long benchmark does not run to lose its result at the end).
-pub fn check_output(flag: &str, path: &std::path::Path, extension: Option<&str>) -> Result<(), InputError> {
+/// Checks before any work that option `flag`, when given, names a file that can be written: its
+/// folder exists, it is not itself a folder, and it ends in `.{extension}` when one is required
+/// (so a long benchmark does not run to lose its result at the end).
+pub fn check_output(
+    flag: &str,
+    path: Option<&std::path::Path>,
+    extension: Option<&str>,
+) -> Result<(), InputError> {
+    let Some(path) = path else {
+        return Ok(());
+    };
     let fail = |why: &str| Err(InputError(format!("{flag} {}: {why}", path.display())));
     if path.is_dir() {
         return fail("is a folder; give a file");
@@ -64,8 +71,12 @@ mod tests {
     #[test]
     fn outputs_are_checked_before_the_work() {
         let dir = std::env::temp_dir();
-        assert_eq!(check_output("--plot", &dir.join("a.png"), Some("png")), Ok(()));
-        assert_eq!(check_output("--out", Path::new("plan.json"), None), Ok(()));
+        assert_eq!(
+            check_output("--plot", Some(&dir.join("a.png")), Some("png")),
+            Ok(())
+        );
+        assert_eq!(check_output("--out", Some(Path::new("plan.json")), None), Ok(()));
+        assert_eq!(check_output("--out", None, None), Ok(()));
         for (path, ext, needle) in [
             (dir.clone(), None, "is a folder"),
             (
@@ -76,7 +87,7 @@ mod tests {
             (dir.join("a.jpg"), Some("png"), "accepted: a .png file"),
             (dir.join("a"), Some("png"), "accepted: a .png file"),
         ] {
-            let e = check_output("--plot", &path, ext).unwrap_err();
+            let e = check_output("--plot", Some(&path), ext).unwrap_err();
             assert!(e.0.starts_with("--plot ") && e.0.contains(needle), "{e}");
         }
     }

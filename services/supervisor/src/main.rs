@@ -638,9 +638,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 let keys: Vec<&str> = homearm_supervisor::latency::CASES.iter().map(|k| k.key).collect();
                 return Err(InputError(format!("--case '{c}': accepted {}", keys.join(", "))).into());
             }
-            if let Some(p) = &plot {
-                homearm_supervisor::check_output("--plot", p, Some("png"))?;
-            }
+            homearm_supervisor::check_output("--plot", plot.as_deref(), Some("png"))?;
             let (v, rows) = homearm_supervisor::latency::transport(n, n_depth, case.as_deref(), |k| {
                 eprintln!("measuring {k} ...")
             })
@@ -765,7 +763,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             {
                 return Err(InputError(format!("--duration {d}: a positive number of seconds")).into());
             }
-            homearm_supervisor::check_output("--out", &out, None)?;
+            homearm_supervisor::check_output("--out", Some(&out), None)?;
             let all = homearm_ipc_types::ServiceNames::new(&sys.config.ipc.prefix).all();
             homearm_supervisor::recording::select_topics(all, &topics)?;
             let deadline =
@@ -948,9 +946,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 .iter()
                 .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
                 .collect::<Result<Vec<_>, _>>()?;
-            if let Some(p) = &plot {
-                homearm_supervisor::check_output("--plot", p, Some("png"))?;
-            }
+            homearm_supervisor::check_output("--plot", plot.as_deref(), Some("png"))?;
             let dir = robot_cli::config_dir(cfg);
             let bar = progress_bar(poses * triangles.len() * planners.len(), "plans");
             let v = bench_plan::triangles(&dir, &triangles, poses, &planners, deadline, piece_cell_m, |m| {
@@ -1017,12 +1013,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 .iter()
                 .map(|p| homearm_supervisor::plan_cli::PlannerChoice::parse(p))
                 .collect::<Result<Vec<_>, _>>()?;
-            if let Some(p) = &csv {
-                homearm_supervisor::check_output("--csv", p, None)?;
-            }
-            if let Some(p) = &plot {
-                homearm_supervisor::check_output("--plot", p, Some("png"))?;
-            }
+            homearm_supervisor::check_output("--csv", csv.as_deref(), None)?;
+            homearm_supervisor::check_output("--plot", plot.as_deref(), Some("png"))?;
             let dir = robot_cli::config_dir(cfg);
             let o = bench_plan::Table2Options {
                 quick,
@@ -1225,9 +1217,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 _ => return Err(InputError("give --target x,y,z or --object ID".into()).into()),
             };
             let deadline = deadline_ms.map(deadline_arg).transpose()?;
-            if let Some(p) = &out {
-                homearm_supervisor::check_output("--out", p, None)?;
-            }
+            homearm_supervisor::check_output("--out", out.as_deref(), None)?;
             let dir = robot_cli::config_dir(cfg);
             let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
             let prepared = plan_cli::prepare(&dir, &scene, &start, &target)?;
