@@ -264,13 +264,8 @@ fn box_side_grasps_approach_the_end_faces_first() {
 /// more, with 8-value goals, the waist first and bent forward, each reaching its pose.
 #[test]
 fn the_waist_extends_the_reach() {
-    let (g, q) = setup();
-    let options = RequestOptions {
-        require_approach: true,
-        ..g.options
-    };
-    let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
-    let g = Grasper::new(g.robot, options, &cache).unwrap();
+    let (mut g, q) = setup();
+    g.options.require_approach = true;
     let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
     let reachable =
         |a: &homearm_grasp_ik::request::Answer| a.candidates.iter().filter(|c| !c.goals.is_empty()).count();
@@ -406,7 +401,7 @@ fn box_grasp_depth_fits_the_open_fingers() {
 /// has, every grasp pose approaching tilted down by that much.
 #[test]
 fn a_far_low_cup_is_reached_with_the_approach_tilted() {
-    let (g, q) = setup();
+    let (mut g, q) = setup();
     let scene = homearm_scene::generate(213, 10).unwrap();
     let cup = scene
         .objects
@@ -414,16 +409,10 @@ fn a_far_low_cup_is_reached_with_the_approach_tilted() {
         .find(|o| o.label == "cup" && o.base_from_object.translation.vector.x > 0.75)
         .expect("scene 213 has its far cup")
         .id;
-    let with_tilt = |tilt: f64| {
-        let options = RequestOptions {
-            require_approach: true,
-            tilted_approach_deg: tilt,
-            ..g.options
-        };
-        let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
-        Grasper::new(g.robot.clone(), options, &cache)
-            .unwrap()
-            .request_with(&scene, cup, Side::Right, true, GoalChoice::Natural, &q)
+    g.options.require_approach = true;
+    let mut with_tilt = |tilt: f64| {
+        g.options.tilted_approach_deg = tilt;
+        g.request_with(&scene, cup, Side::Right, true, GoalChoice::Natural, &q)
     };
     assert_eq!(with_tilt(0.0).unwrap_err(), GraspFailure::NoIkSolution);
     let a = with_tilt(20.0).unwrap();
@@ -439,20 +428,15 @@ fn a_far_low_cup_is_reached_with_the_approach_tilted() {
 /// second try's 40, every grasp pose approaching that steeply.
 #[test]
 fn a_second_tilted_try_goes_steeper() {
-    let (g, q) = setup();
+    let (mut g, q) = setup();
     let scene = homearm_scene::generate(6, 10).unwrap();
     let tea = scene.object(7).expect("scene 6 has object 7");
     assert_eq!(tea.label, "tea_box");
     assert!(tea.base_from_object.translation.vector.x > 0.78);
-    let tries = |n: u32| {
-        let options = RequestOptions {
-            require_approach: true,
-            tilted_approach_deg: 20.0,
-            tilted_approach_tries: n,
-            ..g.options
-        };
-        let cache = std::env::temp_dir().join(format!("homearm-grasp-test-{}", std::process::id()));
-        let g = Grasper::new(g.robot.clone(), options, &cache).unwrap();
+    g.options.require_approach = true;
+    g.options.tilted_approach_deg = 20.0;
+    let mut tries = |n: u32| {
+        g.options.tilted_approach_tries = n;
         [Side::Right, Side::Left].map(|side| g.request_with(&scene, 7, side, true, GoalChoice::Natural, &q))
     };
     assert!(tries(1).iter().all(|a| a == &Err(GraspFailure::NoIkSolution)));
