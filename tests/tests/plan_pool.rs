@@ -92,6 +92,93 @@ fn pool_race_kills_losers_and_refills() {
 }
 
 #[test]
+fn portfolio_races_leave_out_the_seeds_the_settings_keep_out() {
+    let settings = homearm_planner::PlannerSettings::load(&repo().join("config/planner.toml")).unwrap();
+    let out: Vec<String> = settings
+        .seeds
+        .iter()
+        .filter(|s| !s.portfolio)
+        .map(|s| s.name.clone())
+        .collect();
+    assert!(
+        !out.is_empty(),
+        "the shipped settings keep no seed out of portfolios"
+    );
+    // A pool of those seeds and BiRRT: a portfolio request runs BiRRT alone, a TrajOpt request
+    // those seeds alone.
+    let prefix = unique_prefix("portfolio");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    let config = repo().join("config").display().to_string();
+    let seeds: Vec<String> = out
+        .iter()
+        .map(|s| format!("{s:?}"))
+        .chain(["\"birrt\"".to_string()])
+        .collect();
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}]\n\
+             seeds = [{}]\n",
+            seeds.join(", ")
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    wait_for("the pool alive", WATCHDOG, || {
+        all_alive(system, seeds.len()).then_some(())
+    });
+    let pids = || -> Vec<u64> {
+        let s = status(system);
+        out.iter()
+            .map(|seed| {
+                s["services"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|v| v["name"] == format!("planner-{seed}"))
+                    .and_then(|v| v["pid"].as_u64())
+                    .unwrap_or_else(|| panic!("planner-{seed} in {s}"))
+            })
+            .collect()
+    };
+    let kept_out = pids();
+    for round in 0..2 {
+        let o = homearm(&[
+            "plan",
+            "--system",
+            system,
+            "--config",
+            &config,
+            "--start",
+            "hang",
+            "--object",
+            "1",
+            "--planner",
+            "portfolio",
+            "--json",
+        ]);
+        let v: Value = serde_json::from_slice(&o.stdout)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+        assert_eq!(v["outcome"], "Success", "round {round}: {v}");
+        assert_eq!(v["requested_planner"], "portfolio");
+        assert_eq!(v["seed"], "birrt", "round {round}: {v}");
+        // The seeds kept out neither ran nor were killed.
+        assert_eq!(v["members"].as_array().unwrap().len(), 1, "{v}");
+        assert_eq!(v["killed_pids"].as_array().unwrap().len(), 0, "{v}");
+        assert_eq!(pids(), kept_out);
+    }
+    // A TrajOpt request runs them.
+    let v = plan(system, &config);
+    assert_eq!(v["outcome"], "Success", "{v}");
+    assert_eq!(v["planner"], "trajopt");
+    assert!(out.iter().any(|s| v["seed"] == s.as_str()), "{v}");
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
+
+#[test]
 fn plan_rejects_bad_arguments() {
     let config = repo().join("config").display().to_string();
     let cases: [&[&str]; 9] = [

@@ -107,7 +107,7 @@ impl PoolMember {
     /// The member's result for a (validated) request, header included but for the send stamp and
     /// pid; `None` when the request is for another planner, or its group cannot be planned.
     pub fn answer(&mut self, r: &PlanRequest, stamp_ns: u64) -> Result<Option<Box<PlanResult>>, String> {
-        if !wire::answers(&self.method, r.planner) {
+        if !wire::answers(&self.method, r.planner, &self.settings) {
             return Ok(None);
         }
         let group = Group::from_code(r.group).unwrap_or(Group::RightArm);

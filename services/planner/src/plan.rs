@@ -272,16 +272,6 @@ impl Planner {
     }
 
     /// Names of the seeds, in settings order.
-    /// Names of the seeds raced in one process (`race = true`), in settings order.
-    pub fn raced_seed_names(&self) -> Vec<String> {
-        self.settings
-            .seeds
-            .iter()
-            .filter(|s| s.race)
-            .map(|s| s.name.clone())
-            .collect()
-    }
-
     pub fn seed_names(&self) -> Vec<String> {
         self.seeds.iter().map(|(n, _)| n.clone()).collect()
     }

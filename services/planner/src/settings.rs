@@ -83,6 +83,10 @@ pub struct SeedSettings {
     /// (The process pool runs the seeds `config/system.toml` lists.)
     #[serde(default = "yes")]
     pub race: bool,
+    /// Whether a portfolio race (this seed beside BiRRT) runs this seed, in-process and in the
+    /// process pool. Default true. A member more than the machine has cores slows every member.
+    #[serde(default = "yes")]
+    pub portfolio: bool,
 }
 
 fn yes() -> bool {
@@ -214,6 +218,7 @@ impl Default for PlannerSettings {
                 via: None,
                 via_q: None,
                 race: true,
+                portfolio: true,
             }],
             birrt: BiRrtSettings::default(),
             timing: TimingSettings::default(),
@@ -394,6 +399,7 @@ mod tests {
             ("[timing]\nvelocity_scale = 1.5", "timing.velocity_scale"),
             ("[[seed]]\nname = \"a\"\n[[seed]]\nname = \"a\"", "seed[1].name"),
             ("[[seed]]\nname = \"a b\"", "seed[0].name"),
+            ("[[seed]]\nname = \"a\"\nportfolio = 1", "toml"),
             (
                 "[[barrier]]\nname = \"w\"\ncenter = [0,0,0]\nsize = [0,1,1]",
                 "barrier[0].size",

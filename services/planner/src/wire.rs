@@ -3,6 +3,7 @@
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind};
 
 use crate::plan::{Method, Outcome, Plan};
+use crate::settings::PlannerSettings;
 use crate::timing::{Checks, Timed};
 
 /// The wire code of a method's planner.
@@ -13,9 +14,22 @@ pub fn planner_code(m: &Method) -> u32 {
     }
 }
 
-/// Whether a pool member running `m` answers a request for planner code `kind`.
-pub fn answers(m: &Method, kind: u32) -> bool {
-    kind == PlannerKind::Portfolio as u32 || kind == planner_code(m)
+/// Whether a pool member running `m` answers a request for planner code `kind`: its own
+/// planner's requests, and portfolio requests unless `settings` leave its seed out of them.
+pub fn answers(m: &Method, kind: u32, settings: &PlannerSettings) -> bool {
+    if kind == PlannerKind::Portfolio as u32 {
+        return in_portfolio(m, settings);
+    }
+    kind == planner_code(m)
+}
+
+/// Whether a portfolio race runs `m`: BiRRT always, a TrajOpt seed unless its settings say
+/// `portfolio = false` (a seed the settings do not list: yes).
+pub fn in_portfolio(m: &Method, settings: &PlannerSettings) -> bool {
+    match m {
+        Method::BiRrt => true,
+        Method::TrajOpt { seed } => settings.seed(seed).is_none_or(|s| s.portfolio),
+    }
 }
 
 /// The request's start and goals as vectors.
@@ -72,5 +86,32 @@ pub fn plan_from_result(r: &PlanResult, method: Method) -> Plan {
         trajectory,
         plan_ms: r.plan_ns as f64 / 1e6,
         detail: String::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn portfolios_run_birrt_and_the_seeds_not_kept_out() {
+        let s = PlannerSettings::parse(
+            "[[seed]]\nname = \"straight\"\nportfolio = false\n[[seed]]\nname = \"wing\"\nvia = \"wing\"\n",
+            "planner.toml",
+        )
+        .unwrap();
+        let straight = Method::TrajOpt {
+            seed: "straight".into(),
+        };
+        let wing = Method::TrajOpt { seed: "wing".into() };
+        let [trajopt, birrt, portfolio] =
+            [PlannerKind::TrajOpt, PlannerKind::BiRrt, PlannerKind::Portfolio].map(|k| k as u32);
+        assert!(answers(&straight, trajopt, &s) && !answers(&straight, portfolio, &s));
+        assert!(!answers(&straight, birrt, &s));
+        assert!(answers(&wing, trajopt, &s) && answers(&wing, portfolio, &s));
+        assert!(answers(&Method::BiRrt, birrt, &s) && answers(&Method::BiRrt, portfolio, &s));
+        assert!(!answers(&Method::BiRrt, trajopt, &s));
+        // The default: every seed runs in portfolios.
+        assert!(answers(&straight, portfolio, &PlannerSettings::default()));
     }
 }

@@ -526,7 +526,7 @@ pub fn heuristic(
             let run = run_of(i, "with_heuristic", start, &p.planner, &with);
             progress(&run);
             runs.push(run);
-            let methods = PlannerChoice::TrajOpt.methods(&p.planner.raced_seed_names());
+            let methods = PlannerChoice::TrajOpt.methods(&p.planner.settings);
             let without = homearm_planner::race::race_with(&methods, deadline, |m, term| {
                 p.planner
                     .plan_to_position(&p.start, &target, HEURISTIC_FREE_TOLERANCE_M, m, term)

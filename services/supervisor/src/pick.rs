@@ -634,10 +634,11 @@ impl<'a> Pick<'a> {
         let robot = self.robot_q()?;
         let start = self.chain.gather(&robot);
         let kind = PlannerKind::TrajOpt as u32;
-        let members = pool_members(self.system, kind, PlannerChoice::TrajOpt).map_err(|e| match e {
-            LifecycleError::Input(i) => (PickOutcome::PlanningFailed, i.0),
-            LifecycleError::Failed(m) => (PickOutcome::PlanningFailed, m),
-        })?;
+        let members =
+            pool_members(self.system, &self.settings, kind, PlannerChoice::TrajOpt).map_err(|e| match e {
+                LifecycleError::Input(i) => (PickOutcome::PlanningFailed, i.0),
+                LifecycleError::Failed(m) => (PickOutcome::PlanningFailed, m),
+            })?;
         let ask = PoolAsk {
             group: self.group(),
             start: &start,

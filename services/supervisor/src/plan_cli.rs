@@ -43,13 +43,21 @@ impl PlannerChoice {
         }
     }
 
-    /// The racing methods: one per TrajOpt seed, and/or BiRRT.
-    pub fn methods(self, seeds: &[String]) -> Vec<Method> {
-        let trajopt = seeds.iter().map(|s| Method::TrajOpt { seed: s.clone() });
+    /// The methods racing in one process: one per TrajOpt seed the settings race (`race`), and/or
+    /// BiRRT; a portfolio only those seeds that also run in portfolios (`portfolio`).
+    pub fn methods(self, settings: &PlannerSettings) -> Vec<Method> {
+        let trajopt = settings
+            .seeds
+            .iter()
+            .filter(|s| s.race)
+            .map(|s| Method::TrajOpt { seed: s.name.clone() });
         match self {
             Self::TrajOpt => trajopt.collect(),
             Self::BiRrt => vec![Method::BiRrt],
-            Self::Portfolio => trajopt.chain([Method::BiRrt]).collect(),
+            Self::Portfolio => trajopt
+                .chain([Method::BiRrt])
+                .filter(|m| homearm_planner::wire::in_portfolio(m, settings))
+                .collect(),
         }
     }
 }
@@ -326,7 +334,7 @@ fn trajectory_json(planner: &Planner, plan: &Plan) -> Value {
 
 /// Races in threads of this process.
 pub fn plan_in_process(p: &Prepared, choice: PlannerChoice, deadline: Duration) -> RaceResult {
-    let methods = choice.methods(&p.planner.raced_seed_names());
+    let methods = choice.methods(&p.planner.settings);
     homearm_planner::race::race(&p.planner, &methods, &p.start, &p.goals, deadline)
 }
 

@@ -10,7 +10,7 @@ use homearm_ipc_types::grasp::{MAX_GOAL_JOINTS, MAX_IK_GOALS};
 use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace, SCENE_FILE};
 use homearm_planner::race::{RaceResult, failure_rank};
-use homearm_planner::{Method, Outcome, Plan, wire};
+use homearm_planner::{Method, Outcome, Plan, PlannerSettings, wire};
 use homearm_runtime::{Publisher, Runtime, Subscriber};
 
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
@@ -34,7 +34,7 @@ pub fn plan_through_pool(
         PlannerChoice::BiRrt => PlannerKind::BiRrt,
         PlannerChoice::Portfolio => PlannerKind::Portfolio,
     } as u32;
-    let members = pool_members(system, kind, choice)?;
+    let members = pool_members(system, &p.planner.settings, kind, choice)?;
     let started_here = running_supervisor(system).is_none();
     if started_here {
         let dir = system.path.parent().map(|d| d.to_path_buf()).unwrap_or_default();
@@ -56,9 +56,11 @@ pub fn plan_through_pool(
     result.map_err(LifecycleError::Failed)
 }
 
-/// The pool members of `system` that run `kind` (a [`PlannerKind`] code), with their methods.
+/// The pool members of `system` that run `kind` (a [`PlannerKind`] code) with `settings` (the
+/// members' planner settings), with their methods.
 pub fn pool_members(
     system: &System,
+    settings: &PlannerSettings,
     kind: u32,
     choice: PlannerChoice,
 ) -> Result<Vec<(String, Method)>, LifecycleError> {
@@ -66,7 +68,7 @@ pub fn pool_members(
         .instances
         .iter()
         .filter_map(|i| crate::supervise::pool_method(i).map(|m| (i.name.clone(), m)))
-        .filter(|(_, m)| wire::answers(m, kind))
+        .filter(|(_, m)| wire::answers(m, kind, settings))
         .collect();
     if members.is_empty() {
         return Err(LifecycleError::Input(crate::InputError(format!(

@@ -191,6 +191,29 @@ impl Supervisor {
         }
     }
 
+    /// The planner settings each pool member reads: `planner.toml` of its `--config` folder,
+    /// else of the system's. Settings that cannot be read (the member then fails to start and
+    /// says why) count every TrajOpt seed in portfolio races.
+    fn pool_settings(&mut self) -> std::collections::BTreeMap<String, homearm_planner::PlannerSettings> {
+        let mut out = std::collections::BTreeMap::new();
+        let mut problems = Vec::new();
+        for inst in self.system.instances.iter().filter(|i| pool_method(i).is_some()) {
+            let dir = flag_value(&inst.args, "--config")
+                .map(std::path::PathBuf::from)
+                .unwrap_or_else(|| self.system.config_dir.clone());
+            let settings =
+                homearm_planner::PlannerSettings::load(&dir.join("planner.toml")).unwrap_or_else(|e| {
+                    problems.push(format!("pool race, {}: {e}", inst.name));
+                    Default::default()
+                });
+            out.insert(inst.name.clone(), settings);
+        }
+        for p in problems {
+            self.say(&p);
+        }
+        out
+    }
+
     fn say(&mut self, msg: &str) {
         let _ = writeln!(self.log, "[homearm up] {msg}");
         let _ = self.log.flush();
@@ -256,7 +279,7 @@ impl Supervisor {
         let heartbeats = rt
             .subscriber::<Heartbeat>(&rt.names.heartbeat())
             .map_err(|e| e.to_string())?;
-        let mut race = PoolRaceJudge::new(&rt)?;
+        let mut race = PoolRaceJudge::new(&rt, self.pool_settings())?;
         write_atomic(&pid_path(&dir), std::process::id().to_string().as_bytes())
             .map_err(|e| format!("{}: {e}", pid_path(&dir).display()))?;
         for k in 0..self.slots.len() {
@@ -420,15 +443,18 @@ impl Supervisor {
 /// The pool member's method from its arguments (`--seed NAME`), if it is a pool member.
 pub fn pool_method(inst: &Instance) -> Option<homearm_planner::Method> {
     let is_planner = inst.binary.file_name().is_some_and(|n| n == "homearm-planner");
-    let seed = inst
-        .args
-        .windows(2)
-        .find(|w| w[0] == "--seed")
-        .map(|w| w[1].clone())?;
-    is_planner.then_some(match seed.as_str() {
+    let seed = flag_value(&inst.args, "--seed")?;
+    is_planner.then_some(match seed {
         "birrt" => homearm_planner::Method::BiRrt,
-        _ => homearm_planner::Method::TrajOpt { seed },
+        _ => homearm_planner::Method::TrajOpt {
+            seed: seed.to_string(),
+        },
     })
+}
+
+/// The value after `flag` in `args`.
+fn flag_value<'a>(args: &'a [String], flag: &str) -> Option<&'a str> {
+    args.windows(2).find(|w| w[0] == flag).map(|w| w[1].as_str())
 }
 
 /// Watches plan requests and results; on the first valid success of a request, SIGKILLs the
@@ -439,14 +465,21 @@ struct PoolRaceJudge {
     reports: homearm_runtime::Publisher<homearm_ipc_types::plan::PoolRace>,
     /// Per open request: its planner code and the pids that have answered.
     open: std::collections::BTreeMap<u64, (u32, Vec<u32>)>,
+    /// Each pool member's planner settings (by instance name): which seeds run in portfolio
+    /// races.
+    settings: std::collections::BTreeMap<String, homearm_planner::PlannerSettings>,
 }
 
 /// Requests remembered at most (oldest forgotten first).
 const OPEN_REQUESTS: usize = 64;
 
 impl PoolRaceJudge {
-    fn new(rt: &Runtime) -> Result<Self, String> {
+    fn new(
+        rt: &Runtime,
+        settings: std::collections::BTreeMap<String, homearm_planner::PlannerSettings>,
+    ) -> Result<Self, String> {
         Ok(Self {
+            settings,
             requests: rt
                 .subscriber(&rt.names.plan_request())
                 .map_err(|e| e.to_string())?,
@@ -489,11 +522,17 @@ impl PoolRaceJudge {
                 let Some(m) = pool_method(&slot.instance) else {
                     continue;
                 };
+                let Some(settings) = self.settings.get(&slot.instance.name) else {
+                    continue;
+                };
                 let Some(child) = slot.child.as_mut() else {
                     continue;
                 };
                 let cpid = child.id();
-                if cpid == pid || answered.contains(&cpid) || !homearm_planner::wire::answers(&m, planner) {
+                if cpid == pid
+                    || answered.contains(&cpid)
+                    || !homearm_planner::wire::answers(&m, planner, settings)
+                {
                     continue;
                 }
                 signal(cpid, libc::SIGKILL);
