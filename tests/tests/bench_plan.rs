@@ -124,6 +124,11 @@ fn bench_heuristic_quick_json() {
         }
         if r["variant"] == "with_heuristic" {
             assert_eq!(r["success"], 40, "{r}");
+        } else {
+            // The asked hand orientation is a cost: how far the plans end from it.
+            let e = &r["approach_error_deg"];
+            let (median, max) = (e["median"].as_f64().unwrap(), e["max"].as_f64().unwrap());
+            assert!((0.0..=180.0).contains(&median) && median <= max, "{r}");
         }
     }
 }

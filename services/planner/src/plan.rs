@@ -11,7 +11,7 @@ use crate::birrt::{self, BiRrtOutcome, Validity};
 use crate::settings::PlannerSettings;
 use crate::termination::{Stop, Termination};
 use crate::timing::{self, Checks, Timed};
-use crate::trajopt::{TrajOpt, TrajOptProblem, TrajOptStatus};
+use crate::trajopt::{CartesianTerm, TrajOpt, TrajOptProblem, TrajOptStatus};
 
 /// What a planning attempt ended with (the wire's `PlanOutcome`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -458,14 +458,16 @@ impl Planner {
     }
 
     /// Plans from `start` until the end effector's origin is within `tolerance_m` (per axis) of
-    /// `target` (base frame), any orientation: TrajOpt with a free last waypoint, the goal a
-    /// Cartesian constraint and the natural configuration its cost, seeded from `seed`'s path to
+    /// `target` (base frame): TrajOpt with a free last waypoint, the goal a Cartesian
+    /// constraint; the natural configuration a cost, and `orientation` (base from tool), if
+    /// given, a Cartesian cost on the last waypoint (`frame_cost`); seeded from `seed`'s path to
     /// the natural configuration. No grasp heuristic, no IK.
     pub fn plan_to_position(
         &self,
         start: &[f64],
         target: &nalgebra::Vector3<f64>,
         tolerance_m: f64,
+        orientation: Option<&nalgebra::Rotation3<f64>>,
         method: &Method,
         term: &Termination,
     ) -> Plan {
@@ -484,7 +486,17 @@ impl Planner {
                     .map_err(|e| (Outcome::Infeasible, e))?,
                 nominal: self.nominal.clone(),
                 weights: self.weights.clone(),
-                cartesian: Vec::new(),
+                cartesian: orientation
+                    .map(|r| {
+                        CartesianTerm::frame_orientation(
+                            self.settings.trajopt.waypoints - 1,
+                            self.ee_link,
+                            r,
+                            self.settings.trajopt.frame_cost,
+                        )
+                        .to_vec()
+                    })
+                    .unwrap_or_default(),
                 ee_link: self.ee_link,
                 goal_position: Some(crate::trajopt::GoalPosition {
                     target: *target,

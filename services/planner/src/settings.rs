@@ -44,6 +44,10 @@ pub struct TrajOptSettings {
     /// Converged when the trajectory is feasible and the merit improves by less than this
     /// fraction. Default 0.1.
     pub improve_ratio: f64,
+    /// Weight of a desired end-effector orientation (eq. 1's Cartesian term, where a request
+    /// gives one): on the squared distances, m^2, of two points [`crate::trajopt::FRAME_ARM_M`]
+    /// along the tool's approach and up axes from where the desired frame puts them. Default 50.
+    pub frame_cost: f64,
 }
 
 impl Default for TrajOptSettings {
@@ -64,6 +68,7 @@ impl Default for TrajOptSettings {
             max_ee_step_m: 0.1,
             swept_step_rad: 0.04,
             improve_ratio: 0.1,
+            frame_cost: 50.0,
         }
     }
 }
@@ -290,6 +295,7 @@ impl PlannerSettings {
             ("trajopt.max_ee_step_m", t.max_ee_step_m),
             ("trajopt.swept_step_rad", t.swept_step_rad),
             ("trajopt.improve_ratio", t.improve_ratio),
+            ("trajopt.frame_cost", t.frame_cost),
             ("birrt.range_rad", self.birrt.range_rad),
             ("birrt.edge_resolution_rad", self.birrt.edge_resolution_rad),
             ("timing.velocity_scale", self.timing.velocity_scale),

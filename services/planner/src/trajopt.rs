@@ -35,15 +35,43 @@ pub const CONSTRAINT_TOL_M: f64 = 1e-3;
 /// Waypoints from a fixed end (closer than the margin) to the full safety margin.
 pub const END_RAMP_WAYPOINTS: usize = 3;
 
-/// A Cartesian deviation term: `weight * |p(q_waypoint) - target|^2` for a point of a link.
+/// A Cartesian deviation term: `weight * |p(q_waypoint) - target|^2` for a point of a link, or
+/// with `relative_to`, `weight * |p(q_waypoint) - r(q_waypoint) - target|^2` for the vector to
+/// it from another point `r` of the link (a direction, whatever the link's position).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CartesianTerm {
     pub waypoint: usize,
     pub link: usize,
     pub point_in_link: Vector3<f64>,
+    /// A point of the same link, link frame.
+    pub relative_to: Option<Vector3<f64>>,
     /// Base frame, metres.
     pub target: Vector3<f64>,
     pub weight: f64,
+}
+
+/// A frame term's points lie this far along the link frame's axes, metres.
+pub const FRAME_ARM_M: f64 = 0.1;
+
+impl CartesianTerm {
+    /// The deviation of `link`'s frame at `waypoint` from the orientation `desired` (base from
+    /// link): two terms, on the vectors [`FRAME_ARM_M`] along the frame's x and z axes from its
+    /// origin, which fix the orientation wherever the origin is.
+    pub fn frame_orientation(
+        waypoint: usize,
+        link: usize,
+        desired: &nalgebra::Rotation3<f64>,
+        weight: f64,
+    ) -> [CartesianTerm; 2] {
+        [Vector3::x(), Vector3::z()].map(|axis| CartesianTerm {
+            waypoint,
+            link,
+            point_in_link: axis * FRAME_ARM_M,
+            relative_to: Some(Vector3::zeros()),
+            target: desired * (axis * FRAME_ARM_M),
+            weight,
+        })
+    }
 }
 
 /// One problem for the optimizer.
@@ -122,7 +150,7 @@ struct Evaluation {
     rows: Vec<ContactRow>,
     ee: Vec<Vector3<f64>>,
     ee_jac: Vec<Matrix3xX<f64>>,
-    /// Per Cartesian term: the point and its Jacobian.
+    /// Per Cartesian term: the point (or vector) and its Jacobian.
     cart: Vec<(Vector3<f64>, Matrix3xX<f64>)>,
     cost: f64,
     violation: f64,
@@ -279,7 +307,9 @@ impl<'a> TrajOpt<'a> {
         // The fixed ends may sit closer than the margin (a grasp goal near the table, approached
         // parallel to it): a segment's samples keep the smaller requirement of its two ends.
         let mut end_required = [s.safety_margin_m; 2];
-        for (i, t) in [0, t_count - 1].into_iter().enumerate() {
+        // A free last waypoint (a position goal) is no fixed end: it keeps the full margin.
+        let fixed_ends = if p.goal_position.is_some() { 1 } else { 2 };
+        for (i, t) in [0, t_count - 1].into_iter().enumerate().take(fixed_ends) {
             ch.set_configuration(wp(t), &mut self.ws);
             let c = ch.clearance(&self.ws, s.safety_margin_m, f64::NEG_INFINITY);
             end_required[i] = c.clamp(0.0, s.safety_margin_m);
@@ -299,7 +329,10 @@ impl<'a> TrajOpt<'a> {
             // The worst sample of each (link, other) pair along the segment: one row per pair and
             // segment, like a swept-volume contact.
             let first_row = rows.len();
-            for j in 0..m {
+            // The fixed start is never sampled (the planner checked it); a free last waypoint (a
+            // position goal) is, at the end of the last segment.
+            let free_end = t == t_count - 2 && p.goal_position.is_some();
+            for j in 0..m + usize::from(free_end) {
                 if t == 0 && j == 0 {
                     continue;
                 }
@@ -353,8 +386,18 @@ impl<'a> TrajOpt<'a> {
             ee_jac.push(ch.point_jacobian(&self.ws, p.ee_link, &e));
             ee.push(e);
             for (i, term) in p.cartesian.iter().enumerate().filter(|(_, c)| c.waypoint == t) {
-                let pt = self.ws.poses[term.link] * nalgebra::Point3::from(term.point_in_link);
-                cart[i] = (pt.coords, ch.point_jacobian(&self.ws, term.link, &pt.coords));
+                let point = |in_link: &Vector3<f64>| {
+                    let pt = (self.ws.poses[term.link] * nalgebra::Point3::from(*in_link)).coords;
+                    (pt, ch.point_jacobian(&self.ws, term.link, &pt))
+                };
+                let (pt, jac) = point(&term.point_in_link);
+                cart[i] = match &term.relative_to {
+                    None => (pt, jac),
+                    Some(r) => {
+                        let (rp, rj) = point(r);
+                        (pt - rp, jac - rj)
+                    }
+                };
             }
         }
         for t in 0..t_count - 1 {

@@ -310,6 +310,7 @@ fn position_goal_is_reached() {
         &start,
         &target,
         0.01,
+        None,
         &straight(),
         &Termination::after(Duration::from_secs(30)),
     );
@@ -327,10 +328,124 @@ fn position_goal_is_reached() {
         &start,
         &target,
         0.01,
+        None,
         &Method::BiRrt,
         &Termination::after(Duration::from_secs(1)),
     );
     assert_eq!(b.outcome, Outcome::Infeasible);
+}
+
+/// Eq. (1)'s Cartesian term: a heavy term on the tool point at a middle waypoint pulls that
+/// waypoint's tool 5 cm up, where it ends within millimetres; start and goal stay put.
+#[test]
+fn a_cartesian_term_pulls_its_link_point_to_the_target() {
+    use homearm_planner::trajopt::CartesianTerm;
+    let r = robot();
+    let mut s = PlannerSettings::default();
+    s.trajopt.waypoints = 5;
+    s.trajopt.improve_ratio = 1e-6;
+    let p = planner(&r, CollisionWorld::default(), s.clone());
+    let q = natural(&r);
+    let up = tool_at(&r, &q) + Vector3::new(0.0, 0.0, 0.05);
+    let problem = TrajOptProblem {
+        seed: vec![q.clone(); 5],
+        nominal: q.clone(),
+        weights: p.weights.clone(),
+        cartesian: vec![CartesianTerm {
+            waypoint: 2,
+            link: p.ee_link,
+            point_in_link: Vector3::zeros(),
+            relative_to: None,
+            target: up,
+            weight: 1e4,
+        }],
+        ee_link: p.ee_link,
+        goal_position: None,
+    };
+    let res =
+        TrajOpt::new(&p.checker, s.trajopt).optimize(&problem, &Termination::after(Duration::from_secs(30)));
+    assert_eq!(res.status, TrajOptStatus::Converged);
+    let err = (tool_at(&r, &res.waypoints[2]) - up).norm();
+    assert!(err < 0.005, "the tool ends {err} m from the target");
+    assert_eq!(res.waypoints[0], q);
+    assert_eq!(res.waypoints[4], q);
+    // Without the term nothing moves.
+    let still = TrajOptProblem {
+        cartesian: Vec::new(),
+        ..problem
+    };
+    let res =
+        TrajOpt::new(&p.checker, s.trajopt).optimize(&still, &Termination::after(Duration::from_secs(30)));
+    assert!((tool_at(&r, &res.waypoints[2]) - up).norm() > 0.045);
+}
+
+/// A position goal with a desired orientation (the Cartesian frame term): the hand ends close to
+/// the orientation of a configuration known to reach the position with it; without the term it
+/// ends far from it.
+#[test]
+fn a_position_goal_with_an_orientation_turns_the_hand() {
+    let r = robot();
+    let p = planner(&r, CollisionWorld::default(), PlannerSettings::default());
+    let mut goal = swung(&r, 0.3);
+    goal[4] += 0.8;
+    goal[5] -= 0.5;
+    let mut ws = p.checker.workspace();
+    p.checker.set_configuration(&goal, &mut ws);
+    let want = ws.poses[p.ee_link];
+    let rotation = want.rotation;
+    let start = swung(&r, -0.4);
+    let term = Termination::after(Duration::from_secs(30));
+    let angle = |orientation: Option<&nalgebra::Rotation3<f64>>| -> f64 {
+        let plan = p.plan_to_position(
+            &start,
+            &want.translation.vector,
+            0.01,
+            orientation,
+            &straight(),
+            &term,
+        );
+        assert_eq!(plan.outcome, Outcome::Success, "{}", plan.detail);
+        let mut ws = p.checker.workspace();
+        p.checker
+            .set_configuration(plan.trajectory.unwrap().q.last().unwrap(), &mut ws);
+        ws.poses[p.ee_link].rotation.angle_to(&rotation).to_degrees()
+    };
+    let (with, without) = (angle(Some(&rotation)), angle(None));
+    assert!(with < 10.0, "with the term the hand ends {with} degrees off");
+    assert!(
+        without > 2.0 * with + 10.0,
+        "{without} degrees off without the term, {with} with"
+    );
+}
+
+/// A position goal's last waypoint is free: the optimizer must check it for collisions too. Table
+/// II's pose 2 from wing with the hand asked to approach straight from the base: the optimum of
+/// the cost puts the forearm into the body at the last waypoint, which an optimizer sampling
+/// only up to each segment's end (not the free end itself) called converged; dense validation
+/// then refused it.
+#[test]
+fn a_free_last_waypoint_is_checked_for_collisions() {
+    let r = robot();
+    let config = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config");
+    let settings = PlannerSettings::load(&config.join("planner.toml")).unwrap();
+    let scene = homearm_scene::Scene::load(&config.join("scenes/table2.toml")).unwrap();
+    let p = planner(&r, CollisionWorld::from_scene(&scene, Some(1)), settings);
+    let z = Vector3::new(0.9269468132231584, -0.37519275773318317, 0.0);
+    let x = Vector3::z();
+    let rotation =
+        nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, z.cross(&x), z]));
+    let target = Vector3::new(0.3643831912066105, -0.147488434536009, 0.83);
+    let start = r.named_config(GROUP, "wing").unwrap().to_vec();
+    let plan = p.plan_to_position(
+        &start,
+        &target,
+        0.01,
+        Some(&rotation),
+        &straight(),
+        &Termination::after(Duration::from_secs(30)),
+    );
+    assert_eq!(plan.outcome, Outcome::Success, "{}", plan.detail);
+    assert!(plan.checks.unwrap().valid);
 }
 
 /// The arm with the waist (8 joints, the waist first): every seed builds (the `over` seed's

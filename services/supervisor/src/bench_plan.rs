@@ -484,9 +484,10 @@ pub fn ik_choice(
     }))
 }
 
-/// Where the hand goes without the grasp heuristic: the grasp point of object 1 (its axis, at the
-/// heuristic's grasp height) pulled back by the standoff toward the robot, any orientation.
-pub fn heuristic_free_target(loaded: &Loaded, scene: &Scene) -> Result<nalgebra::Vector3<f64>, InputError> {
+/// Where the hand goes without the grasp heuristic (base from tool): the grasp point of object 1
+/// (its axis, at the heuristic's grasp height) pulled back by the standoff toward the robot, the
+/// hand approaching horizontally straight from the robot's base (tool z), its x axis up.
+pub fn heuristic_free_target(loaded: &Loaded, scene: &Scene) -> Result<homearm_urdf::Pose, InputError> {
     let o = scene
         .object(1)
         .ok_or_else(|| InputError("table2 scene: object 1 (the target cylinder) is missing".into()))?;
@@ -494,8 +495,26 @@ pub fn heuristic_free_target(loaded: &Loaded, scene: &Scene) -> Result<nalgebra:
     let c = o.base_from_object.translation.vector;
     let h = o.dimensions[1];
     let z = c.z - h / 2.0 + homearm_grasp_ik::grasp::grasp_height(h, g);
-    let toward_robot = -nalgebra::Vector3::new(c.x, c.y, 0.0).normalize();
-    Ok(nalgebra::Vector3::new(c.x, c.y, z) + toward_robot * g.standoff_m)
+    let center = nalgebra::Vector3::new(c.x, c.y, z);
+    Ok(homearm_grasp_ik::grasp::side_grasp(
+        &center,
+        c.y.atan2(c.x),
+        0.0,
+        g.standoff_m,
+    ))
+}
+
+/// The angle, degrees, between the tool's approach axis at the end of `plan` and `desired`'s.
+fn approach_error_deg(
+    p: &Planner,
+    plan: &homearm_planner::Plan,
+    desired: &homearm_urdf::Pose,
+) -> Option<f64> {
+    let q = plan.trajectory.as_ref()?.q.last()?;
+    let mut ws = p.checker.workspace();
+    p.checker.set_configuration(q, &mut ws);
+    let z = ws.poses[p.ee_link].rotation * nalgebra::Vector3::z();
+    Some(z.angle(&(desired.rotation * nalgebra::Vector3::z())).to_degrees())
 }
 
 /// End-effector tolerance of the heuristic-free goal, per axis, metres.
@@ -516,6 +535,8 @@ pub fn heuristic(
     let grid = table2_grid(quick);
     let starts = ["hang", "wing"];
     let mut runs = Vec::new();
+    // Per start: the approach-axis errors of the heuristic-free plans that succeeded.
+    let mut errors: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
     for (i, xy) in grid.iter().enumerate() {
         let scene = scene_with_target(&base, *xy)?;
         let target = heuristic_free_target(&loaded, &scene)?;
@@ -528,9 +549,22 @@ pub fn heuristic(
             runs.push(run);
             let methods = PlannerChoice::TrajOpt.methods(&p.planner.settings);
             let without = homearm_planner::race::race_with(&methods, deadline, |m, term| {
-                p.planner
-                    .plan_to_position(&p.start, &target, HEURISTIC_FREE_TOLERANCE_M, m, term)
+                p.planner.plan_to_position(
+                    &p.start,
+                    &target.translation.vector,
+                    HEURISTIC_FREE_TOLERANCE_M,
+                    Some(&target.rotation),
+                    m,
+                    term,
+                )
             });
+            if without.plan.outcome == Outcome::Success {
+                errors.entry(start).or_default().extend(approach_error_deg(
+                    &p.planner,
+                    &without.plan,
+                    &target,
+                ));
+            }
             let run = run_of(i, "without_heuristic", start, &p.planner, &without);
             progress(&run);
             runs.push(run);
@@ -542,6 +576,11 @@ pub fn heuristic(
         .map(|(v, s)| {
             let mut r = summarize(&runs, v, s);
             r["variant"] = json!(v);
+            if v == "without_heuristic" {
+                let mut e = errors.get(s).cloned().unwrap_or_default();
+                e.sort_by(f64::total_cmp);
+                r["approach_error_deg"] = json!({"median": pct(&e, 0.5), "max": e.last()});
+            }
             r
         })
         .collect();
@@ -550,7 +589,7 @@ pub fn heuristic(
             "poses": grid.len(),
             "quick": quick,
             "scene": scene_file.display().to_string(),
-            "without_heuristic": "end-effector origin within 1 cm per axis of the grasp point pulled back by the standoff, any orientation",
+            "without_heuristic": "end-effector origin within 1 cm per axis of the grasp point pulled back by the standoff; the hand approaching horizontally from the robot's base, its x axis up, as a Cartesian cost (approach_error_deg: the angle between the plans' final approach axis and that one)",
         },
         "results": results,
     }))
