@@ -144,7 +144,8 @@ pub const MAX_POOL_LOSERS: usize = 16;
 pub struct PoolRace {
     pub header: Header,
     pub request_id: u64,
-    /// From the winner's result reaching the supervisor to every killed loser reaped, ns.
+    /// From the winner's result sent (its header stamp, the monotonic clock) to every killed
+    /// loser reaped, ns: the supervisor sleeps until a result arrives, then kills.
     pub kill_losers_ns: u64,
     pub winner_pid: u32,
     /// The winner's seed index.

@@ -289,8 +289,10 @@ impl Supervisor {
         let poll = Duration::from_millis(self.system.config.supervisor.poll_ms);
         let hb_timeout = Duration::from_millis(self.system.config.supervisor.heartbeat_timeout_ms);
         let mut last_state = Instant::now();
-        // `node.wait` returns an error on SIGTERM/SIGINT: that is the shutdown request.
-        while rt.node().wait(poll).is_ok() {
+        // A SIGTERM/SIGINT is the shutdown request. Between polls the loop sleeps until a plan
+        // result arrives, so a pool race's losers die as soon as its winner reports.
+        while !rt.termination_requested() {
+            let _ = race.results.listener().timed_wait(|_| {}, poll);
             let mut seen: Vec<(String, u64)> = Vec::new();
             let _ = heartbeats.receive(|h: &Heartbeat| {
                 if let Some(n) = h.name.as_str() {
@@ -504,10 +506,20 @@ impl PoolRaceJudge {
         }
         let mut results = Vec::new();
         self.results
-            .receive(|r| results.push((r.request_id, r.header.publisher_pid, r.outcome, r.valid, r.seed)))
+            .receive(|r| {
+                results.push((
+                    r.request_id,
+                    r.header.publisher_pid,
+                    r.outcome,
+                    r.valid,
+                    r.seed,
+                    r.header.stamp_ns,
+                ))
+            })
             .map_err(|e| e.to_string())?;
-        for (id, pid, outcome, valid, seed) in results {
-            let received = Instant::now();
+        for (id, pid, outcome, valid, seed, sent_ns) in results {
+            // From the winner's send (members stamp on the machine's monotonic clock).
+            let since_ns = sent_ns.min(homearm_runtime::monotonic_ns());
             let Some((planner, answered)) = self.open.get_mut(&id) else {
                 continue;
             };
@@ -548,7 +560,7 @@ impl PoolRaceJudge {
                     slot.restart_at = Some(Instant::now());
                 }
             }
-            let kill_ns = received.elapsed().as_nanos() as u64;
+            let kill_ns = homearm_runtime::monotonic_ns() - since_ns;
             sup.say(&format!(
                 "race {id}: pid {pid} won; {} losers killed in {:.2} ms",
                 killed.len(),
