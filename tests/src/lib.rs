@@ -51,7 +51,13 @@ impl Scratch {
 }
 
 impl Drop for Scratch {
+    /// Stops the system of the folder's `system.toml`, if one still runs (a test that failed
+    /// before its `homearm down`), then removes the folder.
     fn drop(&mut self) {
+        let system = self.0.join("system.toml");
+        if system.exists() {
+            let _ = homearm(&["down", "--system", &system.to_string_lossy()]);
+        }
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }

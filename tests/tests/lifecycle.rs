@@ -128,6 +128,20 @@ fn up_kill_restart_down_leaves_no_residue() {
     }
     let talker_pid = service(&v, "talker")["pid"].as_u64().unwrap();
     let listener_pid = service(&v, "listener")["pid"].as_u64().unwrap();
+    // The supervisor's loop runs real-time where allowed (root, as on these machines); its
+    // children start with ordinary scheduling.
+    // SAFETY: sched_getscheduler(2) reads a pid's policy.
+    let policy = |pid: u64| unsafe { libc::sched_getscheduler(pid as i32) };
+    assert_eq!(policy(talker_pid), libc::SCHED_OTHER);
+    assert_eq!(policy(listener_pid), libc::SCHED_OTHER);
+    // SAFETY: geteuid(2) has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        assert_eq!(
+            policy(v["supervisor_pid"].as_u64().unwrap()),
+            libc::SCHED_FIFO,
+            "{v}"
+        );
+    }
     let dropped_before = service(&v, "listener")["dropped_invalid"].as_u64().unwrap();
 
     // kill -9 the talker: restarted with a new pid; the listener is not restarted and keeps
@@ -183,7 +197,7 @@ fn up_kill_restart_down_leaves_no_residue() {
 fn bad_system_files_exit_2_naming_the_field() {
     let prefix = unique_prefix("bad");
     let dir = Scratch::new(&prefix);
-    let cases: [(&str, &[&str]); 6] = [
+    let cases: [(&str, &[&str]); 7] = [
         (
             "[[process]]\nname = \"x\"\nbinary = \"homearm-no-such-binary\"\n",
             &["process[0] ('x').binary", "not found"],
@@ -204,6 +218,11 @@ fn bad_system_files_exit_2_naming_the_field() {
         (
             "[[process]]\nname = \"x\"\nbinary = \"homearm-standin\"\nrate_hz = -5\n",
             &["rate_hz"],
+        ),
+        (
+            // The body lands in write_system's [supervisor] table.
+            "realtime_priority = 50\n",
+            &["supervisor.realtime_priority", "0 (ordinary scheduling) to 49"],
         ),
     ];
     for (body, needles) in cases {

@@ -13,6 +13,7 @@ mod config;
 mod error;
 mod ports;
 mod runloop;
+mod scheduling;
 
 pub use clock::{Clock, monotonic_ns};
 pub use config::{
@@ -21,6 +22,9 @@ pub use config::{
 pub use error::RuntimeError;
 pub use ports::{Publisher, Subscriber};
 pub use runloop::{Control, LoopMode, StopReason, run_loop};
+pub use scheduling::{
+    SIM_LOOP_PRIORITY, reset_to_ordinary_scheduling, set_fifo_priority, set_process_fifo_priority,
+};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -281,10 +281,7 @@ fn run(args: Args) -> ServiceResult {
 /// Runs the control loop's thread at a real-time (FIFO) priority when allowed, so the 1 kHz
 /// period holds while other processes load the machine; without the privilege it runs as is.
 fn realtime_priority() {
-    let param = libc::sched_param { sched_priority: 50 };
-    // SAFETY: sets this thread's scheduling policy; failure is reported, not fatal.
-    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
-    if r != 0 {
+    if let Err(r) = homearm_runtime::set_fifo_priority(homearm_runtime::SIM_LOOP_PRIORITY) {
         eprintln!("homearm-sim: no real-time priority (error {r}); the 1 kHz loop runs at normal priority");
     }
 }

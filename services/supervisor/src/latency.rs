@@ -407,10 +407,8 @@ pub fn spin_floor(spinning: Duration, cpu: Option<usize>) -> SpinFloor {
         if let Some(c) = cpu {
             pin_to_cpu(c);
         }
-        let param = libc::sched_param { sched_priority: 50 };
-        // SAFETY: sets this thread's scheduling policy; failure only means no real-time priority.
-        let realtime =
-            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) } == 0;
+        // The sim loop's priority: the floor that loop sees. Failure only means no real-time priority.
+        let realtime = homearm_runtime::set_fifo_priority(homearm_runtime::SIM_LOOP_PRIORITY).is_ok();
         let mut f = SpinFloor {
             realtime,
             cpu,

@@ -150,6 +150,8 @@ fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path, config_dir: &Path) -> st
             // stops the children in order. And die with the supervisor, even by SIGKILL.
             libc::setpgid(0, 0);
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            // The supervisor's loop may run real-time; its children start ordinary.
+            homearm_runtime::reset_to_ordinary_scheduling();
             Ok(())
         });
     }
@@ -280,6 +282,14 @@ impl Supervisor {
             .subscriber::<Heartbeat>(&rt.names.heartbeat())
             .map_err(|e| e.to_string())?;
         let mut race = PoolRaceJudge::new(&rt, self.pool_settings())?;
+        let priority = self.system.config.supervisor.realtime_priority;
+        if priority > 0
+            && let Err(e) = homearm_runtime::set_fifo_priority(priority)
+        {
+            self.say(&format!(
+                "no real-time priority {priority} (error {e}): the loop runs at ordinary priority"
+            ));
+        }
         write_atomic(&pid_path(&dir), std::process::id().to_string().as_bytes())
             .map_err(|e| format!("{}: {e}", pid_path(&dir).display()))?;
         for k in 0..self.slots.len() {
@@ -292,7 +302,10 @@ impl Supervisor {
         // A SIGTERM/SIGINT is the shutdown request. Between polls the loop sleeps until a plan
         // result arrives, so a pool race's losers die as soon as its winner reports.
         while !rt.termination_requested() {
-            let _ = race.results.listener().timed_wait(|_| {}, poll);
+            if race.results.listener().timed_wait(|_| {}, poll).is_err() {
+                // Interrupted (a signal) or broken: never spin, at real-time priority least of all.
+                std::thread::sleep(poll);
+            }
             let mut seen: Vec<(String, u64)> = Vec::new();
             let _ = heartbeats.receive(|h: &Heartbeat| {
                 if let Some(n) = h.name.as_str() {
@@ -494,6 +507,7 @@ impl PoolRaceJudge {
     }
 
     fn poll(&mut self, rt: &Runtime, sup: &mut Supervisor) -> Result<(), String> {
+        let kill_priority = sup.system.config.supervisor.realtime_priority;
         let mut new = Vec::new();
         self.requests
             .receive(|r| new.push((r.request_id, r.planner)))
@@ -519,7 +533,8 @@ impl PoolRaceJudge {
             .map_err(|e| e.to_string())?;
         for (id, pid, outcome, valid, seed, sent_ns) in results {
             // From the winner's send (members stamp on the machine's monotonic clock).
-            let since_ns = sent_ns.min(homearm_runtime::monotonic_ns());
+            let read_ns = homearm_runtime::monotonic_ns();
+            let since_ns = sent_ns.min(read_ns);
             let Some((planner, answered)) = self.open.get_mut(&id) else {
                 continue;
             };
@@ -547,6 +562,11 @@ impl PoolRaceJudge {
                 {
                     continue;
                 }
+                // Dying takes CPU time too (the exit's teardown): the loser gets the supervisor's
+                // real-time priority for it, so ordinary work cannot delay its death.
+                if kill_priority > 0 {
+                    let _ = homearm_runtime::set_process_fifo_priority(cpid, kill_priority);
+                }
                 signal(cpid, libc::SIGKILL);
                 killed.push(cpid);
             }
@@ -562,9 +582,10 @@ impl PoolRaceJudge {
             }
             let kill_ns = homearm_runtime::monotonic_ns() - since_ns;
             sup.say(&format!(
-                "race {id}: pid {pid} won; {} losers killed in {:.2} ms",
+                "race {id}: pid {pid} won; {} losers dead {:.2} ms after its result ({:.2} ms to read it)",
                 killed.len(),
-                kill_ns as f64 / 1e6
+                kill_ns as f64 / 1e6,
+                (read_ns - since_ns) as f64 / 1e6
             ));
             self.reports
                 .publish(&rt.clock, 0, |r| {

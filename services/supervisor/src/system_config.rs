@@ -32,6 +32,12 @@ pub struct SupervisorSettings {
     /// After SIGTERM, how long a child may take to exit before SIGKILL, ms. Default 2000.
     #[serde(default = "default_stop_timeout_ms")]
     pub stop_timeout_ms: u64,
+    /// SCHED_FIFO priority of the supervisor's loop, so it wakes ahead of the system's ordinary
+    /// work and a pool race's losers die promptly; below the sim loop's 50. 0: ordinary
+    /// scheduling. Without the privilege to raise it, the supervisor says so and runs ordinary.
+    /// The children start with ordinary scheduling either way. Default 10.
+    #[serde(default = "default_realtime_priority")]
+    pub realtime_priority: i32,
     /// Folder for the pid file, the state file and the children's logs; relative to the config
     /// folder. Default: `/tmp/homearm-<prefix>`.
     #[serde(default)]
@@ -51,6 +57,9 @@ fn default_heartbeat_timeout_ms() -> u64 {
 fn default_stop_timeout_ms() -> u64 {
     2000
 }
+fn default_realtime_priority() -> i32 {
+    10
+}
 
 impl Default for SupervisorSettings {
     fn default() -> Self {
@@ -58,6 +67,7 @@ impl Default for SupervisorSettings {
             poll_ms: default_poll_ms(),
             heartbeat_timeout_ms: default_heartbeat_timeout_ms(),
             stop_timeout_ms: default_stop_timeout_ms(),
+            realtime_priority: default_realtime_priority(),
             state_dir: None,
             config_dir: None,
         }
@@ -171,6 +181,17 @@ impl System {
             return Err(fail(
                 "supervisor.poll_ms",
                 format!("{} is not accepted: 1..=1000", s.poll_ms),
+            ));
+        }
+        if !(0..homearm_runtime::SIM_LOOP_PRIORITY).contains(&s.realtime_priority) {
+            return Err(fail(
+                "supervisor.realtime_priority",
+                format!(
+                    "{} is not accepted: 0 (ordinary scheduling) to {} (below the sim loop's {})",
+                    s.realtime_priority,
+                    homearm_runtime::SIM_LOOP_PRIORITY - 1,
+                    homearm_runtime::SIM_LOOP_PRIORITY
+                ),
             ));
         }
         if s.heartbeat_timeout_ms < 100 {
