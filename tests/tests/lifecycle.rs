@@ -198,8 +198,11 @@ fn bad_system_files_exit_2_naming_the_field() {
     let prefix = unique_prefix("bad");
     let dir = Scratch::new(&prefix);
     let cases: [(&str, &[&str]); 7] = [
+        // A path, not a bare name: a bare name missing next to `homearm` in a cargo target
+        // folder makes `homearm up` build the workspace's binaries first (minutes in CI, and
+        // rewriting binaries other tests are running).
         (
-            "[[process]]\nname = \"x\"\nbinary = \"homearm-no-such-binary\"\n",
+            "[[process]]\nname = \"x\"\nbinary = \"/nonexistent/homearm-no-such-binary\"\n",
             &["process[0] ('x').binary", "not found"],
         ),
         ("colour = 3\n", &["colour"]),
