@@ -6,7 +6,8 @@ use homearm_ipc_types::Payload;
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::system::Ping;
 use std::process::{Command, Output};
-use std::time::{Duration, Instant};
+
+pub use homearm_test_support::{config_dir, repo, third_party_robot, unique_prefix, wait_for};
 
 /// The folder holding the workspace's binaries (`target/release`), from this test's own path.
 pub fn bin_dir() -> PathBuf {
@@ -24,18 +25,6 @@ pub fn homearm(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("homearm runs")
-}
-
-/// A prefix no other test (or run) uses: the test tag, the pid and a counter.
-pub fn unique_prefix(tag: &str) -> String {
-    use std::sync::atomic::{AtomicU32, Ordering};
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "t{}_{}_{}",
-        tag,
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
 }
 
 /// A scratch folder removed on drop.
@@ -59,21 +48,6 @@ impl Drop for Scratch {
             let _ = homearm(&["down", "--system", &system.to_string_lossy()]);
         }
         let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// Polls `f` until it returns `Some`, or panics with `what` after `limit` (a watchdog, not a
-/// timing assertion: the limit is generous and only bounds a hang).
-pub fn wait_for<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>) -> T {
-    let t0 = Instant::now();
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        if t0.elapsed() > limit {
-            panic!("watchdog: {what} did not happen within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(10));
     }
 }
 

@@ -1,7 +1,7 @@
 //! The grasp/IK service as a process: a grasp request answered with ranked goals, bad requests
 //! answered with a status or dropped and counted.
 
-use std::path::Path;
+use homearm_test_support::repo;
 use std::time::Duration;
 
 use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
@@ -11,10 +11,6 @@ use homearm_ipc_types::sim::Arm;
 use homearm_runtime::{IpcConfig, Runtime};
 
 const WATCHDOG: Duration = Duration::from_secs(30);
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 #[test]
 fn grasp_service_answers_requests() {

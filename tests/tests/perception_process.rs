@@ -3,7 +3,7 @@
 //! scene estimates say what was found or why nothing was; and the recorded run replays byte for
 //! byte through `homearm replay --service perception --check`.
 
-use std::path::Path;
+use homearm_test_support::repo;
 use std::time::{Duration, Instant};
 
 use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
@@ -15,10 +15,6 @@ use homearm_runtime::{IpcConfig, Runtime};
 use serde_json::Value;
 
 const WATCHDOG: Duration = Duration::from_secs(60);
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 /// What to publish for one frame.
 enum Kind {
@@ -56,9 +52,7 @@ fn perception_process_estimates_and_replays_byte_for_byte() {
 
     // The frames: the default scene from the sim's start pose, as the sim renders it.
     let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
-    let q0 = robot
-        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
-        .unwrap();
+    let q0 = robot.default_configuration().unwrap();
     let scene = homearm_scene::Scene::load(&config.join("scenes/kitchen_table.toml")).unwrap();
     let sim = homearm_sim::Sim::new(robot, scene, homearm_sim::SimParams::default(), &q0, 1).unwrap();
     let plan = [

@@ -3,6 +3,7 @@
 //! unreachable object) say which, return the arm to ready and leave the system running; bad
 //! arguments exit 2.
 
+use homearm_test_support::repo;
 use std::path::Path;
 use std::time::Duration;
 
@@ -10,10 +11,6 @@ use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
 use serde_json::Value;
 
 const WATCHDOG: Duration = Duration::from_secs(60);
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 /// A system file for the whole pipeline under its own prefix, on `scene`.
 fn system(dir: &Path, prefix: &str, scene: &Path) -> String {

@@ -1,6 +1,7 @@
 //! The planner pool through real processes: a plan request raced by the seed processes, the
 //! losers killed and gone, the pool refilled; and `homearm plan`'s bad arguments.
 
+use homearm_test_support::repo;
 use std::path::Path;
 use std::time::Duration;
 
@@ -8,10 +9,6 @@ use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
 use serde_json::Value;
 
 const WATCHDOG: Duration = Duration::from_secs(60);
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn status(system: &str) -> Value {
     let out = homearm(&["status", "--system", system, "--json"]);
@@ -302,9 +299,7 @@ fn planner_member_replays_byte_for_byte() {
     asks.push((vec![9.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], asks[0].1.clone(), 1));
     // The last request also says where the rest of the robot is: the waist bent forward.
     let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
-    let mut around = robot
-        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
-        .unwrap();
+    let mut around = robot.default_configuration().unwrap();
     robot.group("torso").unwrap().scatter(&[0.5], &mut around);
     asks.push(asks[0].clone());
     let rt = Runtime::new(&IpcConfig::new(&prefix), "plan-replay-test", Source::Tool, 0).unwrap();

@@ -1,7 +1,7 @@
 //! The simulator as a process under the supervisor: joint state and depth frames over iceoryx2,
 //! a trajectory command executed, bad commands rejected with faults and counted.
 
-use std::path::Path;
+use homearm_test_support::repo;
 use std::time::Duration;
 
 use homearm_e2e::{Scratch, homearm, smooth_trajectory, unique_prefix, wait_for};
@@ -12,10 +12,6 @@ use homearm_ipc_types::system::Fault;
 use homearm_runtime::{IpcConfig, Runtime};
 
 const WATCHDOG: Duration = Duration::from_secs(30);
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 #[test]
 fn sim_process_streams_state_and_executes_commands() {

@@ -4,7 +4,7 @@
 //! sim said it took effect, and gives the same joint-state, hand-range, ground-truth and
 //! trajectory-status streams.
 
-use std::path::Path;
+use homearm_test_support::repo;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
@@ -18,10 +18,6 @@ use homearm_runtime::{ENV_PREFIX, IpcConfig, Runtime};
 const WATCHDOG: Duration = Duration::from_secs(60);
 /// Simulated (and, in real time, wall) seconds the sim runs.
 const DURATION_S: f64 = 2.5;
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 struct Sim(Child);
 

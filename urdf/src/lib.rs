@@ -18,4 +18,17 @@ pub use chain::{Chain, ChainState};
 pub use error::ModelError;
 pub use geometry::{CollisionShape, Geometry};
 pub use model::{Joint, JointKind, Limits, Link, LoadOptions, RobotModel};
+/// Where computed robot data is cached (allowed-collision matrices): `$XDG_CACHE_HOME/homearm`,
+/// else `~/.cache/homearm`, else `homearm-cache` in the temporary folder.
+pub fn cache_dir() -> std::path::PathBuf {
+    use std::path::PathBuf;
+    if let Some(x) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(x).join("homearm");
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        return PathBuf::from(h).join(".cache/homearm");
+    }
+    std::env::temp_dir().join("homearm-cache")
+}
+
 pub use settings::{DEFAULT_GROUP, DEFAULT_NECK_RAD, Robot, RobotSettings, joint_weights};

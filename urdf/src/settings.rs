@@ -184,6 +184,12 @@ impl Robot {
         Ok(q)
     }
 
+    /// The configuration the robot starts in, and every service assumes until a joint state says
+    /// otherwise: both arms at `hang`, the neck at [`DEFAULT_NECK_RAD`], every other joint at zero.
+    pub fn default_configuration(&self) -> Result<Vec<f64>, ModelError> {
+        self.both_arms_at("hang", DEFAULT_NECK_RAD)
+    }
+
     /// Joint weights of a group from its link geometry; see [`joint_weights`].
     pub fn joint_weights(&self, group: &str) -> Result<Vec<f64>, ModelError> {
         Ok(joint_weights(&self.model, self.group(group)?))

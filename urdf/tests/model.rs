@@ -1,7 +1,8 @@
 //! Robot-model tests: FK against hand-computed poses, Jacobians against finite differences on all
 //! three robots, the Panda's flange, named configurations, mimic joints, meshes, the ACM.
 
-use std::path::{Path, PathBuf};
+use homearm_test_support::{repo, third_party_robot};
+use std::path::Path;
 
 use approx::assert_relative_eq;
 use homearm_urdf::acm::{AllowedReason, self_collisions};
@@ -16,24 +17,20 @@ const FK_TOL: f64 = 1e-12;
 const JAC_TOL: f64 = 1e-6;
 const FD_STEP: f64 = 1e-6;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn shared_robot(rel: &str) -> PathBuf {
-    repo().join("../shared/robots").join(rel)
-}
-
 fn ours() -> Robot {
     Robot::from_settings(&repo().join("config/robot.toml")).expect("our robot loads")
 }
 
 fn panda() -> Robot {
-    Robot::from_urdf(&shared_robot("panda/panda.urdf"), &LoadOptions::default()).expect("panda loads")
+    Robot::from_urdf(&third_party_robot("panda/panda.urdf"), &LoadOptions::default()).expect("panda loads")
 }
 
 fn iiwa() -> Robot {
-    Robot::from_urdf(&shared_robot("kuka_iiwa/model.urdf"), &LoadOptions::default()).expect("iiwa loads")
+    Robot::from_urdf(
+        &third_party_robot("kuka_iiwa/model.urdf"),
+        &LoadOptions::default(),
+    )
+    .expect("iiwa loads")
 }
 
 fn random_q(chain: &Chain, rng: &mut ChaCha8Rng) -> Vec<f64> {

@@ -9,16 +9,3 @@ pub mod replay;
 pub mod request;
 pub mod settings;
 pub mod wire;
-
-/// Where cached data (the allowed-collision matrix) lives: `$XDG_CACHE_HOME/homearm`, else
-/// `~/.cache/homearm`, else the temporary folder.
-pub fn cache_dir() -> std::path::PathBuf {
-    use std::path::PathBuf;
-    if let Some(x) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(x).join("homearm");
-    }
-    if let Some(h) = std::env::var_os("HOME") {
-        return PathBuf::from(h).join(".cache/homearm");
-    }
-    std::env::temp_dir().join("homearm-cache")
-}

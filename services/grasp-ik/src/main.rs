@@ -36,7 +36,7 @@ fn run(args: Args) -> ServiceResult {
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path)?;
     let options = homearm_grasp_ik::settings::load(&dir.join("grasp.toml"))?;
-    let grasper = Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())?;
+    let grasper = Grasper::new(robot, options, &homearm_urdf::cache_dir())?;
     // The same logic as `homearm replay --service grasp-ik` runs.
     let mut logic = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene)?;
     let ipc = IpcConfig::from_env("homearm");

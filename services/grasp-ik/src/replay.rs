@@ -11,14 +11,6 @@ use homearm_scene::Scene;
 
 use crate::request::Grasper;
 
-/// Both arms hanging, the neck looking at the table: the configuration assumed until a joint
-/// state says otherwise (the simulator starts there).
-pub fn default_configuration(robot: &homearm_urdf::Robot) -> Result<Vec<f64>, String> {
-    robot
-        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
-        .map_err(|e| e.to_string())
-}
-
 /// The service's state between messages: the robot's last known configuration, and the scene
 /// file with perception's last usable estimate (the scene file's objects until one arrives, then
 /// perception's, under their track ids).
@@ -32,7 +24,7 @@ pub struct GraspReplay {
 
 impl GraspReplay {
     pub fn new(grasper: Grasper, scene: Scene) -> Result<Self, String> {
-        let q = default_configuration(&grasper.robot)?;
+        let q = grasper.robot.default_configuration().map_err(|e| e.to_string())?;
         Ok(Self {
             grasper,
             base_scene: scene,
@@ -65,7 +57,7 @@ impl GraspReplay {
     /// too), with the target (`object`) as estimated, a cut one made as tall as puts its grasp
     /// just below the top seen.
     fn scene_for(&self, object: Option<u32>) -> Scene {
-        use homearm_perception::scene::with_perceived_objects;
+        use homearm_scene::perceived::with_perceived_objects;
         let Some(e) = &self.estimate else {
             return self.base_scene.clone();
         };

@@ -1,16 +1,12 @@
 //! IK solutions verified by FK on all three robots, distinct branches, bounded failure on an
 //! unreachable pose, and Algorithm 1's order worked by hand.
 
-use std::path::Path;
+use homearm_test_support::{repo, third_party_robot};
 
 use homearm_grasp_ik::grasp::{GraspOptions, angle_diff, cylinder_grasps, heuristic_angles, theta_best};
 use homearm_grasp_ik::ik::{IkOptions, IkSolver, pose_error, weighted_distance};
 use homearm_urdf::{Chain, LoadOptions, Pose, Robot};
 use nalgebra::Vector3;
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn check_chain(chain: Chain, n: usize) {
     let o = IkOptions::default();
@@ -37,17 +33,13 @@ fn ik_solutions_check_out_by_fk_on_three_robots() {
     let ours = Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
     check_chain(ours.group("right_arm").unwrap().clone(), 200);
     check_chain(ours.group("right_arm_with_torso").unwrap().clone(), 100);
-    let panda = Robot::from_urdf(
-        &repo().join("../shared/robots/panda/panda.urdf"),
-        &LoadOptions::default(),
-    )
-    .unwrap();
+    let panda = Robot::from_urdf(&third_party_robot("panda/panda.urdf"), &LoadOptions::default()).unwrap();
     check_chain(
         Chain::new(&panda.model, "panda_link0", "panda_link8").unwrap(),
         200,
     );
     let iiwa = Robot::from_urdf(
-        &repo().join("../shared/robots/kuka_iiwa/model.urdf"),
+        &third_party_robot("kuka_iiwa/model.urdf"),
         &LoadOptions::default(),
     )
     .unwrap();

@@ -1,16 +1,12 @@
 //! Whole grasp requests on the shipped scenes: ranked, collision-free goals that reach their
 //! grasp poses; and the failures (unknown object, not on a table, unreachable) as values.
 
-use std::path::Path;
+use homearm_test_support::repo;
 
 use homearm_grasp_ik::ik::pose_error;
 use homearm_grasp_ik::request::{GoalChoice, GraspFailure, Grasper, RequestOptions, Side};
 use homearm_scene::Scene;
 use homearm_urdf::Robot;
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn setup() -> (Grasper, Vec<f64>) {
     let robot = Robot::from_settings(&repo().join("config/robot.toml")).unwrap();

@@ -12,7 +12,6 @@ pub mod eval;
 pub mod fit;
 pub mod mesh;
 pub mod plane;
-pub mod scene;
 pub mod service;
 pub mod settings;
 pub mod track;

@@ -16,9 +16,7 @@ fn config() -> std::path::PathBuf {
 fn frames(scene: &homearm_scene::Scene, frames: u64) -> Vec<(Box<DepthFrame>, Box<Detections>)> {
     let dir = config();
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml")).unwrap();
-    let q0 = robot
-        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
-        .unwrap();
+    let q0 = robot.default_configuration().unwrap();
     let sim = homearm_sim::Sim::new(robot, scene.clone(), homearm_sim::SimParams::default(), &q0, 1).unwrap();
     let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
     (1..=frames)

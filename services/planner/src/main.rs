@@ -41,7 +41,7 @@ fn run(args: Args) -> ServiceResult {
     let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path)?;
     // The same logic as `homearm replay --service planner-SEED` runs, warm before the first request.
-    let mut member = PoolMember::new(robot, settings, scene, &args.seed, &homearm_grasp_ik::cache_dir())?;
+    let mut member = PoolMember::new(robot, settings, scene, &args.seed, &homearm_urdf::cache_dir())?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| format!("planner-{}", args.seed));
     let rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index)?;

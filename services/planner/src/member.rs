@@ -64,7 +64,7 @@ impl PoolMember {
             .unwrap_or(settings.seeds.len()) as u32;
         let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)
             .map_err(|e| e.to_string())?;
-        let q_default = homearm_grasp_ik::replay::default_configuration(&robot)?;
+        let q_default = robot.default_configuration().map_err(|e| e.to_string())?;
         let mut m = Self {
             robot,
             acm,
@@ -125,7 +125,7 @@ impl PoolMember {
             .as_deref()
             .filter(|_| r.scene_seq != SCENE_FILE)
             .and_then(|e| {
-                use homearm_perception::scene::with_perceived_objects;
+                use homearm_scene::perceived::with_perceived_objects;
                 Some((
                     with_perceived_objects(&self.scene, e, true)?,
                     with_perceived_objects(&self.scene, e, false)?,
@@ -227,7 +227,7 @@ impl ReplayService for PlannerReplay {
 mod tests {
     use super::*;
     use homearm_ipc_types::plan::{PlanOutcome, PlannerKind};
-    use homearm_perception::scene::CUT_EXTRA_HEIGHT_M;
+    use homearm_scene::perceived::CUT_EXTRA_HEIGHT_M;
     use std::path::Path;
 
     fn config(file: &str) -> std::path::PathBuf {

@@ -6,6 +6,8 @@
 //! Units: metres; angles in degrees where a field says `_deg`. The scene's own frame ("world") has
 //! z up; an object's `position` is the centre of its bottom face.
 
+pub mod perceived;
+
 use std::collections::BTreeSet;
 use std::path::Path;
 

@@ -390,9 +390,7 @@ mod tests {
         let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
         let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
         let scene = homearm_scene::Scene::load(&config.join("scenes/kitchen_table.toml")).unwrap();
-        let q0 = robot
-            .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
-            .unwrap();
+        let q0 = robot.default_configuration().unwrap();
         let sim = Sim::new(robot, scene, crate::SimParams::default(), &q0, 1).unwrap();
         SimReplay::new(SimLoop::new(sim, 1000.0))
     }

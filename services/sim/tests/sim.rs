@@ -2,7 +2,7 @@
 //! gravity, executing and rejecting trajectories, the hand grasping and carrying, range sensors,
 //! the depth camera and detections, and determinism.
 
-use std::path::Path;
+use homearm_test_support::repo;
 
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::command::{Group, HandMode, JointTrajectory};
@@ -11,10 +11,6 @@ use homearm_scene::Scene;
 use homearm_sim::joint::{self, JointParams, JointState};
 use homearm_sim::{Sim, SimParams, camera, fault};
 use homearm_urdf::Robot;
-
-fn repo() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn robot() -> Robot {
     Robot::from_settings(&repo().join("config/robot.toml")).unwrap()

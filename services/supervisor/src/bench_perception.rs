@@ -57,7 +57,7 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
     let settings = PerceptionSettings::load(&config_dir.join("perception.toml"))
         .map_err(|e| InputError(e.to_string()))?;
     let q0 = robot
-        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .default_configuration()
         .map_err(|e| InputError(e.to_string()))?;
     let cam = CameraParams::default();
     let detector = DetectorParams::default();

@@ -217,7 +217,7 @@ pub fn table2(
         json!({
             "protocol": {
                 "poses": grid.len(),
-                "scene": scene_file.display().to_string(),
+                "scene": crate::shown_path(&scene_file),
                 "quick": o.quick,
                 "grid": "x = 0.42 + 0.02 i (i < 11), y = -0.50 + 0.033 j (j < 18), base frame; quick: every fifth",
                 "deadline_ms": o.deadline.as_millis() as u64,
@@ -440,7 +440,7 @@ pub fn triangles(
     }
     Ok(json!({
         "protocol": {
-            "scene": scene_file.display().to_string(),
+            "scene": crate::shown_path(&scene_file),
             "start": "hang",
             "poses": prepared.len(),
             "deadline_ms": deadline.as_millis() as u64,
@@ -588,7 +588,7 @@ pub fn heuristic(
         "protocol": {
             "poses": grid.len(),
             "quick": quick,
-            "scene": scene_file.display().to_string(),
+            "scene": crate::shown_path(&scene_file),
             "without_heuristic": "end-effector origin within 1 cm per axis of the grasp point pulled back by the standoff; the hand approaching horizontally from the robot's base, its x axis up, as a Cartesian cost (approach_error_deg: the angle between the plans' final approach axis and that one)",
         },
         "results": results,

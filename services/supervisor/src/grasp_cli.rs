@@ -22,8 +22,10 @@ pub fn grasp_json(
         Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
     let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
     let scene = homearm_scene::Scene::load(scene).map_err(|e| InputError(e.to_string()))?;
-    let q = homearm_grasp_ik::replay::default_configuration(&robot).map_err(InputError)?;
-    let grasper = Grasper::new(robot, options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
+    let q = robot
+        .default_configuration()
+        .map_err(|e| InputError(e.to_string()))?;
+    let grasper = Grasper::new(robot, options, &homearm_urdf::cache_dir()).map_err(InputError)?;
     let choice = random.map(GoalChoice::Random).unwrap_or(GoalChoice::Natural);
     let t0 = std::time::Instant::now();
     let result = grasper.request(&scene, object, side, choice, &q);

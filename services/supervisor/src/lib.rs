@@ -30,6 +30,15 @@ impl std::fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
+/// A path as reports show it: relative to the current folder when it lies inside it (so results
+/// written in a clone name files of the repository, not of the machine that made them).
+pub fn shown_path(path: &std::path::Path) -> String {
+    let rel = std::env::current_dir()
+        .ok()
+        .and_then(|cwd| path.strip_prefix(cwd).ok().map(std::path::Path::to_path_buf));
+    rel.unwrap_or_else(|| path.to_path_buf()).display().to_string()
+}
+
 /// Checks before any work that option `flag`, when given, names a file that can be written: its
 /// folder exists, it is not itself a folder, and it ends in `.{extension}` when one is required
 /// (so a long benchmark does not run to lose its result at the end).

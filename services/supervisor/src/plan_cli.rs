@@ -160,8 +160,7 @@ impl Loaded {
         // service's approach check and tilted second try are for picks).
         options.require_approach = false;
         options.tilted_approach_deg = 0.0;
-        let grasper =
-            Grasper::new(robot.clone(), options, &homearm_grasp_ik::cache_dir()).map_err(InputError)?;
+        let grasper = Grasper::new(robot.clone(), options, &homearm_urdf::cache_dir()).map_err(InputError)?;
         Ok(Self {
             robot,
             settings,
@@ -181,7 +180,9 @@ impl Loaded {
     ) -> Result<Prepared, InputError> {
         let group = Side::Right.group();
         let robot = &self.robot;
-        let mut q_base = homearm_grasp_ik::replay::default_configuration(robot).map_err(InputError)?;
+        let mut q_base = robot
+            .default_configuration()
+            .map_err(|e| InputError(e.to_string()))?;
         robot
             .group(group)
             .map_err(|e| InputError(e.to_string()))?

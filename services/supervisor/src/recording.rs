@@ -440,7 +440,7 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
         .map_err(|e| InputError(e.to_string()))?;
     let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
     let pool_robot = robot.clone();
-    let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_grasp_ik::cache_dir())
+    let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_urdf::cache_dir())
         .map_err(InputError)?;
     let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene.clone()).map_err(InputError)?;
     let perception_settings =
@@ -455,7 +455,7 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     // The sim as `homearm-sim` starts by default: the default scene, both arms hanging, seed 1,
     // joint states at 1 kHz.
     let q0 = pool_robot
-        .both_arms_at("hang", homearm_urdf::DEFAULT_NECK_RAD)
+        .default_configuration()
         .map_err(|e| InputError(e.to_string()))?;
     let sim = homearm_sim::Sim::new(
         pool_robot.clone(),
@@ -483,7 +483,7 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
             settings.clone(),
             scene.clone(),
             &seed,
-            &homearm_grasp_ik::cache_dir(),
+            &homearm_urdf::cache_dir(),
         )
         .map_err(InputError)?;
         services.push(Box::new(homearm_planner::member::PlannerReplay::new(member)));

@@ -1,6 +1,6 @@
 //! `homearm robot ...` through the real binary: JSON interfaces and bad input (exit code 2).
 
-use std::path::{Path, PathBuf};
+use homearm_test_support::{repo, third_party_robot};
 use std::process::{Command, Output};
 
 use serde_json::Value;
@@ -11,10 +11,6 @@ fn homearm(args: &[&str]) -> Output {
         .current_dir(repo())
         .output()
         .expect("homearm runs")
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 fn json_of(out: &Output) -> Value {
@@ -92,7 +88,7 @@ fn info_json_has_the_interface_fields() {
 
 #[test]
 fn info_of_third_party_urdfs() {
-    let panda = repo().join("../shared/robots/panda/panda.urdf");
+    let panda = third_party_robot("panda/panda.urdf");
     let v = json_of(&homearm(&[
         "robot",
         "info",
@@ -108,7 +104,7 @@ fn info_of_third_party_urdfs() {
         .find(|j| j["name"] == "panda_joint4")
         .unwrap();
     assert_eq!(j4["upper"].as_f64(), Some(0.0));
-    let iiwa = repo().join("../shared/robots/kuka_iiwa/model.urdf");
+    let iiwa = third_party_robot("kuka_iiwa/model.urdf");
     let v = json_of(&homearm(&[
         "robot",
         "info",
@@ -121,7 +117,7 @@ fn info_of_third_party_urdfs() {
 
 #[test]
 fn fk_prints_the_tip_pose() {
-    let panda = repo().join("../shared/robots/panda/panda.urdf");
+    let panda = third_party_robot("panda/panda.urdf");
     let v = json_of(&homearm(&[
         "robot",
         "fk",

@@ -4,8 +4,8 @@
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
+use crate::{ObjectKind, PlacedObject, Scene};
 use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, ObjectKind as WireKind, SceneEstimate, SceneStatus};
-use homearm_scene::{ObjectKind, PlacedObject, Scene};
 
 /// A cut object (part of it nearer than the sensor's range) is assumed this much taller than
 /// seen, so that planners keep clear of its unseen top.
