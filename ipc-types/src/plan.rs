@@ -21,6 +21,12 @@ impl PlannerKind {
     pub const MAX: u32 = 2;
 }
 
+/// The bit of planner code `kind` in a heartbeat's `answers_planners` (0 for a code beyond
+/// [`PlannerKind::MAX`]).
+pub fn planner_bit(kind: u32) -> u32 {
+    if kind > PlannerKind::MAX { 0 } else { 1 << kind }
+}
+
 /// `scene_seq`: plan among the objects perception saw last.
 pub const LATEST_SCENE: u64 = 0;
 /// `scene_seq`: plan among the objects of the member's scene file.

@@ -21,7 +21,7 @@ impl ServiceState {
 /// Published by every service at a fixed rate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::Heartbeat::v2")]
+#[type_name("homearm::Heartbeat::v3")]
 pub struct Heartbeat {
     pub header: Header,
     pub uptime_ns: u64,
@@ -32,12 +32,24 @@ pub struct Heartbeat {
     pub pid: u32,
     /// A [`ServiceState`] code.
     pub state: u32,
+    /// The plan requests this service answers, one bit per
+    /// [`PlannerKind`](crate::plan::PlannerKind) code (see
+    /// [`planner_bit`](crate::plan::planner_bit)); 0 for every service outside the planner pool.
+    /// How the supervisor's race judge learns which members a race's winner makes losers.
+    pub answers_planners: u32,
+    pub reserved: u32,
     /// The service's name as the supervisor knows it (`planner-2`, say).
     pub name: Label,
 }
 
-payload!(Heartbeat, "homearm::Heartbeat::v2", |s, c| {
+payload!(Heartbeat, "homearm::Heartbeat::v3", |s, c| {
     c.code("state", s.state, ServiceState::MAX)?;
+    if s.answers_planners >> (crate::plan::PlannerKind::MAX + 1) != 0 {
+        return Err(c.err(
+            "answers_planners",
+            format!("{:#x} has bits beyond the planner kinds", s.answers_planners),
+        ));
+    }
     c.label("name", &s.name)
 });
 

@@ -269,9 +269,9 @@ fn grasp_and_plan_payloads() {
 fn system_payloads() {
     let _ = layout!(
         Heartbeat,
-        "homearm::Heartbeat::v2",
+        "homearm::Heartbeat::v3",
         8,
-        [Header, u64, u64, u64, u64, u32, u32, Label]
+        [Header, u64, u64, u64, u64, u32, u32, u32, u32, Label]
     );
     let _ = layout!(
         Fault,

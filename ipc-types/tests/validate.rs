@@ -66,6 +66,13 @@ fn enum_codes_and_boxes() {
     let mut h = Heartbeat::boxed_zeroed();
     h.header.source = 42;
     assert_eq!(field_of(&*h), "header.source");
+    let mut h = Heartbeat::boxed_zeroed();
+    h.answers_planners =
+        planner_bit(PlannerKind::TrajOpt as u32) | planner_bit(PlannerKind::Portfolio as u32);
+    assert!(h.validate().is_ok());
+    h.answers_planners = 1 << (PlannerKind::MAX + 1);
+    assert_eq!(field_of(&*h), "answers_planners");
+    assert_eq!(planner_bit(PlannerKind::MAX + 1), 0);
     let mut m = ObstacleMesh::boxed_zeroed();
     m.n_vertices = 2;
     m.n_triangles = 1;

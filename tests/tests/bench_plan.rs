@@ -3,10 +3,10 @@
 
 use std::path::Path;
 
+use homearm_cli::bench_plan::{scene_with_target, table2_grid};
+use homearm_cli::plan_cli::{Loaded, Target, parse_start};
 use homearm_e2e::homearm;
 use homearm_grasp_ik::request::GoalChoice;
-use homearm_supervisor::bench_plan::{scene_with_target, table2_grid};
-use homearm_supervisor::plan_cli::{Loaded, Target, parse_start};
 use serde_json::Value;
 
 fn config() -> std::path::PathBuf {

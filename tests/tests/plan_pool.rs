@@ -21,6 +21,21 @@ fn all_alive(system: &str, n: usize) -> bool {
     services.len() == n && services.iter().all(|v| v["alive"] == true)
 }
 
+/// Each service's pid, by name.
+fn member_pids(system: &str) -> std::collections::BTreeMap<String, u64> {
+    status(system)["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| {
+            (
+                v["name"].as_str().unwrap().to_string(),
+                v["pid"].as_u64().unwrap(),
+            )
+        })
+        .collect()
+}
+
 fn plan(system: &str, config: &str) -> Value {
     let out = homearm(&[
         "plan", "--system", system, "--config", config, "--start", "wing", "--object", "1", "--json",
@@ -53,6 +68,7 @@ fn pool_race_kills_losers_and_refills() {
     assert!(homearm(&["up", "--detach", "--system", system]).status.success());
     wait_for("the pool alive", WATCHDOG, || all_alive(system, 5).then_some(()));
     for round in 0..2 {
+        let before = member_pids(system);
         let v = plan(system, &config);
         assert_eq!(v["outcome"], "Success", "round {round}: {v}");
         assert_eq!(v["mode"], "pool");
@@ -60,7 +76,40 @@ fn pool_race_kills_losers_and_refills() {
         assert_eq!(v["checks"]["valid"], true);
         let points = v["trajectory"]["points"].as_array().unwrap();
         assert!(points.len() >= 2);
-        assert!(v["kill_losers_ms"].as_f64().unwrap() >= 0.0);
+        // Every TrajOpt member either answered or was killed; only TrajOpt members are killed,
+        // never the winner; BiRRT (which does not answer TrajOpt requests) is left alone.
+        let killed: Vec<u64> = v["killed_pids"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p.as_u64().unwrap())
+            .collect();
+        let answered: Vec<&str> = v["members"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| m["seed"].as_str().unwrap())
+            .collect();
+        for seed in ["straight", "wing", "hang", "over"] {
+            let pid = before[&format!("planner-{seed}")];
+            assert!(
+                answered.contains(&seed) || killed.contains(&pid),
+                "round {round}: {seed} (pid {pid}) neither answered nor was killed: {v}"
+            );
+            if seed == v["seed"] {
+                assert!(
+                    !killed.contains(&pid),
+                    "round {round}: the winner was killed: {v}"
+                );
+            }
+        }
+        assert!(
+            !killed.contains(&before["planner-birrt"]),
+            "round {round}: BiRRT killed: {v}"
+        );
+        if !killed.is_empty() {
+            assert!(v["kill_losers_ms"].as_f64().unwrap() > 0.0, "{v}");
+        }
         // Every killed loser is gone; the pool is full again.
         for pid in v["killed_pids"].as_array().unwrap() {
             let pid = pid.as_u64().unwrap();
@@ -266,11 +315,11 @@ fn plan_in_process_reports_outcomes() {
 /// for byte (but for send stamps, pids and the measured planning time).
 #[test]
 fn planner_member_replays_byte_for_byte() {
+    use homearm_cli::plan_cli::{Target, prepare};
     use homearm_ipc_types::Source;
     use homearm_ipc_types::command::Group;
     use homearm_ipc_types::plan::{PlanRequest, PlannerKind};
     use homearm_runtime::{IpcConfig, Runtime};
-    use homearm_supervisor::plan_cli::{Target, prepare};
 
     let prefix = unique_prefix("planrep");
     let dir = Scratch::new(&prefix);
@@ -308,7 +357,7 @@ fn planner_member_replays_byte_for_byte() {
     let topics = ["planner/request".to_string(), "planner/result".to_string()];
     let (mut sent, mut answered) = (false, 0);
     let t0 = std::time::Instant::now();
-    homearm_supervisor::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
         if !sent {
             sent = true;
             for (k, (start, goals, object)) in asks.iter().enumerate() {

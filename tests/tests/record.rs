@@ -149,7 +149,7 @@ fn record_then_replay_a_service_byte_for_byte() {
     let mut pongs = 0;
     let t0 = std::time::Instant::now();
     let topics = ["tool/ping".to_string(), "tool/pong".to_string()];
-    let summary = homearm_supervisor::recording::record(&ipc, &file, &topics, |m| {
+    let summary = homearm_cli::recording::record(&ipc, &file, &topics, |m| {
         if talker.is_none() {
             talker = Some(
                 std::process::Command::new(homearm_e2e::bin_dir().join("homearm-standin"))
@@ -179,9 +179,8 @@ fn record_then_replay_a_service_byte_for_byte() {
         PINGS / INVALID_EVERY
     );
 
-    let rec = homearm_supervisor::recording::read_recording(&file).unwrap();
-    let report =
-        homearm_supervisor::recording::replay(&mut homearm_e2e::RelayReplay::new(), &rec, true).unwrap();
+    let rec = homearm_cli::recording::read_recording(&file).unwrap();
+    let report = homearm_cli::recording::replay(&mut homearm_e2e::RelayReplay::new(), &rec, true).unwrap();
     assert_eq!(report.inputs, PINGS);
     assert_eq!(report.produced["tool/pong"], expected_pongs);
     assert_eq!(report.differences, Vec::<String>::new(), "byte for byte");

@@ -75,7 +75,7 @@ fn sim_replays_its_recorded_stream() {
         ("sim/trajectory_status", last_expected / 20),
     ];
     let t0 = Instant::now();
-    homearm_supervisor::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
         // The recorder listens first; then the sim starts, from its first step on record.
         if sim.is_none() {
             let child = Command::new(bin_dir().join("homearm-sim"))
@@ -87,7 +87,7 @@ fn sim_replays_its_recorded_stream() {
             sim = Some(Sim(child));
         }
         if let Some((topic, bytes)) = m {
-            if let Some(h) = homearm_supervisor::recording::header_of(bytes)
+            if let Some(h) = homearm_cli::recording::header_of(bytes)
                 && let Some((t, _)) = ends.iter().find(|(t, _)| topic.ends_with(t))
             {
                 let e = last_seq.entry(t.to_string()).or_default();
@@ -148,7 +148,7 @@ fn sim_replays_its_recorded_stream() {
         states.latest().unwrap().filter(|s| s.header.seq > 50).map(|_| ())
     });
     let t0 = Instant::now();
-    homearm_supervisor::recording::record(&IpcConfig::new(&prefix), &late, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &late, &topics, |m| {
         if t0.elapsed() > WATCHDOG {
             panic!("watchdog: recording the late run");
         }

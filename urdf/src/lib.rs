@@ -8,6 +8,7 @@ pub mod chain;
 pub mod error;
 pub mod geometry;
 pub mod model;
+pub mod parse;
 pub mod settings;
 
 /// A rigid transform. Rotation stored as a matrix: composing chains is cheaper than with quaternions.
@@ -17,7 +18,8 @@ pub use acm::{AcmOptions, AllowedCollisionMatrix};
 pub use chain::{Chain, ChainState};
 pub use error::ModelError;
 pub use geometry::{CollisionShape, Geometry};
-pub use model::{Joint, JointKind, Limits, Link, LoadOptions, RobotModel};
+pub use model::{Joint, JointKind, Limits, Link, RobotModel};
+pub use parse::LoadOptions;
 /// Where computed robot data is cached (allowed-collision matrices): `$XDG_CACHE_HOME/homearm`,
 /// else `~/.cache/homearm`, else `homearm-cache` in the temporary folder.
 pub fn cache_dir() -> std::path::PathBuf {

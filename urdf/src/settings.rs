@@ -7,7 +7,8 @@ use serde::Deserialize;
 
 use crate::chain::Chain;
 use crate::error::ModelError;
-use crate::model::{LoadOptions, RobotModel};
+use crate::model::RobotModel;
+use crate::parse::LoadOptions;
 
 /// The neck tilt the robot starts with, rad: the table in front in view.
 pub const DEFAULT_NECK_RAD: f64 = 0.75;

@@ -45,6 +45,8 @@ fn run(args: Args) -> ServiceResult {
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| format!("planner-{}", args.seed));
     let rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index)?;
+    // The supervisor's race judge learns from this which races make this member a loser.
+    rt.announce_answers_planners(member.answers_mask())?;
     let requests = rt.subscriber::<PlanRequest>(&rt.names.plan_request())?;
     let scenes = rt.subscriber::<SceneEstimate>(&rt.names.scene_estimate())?;
     let results = rt.publisher::<PlanResult>(&rt.names.plan_result())?;

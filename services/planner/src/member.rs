@@ -95,6 +95,11 @@ impl PoolMember {
         Ok(self.planners.get_mut(&(group as u32)).expect("inserted"))
     }
 
+    /// The planner codes this member answers, as its heartbeats announce them.
+    pub fn answers_mask(&self) -> u32 {
+        wire::answers_mask(&self.method, &self.settings)
+    }
+
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
         if e.status == SceneStatus::Ok as u32 {

@@ -23,6 +23,17 @@ pub fn answers(m: &Method, kind: u32, settings: &PlannerSettings) -> bool {
     kind == planner_code(m)
 }
 
+/// What a member running `m` announces in its heartbeats: the bits
+/// ([`homearm_ipc_types::plan::planner_bit`]) of every planner code it [`answers`].
+pub fn answers_mask(m: &Method, settings: &PlannerSettings) -> u32 {
+    [PlannerKind::TrajOpt, PlannerKind::BiRrt, PlannerKind::Portfolio]
+        .into_iter()
+        .map(|k| k as u32)
+        .filter(|&k| answers(m, k, settings))
+        .map(homearm_ipc_types::plan::planner_bit)
+        .fold(0, |a, b| a | b)
+}
+
 /// Whether a portfolio race runs `m`: BiRRT always, a TrajOpt seed unless its settings say
 /// `portfolio = false` (a seed the settings do not list: yes).
 pub fn in_portfolio(m: &Method, settings: &PlannerSettings) -> bool {
@@ -111,6 +122,16 @@ mod tests {
         assert!(answers(&wing, trajopt, &s) && answers(&wing, portfolio, &s));
         assert!(answers(&Method::BiRrt, birrt, &s) && answers(&Method::BiRrt, portfolio, &s));
         assert!(!answers(&Method::BiRrt, trajopt, &s));
+        let bit = |k: PlannerKind| homearm_ipc_types::plan::planner_bit(k as u32);
+        assert_eq!(answers_mask(&straight, &s), bit(PlannerKind::TrajOpt));
+        assert_eq!(
+            answers_mask(&wing, &s),
+            bit(PlannerKind::TrajOpt) | bit(PlannerKind::Portfolio)
+        );
+        assert_eq!(
+            answers_mask(&Method::BiRrt, &s),
+            bit(PlannerKind::BiRrt) | bit(PlannerKind::Portfolio)
+        );
         // The default: every seed runs in portfolios.
         assert!(answers(&straight, portfolio, &PlannerSettings::default()));
     }

@@ -27,7 +27,7 @@ pub use scheduling::{
 };
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 use homearm_ipc_types::system::{Heartbeat, ServiceState};
@@ -85,6 +85,7 @@ pub struct Runtime {
     heartbeat: Publisher<Heartbeat>,
     started_ns: u64,
     last_heartbeat_ns: AtomicU64,
+    answers_planners: AtomicU32,
 }
 
 impl Runtime {
@@ -121,6 +122,7 @@ impl Runtime {
             heartbeat,
             started_ns,
             last_heartbeat_ns: AtomicU64::new(0),
+            answers_planners: AtomicU32::new(0),
         })
     }
 
@@ -159,6 +161,14 @@ impl Runtime {
         &self.counters
     }
 
+    /// Announces, from now on in every heartbeat, the plan requests this service answers (a
+    /// planner pool member: bits of [`homearm_ipc_types::plan::planner_bit`]), and sends a
+    /// heartbeat at once so the supervisor knows before any request reaches the member.
+    pub fn announce_answers_planners(&self, mask: u32) -> Result<(), RuntimeError> {
+        self.answers_planners.store(mask, Ordering::Relaxed);
+        self.send_heartbeat(ServiceState::Running)
+    }
+
     /// Publishes a heartbeat now.
     pub fn send_heartbeat(&self, state: ServiceState) -> Result<(), RuntimeError> {
         let now = self.clock.now_ns();
@@ -171,7 +181,9 @@ impl Runtime {
             c.messages_out.load(Ordering::Relaxed),
         );
         let name = Label::new(&self.service_name);
+        let answers_planners = self.answers_planners.load(Ordering::Relaxed);
         self.heartbeat.publish(&self.clock, 0, |h| {
+            h.answers_planners = answers_planners;
             h.uptime_ns = uptime;
             h.dropped_invalid = dropped;
             h.messages_in = inn;

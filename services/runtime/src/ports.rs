@@ -362,7 +362,8 @@ impl<T: Payload> Subscriber<T> {
     }
 
     /// Like [`receive`](Self::receive) but also hands over invalid messages' bytes (for recording
-    /// traffic as it was), with their validation result.
+    /// traffic as it was), with their validation result. Every message counts in `messages_in`;
+    /// none counts as dropped, since the caller gets each one.
     pub fn receive_raw(&self, mut f: impl FnMut(&T, bool)) -> Result<usize, RuntimeError> {
         let mut n = 0;
         loop {
@@ -371,6 +372,7 @@ impl<T: Payload> Subscriber<T> {
                 message: format!("receive failed: {e:?}"),
             })?;
             let Some(sample) = sample else { break };
+            self.counters.messages_in.fetch_add(1, Ordering::Relaxed);
             let ok = sample.payload().validate().is_ok();
             f(sample.payload(), ok);
             n += 1;

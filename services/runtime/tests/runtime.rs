@@ -56,6 +56,23 @@ fn publish_subscribe_stamps_headers_and_drops_invalid() {
 }
 
 #[test]
+fn raw_receives_count_every_message_in() {
+    use std::sync::atomic::Ordering;
+    let ipc = IpcConfig::new(&prefix("raw"));
+    let rt = Runtime::new(&ipc, "raw-test", Source::Tool, 0).unwrap();
+    let topic = rt.names.ping();
+    let sub = rt.subscriber::<Ping>(&topic).unwrap();
+    let publ = rt.publisher::<Ping>(&topic).unwrap();
+    publ.publish(&rt.clock, 0, |p| p.payload[0] = 1).unwrap();
+    publ.publish(&rt.clock, 0, |p| p.header.source = 99).unwrap();
+    let mut seen = Vec::new();
+    assert_eq!(sub.receive_raw(|p, ok| seen.push((p.payload[0], ok))).unwrap(), 2);
+    assert_eq!(seen, vec![(1, true), (0, false)]);
+    assert_eq!(rt.counters().messages_in.load(Ordering::Relaxed), 2);
+    assert_eq!(rt.dropped_invalid(), 0, "the caller got the invalid one");
+}
+
+#[test]
 fn waitset_loop_wakes_on_data_and_ticks() {
     let ipc = IpcConfig::new(&prefix("ws"));
     let rt = Runtime::new(&ipc, "loop-test", Source::Tool, 0).unwrap();

@@ -366,13 +366,14 @@ fn deterministic_stream() {
     assert_eq!(run(), run());
 }
 
+/// The sim clock is the step count: two seconds of steps are two seconds of sim time, whatever
+/// the steps cost (their cost is measured by `homearm latency live`, never asserted here), and
+/// an arm at rest stays at rest.
 #[test]
-#[ignore = "a measurement, run by hand: cargo test --release -p homearm-sim -- --ignored --nocapture"]
-fn step_cost() {
+fn each_step_advances_the_sim_clock_by_one_millisecond() {
     let mut s = sim("wing");
-    let t0 = std::time::Instant::now();
-    for _ in 0..2000 {
-        s.step_ms();
-    }
-    println!("step_ms: {:.1} us", t0.elapsed().as_secs_f64() * 1e6 / 2000.0);
+    let t0 = s.time_ns();
+    let drift = drift_over(&mut s, 2000);
+    assert_eq!(s.time_ns() - t0, 2000 * 1_000_000);
+    assert!(drift < 5e-3, "an arm holding wing drifted {drift} rad in 2 s");
 }

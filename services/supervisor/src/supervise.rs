@@ -1,103 +1,47 @@
-//! The supervisor: starts every process of the system, restarts the dead, watches heartbeats,
-//! publishes its state for `status`, stops everything cleanly and leaves no IPC residue.
+//! The supervisor's loop: starts every process of the system, restarts the dead, kills the hung,
+//! kills a pool race's losers, and stops everything cleanly, leaving no IPC residue. Logs and the
+//! state file go through the [`Reporter`] thread; the loop itself does no file I/O once running.
 
 use std::collections::BTreeMap;
+use std::fs::File;
 use std::io::Write;
 use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use homearm_ipc_types::Source;
 use homearm_ipc_types::system::Heartbeat;
 use homearm_runtime::{ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, Runtime};
-use serde::{Deserialize, Serialize};
 
-use crate::system_config::{Instance, RestartPolicy, System};
+use crate::os::{describe_exit, signal, unix_ms, write_atomic};
+use crate::race::{PoolRaceJudge, RaceWon};
+use crate::report::Reporter;
+use crate::state::{ServiceRecord, StateFile, pid_path, state_path};
+use crate::system::{Instance, RestartPolicy, System};
 
-/// Milliseconds since the Unix epoch.
-pub fn unix_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
-}
+/// A process that lived shorter than this before dying counts as a quick death (backoff grows).
+const QUICK_DEATH: Duration = Duration::from_secs(1);
+/// Longest restart backoff.
+const MAX_BACKOFF: Duration = Duration::from_secs(2);
+/// How often the state file is rewritten.
+const STATE_PERIOD: Duration = Duration::from_millis(50);
 
-/// One service as the state file records it.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct ServiceRecord {
-    pub name: String,
-    pub pid: Option<u32>,
-    pub alive: bool,
-    pub restarts: u32,
-    pub last_heartbeat_unix_ms: Option<u64>,
-    pub dropped_invalid: u64,
-    /// How the last instance ended (`exit 0`, `signal 9`), if one did.
-    pub last_exit: Option<String>,
-}
-
-/// The supervisor's state file.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct StateFile {
-    pub supervisor_pid: u32,
-    pub prefix: String,
-    pub config: PathBuf,
-    pub started_unix_ms: u64,
-    pub updated_unix_ms: u64,
-    pub services: Vec<ServiceRecord>,
-}
-
-pub fn state_path(state_dir: &Path) -> PathBuf {
-    state_dir.join("state.json")
-}
-
-pub fn pid_path(state_dir: &Path) -> PathBuf {
-    state_dir.join("supervisor.pid")
-}
-
-/// Writes a file atomically (temporary file, then rename), so readers never see half of it.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-    }
-    std::fs::rename(&tmp, path)
-}
-
-/// Reads the state file, if a readable one exists.
-pub fn read_state(state_dir: &Path) -> Option<StateFile> {
-    let text = std::fs::read_to_string(state_path(state_dir)).ok()?;
-    serde_json::from_str(&text).ok()
-}
-
-/// Whether a process with this pid exists (and is not a zombie we could reap).
-pub fn pid_alive(pid: u32) -> bool {
-    // SAFETY: signal 0 only checks for existence and permission.
-    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
-    if r != 0 {
-        return false;
-    }
-    // A zombie still answers kill(0); look at /proc to tell.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(s) => !s
-            .rsplit(')')
-            .next()
-            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
-        Err(_) => false,
-    }
-}
-
-/// Sends a signal to a pid.
-pub fn signal(pid: u32, sig: libc::c_int) {
-    // SAFETY: plain kill(2) on a pid we started.
-    unsafe {
-        libc::kill(pid as libc::pid_t, sig);
-    }
+/// Why the supervisor could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SuperviseError {
+    /// The state folder, a log or the pid file could not be made.
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+    /// iceoryx2 refused the supervisor's node or ports.
+    #[error(transparent)]
+    Ipc(#[from] homearm_runtime::RuntimeError),
 }
 
 struct Slot {
     instance: Instance,
+    /// The child's log (opened once, before the loop).
+    log: File,
     child: Option<Child>,
     restarts: u32,
     started: Instant,
@@ -111,27 +55,7 @@ struct Slot {
     done: bool,
 }
 
-/// A process that lived shorter than this before dying counts as a quick death (backoff grows).
-const QUICK_DEATH: Duration = Duration::from_secs(1);
-/// Longest restart backoff.
-const MAX_BACKOFF: Duration = Duration::from_secs(2);
-/// How often the state file is rewritten.
-const STATE_PERIOD: Duration = Duration::from_millis(50);
-
-fn describe_exit(status: std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (status.code(), status.signal()) {
-        (Some(c), _) => format!("exit {c}"),
-        (None, Some(s)) => format!("signal {s}"),
-        _ => "unknown".into(),
-    }
-}
-
-fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path, config_dir: &Path) -> std::io::Result<Child> {
-    let log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(logs.join(format!("{}.log", inst.name)))?;
+fn spawn(inst: &Instance, log: &File, ipc: &IpcConfig, config_dir: &Path) -> std::io::Result<Child> {
     let mut cmd = Command::new(&inst.binary);
     cmd.args(&inst.args)
         .env(ENV_PREFIX, &ipc.prefix)
@@ -139,7 +63,7 @@ fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path, config_dir: &Path) -> st
         .env(ENV_CONFIG, config_dir)
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
-        .stderr(log);
+        .stderr(log.try_clone()?);
     if let Some(r) = &ipc.root_path {
         cmd.env(ENV_IPC_ROOT, r);
     }
@@ -158,21 +82,36 @@ fn spawn(inst: &Instance, ipc: &IpcConfig, logs: &Path, config_dir: &Path) -> st
     cmd.spawn()
 }
 
-/// The running supervisor.
+/// The supervisor of one system.
 pub struct Supervisor {
     system: System,
     slots: Vec<Slot>,
     started_unix_ms: u64,
-    log: Box<dyn Write>,
+    reporter: Reporter,
 }
 
 impl Supervisor {
-    pub fn new(system: System, log: Box<dyn Write>) -> Self {
-        let slots = system
-            .instances
-            .iter()
-            .map(|i| Slot {
+    /// Creates the state folder and the children's logs, and starts the reporter thread (at the
+    /// caller's priority: call this before anything raises it). `log` takes the supervisor's
+    /// own lines.
+    pub fn new(system: System, log: Box<dyn Write + Send>) -> Result<Self, SuperviseError> {
+        let logs = system.state_dir.join("logs");
+        let file_error = |path: &Path, e: std::io::Error| SuperviseError::File {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        };
+        std::fs::create_dir_all(&logs).map_err(|e| file_error(&logs, e))?;
+        let mut slots = Vec::new();
+        for i in &system.instances {
+            let path = logs.join(format!("{}.log", i.name));
+            let log = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .map_err(|e| file_error(&path, e))?;
+            slots.push(Slot {
                 instance: i.clone(),
+                log,
                 child: None,
                 restarts: 0,
                 started: Instant::now(),
@@ -183,42 +122,18 @@ impl Supervisor {
                 quick_deaths: 0,
                 restart_at: None,
                 done: false,
-            })
-            .collect();
-        Self {
+            });
+        }
+        let pid_file = pid_path(&system.state_dir);
+        write_atomic(&pid_file, std::process::id().to_string().as_bytes())
+            .map_err(|e| file_error(&pid_file, e))?;
+        let reporter = Reporter::start(log, state_path(&system.state_dir));
+        Ok(Self {
             system,
             slots,
             started_unix_ms: unix_ms(),
-            log,
-        }
-    }
-
-    /// The planner settings each pool member reads: `planner.toml` of its `--config` folder,
-    /// else of the system's. Settings that cannot be read (the member then fails to start and
-    /// says why) count every TrajOpt seed in portfolio races.
-    fn pool_settings(&mut self) -> std::collections::BTreeMap<String, homearm_planner::PlannerSettings> {
-        let mut out = std::collections::BTreeMap::new();
-        let mut problems = Vec::new();
-        for inst in self.system.instances.iter().filter(|i| pool_method(i).is_some()) {
-            let dir = flag_value(&inst.args, "--config")
-                .map(std::path::PathBuf::from)
-                .unwrap_or_else(|| self.system.config_dir.clone());
-            let settings =
-                homearm_planner::PlannerSettings::load(&dir.join("planner.toml")).unwrap_or_else(|e| {
-                    problems.push(format!("pool race, {}: {e}", inst.name));
-                    Default::default()
-                });
-            out.insert(inst.name.clone(), settings);
-        }
-        for p in problems {
-            self.say(&p);
-        }
-        out
-    }
-
-    fn say(&mut self, msg: &str) {
-        let _ = writeln!(self.log, "[homearm up] {msg}");
-        let _ = self.log.flush();
+            reporter,
+        })
     }
 
     fn state(&self) -> StateFile {
@@ -244,109 +159,158 @@ impl Supervisor {
         }
     }
 
-    fn write_state(&self) {
-        let s = serde_json::to_vec_pretty(&self.state()).expect("state serialises");
-        let _ = write_atomic(&state_path(&self.system.state_dir), &s);
-    }
-
     fn start(&mut self, k: usize) {
-        let logs = self.system.state_dir.join("logs");
-        let ipc = self.system.config.ipc.clone();
-        let config_dir = self.system.config_dir.clone();
-        match spawn(&self.slots[k].instance, &ipc, &logs, &config_dir) {
+        let ipc = &self.system.config.ipc;
+        let s = &mut self.slots[k];
+        match spawn(&s.instance, &s.log, ipc, &self.system.config_dir) {
             Ok(child) => {
-                let s = &mut self.slots[k];
                 s.started = Instant::now();
                 s.last_heartbeat_at = None;
-                let msg = format!("started {} (pid {})", s.instance.name, child.id());
+                self.reporter
+                    .say(format!("started {} (pid {})", s.instance.name, child.id()));
                 s.child = Some(child);
-                self.say(&msg);
             }
             Err(e) => {
-                let msg = format!("cannot start {}: {e}", self.slots[k].instance.name);
-                self.slots[k].restart_at = Some(Instant::now() + MAX_BACKOFF);
-                self.say(&msg);
+                s.restart_at = Some(Instant::now() + MAX_BACKOFF);
+                self.reporter
+                    .say(format!("cannot start {}: {e}", s.instance.name));
             }
         }
     }
 
     /// Runs until SIGTERM/SIGINT: starts everything, then supervises. Stops everything before
     /// returning, and removes the IPC residue of the system.
-    pub fn run(mut self) -> Result<(), String> {
-        let dir = self.system.state_dir.clone();
-        std::fs::create_dir_all(dir.join("logs"))
-            .map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    pub fn run(mut self) -> Result<(), SuperviseError> {
         let ipc = self.system.config.ipc.clone();
-        let rt = Runtime::new(&ipc, "supervisor", Source::Supervisor, 0).map_err(|e| e.to_string())?;
-        let heartbeats = rt
-            .subscriber::<Heartbeat>(&rt.names.heartbeat())
-            .map_err(|e| e.to_string())?;
-        let mut race = PoolRaceJudge::new(&rt, self.pool_settings())?;
+        let rt = Runtime::new(&ipc, "supervisor", Source::Supervisor, 0)?;
+        let heartbeats = rt.subscriber::<Heartbeat>(&rt.names.heartbeat())?;
+        let mut judge = PoolRaceJudge::new(&rt)?;
         let priority = self.system.config.supervisor.realtime_priority;
         if priority > 0
             && let Err(e) = homearm_runtime::set_fifo_priority(priority)
         {
-            self.say(&format!(
+            self.reporter.say(format!(
                 "no real-time priority {priority} (error {e}): the loop runs at ordinary priority"
             ));
         }
-        write_atomic(&pid_path(&dir), std::process::id().to_string().as_bytes())
-            .map_err(|e| format!("{}: {e}", pid_path(&dir).display()))?;
         for k in 0..self.slots.len() {
             self.start(k);
         }
-        self.write_state();
+        self.reporter.state(self.state());
+        self.supervise(&rt, &heartbeats, &mut judge);
+        self.reporter.say("stopping");
+        self.stop_all();
+        self.reporter.state(self.state());
+        let _ = rt.node().try_cleanup_dead_nodes();
+        drop((heartbeats, judge, rt));
+        let removed = crate::cleanup::remove_residue(&ipc);
+        if !removed.is_empty() {
+            self.reporter
+                .say(format!("removed {} stale iceoryx2 files", removed.len()));
+        }
+        self.reporter.say("stopped");
+        let dir = self.system.state_dir.clone();
+        self.reporter.finish();
+        let _ = std::fs::remove_file(state_path(&dir));
+        let _ = std::fs::remove_file(pid_path(&dir));
+        Ok(())
+    }
+
+    /// The loop, until a SIGTERM/SIGINT. Between polls it sleeps until a plan result arrives, so
+    /// a pool race's losers die as soon as its winner reports.
+    fn supervise(
+        &mut self,
+        rt: &Runtime,
+        heartbeats: &homearm_runtime::Subscriber<Heartbeat>,
+        judge: &mut PoolRaceJudge,
+    ) {
         let poll = Duration::from_millis(self.system.config.supervisor.poll_ms);
         let hb_timeout = Duration::from_millis(self.system.config.supervisor.heartbeat_timeout_ms);
         let mut last_state = Instant::now();
-        // A SIGTERM/SIGINT is the shutdown request. Between polls the loop sleeps until a plan
-        // result arrives, so a pool race's losers die as soon as its winner reports.
         while !rt.termination_requested() {
-            if race.results.listener().timed_wait(|_| {}, poll).is_err() {
+            if judge.results().listener().timed_wait(|_| {}, poll).is_err() {
                 // Interrupted (a signal) or broken: never spin, at real-time priority least of all.
                 std::thread::sleep(poll);
             }
-            let mut seen: Vec<(String, u64)> = Vec::new();
-            let _ = heartbeats.receive(|h: &Heartbeat| {
-                if let Some(n) = h.name.as_str() {
-                    seen.push((n.to_string(), h.dropped_invalid));
-                }
-            });
-            let now_ms = unix_ms();
-            for (name, dropped) in seen {
-                if let Some(s) = self.slots.iter_mut().find(|s| s.instance.name == name) {
-                    s.last_heartbeat_unix_ms = Some(now_ms);
-                    s.last_heartbeat_at = Some(Instant::now());
-                    s.dropped_invalid = dropped;
-                }
-            }
-            if let Err(e) = race.poll(&rt, &mut self) {
-                self.say(&format!("pool race: {e}"));
+            self.read_heartbeats(heartbeats, judge);
+            if let Err(e) = self.judge_races(rt, judge) {
+                self.reporter.say(format!("pool race: {e}"));
             }
             for k in 0..self.slots.len() {
                 self.check(k, hb_timeout);
             }
             if last_state.elapsed() >= STATE_PERIOD {
-                self.write_state();
+                self.reporter.state(self.state());
                 last_state = Instant::now();
             }
         }
-        self.say("stopping");
-        self.stop_all();
-        self.write_state();
-        let _ = rt.node().try_cleanup_dead_nodes();
-        drop(heartbeats);
-        drop(race);
-        drop(rt);
-        let removed = crate::cleanup::remove_residue(&ipc);
-        if !removed.is_empty() {
-            let msg = format!("removed {} stale iceoryx2 files", removed.len());
-            self.say(&msg);
+    }
+
+    fn read_heartbeats(
+        &mut self,
+        heartbeats: &homearm_runtime::Subscriber<Heartbeat>,
+        judge: &mut PoolRaceJudge,
+    ) {
+        let now_ms = unix_ms();
+        let slots = &mut self.slots;
+        let _ = heartbeats.receive(|h: &Heartbeat| {
+            judge.heard(h.header.publisher_pid, h.answers_planners);
+            let Some(name) = h.name.as_str() else { return };
+            if let Some(s) = slots.iter_mut().find(|s| s.instance.name == name) {
+                s.last_heartbeat_unix_ms = Some(now_ms);
+                s.last_heartbeat_at = Some(Instant::now());
+                s.dropped_invalid = h.dropped_invalid;
+            }
+        });
+    }
+
+    /// Kills, reaps and schedules the restart of every race's losers, then reports the race.
+    fn judge_races(
+        &mut self,
+        rt: &Runtime,
+        judge: &mut PoolRaceJudge,
+    ) -> Result<(), homearm_runtime::RuntimeError> {
+        let live: Vec<u32> = self
+            .slots
+            .iter()
+            .filter_map(|s| s.child.as_ref().map(Child::id))
+            .collect();
+        for won in judge.poll(&live)? {
+            self.kill_losers(&won);
+            let kill_ns = homearm_runtime::monotonic_ns() - won.since_ns;
+            self.reporter.say(format!(
+                "race {}: pid {} won; {} losers dead {:.2} ms after its result ({:.2} ms to read it)",
+                won.request_id,
+                won.winner_pid,
+                won.losers.len(),
+                kill_ns as f64 / 1e6,
+                (won.read_ns - won.since_ns) as f64 / 1e6
+            ));
+            judge.report(rt, &won, &won.losers, kill_ns)?;
         }
-        let _ = std::fs::remove_file(state_path(&dir));
-        let _ = std::fs::remove_file(pid_path(&dir));
-        self.say("stopped");
         Ok(())
+    }
+
+    fn kill_losers(&mut self, won: &RaceWon) {
+        let kill_priority = self.system.config.supervisor.realtime_priority;
+        for &pid in &won.losers {
+            // Dying takes CPU time too (the exit's teardown): the loser gets the supervisor's
+            // real-time priority for it, so ordinary work cannot delay its death.
+            if kill_priority > 0 {
+                let _ = homearm_runtime::set_process_fifo_priority(pid, kill_priority);
+            }
+            signal(pid, libc::SIGKILL);
+        }
+        for slot in &mut self.slots {
+            if let Some(child) = slot.child.as_mut()
+                && won.losers.contains(&child.id())
+            {
+                let _ = child.wait();
+                slot.child = None;
+                slot.last_exit = Some(format!("killed: lost race {}", won.request_id));
+                slot.restart_at = Some(Instant::now());
+            }
+        }
     }
 
     fn check(&mut self, k: usize, hb_timeout: Duration) {
@@ -356,36 +320,7 @@ impl Supervisor {
             _ => None,
         };
         if let Some(how) = exited {
-            let s = &mut self.slots[k];
-            s.child = None;
-            let failed = how != "exit 0";
-            s.last_exit = Some(how.clone());
-            let restart = match s.instance.restart {
-                RestartPolicy::Always => true,
-                RestartPolicy::OnFailure => failed,
-                RestartPolicy::Never => false,
-            };
-            if s.started.elapsed() < QUICK_DEATH {
-                s.quick_deaths += 1;
-            } else {
-                s.quick_deaths = 0;
-            }
-            let backoff = if s.quick_deaths == 0 {
-                Duration::ZERO
-            } else {
-                (Duration::from_millis(50) * 2u32.pow(s.quick_deaths.min(6) - 1)).min(MAX_BACKOFF)
-            };
-            let name = s.instance.name.clone();
-            if restart {
-                s.restart_at = Some(Instant::now() + backoff);
-                self.say(&format!(
-                    "{name} ended ({how}); restarting in {} ms",
-                    backoff.as_millis()
-                ));
-            } else {
-                s.done = true;
-                self.say(&format!("{name} ended ({how}); not restarted (policy)"));
-            }
+            self.ended(k, how);
         }
         let s = &mut self.slots[k];
         if s.child.is_none() && !s.done && s.restart_at.is_some_and(|t| Instant::now() >= t) {
@@ -395,18 +330,53 @@ impl Supervisor {
             return;
         }
         // Hung: alive but silent past the timeout (measured from the start if it never spoke).
-        let s = &mut self.slots[k];
         if let Some(child) = &s.child {
             let since = s.last_heartbeat_at.unwrap_or(s.started);
             if since.elapsed() > hb_timeout {
-                let (name, pid) = (s.instance.name.clone(), child.id());
+                let (name, pid) = (&s.instance.name, child.id());
                 signal(pid, libc::SIGKILL);
-                self.say(&format!(
+                self.reporter.say(format!(
                     "{name} (pid {pid}) sent no heartbeat for {} ms: killed",
                     hb_timeout.as_millis()
                 ));
             }
         }
+    }
+
+    /// Slot `k`'s child ended (`how`): schedule its restart as its policy says, with backoff
+    /// for repeated quick deaths.
+    fn ended(&mut self, k: usize, how: String) {
+        let s = &mut self.slots[k];
+        s.child = None;
+        let failed = how != "exit 0";
+        let restart = match s.instance.restart {
+            RestartPolicy::Always => true,
+            RestartPolicy::OnFailure => failed,
+            RestartPolicy::Never => false,
+        };
+        if s.started.elapsed() < QUICK_DEATH {
+            s.quick_deaths += 1;
+        } else {
+            s.quick_deaths = 0;
+        }
+        let backoff = if s.quick_deaths == 0 {
+            Duration::ZERO
+        } else {
+            (Duration::from_millis(50) * 2u32.pow(s.quick_deaths.min(6) - 1)).min(MAX_BACKOFF)
+        };
+        let name = &s.instance.name;
+        if restart {
+            s.restart_at = Some(Instant::now() + backoff);
+            self.reporter.say(format!(
+                "{name} ended ({how}); restarting in {} ms",
+                backoff.as_millis()
+            ));
+        } else {
+            s.done = true;
+            self.reporter
+                .say(format!("{name} ended ({how}); not restarted (policy)"));
+        }
+        s.last_exit = Some(how);
     }
 
     fn stop_all(&mut self) {
@@ -452,159 +422,5 @@ impl Supervisor {
                 s.last_exit = Some(e);
             }
         }
-    }
-}
-
-/// The pool member's method from its arguments (`--seed NAME`), if it is a pool member.
-pub fn pool_method(inst: &Instance) -> Option<homearm_planner::Method> {
-    let is_planner = inst.binary.file_name().is_some_and(|n| n == "homearm-planner");
-    let seed = flag_value(&inst.args, "--seed")?;
-    is_planner.then_some(match seed {
-        "birrt" => homearm_planner::Method::BiRrt,
-        _ => homearm_planner::Method::TrajOpt {
-            seed: seed.to_string(),
-        },
-    })
-}
-
-/// The value after `flag` in `args`.
-fn flag_value<'a>(args: &'a [String], flag: &str) -> Option<&'a str> {
-    args.windows(2).find(|w| w[0] == flag).map(|w| w[1].as_str())
-}
-
-/// Watches plan requests and results; on the first valid success of a request, SIGKILLs the
-/// pool members still working on it, reaps them, has them restarted at once, and reports.
-struct PoolRaceJudge {
-    requests: homearm_runtime::Subscriber<homearm_ipc_types::plan::PlanRequest>,
-    results: homearm_runtime::Subscriber<homearm_ipc_types::plan::PlanResult>,
-    reports: homearm_runtime::Publisher<homearm_ipc_types::plan::PoolRace>,
-    /// Per open request: its planner code and the pids that have answered.
-    open: std::collections::BTreeMap<u64, (u32, Vec<u32>)>,
-    /// Each pool member's planner settings (by instance name): which seeds run in portfolio
-    /// races.
-    settings: std::collections::BTreeMap<String, homearm_planner::PlannerSettings>,
-}
-
-/// Requests remembered at most (oldest forgotten first).
-const OPEN_REQUESTS: usize = 64;
-
-impl PoolRaceJudge {
-    fn new(
-        rt: &Runtime,
-        settings: std::collections::BTreeMap<String, homearm_planner::PlannerSettings>,
-    ) -> Result<Self, String> {
-        Ok(Self {
-            settings,
-            requests: rt
-                .subscriber(&rt.names.plan_request())
-                .map_err(|e| e.to_string())?,
-            results: rt
-                .subscriber(&rt.names.plan_result())
-                .map_err(|e| e.to_string())?,
-            reports: rt.publisher(&rt.names.pool_race()).map_err(|e| e.to_string())?,
-            open: Default::default(),
-        })
-    }
-
-    fn poll(&mut self, rt: &Runtime, sup: &mut Supervisor) -> Result<(), String> {
-        let kill_priority = sup.system.config.supervisor.realtime_priority;
-        let mut new = Vec::new();
-        self.requests
-            .receive(|r| new.push((r.request_id, r.planner)))
-            .map_err(|e| e.to_string())?;
-        for (id, planner) in new {
-            self.open.insert(id, (planner, Vec::new()));
-            while self.open.len() > OPEN_REQUESTS {
-                self.open.pop_first();
-            }
-        }
-        let mut results = Vec::new();
-        self.results
-            .receive(|r| {
-                results.push((
-                    r.request_id,
-                    r.header.publisher_pid,
-                    r.outcome,
-                    r.valid,
-                    r.seed,
-                    r.header.stamp_ns,
-                ))
-            })
-            .map_err(|e| e.to_string())?;
-        for (id, pid, outcome, valid, seed, sent_ns) in results {
-            // From the winner's send (members stamp on the machine's monotonic clock).
-            let read_ns = homearm_runtime::monotonic_ns();
-            let since_ns = sent_ns.min(read_ns);
-            let Some((planner, answered)) = self.open.get_mut(&id) else {
-                continue;
-            };
-            answered.push(pid);
-            if outcome != homearm_ipc_types::plan::PlanOutcome::Success as u32 || valid != 1 {
-                continue;
-            }
-            let (planner, answered) = (*planner, answered.clone());
-            self.open.remove(&id);
-            let mut killed = Vec::new();
-            for slot in sup.slots.iter_mut() {
-                let Some(m) = pool_method(&slot.instance) else {
-                    continue;
-                };
-                let Some(settings) = self.settings.get(&slot.instance.name) else {
-                    continue;
-                };
-                let Some(child) = slot.child.as_mut() else {
-                    continue;
-                };
-                let cpid = child.id();
-                if cpid == pid
-                    || answered.contains(&cpid)
-                    || !homearm_planner::wire::answers(&m, planner, settings)
-                {
-                    continue;
-                }
-                // Dying takes CPU time too (the exit's teardown): the loser gets the supervisor's
-                // real-time priority for it, so ordinary work cannot delay its death.
-                if kill_priority > 0 {
-                    let _ = homearm_runtime::set_process_fifo_priority(cpid, kill_priority);
-                }
-                signal(cpid, libc::SIGKILL);
-                killed.push(cpid);
-            }
-            for slot in sup.slots.iter_mut() {
-                if let Some(child) = slot.child.as_mut()
-                    && killed.contains(&child.id())
-                {
-                    let _ = child.wait();
-                    slot.child = None;
-                    slot.last_exit = Some(format!("killed: lost race {id}"));
-                    slot.restart_at = Some(Instant::now());
-                }
-            }
-            let kill_ns = homearm_runtime::monotonic_ns() - since_ns;
-            sup.say(&format!(
-                "race {id}: pid {pid} won; {} losers dead {:.2} ms after its result ({:.2} ms to read it)",
-                killed.len(),
-                kill_ns as f64 / 1e6,
-                (read_ns - since_ns) as f64 / 1e6
-            ));
-            self.reports
-                .publish(&rt.clock, 0, |r| {
-                    r.request_id = id;
-                    r.kill_losers_ns = kill_ns;
-                    r.winner_pid = pid;
-                    r.winner_seed = seed;
-                    r.n_killed = killed.len().min(homearm_ipc_types::plan::MAX_POOL_LOSERS) as u32;
-                    r.killed_pids = [0; homearm_ipc_types::plan::MAX_POOL_LOSERS];
-                    for (k, p) in killed
-                        .iter()
-                        .take(homearm_ipc_types::plan::MAX_POOL_LOSERS)
-                        .enumerate()
-                    {
-                        r.killed_pids[k] = *p;
-                    }
-                })
-                .map_err(|e| e.to_string())?;
-        }
-        Ok(())
     }
 }

@@ -15,7 +15,7 @@ use homearm_runtime::{Publisher, Runtime, Subscriber};
 
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
 use crate::plan_cli::{PlannerChoice, Prepared};
-use crate::system_config::System;
+use crate::system::System;
 
 /// Time allowed beyond the deadline for results and the race report to arrive.
 const GRACE: Duration = Duration::from_secs(2);
@@ -37,8 +37,7 @@ pub fn plan_through_pool(
     let members = pool_members(system, &p.planner.settings, kind, choice)?;
     let started_here = running_supervisor(system).is_none();
     if started_here {
-        let dir = system.path.parent().map(|d| d.to_path_buf()).unwrap_or_default();
-        up_detached(system, &dir, STARTUP)?;
+        up_detached(system, STARTUP)?;
     }
     let ask = PoolAsk {
         group: Group::RightArm,
@@ -67,7 +66,7 @@ pub fn pool_members(
     let members: Vec<(String, Method)> = system
         .instances
         .iter()
-        .filter_map(|i| crate::supervise::pool_method(i).map(|m| (i.name.clone(), m)))
+        .filter_map(|i| crate::plan_pool::pool_method(i).map(|m| (i.name.clone(), m)))
         .filter(|(_, m)| wire::answers(m, kind, settings))
         .collect();
     if members.is_empty() {
@@ -78,6 +77,23 @@ pub fn pool_members(
         ))));
     }
     Ok(members)
+}
+
+/// The pool member's method from its arguments (`--seed NAME` of a `homearm-planner`), if it
+/// is a pool member.
+pub fn pool_method(inst: &crate::system::Instance) -> Option<Method> {
+    let is_planner = inst.binary.file_name().is_some_and(|n| n == "homearm-planner");
+    let seed = inst
+        .args
+        .windows(2)
+        .find(|w| w[0] == "--seed")
+        .map(|w| w[1].as_str())?;
+    is_planner.then_some(match seed {
+        "birrt" => Method::BiRrt,
+        _ => Method::TrajOpt {
+            seed: seed.to_string(),
+        },
+    })
 }
 
 /// What one race asks of the pool.

@@ -248,7 +248,7 @@ struct EchoProcess(Child);
 
 impl Drop for EchoProcess {
     fn drop(&mut self) {
-        crate::supervise::signal(self.0.id(), libc::SIGTERM);
+        homearm_supervisor::os::signal(self.0.id(), libc::SIGTERM);
         let t0 = Instant::now();
         while t0.elapsed() < Duration::from_secs(2) {
             if let Ok(Some(_)) = self.0.try_wait() {
@@ -298,7 +298,7 @@ pub fn measure(case: &Case, n: usize) -> Result<RttStats, String> {
         }
     };
     drop(echo);
-    crate::cleanup::remove_residue(&ipc);
+    homearm_supervisor::cleanup::remove_residue(&ipc);
     result
 }
 

@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 use crate::InputError;
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
 use crate::pick::{PickOptions, PickOutcome, STAGES, TargetChoice, pick};
-use crate::system_config::System;
+use crate::system::System;
 
 /// What one run measures.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,10 +80,10 @@ pub fn bench_pick(
             progress(None);
             continue;
         }
-        crate::supervise::write_atomic(&scene_file, scene.to_toml().as_bytes())
+        homearm_supervisor::os::write_atomic(&scene_file, scene.to_toml().as_bytes())
             .map_err(|e| LifecycleError::Failed(format!("{}: {e}", scene_file.display())))?;
-        let sys = system.with_scene(&scene_file).map_err(LifecycleError::Input)?;
-        up_detached(&sys, config_dir, Duration::from_secs(30))?;
+        let sys = crate::system::with_scene(system, &scene_file).map_err(LifecycleError::Input)?;
+        up_detached(&sys, Duration::from_secs(30))?;
         let r = pick(
             &sys,
             config_dir,

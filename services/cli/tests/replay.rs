@@ -4,10 +4,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use homearm_cli::recording::{MESSAGE_ENCODING, read_recording, replay};
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::system::Ping;
-use homearm_supervisor::recording::{MESSAGE_ENCODING, read_recording, replay};
 
 /// A deterministic service for the test: answers each ping with a pong whose payload doubles it.
 struct Doubler;

@@ -30,7 +30,7 @@ use crate::InputError;
 use crate::lifecycle::LifecycleError;
 use crate::plan_cli::PlannerChoice;
 use crate::plan_pool::{PoolAsk, PoolClient, pool_members};
-use crate::system_config::System;
+use crate::system::System;
 
 /// Which object to pick.
 #[derive(Debug, Clone, PartialEq)]
@@ -1057,11 +1057,11 @@ pub fn pick_with_system(
         }
     }
     let sys = match scene {
-        Some(s) => system.with_scene(s).map_err(LifecycleError::Input)?,
+        Some(s) => crate::system::with_scene(system, s).map_err(LifecycleError::Input)?,
         None => system.clone(),
     };
     if !running {
-        crate::lifecycle::up_detached(&sys, config_dir, STARTUP)?;
+        crate::lifecycle::up_detached(&sys, STARTUP)?;
     }
     let r = pick(&sys, config_dir, o).map_err(LifecycleError::Failed);
     if !running {

@@ -1,0 +1,491 @@
+//! `homearm bench ...`: the benchmarks that print JSON.
+
+use super::*;
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// With the grasp heuristic (ranked IK goals) against without it (the grasp position as a
+    /// Cartesian constraint, the natural configuration as a cost) on the Table II protocol.
+    Heuristic(Heuristic),
+    /// Natural-IK goals against randomly ordered IK goals on the Table II protocol (TrajOpt
+    /// pool): planning times and path quality.
+    IkChoice(IkChoice),
+    /// Planning time against the obstacle mesh's triangle count (the paper's Fig. 11): the table2
+    /// surfaces as one mesh of about 1k to 200k triangles, from the hang start.
+    Triangles(Triangles),
+    /// The paper's Table II: 198 positions of a cylinder on config/scenes/table2.toml, each
+    /// planned from the hang and the wing start by BiRRT, the TrajOpt pool and the portfolio
+    /// (in threads of this process). --quick: 40 of the positions.
+    Table2(Table2),
+    /// The perception pipeline on sim-rendered frames of generated cluttered scenes: time per
+    /// frame on one core, objects found, centre/radius/height errors against ground truth.
+    Perception(Perception),
+    /// `homearm pick` (the nearest graspable cylinder, or `--object LABEL`) on generated cluttered
+    /// scenes, each on a freshly started system: success rate, failure reasons, stage latencies,
+    /// and the time from a depth frame's capture to a plan ready.
+    Pick(PickBench),
+    /// Time the simulator's 640x480 depth render (one core) on a scene.
+    Depth(Depth),
+}
+
+impl BenchCommand {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        match self {
+            Self::Heuristic(c) => c.run(cfg),
+            Self::IkChoice(c) => c.run(cfg),
+            Self::Triangles(c) => c.run(cfg),
+            Self::Table2(c) => c.run(cfg),
+            Self::Perception(c) => c.run(cfg),
+            Self::Pick(c) => c.run(cfg),
+            Self::Depth(c) => c.run(cfg),
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct Heuristic {
+    #[arg(long)]
+    quick: bool,
+    #[arg(long, default_value_t = 10000)]
+    deadline_ms: u64,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Heuristic {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            quick,
+            deadline_ms,
+            json,
+        } = self;
+        grid_bench(
+            cfg,
+            quick,
+            deadline_ms,
+            json,
+            |dir, deadline, bar| homearm_cli::bench_plan::heuristic(dir, quick, deadline, |_| bar.inc(1)),
+            |r| {
+                format!(
+                    "{:>17} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms",
+                    r["variant"].as_str().unwrap_or(""),
+                    r["start"].as_str().unwrap_or(""),
+                    r["success"],
+                    r["n"],
+                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                    r["p95_ms"].as_f64().unwrap_or(f64::NAN)
+                )
+            },
+        )?;
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct IkChoice {
+    #[arg(long)]
+    quick: bool,
+    #[arg(long, default_value_t = 10000)]
+    deadline_ms: u64,
+    /// Seed of the random goal order.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long)]
+    json: bool,
+}
+
+impl IkChoice {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            quick,
+            deadline_ms,
+            seed,
+            json,
+        } = self;
+        grid_bench(
+            cfg,
+            quick,
+            deadline_ms,
+            json,
+            |dir, deadline, bar| {
+                homearm_cli::bench_plan::ik_choice(dir, quick, deadline, seed, |_| bar.inc(1))
+            },
+            |r| {
+                format!(
+                    "{:>7} IK from {:<4}: {}/{} succeeded, median {:.1} ms, joint path {:.2} rad, natural deviation {:.2}",
+                    r["ik_choice"].as_str().unwrap_or(""),
+                    r["start"].as_str().unwrap_or(""),
+                    r["success"],
+                    r["n"],
+                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                    r["quality"]["joint_path_len"].as_f64().unwrap_or(f64::NAN),
+                    r["quality"]["max_natural_dev"].as_f64().unwrap_or(f64::NAN)
+                )
+            },
+        )?;
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct Triangles {
+    /// Positions of the Table II grid planned per mesh size.
+    #[arg(long, default_value_t = 10)]
+    poses: usize,
+    /// Triangle counts (approximate), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1000,5000,20000,50000,100000,200000"
+    )]
+    triangles: Vec<usize>,
+    /// Planners, comma-separated: birrt, trajopt, portfolio.
+    #[arg(long, value_delimiter = ',', default_value = "birrt,trajopt")]
+    planners: Vec<String>,
+    #[arg(long, default_value_t = 10000)]
+    deadline_ms: u64,
+    /// How the planner sees the mesh: `pieces` (convex pieces per cell, the planner's way)
+    /// or `exact` (parry's triangle mesh, for comparison).
+    #[arg(long, default_value = "pieces")]
+    mesh: String,
+    /// Cell size of the convex pieces, metres.
+    #[arg(long, default_value_t = 0.1)]
+    cell_m: f64,
+    /// Also draw median planning time per mesh size to this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Triangles {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            poses,
+            triangles,
+            planners,
+            deadline_ms,
+            mesh,
+            cell_m,
+            plot,
+            json,
+        } = self;
+        use homearm_cli::bench_plan;
+        let piece_cell_m = match mesh.as_str() {
+            "pieces" if cell_m.is_finite() && cell_m > 0.0 => Some(cell_m),
+            "pieces" => return Err(InputError(format!("--cell-m {cell_m}: must be above 0")).into()),
+            "exact" => None,
+            o => return Err(InputError(format!("--mesh '{o}': accepted pieces, exact")).into()),
+        };
+        let deadline = deadline_arg(deadline_ms)?;
+        if poses == 0 || triangles.iter().any(|t| !(12..=1_000_000).contains(t)) {
+            return Err(
+                InputError("--poses must be above 0; --triangles between 12 and 1000000".into()).into(),
+            );
+        }
+        let planners = planners
+            .iter()
+            .map(|p| homearm_cli::plan_cli::PlannerChoice::parse(p))
+            .collect::<Result<Vec<_>, _>>()?;
+        homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
+        let dir = robot_cli::config_dir(cfg);
+        let bar = progress_bar(poses * triangles.len() * planners.len(), "plans");
+        let v = bench_plan::triangles(&dir, &triangles, poses, &planners, deadline, piece_cell_m, |m| {
+            bar.set_message(m.to_string());
+            bar.inc(1);
+        })?;
+        bar.finish_and_clear();
+        if let Some(path) = &plot {
+            let pts = v["points"].as_array().cloned().unwrap_or_default();
+            let mut cats: Vec<String> = Vec::new();
+            for p in &pts {
+                let c = format!("{}", p["triangles"]);
+                if !cats.contains(&c) {
+                    cats.push(c);
+                }
+            }
+            let names: Vec<String> = planners.iter().map(|p| p.name().to_string()).collect();
+            let series: Vec<homearm_cli::plots::Series> = names
+                .iter()
+                .map(|n| homearm_cli::plots::Series {
+                    name: n,
+                    values: pts
+                        .iter()
+                        .filter(|p| p["planner"] == n.as_str())
+                        .map(|p| p["median_ms"].as_f64().unwrap_or(0.0))
+                        .collect(),
+                })
+                .collect();
+            homearm_cli::plots::grouped_bars_log(
+                path,
+                "Planning time against obstacle mesh triangles (hang start)",
+                "median planning time, ms",
+                &cats,
+                &series,
+            )
+            .map_err(Failure::Failed)?;
+        }
+        if json {
+            print_json(&v);
+        } else {
+            for p in v["points"].as_array().into_iter().flatten() {
+                println!(
+                    "{:>7} triangles {:>9}: {}/{} succeeded, median {:.1} ms",
+                    p["triangles"],
+                    p["planner"].as_str().unwrap_or(""),
+                    p["success"],
+                    p["n"],
+                    p["median_ms"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct Table2 {
+    #[arg(long)]
+    quick: bool,
+    /// Planning time allowed per plan, ms (the paper's bins go to 10 s).
+    #[arg(long, default_value_t = 10000)]
+    deadline_ms: u64,
+    /// Planners to run, comma-separated: birrt, trajopt, portfolio.
+    #[arg(long, value_delimiter = ',', default_value = "birrt,trajopt,portfolio")]
+    planners: Vec<String>,
+    /// Also write one CSV row per plan to this file.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Also draw the planning-time histograms (Figs. 9 and 10) to this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Table2 {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            quick,
+            deadline_ms,
+            planners,
+            csv,
+            plot,
+            json,
+        } = self;
+        use homearm_cli::bench_plan;
+        let deadline = deadline_arg(deadline_ms)?;
+        let planners = planners
+            .iter()
+            .map(|p| homearm_cli::plan_cli::PlannerChoice::parse(p))
+            .collect::<Result<Vec<_>, _>>()?;
+        homearm_cli::check_output("--csv", csv.as_deref(), None)?;
+        homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
+        let dir = robot_cli::config_dir(cfg);
+        let o = bench_plan::Table2Options {
+            quick,
+            goal_choice: homearm_grasp_ik::request::GoalChoice::Natural,
+            deadline,
+            planners: planners.clone(),
+            starts: vec!["hang".into(), "wing".into()],
+        };
+        let total = bench_plan::table2_grid(quick).len() * o.starts.len() * planners.len();
+        let bar = progress_bar(total, "plans");
+        let (v, runs) = bench_plan::table2(&dir, &o, |r| {
+            bar.set_message(format!(
+                "{} from {}: {} {:.0} ms",
+                r.planner,
+                r.start,
+                r.outcome.name(),
+                r.plan_ms
+            ));
+            bar.inc(1);
+        })?;
+        bar.finish_and_clear();
+        if let Some(path) = &csv {
+            homearm_supervisor::os::write_atomic(path, bench_plan::runs_csv(&runs).as_bytes())
+                .map_err(|e| InputError(format!("--csv {}: {e}", path.display())))?;
+        }
+        if let Some(path) = &plot {
+            bench_plan::plot_histogram(path, "Table II: planning times", &runs, &planners, &o.starts)
+                .map_err(Failure::Failed)?;
+        }
+        if json {
+            print_json(&v);
+        } else {
+            for r in v["results"].as_array().into_iter().flatten() {
+                println!(
+                    "{:>9} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms, max {:.1} ms",
+                    r["planner"].as_str().unwrap_or(""),
+                    r["start"].as_str().unwrap_or(""),
+                    r["success"],
+                    r["n"],
+                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
+                    r["p95_ms"].as_f64().unwrap_or(f64::NAN),
+                    r["max_ms"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct Perception {
+    #[command(flatten)]
+    generated: GeneratedScenes,
+    /// Frames per scene.
+    #[arg(long, default_value_t = 10)]
+    frames: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Perception {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            generated:
+                GeneratedScenes {
+                    scenes,
+                    seed,
+                    objects,
+                },
+            frames,
+            json,
+        } = self;
+        let dir = robot_cli::config_dir(cfg);
+        let o = homearm_cli::bench_perception::Options {
+            scenes,
+            seed,
+            objects,
+            frames,
+        };
+        let bar = progress_bar(scenes, "scenes");
+        let v = homearm_cli::bench_perception::perception(&dir, &o, || bar.inc(1))?;
+        bar.finish_and_clear();
+        if json {
+            print_json(&v);
+        } else {
+            let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "{} frames: median {:.2} ms, p99 {:.2} ms per frame; found {:.1}% of {} visible objects; \
+                 centre error median {:.1} mm ({:.1} mm fully seen), radius {:.1} mm, height {:.1} mm; \
+                 {} false positives",
+                v["frames"],
+                f("median_ms"),
+                f("p99_ms"),
+                f("found_rate") * 100.0,
+                v["objects"],
+                f("center_err_mm_median"),
+                f("center_err_mm_median_fully_seen"),
+                f("radius_err_mm_median"),
+                f("height_err_mm_median_fully_seen"),
+                v["false_positives"]
+            );
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct PickBench {
+    #[command(flatten)]
+    system: SystemArg,
+    #[command(flatten)]
+    generated: GeneratedScenes,
+    /// Pick an object with this detection label (bottle, can, cup, glass, jar, tea_box,
+    /// cereal_box) instead of the nearest graspable cylinder; scenes without one are skipped.
+    #[arg(long)]
+    object: Option<String>,
+    /// Planning time allowed per pick (default: config/planner.toml's default_deadline_ms).
+    #[arg(long)]
+    deadline_ms: Option<u64>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl PickBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            system,
+            generated:
+                GeneratedScenes {
+                    scenes,
+                    seed,
+                    objects,
+                },
+            object,
+            deadline_ms,
+            json,
+        } = self;
+        let dir = robot_cli::config_dir(cfg);
+        let deadline = planning_deadline(&dir, deadline_ms)?;
+        let sys = system.load(cfg)?;
+        let o = homearm_cli::bench_pick::Options {
+            scenes,
+            seed,
+            objects,
+            deadline,
+            label: object,
+        };
+        let bar = progress_bar(scenes, "picks");
+        let v = homearm_cli::bench_pick::bench_pick(&sys, &dir, &o, |r| {
+            bar.set_message(r.map_or("skipped", |r| r.name()));
+            bar.inc(1)
+        })?;
+        bar.finish_and_clear();
+        if json {
+            print_json(&v);
+        } else {
+            let ms = |x: &serde_json::Value| x.as_f64().map_or("-".to_string(), |m| format!("{m:.1} ms"));
+            println!(
+                "{} scenes: {} picks, {} skipped (no such object); success {}, failures {}; sensor to plan p50 {}, p95 {}",
+                v["scenes"],
+                v["picks"],
+                v["skipped_seeds"].as_array().map_or(0, Vec::len),
+                v["success_rate"]
+                    .as_f64()
+                    .map_or("-".to_string(), |r| format!("{:.0}%", r * 100.0)),
+                v["failures"],
+                ms(&v["sensor_to_plan_ms"]["p50"]),
+                ms(&v["sensor_to_plan_ms"]["p95"])
+            );
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct Depth {
+    /// Scene (default: config/scenes/kitchen_table.toml).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    #[arg(long, default_value_t = 60)]
+    frames: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Depth {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self { scene, frames, json } = self;
+        if frames == 0 {
+            return Err(InputError("--frames must be at least 1".into()).into());
+        }
+        let dir = robot_cli::config_dir(cfg);
+        let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
+        let v = homearm_cli::bench::depth(&dir.join("robot.toml"), &scene, frames)?;
+        if json {
+            print_json(&v);
+        } else {
+            println!(
+                "depth render 640x480 on {}: median {:.2} ms, p99 {:.2} ms, {:.0}% valid pixels",
+                scene.display(),
+                v["median_ms"].as_f64().unwrap_or(0.0),
+                v["p99_ms"].as_f64().unwrap_or(0.0),
+                v["valid_fraction"].as_f64().unwrap_or(0.0) * 100.0
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,76 @@
+//! `homearm pick`.
+
+use super::*;
+
+#[derive(Args)]
+pub struct Pick {
+    #[command(flatten)]
+    system: SystemArg,
+    /// Scene the system runs on when this command starts it (default: the system file's).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// A detection label (bottle, can, ...) or a perception track id (default: the nearest
+    /// graspable cylinder).
+    #[arg(long)]
+    object: Option<String>,
+    /// right or left (default: the right, else the left when the right reaches no grasp).
+    #[arg(long)]
+    arm: Option<String>,
+    /// Planning time allowed (default: config/planner.toml's default_deadline_ms).
+    #[arg(long)]
+    deadline_ms: Option<u64>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Pick {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            system,
+            scene,
+            object,
+            arm,
+            deadline_ms,
+            json,
+        } = self;
+        use homearm_cli::pick;
+        let target = pick::TargetChoice::parse(object.as_deref())?;
+        let arm = pick::parse_arm(arm.as_deref())?;
+        let dir = robot_cli::config_dir(cfg);
+        let deadline = planning_deadline(&dir, deadline_ms)?;
+        let sys = system.load(cfg)?;
+        let o = pick::PickOptions {
+            target,
+            deadline,
+            arm,
+        };
+        let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
+        let v = r.json();
+        if json {
+            print_json(&v);
+        } else {
+            let stages: Vec<String> = pick::STAGES
+                .iter()
+                .filter_map(|s| r.stages_ms.get(s).map(|ms| format!("{s} {ms:.0}")))
+                .collect();
+            println!(
+                "{}{}: lifted {:.3} m; stages ms: {}{}",
+                r.outcome.name(),
+                r.object
+                    .map(|o| format!(" ({} {})", o.label.as_str().unwrap_or(""), o.id))
+                    .unwrap_or_default(),
+                r.lifted_m,
+                stages.join(", "),
+                if r.detail.is_empty() {
+                    String::new()
+                } else {
+                    format!("; {}", r.detail)
+                }
+            );
+        }
+        if r.outcome != pick::PickOutcome::Success {
+            return Err(Failure::Quiet);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,118 @@
+//! `homearm record` and `homearm replay`.
+
+use super::*;
+
+#[derive(Args)]
+pub struct Record {
+    #[command(flatten)]
+    system: SystemArg,
+    /// The MCAP file to write (written complete or not at all).
+    #[arg(long)]
+    out: PathBuf,
+    /// Seconds to record (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Topics to record, by name without the prefix (default: all), e.g. sim/joint_state,heartbeat.
+    #[arg(long, value_delimiter = ',')]
+    topics: Vec<String>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Record {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            system,
+            out,
+            duration,
+            topics,
+            json,
+        } = self;
+        let sys = system.load(cfg)?;
+        if let Some(d) = duration
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err(InputError(format!("--duration {d}: a positive number of seconds")).into());
+        }
+        homearm_cli::check_output("--out", Some(&out), None)?;
+        let all = homearm_ipc_types::ServiceNames::new(&sys.config.ipc.prefix).all();
+        homearm_cli::recording::select_topics(all, &topics)?;
+        let deadline = duration.map(|d| std::time::Instant::now() + std::time::Duration::from_secs_f64(d));
+        let mut announced = false;
+        let summary = homearm_cli::recording::record(&sys.config.ipc, &out, &topics, |m| {
+            if !announced && m.is_none() {
+                eprintln!("recording to {} (Ctrl-C ends it)", out.display());
+                announced = true;
+            }
+            deadline.is_some_and(|d| std::time::Instant::now() >= d)
+        })
+        .map_err(Failure::Failed)?;
+        if json {
+            print_json(&serde_json::to_value(&summary).expect("serialisable"));
+        } else {
+            let total: u64 = summary.messages.values().sum();
+            println!(
+                "recorded {total} messages on {} topics to {}",
+                summary.messages.len(),
+                out.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct Replay {
+    /// The MCAP recording.
+    file: PathBuf,
+    /// The service to replay.
+    #[arg(long)]
+    service: String,
+    /// Compare the outputs with the recorded ones; exit 1 with a diff on mismatch.
+    #[arg(long)]
+    check: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Replay {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            file,
+            service,
+            check,
+            json,
+        } = self;
+        let mut registry = homearm_cli::recording::registry(&robot_cli::config_dir(cfg))?;
+        let names: Vec<&str> = registry.iter().map(|s| s.name()).collect();
+        let names = if names.is_empty() {
+            "none yet".to_string()
+        } else {
+            names.join(", ")
+        };
+        let Some(svc) = registry.iter_mut().find(|s| s.name() == service) else {
+            return Err(InputError(format!("--service '{service}': services with a replay: {names}")).into());
+        };
+        let rec = homearm_cli::recording::read_recording(&file)?;
+        let report = homearm_cli::recording::replay(svc.as_mut(), &rec, check)
+            .map_err(|e| InputError(format!("{}: {e}", file.display())))?;
+        if json {
+            print_json(&serde_json::to_value(&report).expect("serialisable"));
+        } else {
+            println!(
+                "replayed {} inputs to {}: produced {:?}",
+                report.inputs, report.service, report.produced
+            );
+            for d in &report.differences {
+                println!("  {d}");
+            }
+        }
+        if check && !report.differences.is_empty() {
+            return Err(Failure::Failed(format!(
+                "{} differences between replayed and recorded outputs",
+                report.differences.len()
+            )));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,100 @@
+//! `homearm`: the command line of the home robot's motion-planning stack. Each command group
+//! lives in a module of `cmd/`.
+
+mod cmd;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use cmd::Failure;
+
+#[derive(Parser)]
+#[command(
+    name = "homearm",
+    version,
+    about = "Motion planning for a low-cost home robot"
+)]
+struct Cli {
+    /// Configuration folder (default: $HOMEARM_CONFIG, else ./config or a parent's, else the source tree's).
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe the robot model, forward kinematics, kinematics benchmark.
+    #[command(subcommand)]
+    Robot(cmd::robot::RobotCommand),
+    /// Start every process of config/system.toml and supervise them (Ctrl-C stops all).
+    Up(cmd::system::Up),
+    /// Benchmarks that print JSON.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
+    /// Scene files: check, show, generate.
+    #[command(subcommand)]
+    Scene(cmd::scene::SceneCommand),
+    /// Grasp poses (the paper's heuristic) and ranked IK goals for an object.
+    Grasp(cmd::grasp::Grasp),
+    /// Plan a grasp motion: grasp goals for the target, then the planner race (the process pool
+    /// by default, threads of this process with --in-process). Exit 0 on Success, 1 on any other
+    /// outcome, 2 on unusable arguments or files.
+    Plan(cmd::plan::Plan),
+    /// Pick an object through the running system (started, and stopped after, if none runs):
+    /// ready pose, perception, grasp/IK, the planner pool, execution, palm-sensor approach, grasp,
+    /// 10 cm lift, checked in the sim's ground truth. Exit 0 when lifted, 1 on any other outcome,
+    /// 2 on unusable arguments or files.
+    Pick(cmd::pick::Pick),
+    /// Inverse kinematics.
+    #[command(subcommand)]
+    Ik(cmd::robot::IkCommand),
+    /// Transport and live latency measurements.
+    #[command(subcommand)]
+    Latency(cmd::latency::LatencyCommand),
+    /// Record a running system's traffic to MCAP.
+    Record(cmd::record::Record),
+    /// Feed one service's recorded inputs to it and (with --check) compare its outputs.
+    Replay(cmd::record::Replay),
+    /// Stop a running system and remove its IPC residue.
+    Down(cmd::system::Down),
+    /// The services of a running system: pid, alive, restarts, heartbeat age, invalid messages.
+    Status(cmd::system::Status),
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    let cfg = cli.config.as_deref();
+    match cli.command {
+        Command::Robot(c) => c.run(cfg),
+        Command::Up(c) => c.run(cfg),
+        Command::Bench(c) => c.run(cfg),
+        Command::Scene(c) => c.run(cfg),
+        Command::Grasp(c) => c.run(cfg),
+        Command::Plan(c) => c.run(cfg),
+        Command::Pick(c) => c.run(cfg),
+        Command::Ik(c) => c.run(cfg),
+        Command::Latency(c) => c.run(cfg),
+        Command::Record(c) => c.run(cfg),
+        Command::Replay(c) => c.run(cfg),
+        Command::Down(c) => c.run(cfg),
+        Command::Status(c) => c.run(cfg),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(e)) => {
+            eprintln!("homearm: error: {e}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Failed(e)) => {
+            eprintln!("homearm: {e}");
+            ExitCode::from(1)
+        }
+        Err(Failure::Quiet) => ExitCode::from(1),
+    }
+}
