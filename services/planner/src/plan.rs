@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use homearm_collision::{CollisionChecker, CollisionWorld};
+use homearm_ipc_types::plan::PlanOutcome;
 use homearm_scene::Scene;
 use homearm_urdf::{AllowedCollisionMatrix, Robot};
 
@@ -63,13 +64,54 @@ impl Outcome {
         }
     }
 
-    /// The wire code (`homearm_ipc_types::plan::PlanOutcome`).
-    pub fn code(self) -> u32 {
-        self as u32
+    /// The wire outcome this is.
+    pub fn wire(self) -> PlanOutcome {
+        match self {
+            Outcome::Success => PlanOutcome::Success,
+            Outcome::NoIkSolution => PlanOutcome::NoIkSolution,
+            Outcome::StartInCollision => PlanOutcome::StartInCollision,
+            Outcome::GoalInCollision => PlanOutcome::GoalInCollision,
+            Outcome::Infeasible => PlanOutcome::Infeasible,
+            Outcome::Timeout => PlanOutcome::Timeout,
+            Outcome::Cancelled => PlanOutcome::Cancelled,
+        }
     }
 
+    /// The wire code (`homearm_ipc_types::plan::PlanOutcome`).
+    pub fn code(self) -> u32 {
+        self.wire() as u32
+    }
+
+    /// The outcome of a wire code, if the code is one.
     pub fn from_code(code: u32) -> Option<Self> {
-        Self::ALL.get(code as usize).copied()
+        Self::ALL.into_iter().find(|o| o.code() == code)
+    }
+}
+
+#[cfg(test)]
+mod outcome_tests {
+    use super::*;
+
+    #[test]
+    fn wire_codes_name_the_same_outcomes_both_ways() {
+        assert_eq!(
+            Outcome::ALL.len() as u32,
+            PlanOutcome::MAX + 1,
+            "one outcome per wire code"
+        );
+        for o in Outcome::ALL {
+            assert_eq!(Outcome::from_code(o.code()), Some(o));
+            assert_eq!(format!("{:?}", o.wire()), o.name(), "the same name on both sides");
+        }
+        assert_eq!(Outcome::from_code(PlanOutcome::MAX + 1), None);
+    }
+}
+
+/// What an infeasible optimization's detail says of its failed subproblems (nothing if none).
+fn qp_failure_note(failures: &[crate::trajopt::QpFailure]) -> String {
+    match failures.last() {
+        None => String::new(),
+        Some(last) => format!(" ({} QPs without a step, the last: {last:?})", failures.len()),
     }
 }
 
@@ -435,8 +477,10 @@ impl Planner {
                     TrajOptStatus::Stopped(s) => return Err((s.into(), format!("stopped at goal {gi}"))),
                     TrajOptStatus::Infeasible => {
                         why.push(format!(
-                            "goal {gi}: constraints violated by {:.4} m after {} QPs",
-                            r.violation, r.iterations
+                            "goal {gi}: constraints violated by {:.4} m after {} QPs{}",
+                            r.violation,
+                            r.iterations,
+                            qp_failure_note(&r.qp_failures)
                         ));
                         break;
                     }
@@ -510,8 +554,10 @@ impl Planner {
                 TrajOptStatus::Infeasible => Err((
                     Outcome::Infeasible,
                     format!(
-                        "constraints violated by {:.4} m after {} QPs",
-                        r.violation, r.iterations
+                        "constraints violated by {:.4} m after {} QPs{}",
+                        r.violation,
+                        r.iterations,
+                        qp_failure_note(&r.qp_failures)
                     ),
                 )),
                 TrajOptStatus::Converged => self

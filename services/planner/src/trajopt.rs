@@ -130,6 +130,8 @@ pub struct TrajOptResult {
     pub cost: f64,
     /// Summed constraint violation (metres) of the returned waypoints.
     pub violation: f64,
+    /// The subproblems that gave no step, in order (each shrank the trust region).
+    pub qp_failures: Vec<QpFailure>,
 }
 
 /// A linearised clearance constraint of one swept sample: between waypoints `t` and `t + 1` at
@@ -205,30 +207,36 @@ impl<'a> TrajOpt<'a> {
         let mut iterations = 0;
         self.set_samples(&x, n);
         let mut ev = self.evaluate(p, &x);
-        let finish = |status, x: &[f64], iterations, ev: &Evaluation| TrajOptResult {
+        let mut qp_failures = Vec::new();
+        let finish = |status, x: &[f64], iterations, ev: &Evaluation, qp_failures| TrajOptResult {
             status,
             waypoints: x.chunks(n).map(|c| c.to_vec()).collect(),
             iterations,
             cost: ev.cost,
             violation: ev.violation,
+            qp_failures,
         };
         for _round in 0..s.penalty_rounds {
             let mut accepted = false;
             loop {
                 if let Some(stop) = term.check() {
-                    return finish(TrajOptStatus::Stopped(stop), &x, iterations, &ev);
+                    return finish(TrajOptStatus::Stopped(stop), &x, iterations, &ev, qp_failures);
                 }
                 if iterations >= s.max_iterations {
                     break;
                 }
                 iterations += 1;
                 let merit = ev.cost + mu * ev.violation;
-                let Some(candidate) = self.solve_qp(p, &x, &ev, mu, delta) else {
-                    delta *= 0.5;
-                    if delta < s.min_trust_region_rad {
-                        break;
+                let candidate = match self.solve_qp(p, &x, &ev, mu, delta) {
+                    Ok(c) => c,
+                    Err(f) => {
+                        qp_failures.push(f);
+                        delta *= 0.5;
+                        if delta < s.min_trust_region_rad {
+                            break;
+                        }
+                        continue;
                     }
-                    continue;
                 };
                 let model = self.model_merit(p, &x, &ev, &candidate, mu);
                 let predicted = merit - model;
@@ -265,7 +273,7 @@ impl<'a> TrajOpt<'a> {
                 }
             }
             if ev.max_violation <= CONSTRAINT_TOL_M {
-                return finish(TrajOptStatus::Converged, &x, iterations, &ev);
+                return finish(TrajOptStatus::Converged, &x, iterations, &ev, qp_failures);
             }
             if iterations >= s.max_iterations {
                 break;
@@ -277,7 +285,7 @@ impl<'a> TrajOpt<'a> {
             self.set_samples(&x, n);
             ev = self.evaluate(p, &x);
         }
-        finish(TrajOptStatus::Infeasible, &x, iterations, &ev)
+        finish(TrajOptStatus::Infeasible, &x, iterations, &ev, qp_failures)
     }
 
     /// Swept samples per segment of trajectory `x`.
@@ -460,7 +468,8 @@ impl<'a> TrajOpt<'a> {
         cost + mu * v
     }
 
-    /// Solves the convex subproblem at `x` within trust region `delta`; the new trajectory.
+    /// Solves the convex subproblem at `x` within trust region `delta`: formulate, solve,
+    /// reconstruct. The new trajectory, or why the QP gave none.
     fn solve_qp(
         &self,
         p: &TrajOptProblem,
@@ -468,39 +477,68 @@ impl<'a> TrajOpt<'a> {
         ev: &Evaluation,
         mu: f64,
         delta: f64,
-    ) -> Option<Vec<f64>> {
+    ) -> Result<Vec<f64>, QpFailure> {
+        let layout = Layout::new(
+            self.checker.chain.dof(),
+            p.vars_end(x.len() / self.checker.chain.dof()),
+        );
+        let qp = self.formulate(p, x, ev, mu, delta, &layout);
+        let y = solve_qp_clarabel(&qp)?;
+        Ok(self.reconstruct(x, &y, &layout))
+    }
+
+    /// The subproblem's QP: eq. (1) linearised at `x` (objective), the joint limits within the
+    /// trust region, and the contact, end-effector step and goal rows that the trust region can
+    /// make active, violated ones with an l1-penalised slack (weight `mu`).
+    fn formulate(
+        &self,
+        p: &TrajOptProblem,
+        x: &[f64],
+        ev: &Evaluation,
+        mu: f64,
+        delta: f64,
+        layout: &Layout,
+    ) -> Qp {
+        let (p_upper, mut c) = self.objective(p, x, ev, layout);
+        let (rows, n_vars) = self.constraints(p, x, ev, delta, layout);
+        c.resize(n_vars, mu);
+        Qp {
+            n_vars,
+            p_upper,
+            c,
+            rows,
+        }
+    }
+
+    /// Eq. (1) as `1/2 y'Py + c'y` over the variable waypoints: P's upper triangle, and c.
+    fn objective(
+        &self,
+        p: &TrajOptProblem,
+        x: &[f64],
+        ev: &Evaluation,
+        layout: &Layout,
+    ) -> (Triplets, Vec<f64>) {
         let s = &self.settings;
-        let n = self.checker.chain.dof();
+        let n = layout.n;
         let t_count = x.len() / n;
-        let vars_end = p.vars_end(t_count);
-        let nx = (vars_end - 1) * n;
-        // Variable index of waypoint t, joint k (None for the fixed ends).
-        let var = |t: usize, k: usize| (t >= 1 && t < vars_end).then(|| (t - 1) * n + k);
-        // Objective: 1/2 y'Py + c'y, P upper triangle as triplets.
-        let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
-        let mut c = vec![0.0; nx];
-        let mut add_p = |a: usize, b: usize, v: f64| {
-            let (i, j) = if a <= b { (a, b) } else { (b, a) };
-            // Off-diagonal entries appear twice in y'Py; the triangle holds them once.
-            pi.push(i);
-            pj.push(j);
-            pv.push(v);
-        };
+        let var = |t, k| layout.var(t, k);
+        let mut pm = Triplets::default();
+        let mut c = vec![0.0; layout.n_waypoint_vars()];
         for t in 0..t_count - 1 {
             for k in 0..n {
                 let w = 2.0 * s.velocity_cost * p.weights[k];
                 match (var(t, k), var(t + 1, k)) {
                     (Some(a), Some(b)) => {
-                        add_p(a, a, w);
-                        add_p(b, b, w);
-                        add_p(a, b, -w);
+                        pm.add_sym(a, a, w);
+                        pm.add_sym(b, b, w);
+                        pm.add_sym(a, b, -w);
                     }
                     (Some(a), None) => {
-                        add_p(a, a, w);
+                        pm.add_sym(a, a, w);
                         c[a] -= w * x[(t + 1) * n + k];
                     }
                     (None, Some(b)) => {
-                        add_p(b, b, w);
+                        pm.add_sym(b, b, w);
                         c[b] -= w * x[t * n + k];
                     }
                     (None, None) => {}
@@ -511,7 +549,7 @@ impl<'a> TrajOpt<'a> {
             for k in 0..n {
                 let w = 2.0 * s.nominal_cost * p.weights[k];
                 let a = var(t, k).expect("interior");
-                add_p(a, a, w);
+                pm.add_sym(a, a, w);
                 c[a] -= w * p.nominal[k];
             }
         }
@@ -527,7 +565,7 @@ impl<'a> TrajOpt<'a> {
             let jte = jac.transpose() * e;
             for a in 0..n {
                 for b in a..n {
-                    add_p(
+                    pm.add_sym(
                         var(t, a).unwrap(),
                         var(t, b).unwrap(),
                         2.0 * term.weight * jtj[(a, b)],
@@ -536,10 +574,26 @@ impl<'a> TrajOpt<'a> {
                 c[var(t, a).unwrap()] += 2.0 * term.weight * jte[a];
             }
         }
-        // Constraints A y <= b (all in the nonnegative cone).
+        (pm, c)
+    }
+
+    /// The rows `A y <= b` (slack variables numbered after the waypoints'), and the number of
+    /// variables with the slacks.
+    fn constraints(
+        &self,
+        p: &TrajOptProblem,
+        x: &[f64],
+        ev: &Evaluation,
+        delta: f64,
+        layout: &Layout,
+    ) -> (Rows, usize) {
+        let s = &self.settings;
+        let n = layout.n;
+        let t_count = x.len() / n;
+        let var = |t, k| layout.var(t, k);
         let mut rows = Rows::default();
         let limits = &self.checker.chain.limits;
-        for t in 1..vars_end {
+        for t in 1..layout.vars_end {
             for k in 0..n {
                 let v = var(t, k).unwrap();
                 let xv = x[t * n + k];
@@ -575,7 +629,7 @@ impl<'a> TrajOpt<'a> {
             .collect();
         // Rows met at the current trajectory stay hard (the current point satisfies them, so the
         // QP stays feasible); only violated rows get an l1-penalised slack.
-        let mut next_slack = nx;
+        let mut next_slack = layout.n_waypoint_vars();
         let mut slack_for = |violated: bool| {
             violated.then(|| {
                 next_slack += 1;
@@ -597,11 +651,6 @@ impl<'a> TrajOpt<'a> {
                 .collect(),
             None => Vec::new(),
         };
-        let nv = next_slack;
-        c.resize(nv, 0.0);
-        for v in c.iter_mut().skip(nx) {
-            *v = mu;
-        }
         // Terms (variable, coefficient, current value) of waypoint t's joints scaled by f(k).
         let terms = |t: usize, f: &dyn Fn(usize) -> f64| -> Vec<(usize, f64, f64)> {
             (0..n)
@@ -628,38 +677,109 @@ impl<'a> TrajOpt<'a> {
                 rows.push_abs(ev.ee[last][a] - g.target[a], &tm, g.tolerance_m, *slack);
             }
         }
-        let pm = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
-        let m = rows.b.len();
-        let am = CscMatrix::new_from_triplets(m, nv, rows.i, rows.j, rows.v);
-        let cones = [SupportedConeT::NonnegativeConeT(m)];
-        let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
-            .max_iter(100)
-            .tol_gap_abs(1e-6)
-            .tol_gap_rel(1e-6)
-            .tol_feas(1e-6)
-            // Refinement steps cost extra triangular solves per iteration; the SQP's ratio test,
-            // not the QP's last digits, decides a step.
-            .iterative_refinement_enable(false)
-            .build()
-            .expect("valid Clarabel settings");
-        let mut solver = DefaultSolver::new(&pm, &c, &am, &rows.b, &cones, settings).ok()?;
-        solver.solve();
-        if !matches!(
-            solver.solution.status,
-            SolverStatus::Solved | SolverStatus::AlmostSolved
-        ) {
-            return None;
-        }
-        let mut y = x.to_vec();
-        for t in 1..vars_end {
-            for k in 0..n {
-                let l = limits[k];
-                y[t * n + k] = solver.solution.x[var(t, k).unwrap()]
+        (rows, next_slack)
+    }
+
+    /// The trajectory of a QP solution `y`: the fixed ends of `x`, the variable waypoints from `y`
+    /// kept inside the limits' margin.
+    fn reconstruct(&self, x: &[f64], y: &[f64], layout: &Layout) -> Vec<f64> {
+        let limits = &self.checker.chain.limits;
+        let mut out = x.to_vec();
+        for t in 1..layout.vars_end {
+            for (k, l) in limits.iter().enumerate() {
+                out[t * layout.n + k] = y[layout.var(t, k).unwrap()]
                     .clamp(l.lower + LIMIT_MARGIN_RAD, l.upper - LIMIT_MARGIN_RAD);
             }
         }
-        Some(y)
+        out
+    }
+}
+
+/// Why a subproblem gave no step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum QpFailure {
+    /// Clarabel refused the QP's data (its message).
+    Setup(String),
+    /// Clarabel ended without a usable solution: its status (infeasible, an iteration limit,
+    /// numerical trouble, ...).
+    Status(SolverStatus),
+}
+
+/// Where the variables of a subproblem live: waypoint `t`'s joint `k` for the variable waypoints
+/// `1..vars_end` (the start, and a fixed goal, are constants), then the slacks.
+struct Layout {
+    n: usize,
+    vars_end: usize,
+}
+
+impl Layout {
+    fn new(n: usize, vars_end: usize) -> Self {
+        Self { n, vars_end }
+    }
+
+    /// The variable of waypoint `t`, joint `k` (None for the fixed ends).
+    fn var(&self, t: usize, k: usize) -> Option<usize> {
+        (t >= 1 && t < self.vars_end).then(|| (t - 1) * self.n + k)
+    }
+
+    /// The number of waypoint variables (the slacks come after).
+    fn n_waypoint_vars(&self) -> usize {
+        (self.vars_end - 1) * self.n
+    }
+}
+
+/// A symmetric matrix's upper triangle as triplets.
+#[derive(Debug, Default)]
+struct Triplets {
+    i: Vec<usize>,
+    j: Vec<usize>,
+    v: Vec<f64>,
+}
+
+impl Triplets {
+    /// Adds `v` at `(a, b)` of the symmetric matrix (kept in the upper triangle: an off-diagonal
+    /// entry appears twice in y'Py, the triangle holds it once).
+    fn add_sym(&mut self, a: usize, b: usize, v: f64) {
+        let (i, j) = if a <= b { (a, b) } else { (b, a) };
+        self.i.push(i);
+        self.j.push(j);
+        self.v.push(v);
+    }
+}
+
+/// A subproblem: minimise `1/2 y'Py + c'y` subject to `A y <= b`.
+struct Qp {
+    n_vars: usize,
+    p_upper: Triplets,
+    c: Vec<f64>,
+    rows: Rows,
+}
+
+/// Solves a subproblem with Clarabel (A y <= b as a nonnegative cone).
+fn solve_qp_clarabel(qp: &Qp) -> Result<Vec<f64>, QpFailure> {
+    let nv = qp.n_vars;
+    let p = &qp.p_upper;
+    let pm = CscMatrix::new_from_triplets(nv, nv, p.i.clone(), p.j.clone(), p.v.clone());
+    let m = qp.rows.b.len();
+    let am = CscMatrix::new_from_triplets(m, nv, qp.rows.i.clone(), qp.rows.j.clone(), qp.rows.v.clone());
+    let cones = [SupportedConeT::NonnegativeConeT(m)];
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(100)
+        .tol_gap_abs(1e-6)
+        .tol_gap_rel(1e-6)
+        .tol_feas(1e-6)
+        // Refinement steps cost extra triangular solves per iteration; the SQP's ratio test,
+        // not the QP's last digits, decides a step.
+        .iterative_refinement_enable(false)
+        .build()
+        .expect("valid Clarabel settings");
+    let mut solver = DefaultSolver::new(&pm, &qp.c, &am, &qp.rows.b, &cones, settings)
+        .map_err(|e| QpFailure::Setup(format!("{e:?}")))?;
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x),
+        other => Err(QpFailure::Status(other)),
     }
 }
 
