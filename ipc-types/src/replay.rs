@@ -30,6 +30,15 @@ pub trait ReplayService {
     fn finish(&mut self) -> Result<Vec<ReplayMessage>, String> {
         Ok(Vec::new())
     }
+    /// The live service was restarted at this point of the recording (a new process, seen by
+    /// its heartbeats): take the state a freshly started process has. Default: an error, for a
+    /// service whose replay cannot follow a restart.
+    fn restart(&mut self) -> Result<(), String> {
+        Err(format!(
+            "the recording holds a restart of {}, and its replay cannot follow one",
+            self.name()
+        ))
+    }
     /// Whether a recorded output message is this service's (several instances may share a
     /// topic, as the planner pool's members do). Default: all are.
     fn owns(&self, _topic: &str, _data: &[u8]) -> bool {

@@ -27,6 +27,27 @@ pub fn homearm(args: &[&str]) -> Output {
         .expect("homearm runs")
 }
 
+/// A system file for the whole pipeline (sim, perception, grasp-ik, the straight and wing
+/// planner seeds) under its own prefix, on `scene`, in `dir`; its path.
+pub fn pipeline_system(dir: &Path, prefix: &str, scene: &Path) -> String {
+    let config = repo().join("config").display().to_string();
+    let scene = scene.display().to_string();
+    let path = dir.join("system.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             [[process]]\nname = \"perception\"\nbinary = \"homearm-perception\"\nargs = [\"--config\", {config:?}]\n\
+             [[process]]\nname = \"grasp-ik\"\nbinary = \"homearm-grasp-ik\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             seeds = [\"straight\", \"wing\"]\n"
+        ),
+    )
+    .unwrap();
+    path.display().to_string()
+}
+
 /// A scratch folder removed on drop.
 pub struct Scratch(pub PathBuf);
 

@@ -4,33 +4,12 @@
 //! arguments exit 2.
 
 use homearm_test_support::repo;
-use std::path::Path;
 use std::time::Duration;
 
-use homearm_e2e::{Scratch, homearm, unique_prefix, wait_for};
+use homearm_e2e::{Scratch, homearm, pipeline_system as system, unique_prefix, wait_for};
 use serde_json::Value;
 
 const WATCHDOG: Duration = Duration::from_secs(60);
-
-/// A system file for the whole pipeline under its own prefix, on `scene`.
-fn system(dir: &Path, prefix: &str, scene: &Path) -> String {
-    let config = repo().join("config").display().to_string();
-    let scene = scene.display().to_string();
-    let path = dir.join("system.toml");
-    std::fs::write(
-        &path,
-        format!(
-            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
-             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
-             [[process]]\nname = \"perception\"\nbinary = \"homearm-perception\"\nargs = [\"--config\", {config:?}]\n\
-             [[process]]\nname = \"grasp-ik\"\nbinary = \"homearm-grasp-ik\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
-             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
-             seeds = [\"straight\", \"wing\"]\n"
-        ),
-    )
-    .unwrap();
-    path.display().to_string()
-}
 
 /// Generated scene `seed` of 10 objects (as `homearm bench pick` makes them), written by
 /// `homearm scene generate` into a scratch folder (kept while the first value lives).

@@ -12,6 +12,7 @@ pub mod plan_cli;
 pub mod plan_pool;
 pub mod plots;
 pub mod recording;
+pub mod replay;
 pub mod robot_cli;
 pub mod system;
 pub mod traffic;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use homearm_ipc_types::names::Topic;
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::ReplayService;
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_runtime::{IpcConfig, Runtime, RuntimeError, Subscriber};
 
@@ -294,141 +294,7 @@ pub fn strip_prefix(topic: &str) -> &str {
     topic.split_once('/').map(|x| x.1).unwrap_or(topic)
 }
 
-/// The outcome of a replay.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct ReplayReport {
-    pub service: String,
-    pub inputs: u64,
-    /// Produced messages per output topic.
-    pub produced: BTreeMap<String, u64>,
-    /// Recorded messages per output topic.
-    pub recorded: BTreeMap<String, u64>,
-    /// Human-readable differences (empty: outputs match byte for byte).
-    pub differences: Vec<String>,
-}
-
-fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> String {
-    let at = got
-        .iter()
-        .zip(want)
-        .position(|(a, b)| a != b)
-        .unwrap_or(got.len().min(want.len()));
-    let (hg, hw) = (header_of(got), header_of(want));
-    let field = if at < std::mem::size_of::<Header>() {
-        format!("in the header (replayed {hg:?}, recorded {hw:?})")
-    } else {
-        format!(
-            "at byte {at} of the payload (replayed {:02x?}, recorded {:02x?})",
-            &got[at..(at + 8).min(got.len())],
-            &want[at..(at + 8).min(want.len())]
-        )
-    };
-    format!("{topic} message #{index}: differs {field}")
-}
-
-/// The bytes compared by replay: the payload with the header's `stamp_ns` and `publisher_pid`
-/// zeroed. When a message was sent and by which process are not part of a service's output
-/// contract; its content, source stamp and sequence number are (the latter counted from the
-/// first message of the recording, see [`renumber`], since a recording may start mid-stream).
-fn comparable(bytes: &[u8]) -> Vec<u8> {
-    let mut b = bytes.to_vec();
-    if b.len() >= 36 {
-        b[8..16].fill(0);
-        b[32..36].fill(0);
-    }
-    b
-}
-
-/// Rewrites the sequence numbers of a topic's messages relative to the first one.
-fn renumber(messages: &mut [Vec<u8>]) {
-    let Some(first) = messages.first().and_then(|m| header_of(m)).map(|h| h.seq) else {
-        return;
-    };
-    for m in messages.iter_mut().filter(|m| m.len() >= 8) {
-        let seq = u64::from_le_bytes(m[0..8].try_into().expect("8 bytes")).wrapping_sub(first);
-        m[0..8].copy_from_slice(&seq.to_le_bytes());
-    }
-}
-
-/// Feeds `recording`'s messages on the service's input topics to it, in order, and (with
-/// `check`) compares its outputs with the recorded outputs, byte for byte but for the publisher's
-/// pid.
-pub fn replay(
-    service: &mut dyn ReplayService,
-    recording: &[Recorded],
-    check: bool,
-) -> Result<ReplayReport, String> {
-    let inputs = service.inputs();
-    let outputs = service.outputs();
-    let mut produced: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    let mut recorded: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    let mut n_inputs = 0;
-    for m in recording {
-        let topic = strip_prefix(&m.topic);
-        if outputs.contains(&topic) && service.owns(topic, &m.data) {
-            let mut b = comparable(&m.data);
-            service.normalize(topic, &mut b);
-            recorded.entry(topic.to_string()).or_default().push(b);
-        }
-        if inputs.contains(&topic) {
-            n_inputs += 1;
-            let msg = ReplayMessage {
-                topic: topic.to_string(),
-                time_ns: m.log_time,
-                data: m.data.clone(),
-            };
-            for out in service.handle(&msg)? {
-                let mut b = comparable(&out.data);
-                service.normalize(&out.topic, &mut b);
-                produced.entry(out.topic).or_default().push(b);
-            }
-        }
-    }
-    for out in service.finish()? {
-        let mut b = comparable(&out.data);
-        service.normalize(&out.topic, &mut b);
-        produced.entry(out.topic).or_default().push(b);
-    }
-    for list in produced.values_mut().chain(recorded.values_mut()) {
-        renumber(list);
-    }
-    let mut differences = Vec::new();
-    if check {
-        for o in &outputs {
-            let got = produced.get(*o).map(Vec::as_slice).unwrap_or(&[]);
-            let want = recorded.get(*o).map(Vec::as_slice).unwrap_or(&[]);
-            if got.len() != want.len() {
-                differences.push(format!(
-                    "{o}: replay produced {} messages, the recording holds {}",
-                    got.len(),
-                    want.len()
-                ));
-            }
-            for (i, (g, w)) in got.iter().zip(want).enumerate() {
-                if g != w {
-                    differences.push(describe_difference(o, i, g, w));
-                    if differences.len() >= 20 {
-                        differences.push("(further differences not shown)".into());
-                        break;
-                    }
-                }
-            }
-        }
-    }
-    Ok(ReplayReport {
-        service: service.name().to_string(),
-        inputs: n_inputs,
-        produced: produced
-            .iter()
-            .map(|(k, v)| (k.clone(), v.len() as u64))
-            .collect(),
-        recorded: recorded
-            .iter()
-            .map(|(k, v)| (k.clone(), v.len() as u64))
-            .collect(),
-        differences,
-    })
-}
+pub use crate::replay::{ReplayReport, replay};
 
 /// The services `homearm replay --service` knows (each service issue adds its own), built from
 /// the configuration folder: `grasp-ik` on the default scene, as the service runs by default;

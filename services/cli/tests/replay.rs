@@ -32,6 +32,9 @@ impl ReplayService for Doubler {
             data: p.as_bytes().to_vec(),
         }])
     }
+    fn restart(&mut self) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 fn ping(n: u64, stamp: u64) -> Vec<u8> {
@@ -45,10 +48,22 @@ fn ping(n: u64, stamp: u64) -> Vec<u8> {
 fn write_mcap(path: &Path, messages: &[(&str, u64, Vec<u8>)]) {
     let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
     let mut w = mcap::Writer::new(f).unwrap();
-    let sid = w.add_schema(Ping::TYPE_NAME, MESSAGE_ENCODING, b"test").unwrap();
     let mut ids = BTreeMap::new();
     for (topic, t, data) in messages {
+        // The payload type by size: what the engine reads besides pings.
+        let type_name = [
+            homearm_ipc_types::system::Heartbeat::TYPE_NAME,
+            homearm_ipc_types::plan::PoolRace::TYPE_NAME,
+        ]
+        .into_iter()
+        .zip([
+            std::mem::size_of::<homearm_ipc_types::system::Heartbeat>(),
+            std::mem::size_of::<homearm_ipc_types::plan::PoolRace>(),
+        ])
+        .find(|(_, n)| *n == data.len())
+        .map_or(Ping::TYPE_NAME, |(name, _)| name);
         let id = *ids.entry(topic.to_string()).or_insert_with(|| {
+            let sid = w.add_schema(type_name, MESSAGE_ENCODING, b"test").unwrap();
             w.add_channel(sid, topic, MESSAGE_ENCODING, &BTreeMap::new())
                 .unwrap()
         });
@@ -118,6 +133,91 @@ fn replay_matches_a_faithful_recording_and_diffs_a_wrong_one() {
     write_mcap(&short, &[("p/tool/ping", 10, ping(1, 10))]);
     let report = replay(&mut Doubler, &read_recording(&short).unwrap(), true).unwrap();
     assert!(report.differences[0].contains("produced 1 messages, the recording holds 0"));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A heartbeat of the doubler's instance `pid`, in `state`.
+fn heartbeat(pid: u32, state: homearm_ipc_types::system::ServiceState) -> Vec<u8> {
+    let mut h = homearm_ipc_types::system::Heartbeat::boxed_zeroed();
+    h.header.publisher_pid = pid;
+    h.state = state as u32;
+    h.name = homearm_ipc_types::Label::new("doubler");
+    h.as_bytes().to_vec()
+}
+
+/// A pong of instance `pid`.
+fn pong_of(n: u64, t: u64, pid: u32) -> Vec<u8> {
+    let mut p = Ping::from_bytes(&pong(n, t)).unwrap();
+    p.header.publisher_pid = pid;
+    p.as_bytes().to_vec()
+}
+
+/// A whole-system recording's lives: instance 100 answers ping 1, is killed as a race's loser
+/// while working on ping 2, instance 200 starts and answers ping 3. Replay feeds each instance
+/// its inputs, restarts the logic between them, and excuses only the killed one's unfinished
+/// answer; the same unanswered ping from an instance that did not end is a difference.
+#[test]
+fn lives_split_inputs_and_excuse_only_an_ended_instances_unfinished_work() {
+    use homearm_ipc_types::system::ServiceState::Running;
+    let d = scratch("lives");
+    let mut race = homearm_ipc_types::plan::PoolRace::boxed_zeroed();
+    race.n_killed = 1;
+    race.killed_pids[0] = 100;
+    let killed = d.join("killed.mcap");
+    let mut messages = vec![
+        ("p/system/heartbeat", 5, heartbeat(100, Running)),
+        ("p/tool/ping", 10, ping(1, 10)),
+        ("p/tool/pong", 11, pong_of(1, 10, 100)),
+        ("p/tool/ping", 20, ping(2, 20)),
+        ("p/supervisor/pool_race", 25, race.as_bytes().to_vec()),
+        ("p/system/heartbeat", 30, heartbeat(200, Running)),
+        ("p/tool/ping", 40, ping(3, 40)),
+        ("p/tool/pong", 41, pong_of(3, 40, 200)),
+        ("p/system/heartbeat", 45, heartbeat(200, Running)),
+    ];
+    write_mcap(&killed, &messages);
+    let report = replay(&mut Doubler, &read_recording(&killed).unwrap(), true).unwrap();
+    assert_eq!(report.lives, 2);
+    assert_eq!(report.inputs, 3);
+    assert_eq!(report.differences, Vec::<String>::new());
+    assert_eq!(report.excused.len(), 1, "{:?}", report.excused);
+    assert!(report.excused[0].contains("pid 100"), "{:?}", report.excused);
+
+    // Without the race report (and heartbeats of 100 later on), instance 100 never ended: its
+    // missing answer is a difference.
+    messages.retain(|m| m.0 != "p/supervisor/pool_race");
+    messages.insert(4, ("p/system/heartbeat", 26, heartbeat(100, Running)));
+    messages.push(("p/system/heartbeat", 46, heartbeat(100, Running)));
+    let alive = d.join("alive.mcap");
+    write_mcap(&alive, &messages);
+    let report = replay(&mut Doubler, &read_recording(&alive).unwrap(), true).unwrap();
+    assert!(report.excused.is_empty());
+    assert!(
+        report
+            .differences
+            .iter()
+            .any(|x| x.contains("pid 100: replay produced 2 messages, the recording holds 1")),
+        "{:?}",
+        report.differences
+    );
+    // A service without heartbeats in a recording that has some did not run: refused.
+    struct Other;
+    impl ReplayService for Other {
+        fn name(&self) -> &'static str {
+            "other"
+        }
+        fn inputs(&self) -> Vec<&'static str> {
+            vec!["tool/ping"]
+        }
+        fn outputs(&self) -> Vec<&'static str> {
+            vec!["tool/pong"]
+        }
+        fn handle(&mut self, _: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+            Ok(Vec::new())
+        }
+    }
+    let e = replay(&mut Other, &read_recording(&alive).unwrap(), true).unwrap_err();
+    assert!(e.contains("none of other"), "{e}");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -1,7 +1,13 @@
 //! The service's logic between messages, shared by the process and `homearm replay --service
-//! perception`: a depth frame waits for its detections (same source stamp) and is processed when
-//! they arrive, or without them when the next frame comes first; the camera pose comes from
-//! forward kinematics of the joint state nearest the frame's capture, else from the frame.
+//! perception`: a depth frame and its detections (same source stamp) are processed together when
+//! the second of them arrives, whichever it is; frames are processed in capture order, one left
+//! without detections once [`FRAME_SLACK`] later frames wait (or later detections came). The
+//! camera pose comes from forward kinematics of the joint state nearest the frame's capture, else
+//! from the frame; a grasp request's exclusion applies to frames captured after it was sent.
+//!
+//! None of this depends on how the depth and detection topics interleave on arrival, which the
+//! live process (draining each topic in turn when it wakes) and a recording (in the recorder's
+//! order) can see differently: replay gives what the live service gave.
 
 use std::collections::VecDeque;
 
@@ -24,6 +30,10 @@ pub const POSE_MATCH_NS: u64 = 5_000_000;
 const JOINT_HISTORY: usize = 64;
 /// Detection lists kept for matching.
 const DETECTION_HISTORY: usize = 4;
+/// Frames that may wait for their detections: once more wait, the oldest is processed without.
+pub const FRAME_SLACK: usize = 2;
+/// Grasp requests' exclusions kept (by send stamp).
+const EXCLUDE_HISTORY: usize = 8;
 
 /// The camera's optical frame from joint positions.
 #[derive(Debug, Clone)]
@@ -66,12 +76,15 @@ pub struct PerceptionService {
     pub perception: Perception,
     kinematics: CameraKinematics,
     joints: VecDeque<(u64, Vec<f64>)>,
-    pending: Option<(Box<DepthFrame>, bool)>,
+    /// Frames waiting for their detections, oldest first, with whether each passed validation.
+    pending: VecDeque<(Box<DepthFrame>, bool)>,
     /// The last processed frame's buffer, reused for the next copy (a 600 kB allocation saved
     /// per frame).
     spare: Option<Box<DepthFrame>>,
     detections: VecDeque<Box<Detections>>,
-    exclude: Option<u32>,
+    /// Each grasp request's send stamp and the object it leaves out of the mesh (none: a request
+    /// for anything else clears it).
+    excludes: VecDeque<(u64, Option<u32>)>,
     seq: u64,
     /// The last estimate, for inspection.
     pub last: Option<Estimate>,
@@ -83,10 +96,10 @@ impl PerceptionService {
             perception: Perception::new(settings),
             kinematics,
             joints: VecDeque::new(),
-            pending: None,
+            pending: VecDeque::new(),
             spare: None,
             detections: VecDeque::new(),
-            exclude: None,
+            excludes: VecDeque::new(),
             seq: 0,
             last: None,
         }
@@ -101,20 +114,62 @@ impl PerceptionService {
             .push_back((s.header.stamp_ns, s.position[..n].to_vec()));
     }
 
-    /// A grasp request for an object: that object (a track id) is left out of the meshes from
-    /// now on, since the planner must be able to reach it; any other request clears it.
+    /// A grasp request for an object: that object (a track id) is left out of the meshes of
+    /// frames captured after the request was sent, since the planner must be able to reach it;
+    /// any other request clears it.
     pub fn on_grasp_request(&mut self, r: &GraspRequest) {
-        self.exclude = (r.target_kind == TargetKind::Object as u32).then_some(r.object_id);
+        if self.excludes.len() == EXCLUDE_HISTORY {
+            self.excludes.pop_front();
+        }
+        let object = (r.target_kind == TargetKind::Object as u32).then_some(r.object_id);
+        self.excludes.push_back((r.header.stamp_ns, object));
     }
 
-    /// A depth frame (`valid`: it passed the wire validation). The frame waiting before it is
-    /// processed now, without detections.
-    pub fn on_depth(&mut self, f: &DepthFrame, valid: bool, now_ns: u64) -> Option<Outputs> {
-        let previous = self.pending.take();
+    /// The object left out of the mesh of a frame captured at `capture_ns`.
+    fn exclude_at(&self, capture_ns: u64) -> Option<u32> {
+        self.excludes
+            .iter()
+            .rev()
+            .find(|(sent, _)| *sent <= capture_ns)
+            .and_then(|(_, o)| *o)
+    }
+
+    /// A depth frame (`valid`: it passed the wire validation): processed now if its detections
+    /// came first; the oldest waiting frame without detections once too many wait.
+    pub fn on_depth(&mut self, f: &DepthFrame, valid: bool, now_ns: u64) -> Vec<Outputs> {
         let mut copy = self.spare.take().unwrap_or_else(DepthFrame::boxed_zeroed);
         *copy = *f;
-        self.pending = Some((copy, valid));
-        previous.map(|(frame, valid)| self.process_then_keep(frame, valid, None, now_ns))
+        self.pending.push_back((copy, valid));
+        let stamp = f.header.source_stamp_ns;
+        let mut out = Vec::new();
+        if let Some(k) = self
+            .detections
+            .iter()
+            .rposition(|d| d.header.source_stamp_ns == stamp)
+        {
+            let d = self.detections[k].clone();
+            out.extend(self.process_through(stamp, &d, now_ns));
+        }
+        while self.pending.len() > FRAME_SLACK {
+            let (frame, valid) = self.pending.pop_front().expect("frames wait");
+            out.push(self.process_then_keep(frame, valid, None, now_ns));
+        }
+        out
+    }
+
+    /// Processes the waiting frames captured before `stamp` without detections (theirs never
+    /// came: detections arrive in frame order), then the frame of `stamp` with `d`.
+    fn process_through(&mut self, stamp: u64, d: &Detections, now_ns: u64) -> Vec<Outputs> {
+        let mut out = Vec::new();
+        while let Some((frame, valid)) = self.pending.pop_front() {
+            if frame.header.source_stamp_ns == stamp {
+                let dets = wire::detections_of(d);
+                out.push(self.process_then_keep(frame, valid, Some(&dets), now_ns));
+                break;
+            }
+            out.push(self.process_then_keep(frame, valid, None, now_ns));
+        }
+        out
     }
 
     /// Processes `frame`, then keeps its buffer for the next copy.
@@ -130,24 +185,24 @@ impl PerceptionService {
         out
     }
 
-    /// Detections; the waiting frame they belong to is processed.
-    pub fn on_detections(&mut self, d: &Detections, now_ns: u64) -> Option<Outputs> {
+    /// Detections: the waiting frame they belong to is processed (and the frames waiting before
+    /// it, without detections); kept for a frame still to come otherwise.
+    pub fn on_detections(&mut self, d: &Detections, now_ns: u64) -> Vec<Outputs> {
         if self.detections.len() == DETECTION_HISTORY {
             self.detections.pop_front();
         }
         let mut copy: Box<Detections> = Detections::boxed_zeroed();
         *copy = *d;
         self.detections.push_back(copy);
-        let matches = self
+        let stamp = d.header.source_stamp_ns;
+        if !self
             .pending
-            .as_ref()
-            .is_some_and(|(f, _)| f.header.source_stamp_ns == d.header.source_stamp_ns);
-        if !matches {
-            return None;
+            .iter()
+            .any(|(f, _)| f.header.source_stamp_ns == stamp)
+        {
+            return Vec::new();
         }
-        let (frame, valid) = self.pending.take().expect("pending frame");
-        let dets = wire::detections_of(d);
-        Some(self.process_then_keep(frame, valid, Some(&dets), now_ns))
+        self.process_through(stamp, d, now_ns)
     }
 
     /// The camera pose of a frame: FK of the joint state nearest its capture, else its own.
@@ -172,6 +227,7 @@ impl PerceptionService {
         now_ns: u64,
     ) -> Outputs {
         let pose = self.camera_pose(f);
+        let exclude = self.exclude_at(f.header.source_stamp_ns);
         let frame = wire::frame_of(f);
         let est = match (&frame, valid) {
             // Tracks are stamped with the frame's capture time.
@@ -197,7 +253,7 @@ impl PerceptionService {
             }
         };
         let mesh = match (&frame, valid) {
-            (Some(frame), true) => self.perception.mesh(frame, pose.as_ref(), &est, self.exclude),
+            (Some(frame), true) => self.perception.mesh(frame, pose.as_ref(), &est, exclude),
             _ => Default::default(),
         };
         self.seq += 1;
@@ -206,7 +262,7 @@ impl PerceptionService {
         wire::fill_scene(&est, &self.perception.tracker, f.header.seq, &mut scene);
         scene.header = Header::answer(Source::Perception, 0, self.seq, now_ns, source_stamp);
         let mut out_mesh: Box<ObstacleMesh> = ObstacleMesh::boxed_zeroed();
-        wire::fill_mesh(&mesh, self.seq, self.exclude, &mut out_mesh);
+        wire::fill_mesh(&mesh, self.seq, exclude, &mut out_mesh);
         out_mesh.header = Header::answer(Source::Perception, 0, self.seq, now_ns, source_stamp);
         self.last = Some(est);
         Outputs {
@@ -254,20 +310,21 @@ impl ReplayService for PerceptionService {
                 if s.validate().is_ok() {
                     self.on_joint_state(&s);
                 }
-                None
+                Vec::new()
             }
             GRASP => {
                 let r = GraspRequest::from_bytes(&input.data).ok_or_else(|| bad(GRASP))?;
                 if r.validate().is_ok() {
                     self.on_grasp_request(&r);
                 }
-                None
+                Vec::new()
             }
-            _ => None,
+            _ => Vec::new(),
         };
         Ok(out
-            .map(|o| {
-                vec![
+            .into_iter()
+            .flat_map(|o| {
+                [
                     ReplayMessage {
                         topic: SCENE.into(),
                         time_ns: input.time_ns,
@@ -280,6 +337,6 @@ impl ReplayService for PerceptionService {
                     },
                 ]
             })
-            .unwrap_or_default())
+            .collect())
     }
 }

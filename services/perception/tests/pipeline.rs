@@ -34,6 +34,9 @@ fn frames(scene: &homearm_scene::Scene, frames: u64) -> Vec<(Box<DepthFrame>, Bo
                 &mut dets,
                 k,
             );
+            // As the sim's publishers stamp them: both with the capture time.
+            depth.header.source_stamp_ns = job.stamp_ns;
+            dets.header.source_stamp_ns = job.stamp_ns;
             (depth, dets)
         })
         .collect()
@@ -195,41 +198,144 @@ fn obstacle_mesh_budget_and_exclusion() {
     assert!(without.triangles.len() <= s.mesh.triangle_budget);
 }
 
+/// `depth` and `dets` as captured at `stamp_ns` (frames of a run never share a capture stamp).
+fn restamped(depth: &DepthFrame, dets: &Detections, stamp_ns: u64) -> (Box<DepthFrame>, Box<Detections>) {
+    let (mut f, mut d) = (DepthFrame::boxed_zeroed(), Detections::boxed_zeroed());
+    (*f, *d) = (*depth, *dets);
+    f.header.source_stamp_ns = stamp_ns;
+    d.header.source_stamp_ns = stamp_ns;
+    (f, d)
+}
+
+fn service() -> homearm_perception::service::PerceptionService {
+    use homearm_perception::service::{CameraKinematics, PerceptionService};
+    let robot = homearm_urdf::Robot::from_settings(&config().join("robot.toml")).unwrap();
+    let k = CameraKinematics::new(robot.model, homearm_perception::CAMERA_LINK).unwrap();
+    PerceptionService::new(settings(), k)
+}
+
 /// The service's edge: a frame claiming more pixels than the message holds, or a pose that is
 /// not rigid, fails the wire validation; the service still answers, with the status saying why.
 #[test]
 fn service_answers_invalid_frames_with_their_status() {
     use homearm_ipc_types::perception::SceneStatus;
-    use homearm_perception::service::{CameraKinematics, PerceptionService};
-    let robot = homearm_urdf::Robot::from_settings(&config().join("robot.toml")).unwrap();
-    let k = CameraKinematics::new(robot.model, homearm_perception::CAMERA_LINK).unwrap();
-    let mut svc = PerceptionService::new(settings(), k);
+    let mut svc = service();
     let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
     let (depth, dets) = frames(&scene, 1).remove(0);
     let mut wide = depth.clone();
     wide.width = 2 * DEPTH_WIDTH as u32;
     let mut bent = depth.clone();
     bent.base_from_camera_quat = [0.0, 0.0, 0.0, 1.5];
-    for (frame, want) in [
+    for (k, (frame, want)) in [
         (&wide, SceneStatus::BadFrameSize),
         (&bent, SceneStatus::BadCameraPose),
-    ] {
-        let valid = homearm_ipc_types::Payload::validate(&**frame).is_ok();
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (frame, dets) = restamped(frame, &dets, 1000 + k as u64);
+        let valid = homearm_ipc_types::Payload::validate(&*frame).is_ok();
         assert!(!valid);
         assert!(
-            svc.on_depth(frame, valid, 5).is_none(),
+            svc.on_depth(&frame, valid, 5).is_empty(),
             "waits for its detections"
         );
-        let out = svc.on_detections(&dets, 6).expect("answered");
-        assert_eq!(out.scene.status, want as u32);
-        assert_eq!(out.scene.n_objects, 0);
-        assert_eq!(out.mesh.n_triangles, 0);
+        let out = svc.on_detections(&dets, 6);
+        assert_eq!(out.len(), 1, "answered");
+        assert_eq!(out[0].scene.status, want as u32);
+        assert_eq!(out[0].scene.n_objects, 0);
+        assert_eq!(out[0].mesh.n_triangles, 0);
     }
-    // A frame whose detections never come is processed when the next frame arrives.
-    assert!(svc.on_depth(&depth, true, 7).is_none());
-    let out = svc
-        .on_depth(&depth, true, 8)
-        .expect("the first frame, without detections");
-    assert_eq!(out.scene.status, SceneStatus::Ok as u32);
-    assert_eq!(out.scene.n_objects, 4);
+    // Frames whose detections never come: the oldest is processed, without detections, once
+    // FRAME_SLACK later frames wait.
+    use homearm_perception::service::FRAME_SLACK;
+    for k in 0..FRAME_SLACK as u64 {
+        let (f, _) = restamped(&depth, &dets, 2000 + k);
+        assert!(svc.on_depth(&f, true, 7).is_empty());
+    }
+    let (f, _) = restamped(&depth, &dets, 3000);
+    let out = svc.on_depth(&f, true, 8);
+    assert_eq!(out.len(), 1, "the first frame, without detections");
+    assert_eq!(out[0].scene.status, SceneStatus::Ok as u32);
+    assert_eq!(out[0].scene.n_objects, 4);
+}
+
+/// The outputs do not depend on how the depth and detection topics interleave on arrival (the
+/// live process and a recording can see them differently): frames are processed in order, each
+/// with its detections, whichever of the two comes first.
+#[test]
+fn outputs_do_not_depend_on_how_frames_and_detections_interleave() {
+    let scene = homearm_scene::Scene::load(&config().join("scenes/kitchen_table.toml")).unwrap();
+    let rendered = frames(&scene, 3);
+    enum In<'a> {
+        Depth(&'a DepthFrame),
+        Dets(&'a Detections),
+    }
+    let run = |order: &[In]| -> Vec<Vec<u8>> {
+        let mut svc = service();
+        let mut out = Vec::new();
+        for m in order {
+            let o = match m {
+                In::Depth(f) => svc.on_depth(f, true, 0),
+                In::Dets(d) => svc.on_detections(d, 0),
+            };
+            out.extend(o.iter().map(|o| [o.scene.as_bytes(), o.mesh.as_bytes()].concat()));
+        }
+        out
+    };
+    let [(f0, d0), (f1, d1), (f2, d2)] = [&rendered[0], &rendered[1], &rendered[2]];
+    let in_order = run(&[
+        In::Depth(f0),
+        In::Dets(d0),
+        In::Depth(f1),
+        In::Dets(d1),
+        In::Depth(f2),
+        In::Dets(d2),
+    ]);
+    assert_eq!(in_order.len(), 3);
+    let again = run(&[
+        In::Depth(f0),
+        In::Dets(d0),
+        In::Depth(f1),
+        In::Dets(d1),
+        In::Depth(f2),
+        In::Dets(d2),
+    ]);
+    for (k, (g, w)) in again.iter().zip(&in_order).enumerate() {
+        let first = g.iter().zip(w).position(|(a, b)| a != b);
+        assert_eq!(
+            first, None,
+            "the same order twice: output {k} differs from byte {first:?}"
+        );
+    }
+    for (oi, order) in [
+        // The live process drains depth before detections when both wait.
+        vec![
+            In::Depth(f0),
+            In::Depth(f1),
+            In::Dets(d0),
+            In::Depth(f2),
+            In::Dets(d1),
+            In::Dets(d2),
+        ],
+        // Detections first.
+        vec![
+            In::Dets(d0),
+            In::Depth(f0),
+            In::Dets(d1),
+            In::Depth(f1),
+            In::Dets(d2),
+            In::Depth(f2),
+        ],
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let got = run(&order);
+        assert_eq!(got.len(), in_order.len());
+        for (k, (g, w)) in got.iter().zip(&in_order).enumerate() {
+            let first = g.iter().zip(w).position(|(a, b)| a != b);
+            assert_eq!(first, None, "order {oi}: output {k} differs from byte {first:?}");
+        }
+    }
 }

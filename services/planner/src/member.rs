@@ -100,6 +100,16 @@ impl PoolMember {
         wire::answers_mask(&self.method, &self.settings)
     }
 
+    /// The state of a freshly started member: nothing answered yet, and of the estimates only
+    /// `latest` (the one its subscriber's history hands a new process), if usable.
+    pub fn restart(&mut self, latest: Option<&SceneEstimate>) {
+        self.seq = 0;
+        self.estimate = None;
+        if let Some(e) = latest {
+            self.observe_scene(e);
+        }
+    }
+
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
         if e.status == SceneStatus::Ok as u32 {
@@ -171,12 +181,18 @@ impl PoolMember {
 pub struct PlannerReplay {
     pub member: PoolMember,
     name: &'static str,
+    /// The last scene estimate seen, usable or not (what a restarted member's subscriber gets).
+    last_scene: Option<Box<SceneEstimate>>,
 }
 
 impl PlannerReplay {
     pub fn new(member: PoolMember) -> Self {
         let name: &'static str = Box::leak(format!("planner-{}", member.method.seed_name()).into_boxed_str());
-        Self { member, name }
+        Self {
+            member,
+            name,
+            last_scene: None,
+        }
     }
 }
 
@@ -200,6 +216,7 @@ impl ReplayService for PlannerReplay {
         if input.topic == "perception/scene" {
             if let Some(e) = SceneEstimate::from_bytes(&input.data).filter(|e| e.validate().is_ok()) {
                 self.member.observe_scene(&e);
+                self.last_scene = Some(e);
             }
             return Ok(Vec::new());
         }
@@ -217,6 +234,10 @@ impl ReplayService for PlannerReplay {
             })
             .into_iter()
             .collect())
+    }
+    fn restart(&mut self) -> Result<(), String> {
+        self.member.restart(self.last_scene.as_deref());
+        Ok(())
     }
     fn owns(&self, _topic: &str, data: &[u8]) -> bool {
         PlanResult::from_bytes(data).is_some_and(|r| r.header.instance == self.member.seed_index)

@@ -211,3 +211,11 @@ impl Runtime {
         self.node.wait(Duration::ZERO).is_err()
     }
 }
+
+impl Drop for Runtime {
+    /// A service that ends cleanly (returning, or on SIGTERM) says so in a last heartbeat, so the
+    /// supervisor and recordings see the end of this instance's life at once.
+    fn drop(&mut self) {
+        let _ = self.send_heartbeat(ServiceState::Stopping);
+    }
+}

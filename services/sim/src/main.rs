@@ -13,7 +13,9 @@ use homearm_ipc_types::sim::{
 };
 use homearm_ipc_types::system::{Fault, Severity};
 use homearm_ipc_types::{Label, Source};
-use homearm_runtime::{Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime, ServiceResult, service_exit};
+use homearm_runtime::{
+    Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime, ServiceResult, Subscriber, service_exit,
+};
 use homearm_sim::camera::{self, CameraParams, DetectorParams};
 use homearm_sim::service::{Output, SimLoop};
 use homearm_sim::{Sim, SimParams};
@@ -78,26 +80,104 @@ fn main() -> std::process::ExitCode {
     service_exit("homearm-sim", run(Args::parse()))
 }
 
-fn run(args: Args) -> ServiceResult {
+/// The detector's parameters, once the arguments' ranges are checked.
+fn checked_detector(args: &Args) -> Result<DetectorParams, String> {
     if !(args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 1000.0) {
-        return Err(format!("--rate-hz {}: accepted (0, 1000]", args.rate_hz).into());
+        return Err(format!("--rate-hz {}: accepted (0, 1000]", args.rate_hz));
     }
     for (name, v) in [
         ("--miss-rate", args.miss_rate),
         ("--false-positive-rate", args.false_positive_rate),
     ] {
         if !(0.0..=1.0).contains(&v) {
-            return Err(format!("{name} {v}: accepted 0..=1").into());
+            return Err(format!("{name} {v}: accepted 0..=1"));
         }
     }
-    let detector = DetectorParams {
+    Ok(DetectorParams {
         miss_rate: args.miss_rate,
         false_positive_rate: args.false_positive_rate,
         ..DetectorParams::default()
-    };
-    let dir = homearm_runtime::config_dir(args.config);
+    })
+}
+
+/// The loop's ports. Depth frames and detections are published here only as fast as possible
+/// (in real time the camera thread has its own).
+struct Ports {
+    joint_state: Publisher<JointState>,
+    hand_range: Publisher<HandRange>,
+    truth: Publisher<GroundTruth>,
+    status: Publisher<TrajectoryStatus>,
+    faults: Publisher<Fault>,
+    applied: Publisher<CommandApplied>,
+    trajectories: Subscriber<JointTrajectory>,
+    hands: Subscriber<HandCommand>,
+    inline_camera: Option<(Publisher<DepthFrame>, Publisher<Detections>)>,
+}
+
+impl Ports {
+    fn open(rt: &Runtime, realtime: bool) -> Result<Self, homearm_runtime::RuntimeError> {
+        let inline_camera = if realtime {
+            None
+        } else {
+            Some((
+                rt.publisher(&rt.names.depth_frame())?,
+                rt.publisher(&rt.names.detections())?,
+            ))
+        };
+        Ok(Self {
+            joint_state: rt.publisher(&rt.names.joint_state())?,
+            hand_range: rt.publisher(&rt.names.hand_range())?,
+            truth: rt.publisher(&rt.names.ground_truth())?,
+            status: rt.publisher(&rt.names.trajectory_status())?,
+            faults: rt.publisher(&rt.names.fault())?,
+            applied: rt.publisher(&rt.names.command_applied())?,
+            trajectories: rt.subscriber(&rt.names.joint_trajectory())?,
+            hands: rt.subscriber(&rt.names.hand_command())?,
+            inline_camera,
+        })
+    }
+}
+
+/// The camera of a real-time sim: renders on its own thread (and node) so the 1 kHz loop never
+/// waits for a frame; a job sent while one renders is dropped by the loop.
+fn spawn_camera(
+    ipc: IpcConfig,
+    name: String,
+    cam: CameraParams,
+    detector: DetectorParams,
+    jobs: std::sync::mpsc::Receiver<camera::RenderJob>,
+) -> std::thread::JoinHandle<Result<(), String>> {
+    std::thread::spawn(move || -> Result<(), String> {
+        let rt = Runtime::new(&ipc, &name, Source::Sim, 1).map_err(|e| e.to_string())?;
+        let depth = rt
+            .publisher::<DepthFrame>(&rt.names.depth_frame())
+            .map_err(|e| e.to_string())?;
+        let dets = rt
+            .publisher::<Detections>(&rt.names.detections())
+            .map_err(|e| e.to_string())?;
+        let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
+        let clock = Clock::wall();
+        let mut seq = 0;
+        while let Ok(job) = jobs.recv() {
+            seq += 1;
+            let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
+            depth
+                .publish_reusing(&clock, job.stamp_ns, |d| {
+                    camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, seq)
+                })
+                .map_err(|e| e.to_string())?;
+            dets.publish(&clock, job.stamp_ns, |p| copy_detections(p, &det))
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    })
+}
+
+fn run(args: Args) -> ServiceResult {
+    let detector = checked_detector(&args)?;
+    let dir = homearm_runtime::config_dir(args.config.clone());
     let robot = homearm_urdf::Robot::from_settings(&dir.join("robot.toml"))?;
-    let scene_path = homearm_runtime::config_file(&dir, args.scene, "scenes/kitchen_table.toml");
+    let scene_path = homearm_runtime::config_file(&dir, args.scene.clone(), "scenes/kitchen_table.toml");
     let scene = homearm_scene::Scene::load(&scene_path)?;
     let q0 = robot
         .both_arms_at(&args.start, args.neck)
@@ -107,15 +187,7 @@ fn run(args: Args) -> ServiceResult {
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
     let rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;
-    let joint_state = rt.publisher::<JointState>(&rt.names.joint_state())?;
-    let hand_range = rt.publisher::<HandRange>(&rt.names.hand_range())?;
-    let truth = rt.publisher::<GroundTruth>(&rt.names.ground_truth())?;
-    let status = rt.publisher::<TrajectoryStatus>(&rt.names.trajectory_status())?;
-    let faults = rt.publisher::<Fault>(&rt.names.fault())?;
-    let applied = rt.publisher::<CommandApplied>(&rt.names.command_applied())?;
-    let trajectories = rt.subscriber::<JointTrajectory>(&rt.names.joint_trajectory())?;
-    let hands = rt.subscriber::<HandCommand>(&rt.names.hand_command())?;
-
+    let ports = Ports::open(&rt, args.realtime)?;
     // Sim time runs from the monotonic clock's reading at start. In real time messages carry the
     // wall clock (which the sim clock follows to within the loop's jitter, so the stamps show the
     // loop's real timing); as fast as possible they carry sim time.
@@ -127,131 +199,33 @@ fn run(args: Args) -> ServiceResult {
     };
     let cam = CameraParams::default();
     let (tx, rx) = std::sync::mpsc::sync_channel::<camera::RenderJob>(1);
-    // Real time: the camera renders on its own thread (and node) so the 1 kHz loop never waits
-    // for a frame. As fast as possible: inline, in step with sim time, deterministic.
-    let camera_thread = if args.realtime {
-        let ipc = ipc.clone();
-        let cam_name = format!("{name}-camera");
-        Some(std::thread::spawn(move || -> Result<(), String> {
-            let rt = Runtime::new(&ipc, &cam_name, Source::Sim, 1).map_err(|e| e.to_string())?;
-            let depth = rt
-                .publisher::<DepthFrame>(&rt.names.depth_frame())
-                .map_err(|e| e.to_string())?;
-            let dets = rt
-                .publisher::<Detections>(&rt.names.detections())
-                .map_err(|e| e.to_string())?;
-            let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
-            let clock = Clock::wall();
-            let mut seq = 0;
-            while let Ok(job) = rx.recv() {
-                seq += 1;
-                let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
-                depth
-                    .publish_reusing(&clock, job.stamp_ns, |d| {
-                        camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, seq)
-                    })
-                    .map_err(|e| e.to_string())?;
-                dets.publish(&clock, job.stamp_ns, |p| copy_detections(p, &det))
-                    .map_err(|e| e.to_string())?;
-            }
-            Ok(())
-        }))
-    } else {
-        None
-    };
-    let (depth_inline, dets_inline) = if args.realtime {
-        (None, None)
-    } else {
-        (
-            Some(rt.publisher::<DepthFrame>(&rt.names.depth_frame())?),
-            Some(rt.publisher::<Detections>(&rt.names.detections())?),
-        )
-    };
+    let camera_thread = args
+        .realtime
+        .then(|| spawn_camera(ipc.clone(), format!("{name}-camera"), cam, detector, rx));
     if args.realtime {
         realtime_priority();
     }
-    let mut sim = SimLoop::new(sim, args.rate_hz);
-    let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
-    let mut dropped_seen = 0;
+    let mut lp = Loop {
+        sim: SimLoop::new(sim, args.rate_hz),
+        ports,
+        clock,
+        epoch,
+        dropped_seen: 0,
+        ids: vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT],
+        cam,
+        detector,
+        seed: args.seed,
+        camera_jobs: tx,
+    };
     let mut deadline = homearm_runtime::monotonic_ns();
     let limit_ms = args.duration.map(|d| (d * 1000.0) as u64);
     let mut due = Vec::new();
     let mut lateness = Lateness::default();
-    loop {
-        if rt.termination_requested() || limit_ms.is_some_and(|l| sim.ms() >= l) {
-            break;
-        }
-        // Commands arriving since the last step, each announced with the step it took effect at.
-        let mut cmds: Vec<Box<JointTrajectory>> = Vec::new();
-        trajectories.receive(|t| {
-            let mut b: Box<JointTrajectory> = homearm_ipc_types::Payload::boxed_zeroed();
-            *b = *t;
-            cmds.push(b);
-        })?;
-        let announce = |kind: u32, h: &homearm_ipc_types::Header, ms: u64| {
-            applied.publish(&clock, 0, |a| {
-                a.sim_ms = ms;
-                a.command_seq = h.seq;
-                a.command_pid = h.publisher_pid;
-                a.kind = kind;
-            })
-        };
-        for t in cmds {
-            sim.apply_trajectory(&t);
-            announce(APPLIED_TRAJECTORY, &t.header, sim.ms())?;
-        }
-        let mut hcmds = Vec::new();
-        hands.receive(|h| hcmds.push(*h))?;
-        for h in hcmds {
-            sim.apply_hand(&h);
-            announce(APPLIED_HAND, &h.header, sim.ms())?;
-        }
-        // Invalid commands (NaN, bad lengths) were dropped at the edge: say so with a fault.
-        let dropped = rt.dropped_invalid();
-        if dropped > dropped_seen {
-            dropped_seen = dropped;
-            let why = trajectories
-                .last_invalid()
-                .or(hands.last_invalid())
-                .map(|v| v.to_string())
-                .unwrap_or_default();
-            publish_fault(
-                &faults,
-                &clock,
-                homearm_sim::fault::INVALID_MESSAGE,
-                &format!("command dropped: {why}"),
-            )?;
-        }
-
+    while !(rt.termination_requested() || limit_ms.is_some_and(|l| lp.sim.ms() >= l)) {
+        lp.take_commands(&rt)?;
         due.clear();
-        sim.step(&mut due);
-        let now = epoch + sim.sim.time_ns();
-        clock.advance_to(now);
-        for o in due.drain(..) {
-            match o {
-                Output::Fault(f) => publish_fault(&faults, &clock, f.code, &f.text)?,
-                Output::JointState => joint_state.publish(&clock, 0, |m| sim.sim.fill_joint_state(m))?,
-                Output::HandRange(r) => hand_range.publish(&clock, 0, |m| r.fill(m))?,
-                Output::GroundTruth => truth.publish(&clock, 0, |m| sim.sim.fill_ground_truth(m))?,
-                Output::Status(s) => status.publish(&clock, 0, |m| s.fill(m))?,
-                Output::Camera { frame_seq } => {
-                    let job = sim.sim.render_job(now, args.seed ^ frame_seq);
-                    match (&depth_inline, &dets_inline) {
-                        (Some(dp), Some(dt)) => {
-                            let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
-                            dp.publish_reusing(&clock, now, |d| {
-                                camera::render_into(&job, &cam, &detector, &mut ids, d, &mut det, frame_seq)
-                            })?;
-                            dt.publish(&clock, now, |p| copy_detections(p, &det))?;
-                        }
-                        // A frame still rendering: skip this one rather than block the control loop.
-                        _ => {
-                            let _ = tx.try_send(job);
-                        }
-                    }
-                }
-            }
-        }
+        lp.sim.step(&mut due);
+        lp.publish(&mut due)?;
         rt.heartbeat_if_due()?;
         if args.realtime {
             deadline += 1_000_000;
@@ -263,19 +237,120 @@ fn run(args: Args) -> ServiceResult {
             }
         }
     }
-    drop(tx);
+    let ms = lp.sim.ms();
+    drop(lp);
     if let Some(t) = camera_thread {
         t.join().map_err(|_| "camera thread panicked".to_string())??;
     }
     eprintln!(
-        "{name}: stopped after {} ms of sim time; periods woken more than {} us late: {}, stalls over {} us while spinning: {}",
-        sim.ms(),
+        "{name}: stopped after {ms} ms of sim time; periods woken more than {} us late: {}, stalls over {} us while spinning: {}",
         STALL_NS / 1000,
         lateness.woke_late,
         STALL_NS / 1000,
         lateness.stalled
     );
     Ok(())
+}
+
+/// The control loop's state between steps.
+struct Loop {
+    sim: SimLoop,
+    ports: Ports,
+    clock: Clock,
+    /// The monotonic clock's reading at sim time 0.
+    epoch: u64,
+    /// Invalid commands already reported with a fault.
+    dropped_seen: u64,
+    /// The inline renderer's object-id buffer.
+    ids: Vec<u8>,
+    cam: CameraParams,
+    detector: DetectorParams,
+    seed: u64,
+    camera_jobs: std::sync::mpsc::SyncSender<camera::RenderJob>,
+}
+
+impl Loop {
+    /// Applies the commands that arrived since the last step, each announced with the step it
+    /// took effect at; invalid ones (dropped at the edge) are reported with a fault.
+    fn take_commands(&mut self, rt: &Runtime) -> Result<(), homearm_runtime::RuntimeError> {
+        let p = &self.ports;
+        let mut cmds: Vec<Box<JointTrajectory>> = Vec::new();
+        p.trajectories.receive(|t| {
+            let mut b: Box<JointTrajectory> = homearm_ipc_types::Payload::boxed_zeroed();
+            *b = *t;
+            cmds.push(b);
+        })?;
+        let clock = &self.clock;
+        let announce = |kind: u32, h: &homearm_ipc_types::Header, ms: u64| {
+            p.applied.publish(clock, 0, |a| {
+                a.sim_ms = ms;
+                a.command_seq = h.seq;
+                a.command_pid = h.publisher_pid;
+                a.kind = kind;
+            })
+        };
+        for t in cmds {
+            self.sim.apply_trajectory(&t);
+            announce(APPLIED_TRAJECTORY, &t.header, self.sim.ms())?;
+        }
+        let mut hcmds = Vec::new();
+        p.hands.receive(|h| hcmds.push(*h))?;
+        for h in hcmds {
+            self.sim.apply_hand(&h);
+            announce(APPLIED_HAND, &h.header, self.sim.ms())?;
+        }
+        let dropped = rt.dropped_invalid();
+        if dropped > self.dropped_seen {
+            self.dropped_seen = dropped;
+            let why = p
+                .trajectories
+                .last_invalid()
+                .or(p.hands.last_invalid())
+                .map(|v| v.to_string())
+                .unwrap_or_default();
+            publish_fault(
+                &p.faults,
+                clock,
+                homearm_sim::fault::INVALID_MESSAGE,
+                &format!("command dropped: {why}"),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Publishes what the step made due, the clock advanced to the step's sim time first.
+    fn publish(&mut self, due: &mut Vec<Output>) -> Result<(), homearm_runtime::RuntimeError> {
+        let now = self.epoch + self.sim.sim.time_ns();
+        self.clock.advance_to(now);
+        let (p, clock, sim) = (&self.ports, &self.clock, &self.sim);
+        for o in due.drain(..) {
+            match o {
+                Output::Fault(f) => publish_fault(&p.faults, clock, f.code, &f.text)?,
+                Output::JointState => p.joint_state.publish(clock, 0, |m| sim.sim.fill_joint_state(m))?,
+                Output::HandRange(r) => p.hand_range.publish(clock, 0, |m| r.fill(m))?,
+                Output::GroundTruth => p.truth.publish(clock, 0, |m| sim.sim.fill_ground_truth(m))?,
+                Output::Status(s) => p.status.publish(clock, 0, |m| s.fill(m))?,
+                Output::Camera { frame_seq } => {
+                    let job = sim.sim.render_job(now, self.seed ^ frame_seq);
+                    match &p.inline_camera {
+                        Some((dp, dt)) => {
+                            let mut det: Box<Detections> = homearm_ipc_types::Payload::boxed_zeroed();
+                            let (cam, detector, ids) = (&self.cam, &self.detector, &mut self.ids);
+                            dp.publish_reusing(clock, now, |d| {
+                                camera::render_into(&job, cam, detector, ids, d, &mut det, frame_seq)
+                            })?;
+                            dt.publish(clock, now, |p| copy_detections(p, &det))?;
+                        }
+                        // A frame still rendering: skip this one rather than block the control loop.
+                        None => {
+                            let _ = self.camera_jobs.try_send(job);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Runs the control loop's thread at a real-time (FIFO) priority when allowed, so the 1 kHz

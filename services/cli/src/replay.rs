@@ -1,0 +1,343 @@
+//! The replay engine: a service's recorded inputs fed to its logic in order, and its outputs
+//! compared with the recorded ones, as the live service produced them.
+//!
+//! A whole-system recording holds the lives of the live service: each process instance (by pid,
+//! from the heartbeats carrying the service's name) from its first heartbeat until it ended
+//! (its last heartbeat says `Stopping`, a pool race's report names it a killed loser, or it went
+//! silent three heartbeat periods before the recording ends).
+//! Inputs go to the logic of the instance alive when they arrived; at a restart the logic takes a
+//! fresh process's state ([`ReplayService::restart`]); inputs while no instance lived are not
+//! fed. Each instance's outputs are compared with those it published. An instance that ended
+//! may have been working when it did: what replay produces from inputs after that instance's
+//! last published output is then excused, and listed as such, not counted a difference.
+//! A recording without the service's heartbeats is one life that never ended: every output must
+//! match.
+
+use std::collections::BTreeMap;
+
+use homearm_ipc_types::plan::PoolRace;
+use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::system::{Heartbeat, ServiceState};
+use homearm_ipc_types::{Header, Payload};
+
+use crate::recording::{Recorded, header_of, strip_prefix};
+
+/// One live instance of the replayed service.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Life {
+    /// The instance's pid (None: the recording has no heartbeats of the service).
+    pub pid: Option<u32>,
+    pub first_ns: u64,
+    /// The last time it can have received an input (log time).
+    pub end_ns: u64,
+    /// Whether the recording shows it ended (killed or gone silent).
+    pub ended: bool,
+}
+
+/// Heartbeat period of every service (see `homearm_runtime::HEARTBEAT_PERIOD`), ns.
+const HEARTBEAT_NS: u64 = 20_000_000;
+
+/// The lives of service `name` in a recording, in order.
+pub fn lives(recording: &[Recorded], name: &str) -> Vec<Life> {
+    let mut lives: Vec<Life> = Vec::new();
+    let mut killed: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut stopped: BTreeMap<u32, u64> = BTreeMap::new();
+    let last = recording.last().map_or(0, |m| m.log_time);
+    for m in recording {
+        match strip_prefix(&m.topic) {
+            "system/heartbeat" => {
+                let Some(h) = Heartbeat::from_bytes(&m.data).filter(|h| h.name.as_str() == Some(name)) else {
+                    continue;
+                };
+                let pid = h.header.publisher_pid;
+                if h.state == ServiceState::Stopping as u32 {
+                    stopped.entry(pid).or_insert(m.log_time);
+                }
+                match lives.iter_mut().find(|l| l.pid == Some(pid)) {
+                    Some(l) => l.end_ns = m.log_time,
+                    None => lives.push(Life {
+                        pid: Some(pid),
+                        first_ns: m.log_time,
+                        end_ns: m.log_time,
+                        ended: false,
+                    }),
+                }
+            }
+            "supervisor/pool_race" => {
+                if let Some(r) = PoolRace::from_bytes(&m.data) {
+                    for &p in &r.killed_pids[..(r.n_killed as usize).min(r.killed_pids.len())] {
+                        killed.entry(p).or_insert(m.log_time);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    for l in &mut lives {
+        let pid = l.pid.expect("heartbeat lives have pids");
+        let end = [killed.get(&pid), stopped.get(&pid)]
+            .into_iter()
+            .flatten()
+            .copied()
+            .filter(|&t| t >= l.first_ns)
+            .min();
+        if let Some(t) = end {
+            l.end_ns = t;
+            l.ended = true;
+        } else if l.end_ns + 3 * HEARTBEAT_NS < last {
+            l.end_ns += HEARTBEAT_NS;
+            l.ended = true;
+        } else {
+            l.end_ns = u64::MAX;
+        }
+    }
+    if lives.is_empty() {
+        lives.push(Life {
+            pid: None,
+            first_ns: 0,
+            end_ns: u64::MAX,
+            ended: false,
+        });
+    }
+    // The first life takes inputs from the recording's start (the service may subscribe before
+    // its first heartbeat, and a recording may start after it).
+    lives[0].first_ns = 0;
+    lives
+}
+
+/// The life an input at `t` reaches, if one lives then.
+fn life_at(lives: &[Life], t: u64) -> Option<usize> {
+    lives
+        .iter()
+        .rposition(|l| l.first_ns <= t)
+        .filter(|&k| t <= lives[k].end_ns)
+}
+
+/// The outcome of a replay.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ReplayReport {
+    pub service: String,
+    pub inputs: u64,
+    /// Produced messages per output topic.
+    pub produced: BTreeMap<String, u64>,
+    /// Recorded messages per output topic.
+    pub recorded: BTreeMap<String, u64>,
+    /// Human-readable differences (empty: outputs match byte for byte).
+    pub differences: Vec<String>,
+    /// Live instances of the service the recording shows (1 without its heartbeats).
+    pub lives: usize,
+    /// Replayed outputs not compared, each with why: an instance ended before publishing them.
+    pub excused: Vec<String>,
+}
+
+/// One replayed or recorded output: its comparable bytes and the log time of the input that
+/// caused it (replayed) or of its recording (recorded).
+struct Output {
+    bytes: Vec<u8>,
+    time_ns: u64,
+}
+
+/// Outputs by topic and life.
+type ByLife = BTreeMap<String, Vec<Vec<Output>>>;
+
+/// Feeds `recording`'s messages on the service's input topics to it, in order, and (with
+/// `check`) compares its outputs with the recorded outputs, instance by instance, byte for byte
+/// but for the send stamp and the publisher's pid.
+pub fn replay(
+    service: &mut dyn ReplayService,
+    recording: &[Recorded],
+    check: bool,
+) -> Result<ReplayReport, String> {
+    let any_heartbeat = recording
+        .iter()
+        .any(|m| strip_prefix(&m.topic) == "system/heartbeat" && Heartbeat::from_bytes(&m.data).is_some());
+    let lives = lives(recording, service.name());
+    if any_heartbeat && lives[0].pid.is_none() {
+        return Err(format!(
+            "the recording holds heartbeats, none of {}: it did not run while recording",
+            service.name()
+        ));
+    }
+    let (produced, recorded, n_inputs) = feed(service, recording, &lives)?;
+    let mut report = ReplayReport {
+        service: service.name().to_string(),
+        inputs: n_inputs,
+        produced: counts(&produced),
+        recorded: counts(&recorded),
+        differences: Vec::new(),
+        lives: lives.len(),
+        excused: Vec::new(),
+    };
+    if check {
+        for topic in service.outputs() {
+            compare(topic, &lives, &produced, &recorded, &mut report);
+        }
+    }
+    Ok(report)
+}
+
+fn counts(by: &ByLife) -> BTreeMap<String, u64> {
+    by.iter()
+        .map(|(k, v)| (k.clone(), v.iter().map(Vec::len).sum::<usize>() as u64))
+        .filter(|(_, n)| *n > 0)
+        .collect()
+}
+
+/// Runs the service over the recording: what it produced and what the recording holds, by topic
+/// and life, and how many inputs it was given.
+fn feed(
+    service: &mut dyn ReplayService,
+    recording: &[Recorded],
+    lives: &[Life],
+) -> Result<(ByLife, ByLife, u64), String> {
+    let (inputs, outputs) = (service.inputs(), service.outputs());
+    let mut produced = ByLife::new();
+    let mut recorded = ByLife::new();
+    let slot = |by: &mut ByLife, topic: &str, k: usize| -> usize {
+        by.entry(topic.to_string())
+            .or_insert_with(|| (0..lives.len()).map(|_| Vec::new()).collect());
+        k
+    };
+    let mut n_inputs = 0;
+    let mut current = 0;
+    for m in recording {
+        let topic = strip_prefix(&m.topic);
+        if outputs.contains(&topic) && service.owns(topic, &m.data) {
+            let pid = header_of(&m.data).map(|h| h.publisher_pid);
+            let k = lives.iter().position(|l| l.pid.is_none() || l.pid == pid);
+            if let Some(k) = k {
+                let mut b = comparable(&m.data);
+                service.normalize(topic, &mut b);
+                let k = slot(&mut recorded, topic, k);
+                recorded.get_mut(topic).expect("slot")[k].push(Output {
+                    bytes: b,
+                    time_ns: m.log_time,
+                });
+            }
+        }
+        if !inputs.contains(&topic) {
+            continue;
+        }
+        let Some(k) = life_at(lives, m.log_time) else {
+            continue;
+        };
+        if k != current {
+            service.restart()?;
+            current = k;
+        }
+        n_inputs += 1;
+        let msg = ReplayMessage {
+            topic: topic.to_string(),
+            time_ns: m.log_time,
+            data: m.data.clone(),
+        };
+        for out in service.handle(&msg)? {
+            let mut b = comparable(&out.data);
+            service.normalize(&out.topic, &mut b);
+            let k = slot(&mut produced, &out.topic, k);
+            produced.get_mut(&out.topic).expect("slot")[k].push(Output {
+                bytes: b,
+                time_ns: m.log_time,
+            });
+        }
+    }
+    for out in service.finish()? {
+        let mut b = comparable(&out.data);
+        service.normalize(&out.topic, &mut b);
+        let k = slot(&mut produced, &out.topic, current);
+        produced.get_mut(&out.topic).expect("slot")[k].push(Output {
+            bytes: b,
+            time_ns: u64::MAX,
+        });
+    }
+    Ok((produced, recorded, n_inputs))
+}
+
+/// Compares one topic life by life into the report.
+fn compare(topic: &str, lives: &[Life], produced: &ByLife, recorded: &ByLife, report: &mut ReplayReport) {
+    let none: Vec<Vec<Output>> = (0..lives.len()).map(|_| Vec::new()).collect();
+    let got_all = produced.get(topic).unwrap_or(&none);
+    let want_all = recorded.get(topic).unwrap_or(&none);
+    for (k, life) in lives.iter().enumerate() {
+        let (got, want) = (&got_all[k], &want_all[k]);
+        let who = life.pid.map_or(String::new(), |p| format!(" of pid {p}"));
+        let mut n = got.len();
+        if got.len() > want.len() && life.ended {
+            // Work the instance was doing when it ended: produced from inputs after its last
+            // published output.
+            let last = want.last().map_or(life.first_ns, |o| o.time_ns);
+            let extra = &got[want.len()..];
+            if extra.iter().all(|o| o.time_ns > last) {
+                report.excused.push(format!(
+                    "{topic}: {} replayed message(s){who} not compared: the instance ended before publishing them",
+                    extra.len()
+                ));
+                n = want.len();
+            }
+        }
+        if n != want.len() {
+            report.differences.push(format!(
+                "{topic}{who}: replay produced {n} messages, the recording holds {}",
+                want.len()
+            ));
+        }
+        let (mut g, mut w): (Vec<Vec<u8>>, Vec<Vec<u8>>) = (
+            got[..n].iter().map(|o| o.bytes.clone()).collect(),
+            want.iter().map(|o| o.bytes.clone()).collect(),
+        );
+        renumber(&mut g);
+        renumber(&mut w);
+        for (i, (a, b)) in g.iter().zip(&w).enumerate() {
+            if a != b {
+                report.differences.push(describe_difference(topic, i, a, b));
+                if report.differences.len() >= 20 {
+                    report.differences.push("(further differences not shown)".into());
+                    return;
+                }
+            }
+        }
+    }
+}
+
+fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> String {
+    let at = got
+        .iter()
+        .zip(want)
+        .position(|(a, b)| a != b)
+        .unwrap_or(got.len().min(want.len()));
+    let (hg, hw) = (header_of(got), header_of(want));
+    let field = if at < std::mem::size_of::<Header>() {
+        format!("in the header (replayed {hg:?}, recorded {hw:?})")
+    } else {
+        format!(
+            "at byte {at} of the payload (replayed {:02x?}, recorded {:02x?})",
+            &got[at..(at + 8).min(got.len())],
+            &want[at..(at + 8).min(want.len())]
+        )
+    };
+    format!("{topic} message #{index}: differs {field}")
+}
+
+/// The bytes compared by replay: the payload with the header's `stamp_ns` and `publisher_pid`
+/// zeroed. When a message was sent and by which process are not part of a service's output
+/// contract; its content, source stamp and sequence number are (the latter counted from the
+/// first message of the recording, see [`renumber`], since a recording may start mid-stream).
+fn comparable(bytes: &[u8]) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    if b.len() >= 36 {
+        b[8..16].fill(0);
+        b[32..36].fill(0);
+    }
+    b
+}
+
+/// Rewrites the sequence numbers of a topic's messages relative to the first one.
+fn renumber(messages: &mut [Vec<u8>]) {
+    let Some(first) = messages.first().and_then(|m| header_of(m)).map(|h| h.seq) else {
+        return;
+    };
+    for m in messages.iter_mut().filter(|m| m.len() >= 8) {
+        let seq = u64::from_le_bytes(m[0..8].try_into().expect("8 bytes")).wrapping_sub(first);
+        m[0..8].copy_from_slice(&seq.to_le_bytes());
+    }
+}
