@@ -48,6 +48,172 @@ pub fn pipeline_system(dir: &Path, prefix: &str, scene: &Path) -> String {
     path.display().to_string()
 }
 
+/// The topics a sim replay reads and compares.
+pub const SIM_TOPICS: [&str; 7] = [
+    "sim/joint_state",
+    "sim/hand_range",
+    "sim/ground_truth",
+    "sim/trajectory_status",
+    "sim/applied",
+    "sim/cmd/joint_trajectory",
+    "sim/cmd/hand",
+];
+
+/// Watchdog of [`record_sim_run`].
+const SIM_RUN_WATCHDOG: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// A `homearm-sim` process that is killed if still running when dropped.
+pub struct SimProcess(pub std::process::Child);
+
+impl Drop for SimProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Records a `homearm-sim` run under `prefix` into `file`, from before its start to after its
+/// end (it runs `duration_s` in real time), with commands sent while it runs: a too-fast
+/// trajectory (rejected), a good one, the hand closing on nothing and opening while the arm moves
+/// (at 4, 12, 32 and 60% of the run). Returns when the sim has stopped.
+pub fn record_sim_run(prefix: &str, file: &Path, duration_s: f64) {
+    use homearm_ipc_types::Source;
+    use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
+    use homearm_ipc_types::sim::{Arm, CommandApplied, JointState};
+    use homearm_runtime::{ENV_PREFIX, IpcConfig, Runtime};
+    use std::process::Command;
+    use std::time::Instant;
+    let config = repo().join("config");
+    let robot = homearm_urdf::Robot::from_settings(&config.join("robot.toml")).unwrap();
+    let hang = robot.named_config("right_arm", "hang").unwrap().to_vec();
+    let wing = robot.named_config("right_arm", "wing").unwrap().to_vec();
+    let rt = Runtime::new(&IpcConfig::new(prefix), "sim-run-recorder", Source::Tool, 0).unwrap();
+    let commands = rt
+        .publisher::<JointTrajectory>(&rt.names.joint_trajectory())
+        .unwrap();
+    let hands = rt.publisher::<HandCommand>(&rt.names.hand_command()).unwrap();
+    let hand = |mode: HandMode| {
+        hands
+            .publish(&rt.clock, 0, |h| {
+                h.arm = Arm::Right as u32;
+                h.mode = mode as u32;
+                h.closure_rad = if mode == HandMode::Open { -0.3 } else { 1.4 };
+                h.max_effort_nm = 1.0;
+            })
+            .unwrap()
+    };
+    let topics = SIM_TOPICS.map(String::from);
+    let mut sim: Option<SimProcess> = None;
+    let (mut last_state, mut applied, mut sent) = (0u64, 0usize, 0usize);
+    let last_expected = (duration_s * 1000.0) as u64;
+    // The last message of each periodic topic the run publishes (joint state 1 kHz, hand range
+    // 100 Hz, ground truth 10 Hz, status 50 Hz): the recording is complete when all are in.
+    let mut last_seq = std::collections::BTreeMap::<String, u64>::new();
+    let ends = [
+        ("sim/joint_state", last_expected),
+        ("sim/hand_range", last_expected / 10),
+        ("sim/ground_truth", last_expected / 100),
+        ("sim/trajectory_status", last_expected / 20),
+    ];
+    let t0 = Instant::now();
+    homearm_cli::recording::record(&IpcConfig::new(prefix), file, &topics, |m| {
+        // The recorder listens first; then the sim starts, from its first step on record.
+        if sim.is_none() {
+            let child = Command::new(bin_dir().join("homearm-sim"))
+                .args(["--config", config.to_str().unwrap()])
+                .args(["--duration", &duration_s.to_string()])
+                .env(ENV_PREFIX, prefix)
+                .spawn()
+                .expect("homearm-sim starts");
+            sim = Some(SimProcess(child));
+        }
+        if let Some((topic, bytes)) = m {
+            if let Some(h) = homearm_cli::recording::header_of(bytes)
+                && let Some((t, _)) = ends.iter().find(|(t, _)| topic.ends_with(t))
+            {
+                let e = last_seq.entry(t.to_string()).or_default();
+                *e = (*e).max(h.seq);
+            }
+            if topic.ends_with("sim/joint_state") {
+                last_state = JointState::from_bytes(bytes).expect("a joint state").header.seq;
+            }
+            if topic.ends_with("sim/applied") {
+                assert!(CommandApplied::from_bytes(bytes).is_some_and(|a| a.validate().is_ok()));
+                applied += 1;
+            }
+        }
+        // Commands at points of the run: a too-fast trajectory (rejected), a good one, the hand
+        // closing on nothing and opening while the arm moves.
+        let at = |share: f64| (share * duration_s * 1000.0) as u64;
+        let plan = [(at(0.04), 0), (at(0.12), 1), (at(0.32), 2), (at(0.6), 3)];
+        if sent < plan.len() && last_state >= plan[sent].0 {
+            match plan[sent].1 {
+                0 => commands
+                    .publish(&rt.clock, 0, |t| smooth_trajectory(1, &hang, &wing, 0.1, t))
+                    .unwrap(),
+                1 => commands
+                    .publish(&rt.clock, 0, |t| smooth_trajectory(2, &hang, &wing, 1.5, t))
+                    .unwrap(),
+                2 => hand(HandMode::Close),
+                _ => hand(HandMode::Open),
+            }
+            sent += 1;
+        }
+        if t0.elapsed() > SIM_RUN_WATCHDOG {
+            panic!("watchdog: joint state {last_state}, {applied} commands applied");
+        }
+        applied == plan.len() && ends.iter().all(|(t, n)| last_seq.get(*t) == Some(n))
+    })
+    .unwrap();
+    // The sim stops by itself after its duration.
+    let status = sim.take().unwrap().0.wait().unwrap();
+    assert!(status.success(), "{status}");
+
+    drop((commands, hands, rt));
+}
+
+/// Records every topic of a system under `prefix` (its files in `dir`) while it starts, picks the
+/// default kitchen table's bottle (asserted lifted) and stops: a whole-system recording as the
+/// README makes one. Returns the recording's path.
+pub fn record_default_pick(prefix: &str, dir: &Path) -> PathBuf {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, mpsc};
+    let config = repo().join("config");
+    let sys = pipeline_system(dir, prefix, &config.join("scenes/kitchen_table.toml"));
+    let file = dir.join("pick.mcap");
+    // The recorder subscribes to every topic before the system starts, and stops after it did.
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let recorder = {
+        let (stop, file) = (stop.clone(), file.clone());
+        let ipc = homearm_runtime::IpcConfig::new(prefix);
+        std::thread::spawn(move || {
+            let mut told = false;
+            homearm_cli::recording::record(&ipc, &file, &[], |_| {
+                if !told {
+                    told = ready_tx.send(()).is_ok();
+                }
+                stop.load(Ordering::Relaxed)
+            })
+        })
+    };
+    ready_rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .expect("watchdog: the recorder started");
+    let cfg = config.to_str().expect("utf-8 path");
+    assert!(homearm(&["up", "--detach", "--system", &sys]).status.success());
+    let out = homearm(&["pick", "--system", &sys, "--config", cfg, "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("pick prints JSON");
+    assert_eq!(v["outcome"], "Success", "{v}");
+    assert!(homearm(&["down", "--system", &sys]).status.success());
+    stop.store(true, Ordering::Relaxed);
+    recorder
+        .join()
+        .expect("the recorder thread")
+        .expect("the recording is written");
+    file
+}
+
 /// A scratch folder removed on drop.
 pub struct Scratch(pub PathBuf);
 

@@ -3,11 +3,7 @@
 //! (sim, perception, grasp-ik, both planner seeds) replays clean with `homearm replay --check`:
 //! what its live instances saw, dropped, or were killed before finishing is part of the contract.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, mpsc};
-use std::time::Duration;
-
-use homearm_e2e::{Scratch, homearm, pipeline_system, repo, unique_prefix};
+use homearm_e2e::{Scratch, homearm, record_default_pick, repo, unique_prefix};
 use serde_json::Value;
 
 #[test]
@@ -15,37 +11,8 @@ fn a_recorded_pick_replays_clean_for_every_service() {
     let prefix = unique_prefix("wholereplay");
     let dir = Scratch::new(&prefix);
     let config = repo().join("config");
-    let sys = pipeline_system(&dir.0, &prefix, &config.join("scenes/kitchen_table.toml"));
-    let file = dir.0.join("pick.mcap");
-
-    // The recorder subscribes to every topic before the system starts, and stops after it did.
-    let stop = Arc::new(AtomicBool::new(false));
-    let (ready_tx, ready_rx) = mpsc::channel();
-    let recorder = {
-        let (stop, file) = (stop.clone(), file.clone());
-        let ipc = homearm_runtime::IpcConfig::new(&prefix);
-        std::thread::spawn(move || {
-            let mut told = false;
-            homearm_cli::recording::record(&ipc, &file, &[], |_| {
-                if !told {
-                    told = ready_tx.send(()).is_ok();
-                }
-                stop.load(Ordering::Relaxed)
-            })
-        })
-    };
-    ready_rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("watchdog: the recorder started");
     let cfg = config.to_str().unwrap();
-    assert!(homearm(&["up", "--detach", "--system", &sys]).status.success());
-    let out = homearm(&["pick", "--system", &sys, "--config", cfg, "--json"]);
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["outcome"], "Success", "{v}");
-    assert!(homearm(&["down", "--system", &sys]).status.success());
-    stop.store(true, Ordering::Relaxed);
-    recorder.join().unwrap().expect("the recording is written");
-
+    let file = record_default_pick(&prefix, &dir.0);
     let file = file.to_str().unwrap();
     let mut lives_of_members = 0;
     for service in [

@@ -45,6 +45,135 @@ fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
     Some(v[((v.len() - 1) as f64 * q).round() as usize])
 }
 
+/// What the benchmark accumulates over frames.
+#[derive(Default)]
+struct Tally {
+    frame_ms: Vec<f64>,
+    estimate_ms: Vec<f64>,
+    mesh_ms: Vec<f64>,
+    center_mm: Vec<f64>,
+    center_full_mm: Vec<f64>,
+    radius_mm: Vec<f64>,
+    height_mm: Vec<f64>,
+    triangles: Vec<f64>,
+    visible: usize,
+    found: usize,
+    false_positives: usize,
+    false_positives_cut: usize,
+    shape_ok: usize,
+    label_ok: usize,
+    cut: usize,
+    too_close: usize,
+    not_ok: usize,
+    in_view: usize,
+}
+
+impl Tally {
+    /// Scores one frame's estimate against the objects the camera sees (`seen`) and all objects
+    /// of the scene (`truth`).
+    fn add(&mut self, seen: &[Truth], truth: &[Truth], est: &homearm_perception::Estimate) {
+        if est.status != Status::Ok {
+            self.not_ok += 1;
+        }
+        self.in_view += seen.len();
+        let s = score(seen, &est.objects, MATCH_RADIUS_M);
+        self.visible += seen.len();
+        self.found += s.matches.len();
+        // Estimates of nothing in the scene (not merely of nothing visible).
+        let all = score(truth, &est.objects, MATCH_RADIUS_M);
+        self.false_positives += all.false_positives;
+        self.false_positives_cut += est
+            .objects
+            .iter()
+            .filter(|e| e.flags != 0 && !all.matches.iter().any(|m| m.estimate_id == e.id))
+            .count();
+        for m in &s.matches {
+            let e = est
+                .objects
+                .iter()
+                .find(|x| x.id == m.estimate_id)
+                .expect("matched estimate");
+            self.center_mm.push(m.center_err_m * 1e3);
+            self.shape_ok += m.shape_ok as usize;
+            self.label_ok += m.label_ok as usize;
+            if let Some(r) = m.radius_err_m {
+                self.radius_mm.push(r * 1e3);
+            }
+            if e.flags & (OBJECT_TOO_CLOSE | OBJECT_AT_FRAME_EDGE) == 0 {
+                self.center_full_mm.push(m.center_err_m * 1e3);
+                self.height_mm.push(m.height_err_m * 1e3);
+            } else {
+                self.cut += 1;
+                self.too_close += (e.flags & OBJECT_TOO_CLOSE != 0) as usize;
+            }
+        }
+    }
+
+    fn report(mut self, o: &Options) -> Value {
+        let frames = o.scenes * o.frames;
+        let within_16 = self.frame_ms.iter().filter(|&&t| t <= 16.0).count() as f64 / frames as f64;
+        let rate = |n: usize, d: usize| if d == 0 { 0.0 } else { n as f64 / d as f64 };
+        json!({
+            "frames": frames,
+            "scenes": o.scenes,
+            "objects_per_scene": o.objects,
+            "seed": o.seed,
+            "median_ms": median(&mut self.frame_ms),
+            "p99_ms": quantile(&mut self.frame_ms, 0.99),
+            "max_ms": quantile(&mut self.frame_ms, 1.0),
+            "share_within_16ms": within_16,
+            "stages_ms": {
+                "estimate_median": median(&mut self.estimate_ms),
+                "mesh_median": median(&mut self.mesh_ms),
+            },
+            "objects": self.visible,
+            "objects_in_scenes": frames * o.objects,
+            "objects_in_view": self.in_view,
+            "found": self.found,
+            "found_rate": rate(self.found, self.visible),
+            "center_err_mm_median": median(&mut self.center_mm),
+            "center_err_mm_p95": quantile(&mut self.center_mm, 0.95),
+            "center_err_mm_median_fully_seen": median(&mut self.center_full_mm),
+            "radius_err_mm_median": median(&mut self.radius_mm),
+            "radius_err_mm_p95": quantile(&mut self.radius_mm, 0.95),
+            "height_err_mm_median_fully_seen": median(&mut self.height_mm),
+            "cut_objects": self.cut,
+            "cut_too_close": self.too_close,
+            "shape_accuracy": rate(self.shape_ok, self.found),
+            "label_accuracy": rate(self.label_ok, self.found),
+            "false_positives": self.false_positives,
+            "false_positives_flagged_cut": self.false_positives_cut,
+            "frames_without_table": self.not_ok,
+            "mesh_triangles_median": median(&mut self.triangles),
+            "protocol": {
+                "start": "hang",
+                "neck_rad": homearm_urdf::DEFAULT_NECK_RAD,
+                "visible_min_pixels": MIN_VISIBLE_PIXELS,
+                "match_radius_m": MATCH_RADIUS_M,
+            },
+        })
+    }
+}
+
+/// The objects of `truth` of which the rendered frame (`ids`, per pixel the shape it shows)
+/// holds enough pixels.
+fn visible_truths(job: &homearm_sim::camera::RenderJob, ids: &[u8], truth: &[Truth]) -> Vec<Truth> {
+    let mut pixels = vec![0usize; job.shapes.len()];
+    for &s in ids.iter().filter(|&&s| s > 0) {
+        pixels[s as usize - 1] += 1;
+    }
+    truth
+        .iter()
+        .filter(|t| {
+            job.shapes
+                .iter()
+                .zip(&pixels)
+                .any(|(s, &n)| s.object == Some(t.id) && n >= MIN_VISIBLE_PIXELS)
+        })
+        .cloned()
+        .collect()
+}
+
 /// Runs the benchmark; `progress` is called after each scene.
 pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) -> Result<Value, InputError> {
     if o.scenes == 0 || o.frames == 0 || o.objects == 0 {
@@ -64,13 +193,7 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
     let mut ids = vec![0u8; DEPTH_WIDTH * DEPTH_HEIGHT];
     let mut depth: Box<DepthFrame> = DepthFrame::boxed_zeroed();
     let mut dets: Box<Detections> = Detections::boxed_zeroed();
-    let (mut frame_ms, mut estimate_ms, mut mesh_ms) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut center_mm, mut center_full_mm, mut radius_mm, mut height_mm) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut visible, mut found, mut false_positives, mut shape_ok, mut label_ok, mut cut) =
-        (0, 0, 0, 0, 0, 0);
-    let (mut not_ok, mut triangles, mut in_view, mut false_positives_cut, mut too_close) =
-        (0, Vec::new(), 0, 0, 0);
+    let mut tally = Tally::default();
     for i in 0..o.scenes {
         let scene_seed = o.seed.wrapping_add(i as u64);
         let scene = homearm_scene::generate(scene_seed, o.objects).map_err(|e| InputError(e.to_string()))?;
@@ -96,22 +219,7 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
                 &mut dets,
                 k as u64 + 1,
             );
-            // The objects enough of which the camera sees.
-            let mut pixels = vec![0usize; job.shapes.len()];
-            for &s in ids.iter().filter(|&&s| s > 0) {
-                pixels[s as usize - 1] += 1;
-            }
-            let seen: Vec<Truth> = truth
-                .iter()
-                .filter(|t| {
-                    job.shapes
-                        .iter()
-                        .zip(&pixels)
-                        .any(|(s, &n)| s.object == Some(t.id) && n >= MIN_VISIBLE_PIXELS)
-                })
-                .cloned()
-                .collect();
-            in_view += seen.len();
+            let seen = visible_truths(&job, &ids, &truth);
             let t0 = Instant::now();
             let frame =
                 wire::frame_of(&depth).ok_or_else(|| InputError("rendered frame too large".into()))?;
@@ -123,87 +231,13 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
             let t1 = Instant::now();
             let mesh = p.mesh(&frame, pose.as_ref(), &est, None);
             let t2 = Instant::now();
-            estimate_ms.push((t1 - t0).as_secs_f64() * 1e3);
-            mesh_ms.push((t2 - t1).as_secs_f64() * 1e3);
-            frame_ms.push((t2 - t0).as_secs_f64() * 1e3);
-            triangles.push(mesh.triangles.len() as f64);
-            if est.status != Status::Ok {
-                not_ok += 1;
-            }
-            let s = score(&seen, &est.objects, MATCH_RADIUS_M);
-            visible += seen.len();
-            found += s.matches.len();
-            // Estimates of nothing in the scene (not merely of nothing visible).
-            let all = score(&truth, &est.objects, MATCH_RADIUS_M);
-            false_positives += all.false_positives;
-            false_positives_cut += est
-                .objects
-                .iter()
-                .filter(|e| e.flags != 0 && !all.matches.iter().any(|m| m.estimate_id == e.id))
-                .count();
-            for m in &s.matches {
-                let e = est
-                    .objects
-                    .iter()
-                    .find(|x| x.id == m.estimate_id)
-                    .expect("matched estimate");
-                center_mm.push(m.center_err_m * 1e3);
-                shape_ok += m.shape_ok as usize;
-                label_ok += m.label_ok as usize;
-                if let Some(r) = m.radius_err_m {
-                    radius_mm.push(r * 1e3);
-                }
-                if e.flags & (OBJECT_TOO_CLOSE | OBJECT_AT_FRAME_EDGE) == 0 {
-                    center_full_mm.push(m.center_err_m * 1e3);
-                    height_mm.push(m.height_err_m * 1e3);
-                } else {
-                    cut += 1;
-                    too_close += (e.flags & OBJECT_TOO_CLOSE != 0) as usize;
-                }
-            }
+            tally.estimate_ms.push((t1 - t0).as_secs_f64() * 1e3);
+            tally.mesh_ms.push((t2 - t1).as_secs_f64() * 1e3);
+            tally.frame_ms.push((t2 - t0).as_secs_f64() * 1e3);
+            tally.triangles.push(mesh.triangles.len() as f64);
+            tally.add(&seen, &truth, &est);
         }
         progress();
     }
-    let frames = o.scenes * o.frames;
-    let mut within_16 = frame_ms.iter().filter(|&&t| t <= 16.0).count() as f64;
-    within_16 /= frames as f64;
-    Ok(json!({
-        "frames": frames,
-        "scenes": o.scenes,
-        "objects_per_scene": o.objects,
-        "seed": o.seed,
-        "median_ms": median(&mut frame_ms),
-        "p99_ms": quantile(&mut frame_ms, 0.99),
-        "max_ms": quantile(&mut frame_ms, 1.0),
-        "share_within_16ms": within_16,
-        "stages_ms": {
-            "estimate_median": median(&mut estimate_ms),
-            "mesh_median": median(&mut mesh_ms),
-        },
-        "objects": visible,
-        "objects_in_scenes": frames * o.objects,
-        "objects_in_view": in_view,
-        "found": found,
-        "found_rate": if visible == 0 { 0.0 } else { found as f64 / visible as f64 },
-        "center_err_mm_median": median(&mut center_mm),
-        "center_err_mm_p95": quantile(&mut center_mm, 0.95),
-        "center_err_mm_median_fully_seen": median(&mut center_full_mm),
-        "radius_err_mm_median": median(&mut radius_mm),
-        "radius_err_mm_p95": quantile(&mut radius_mm, 0.95),
-        "height_err_mm_median_fully_seen": median(&mut height_mm),
-        "cut_objects": cut,
-        "cut_too_close": too_close,
-        "shape_accuracy": if found == 0 { 0.0 } else { shape_ok as f64 / found as f64 },
-        "label_accuracy": if found == 0 { 0.0 } else { label_ok as f64 / found as f64 },
-        "false_positives": false_positives,
-        "false_positives_flagged_cut": false_positives_cut,
-        "frames_without_table": not_ok,
-        "mesh_triangles_median": median(&mut triangles),
-        "protocol": {
-            "start": "hang",
-            "neck_rad": homearm_urdf::DEFAULT_NECK_RAD,
-            "visible_min_pixels": MIN_VISIBLE_PIXELS,
-            "match_radius_m": MATCH_RADIUS_M,
-        },
-    }))
+    Ok(tally.report(o))
 }

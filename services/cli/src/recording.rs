@@ -129,28 +129,10 @@ pub fn record(
         .collect::<Result<_, _>>()
         .map_err(|e| e.to_string())?;
     let tmp = out.with_extension("mcap.partial");
-    let file = std::fs::File::create(&tmp).map_err(|e| format!("{}: cannot create: {e}", tmp.display()))?;
-    let mut w = mcap::WriteOptions::new()
-        .profile("homearm")
-        .library(concat!("homearm ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))
-        .map_err(|e| e.to_string())?;
+    let mut w = create_writer(&tmp)?;
     let mut channels = Vec::new();
     for t in &chosen {
-        let schema_text = format!(
-            "{} ({} bytes, #[repr(C)], little endian; see ipc-types)",
-            t.type_name,
-            payload_size(t.type_name)
-        );
-        let sid = w
-            .add_schema(t.type_name, MESSAGE_ENCODING, schema_text.as_bytes())
-            .map_err(|e| e.to_string())?;
-        let mut meta = BTreeMap::new();
-        meta.insert("prefix".to_string(), ipc.prefix.clone());
-        channels.push(
-            w.add_channel(sid, &t.name, MESSAGE_ENCODING, &meta)
-                .map_err(|e| e.to_string())?,
-        );
+        channels.push(add_channel(&mut w, &t.name, t.type_name, &ipc.prefix)?);
     }
     let mut summary = RecordSummary {
         file: out.to_path_buf(),
@@ -215,6 +197,70 @@ pub fn record(
             std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))?;
             Ok(summary)
         }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
+
+/// A recording's writer on a new file `path` (chunked, zstd, indexed).
+fn create_writer(path: &Path) -> Result<McapWriter, String> {
+    let file = std::fs::File::create(path).map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
+    mcap::WriteOptions::new()
+        .profile("homearm")
+        .library(concat!("homearm ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::new(file))
+        .map_err(|e| e.to_string())
+}
+
+/// A channel for `topic` (full name) of payload `type_name`; its id.
+fn add_channel(w: &mut McapWriter, topic: &str, type_name: &str, prefix: &str) -> Result<u16, String> {
+    let schema_text = format!(
+        "{} ({} bytes, #[repr(C)], little endian; see ipc-types)",
+        type_name,
+        payload_size(type_name)
+    );
+    let sid = w
+        .add_schema(type_name, MESSAGE_ENCODING, schema_text.as_bytes())
+        .map_err(|e| e.to_string())?;
+    let meta = BTreeMap::from([("prefix".to_string(), prefix.to_string())]);
+    w.add_channel(sid, topic, MESSAGE_ENCODING, &meta)
+        .map_err(|e| e.to_string())
+}
+
+/// Writes `messages` (read from a recording, a part of one, say) as a recording at `out`: in the
+/// same format as [`record`], complete or not at all.
+pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), String> {
+    let tmp = out.with_extension("mcap.partial");
+    let written = (|| -> Result<(), String> {
+        let mut w = create_writer(&tmp)?;
+        let mut channels: BTreeMap<&str, u16> = BTreeMap::new();
+        for (seq, m) in messages.iter().enumerate() {
+            let id = match channels.get(m.topic.as_str()) {
+                Some(id) => *id,
+                None => {
+                    let prefix = m.topic.split_once('/').map_or("", |x| x.0);
+                    let id = add_channel(&mut w, &m.topic, &m.type_name, prefix)?;
+                    channels.insert(&m.topic, id);
+                    id
+                }
+            };
+            let header = mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: seq as u32 + 1,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            };
+            w.write_to_known_channel(&header, &m.data)
+                .map_err(|e| e.to_string())?;
+        }
+        w.finish().map(|_| ()).map_err(|e| e.to_string())
+    })();
+    match written {
+        Ok(()) => std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display())),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             Err(e)
