@@ -249,6 +249,17 @@ struct Pick<'a> {
 
 type Step<T> = Result<T, (PickOutcome, String)>;
 
+/// One ranked goal of a grasp answer.
+#[derive(Debug, Clone, PartialEq)]
+struct GraspGoal {
+    /// The goal configuration of the picking group.
+    q: Vec<f64>,
+    /// Its grasp pose's index in the answer (the approach angle it belongs to).
+    grasp_index: u32,
+    /// How far its approach tilts below horizontal, degrees.
+    tilt_deg: f64,
+}
+
 impl<'a> Pick<'a> {
     fn new(system: &'a System, config_dir: &Path) -> Result<Self, String> {
         let robot = Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| e.to_string())?;
@@ -551,7 +562,7 @@ impl<'a> Pick<'a> {
 
     /// Ranked goals for an object of the latest estimate, each with its grasp pose's index (its
     /// approach angle) and how far its approach tilts below horizontal, degrees.
-    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<(Vec<f64>, u32, f64)>> {
+    fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<GraspGoal>> {
         self.next_id += 1;
         let id = self.next_id;
         self.grasps
@@ -609,7 +620,11 @@ impl<'a> Pick<'a> {
                         .asin()
                         .to_degrees()
                 });
-                (g.q[..g.n_joints as usize].to_vec(), g.grasp_index, tilt_deg)
+                GraspGoal {
+                    q: g.q[..g.n_joints as usize].to_vec(),
+                    grasp_index: g.grasp_index,
+                    tilt_deg,
+                }
             })
             .collect())
     }
@@ -617,9 +632,9 @@ impl<'a> Pick<'a> {
     /// Whether every goal of an answer approaches steeper than grasp-ik's first tilted try (its
     /// later, steeper tries, or a box's top grasp): such grasps fail more often (the fingers
     /// close on a tilted section), so pick takes one only when no target has a gentler one.
-    fn steep(&self, goals: &[(Vec<f64>, u32, f64)]) -> bool {
+    fn steep(&self, goals: &[GraspGoal]) -> bool {
         self.gentle_tilt_deg
-            .is_some_and(|gentle| goals.iter().all(|g| g.2 > gentle + STEEP_TOL_DEG))
+            .is_some_and(|gentle| goals.iter().all(|g| g.tilt_deg > gentle + STEEP_TOL_DEG))
     }
 
     /// Races the pool from the current configuration to one of `goals`; the trajectory, the kill
@@ -866,16 +881,20 @@ fn close_hand(p: &mut Pick<'_>) -> Step<Option<f64>> {
     Ok(if held.is_some() { None } else { Some(closure) })
 }
 
-fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
-    // Survey from where the arms are: the target, and the arm that has a reachable grasp of it.
+/// The survey from where the arms are: the target and the arm (and waist) with a reachable grasp
+/// of it, and that grasp's goals. The first candidate with a reachable grasp (with no --object:
+/// the nearest graspable cylinder, up to MAX_CANDIDATES of them), by the right arm, else the
+/// left, else either with the waist bending; a steep answer (see `Pick::steep`) is kept until
+/// every candidate has been asked.
+fn survey(
+    p: &mut Pick<'_>,
+    o: &PickOptions,
+    report: &mut PickReport,
+) -> Step<(ObjectEstimate, Vec<GraspGoal>)> {
     let t0 = Instant::now();
     let survey = p.perceive(p.rt.clock.now_ns())?;
     stage(report, "perceive", t0);
     let candidates = select_targets(&survey, &o.target).map_err(|e| (PickOutcome::ObjectNotFound, e))?;
-    // The first candidate with a reachable grasp (with no --object: the nearest graspable
-    // cylinder, up to MAX_CANDIDATES of them), by the right arm, else the left, else either with
-    // the waist bending.
-    // A steep answer (see `Pick::steep`) is kept until every candidate has been asked.
     let t0 = Instant::now();
     let mut chosen = None;
     let mut steep = None;
@@ -911,7 +930,11 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
         chosen = Some((target, goals));
     }
     stage(report, "grasp_ik", t0);
-    let (target, survey_goals) = chosen.ok_or_else(|| (PickOutcome::NoReachableGrasp, tried.join("; ")))?;
+    chosen.ok_or_else(|| (PickOutcome::NoReachableGrasp, tried.join("; ")))
+}
+
+fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
+    let (target, survey_goals) = survey(p, o, report)?;
     // To ready, then a fresh estimate and goals from there: the plan starts from this frame.
     p.open_hand()?;
     go_ready(p, o.deadline, PickOutcome::ExecutionFailed)?;
@@ -929,7 +952,7 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
     let before = loop {
         attempt += 1;
         let t0 = Instant::now();
-        let qs: Vec<Vec<f64>> = goals.iter().map(|g| g.0.clone()).collect();
+        let qs: Vec<Vec<f64>> = goals.iter().map(|g| g.q.clone()).collect();
         let (trajectory, kill_ms, reached) = match p.plan(&qs, Some(target.id), o.deadline) {
             Ok(r) => r,
             // The members plan in perception's latest estimate, grasp-ik answered from an
@@ -994,8 +1017,8 @@ fn run(p: &mut Pick<'_>, o: &PickOptions, report: &mut PickReport) -> Step<()> {
             }
         );
         // Another approach angle: back off, open, drop the goals of this grasp pose, replan.
-        let angle = goals[reached.min(goals.len() - 1)].1;
-        goals.retain(|g| g.1 != angle);
+        let angle = goals[reached.min(goals.len() - 1)].grasp_index;
+        goals.retain(|g| g.grasp_index != angle);
         if attempt >= GRASP_ATTEMPTS || goals.is_empty() {
             return Err((PickOutcome::GraspMissed, why));
         }
