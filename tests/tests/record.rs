@@ -180,7 +180,7 @@ fn record_then_replay_a_service_byte_for_byte() {
     );
 
     let rec = homearm_cli::recording::read_recording(&file).unwrap();
-    let report = homearm_cli::recording::replay(&mut homearm_e2e::RelayReplay::new(), &rec, true).unwrap();
+    let report = homearm_cli::replay::replay(&mut homearm_e2e::RelayReplay::new(), &rec, true).unwrap();
     assert_eq!(report.inputs, PINGS);
     assert_eq!(report.produced["tool/pong"], expected_pongs);
     assert_eq!(report.differences, Vec::<String>::new(), "byte for byte");

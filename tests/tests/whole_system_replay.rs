@@ -3,8 +3,7 @@
 //! (sim, perception, grasp-ik, both planner seeds) replays clean with `homearm replay --check`:
 //! what its live instances saw, dropped, or were killed before finishing is part of the contract.
 
-use homearm_e2e::{Scratch, homearm, record_default_pick, repo, unique_prefix};
-use serde_json::Value;
+use homearm_e2e::{Scratch, homearm, record_default_pick, replay_matches, repo, unique_prefix};
 
 #[test]
 fn a_recorded_pick_replays_clean_for_every_service() {
@@ -22,20 +21,7 @@ fn a_recorded_pick_replays_clean_for_every_service() {
         "planner-straight",
         "planner-wing",
     ] {
-        let out = homearm(&[
-            "--config",
-            cfg,
-            "replay",
-            file,
-            "--service",
-            service,
-            "--check",
-            "--json",
-        ]);
-        let r: Value = serde_json::from_slice(&out.stdout)
-            .unwrap_or_else(|e| panic!("{service}: {e}: {}", String::from_utf8_lossy(&out.stderr)));
-        assert_eq!(out.status.code(), Some(0), "{service}: {r}");
-        assert_eq!(r["differences"], serde_json::json!([]), "{service}");
+        let r = replay_matches(std::path::Path::new(file), service, &config);
         let produced: u64 = r["produced"]
             .as_object()
             .unwrap()

@@ -227,6 +227,8 @@ fn race_on(
         .map_err(|e| e.to_string())?;
     let until = began + deadline + GRACE;
     let mut answered: Vec<Plan> = Vec::new();
+    // Each answer's publisher and when it arrived (the race's time to it, ms).
+    let mut answered_by: Vec<(u32, f64)> = Vec::new();
     let mut winner: Option<Plan> = None;
     let mut winner_at = None;
     while winner.is_none() && answered.len() < members.len() && Instant::now() < until {
@@ -254,13 +256,15 @@ fn race_on(
                 })
                 .unwrap_or(Method::BiRrt);
             let mut plan = wire::plan_from_result(&r, method);
+            let arrived_ms = began.elapsed().as_secs_f64() * 1e3;
             if plan.outcome == Outcome::Success && winner.is_none() {
                 // The race's time: from the request to the winner's result, here.
-                plan.plan_ms = began.elapsed().as_secs_f64() * 1e3;
+                plan.plan_ms = arrived_ms;
                 winner = Some(plan.clone());
                 winner_at = Some(Instant::now());
             }
             answered.push(plan);
+            answered_by.push((r.header.publisher_pid, arrived_ms));
         }
     }
     let mut kill_ms = 0.0;
@@ -273,13 +277,22 @@ fn race_on(
             reports
                 .receive(|r| {
                     if r.request_id == request_id {
-                        found = Some(r.kill_losers_ns);
+                        found = Some((r.kill_losers_ns, r.winner_pid));
                         killed = r.killed_pids[..r.n_killed as usize].to_vec();
                     }
                 })
                 .map_err(|e| e.to_string())?;
-            if let Some(ns) = found {
+            if let Some((ns, judged)) = found {
                 kill_ms = ns as f64 / 1e6;
+                // Two successes close together may reach the supervisor and this client in
+                // different orders: the winner is the one the supervisor judged.
+                if let Some(k) = answered_by.iter().position(|(pid, _)| *pid == judged)
+                    && answered[k].outcome == Outcome::Success
+                {
+                    let mut w = answered[k].clone();
+                    w.plan_ms = answered_by[k].1;
+                    winner = Some(w);
+                }
                 break 'wait;
             }
         }

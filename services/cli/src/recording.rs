@@ -340,8 +340,6 @@ pub fn strip_prefix(topic: &str) -> &str {
     topic.split_once('/').map(|x| x.1).unwrap_or(topic)
 }
 
-pub use crate::replay::{ReplayReport, replay};
-
 /// The services `homearm replay --service` knows (each service issue adds its own), built from
 /// the configuration folder: `grasp-ik` on the default scene, as the service runs by default;
 /// `perception`; `sim` as it starts by default; every planner pool member.

@@ -259,8 +259,15 @@ fn compare(topic: &str, lives: &[Life], produced: &ByLife, recorded: &ByLife, re
     let got_all = produced.get(topic).unwrap_or(&none);
     let want_all = recorded.get(topic).unwrap_or(&none);
     for (k, life) in lives.iter().enumerate() {
-        let (got, want) = (&got_all[k], &want_all[k]);
         let who = life.pid.map_or(String::new(), |p| format!(" of pid {p}"));
+        let want = &want_all[k];
+        let (got, missed) = without_recorder_gaps(&got_all[k], want);
+        if missed > 0 {
+            report.excused.push(format!(
+                "{topic}: {missed} replayed message(s){who} not compared: the recording skips their sequence numbers (the recorder missed them)"
+            ));
+        }
+        let got = &got;
         let mut n = got.len();
         if got.len() > want.len() && life.ended {
             // Work the instance was doing when it ended: produced from inputs after its last
@@ -297,6 +304,31 @@ fn compare(topic: &str, lives: &[Life], produced: &ByLife, recorded: &ByLife, re
             }
         }
     }
+}
+
+/// `got` without the outputs the recorder missed: a publisher numbers its messages one by one, so
+/// a sequence number the recorded messages skip (between the first and the last recorded) was
+/// sent and not recorded. Returns the rest and how many were left out.
+fn without_recorder_gaps<'a>(got: &'a [Output], want: &[Output]) -> (Vec<&'a Output>, usize) {
+    let seq = |o: &Output| header_of(&o.bytes).map(|h| h.seq);
+    let (Some(first_want), Some(first_got)) = (want.first().and_then(seq), got.first().and_then(seq)) else {
+        return (got.iter().collect(), 0);
+    };
+    let recorded: std::collections::BTreeSet<u64> = want
+        .iter()
+        .filter_map(seq)
+        .map(|s| s.wrapping_sub(first_want))
+        .collect();
+    let last = recorded.last().copied().unwrap_or(0);
+    let kept: Vec<&Output> = got
+        .iter()
+        .filter(|o| {
+            let rel = seq(o).map_or(0, |s| s.wrapping_sub(first_got));
+            rel > last || recorded.contains(&rel)
+        })
+        .collect();
+    let missed = got.len() - kept.len();
+    (kept, missed)
 }
 
 fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> String {

@@ -4,7 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use homearm_cli::recording::{MESSAGE_ENCODING, read_recording, replay};
+use homearm_cli::recording::{MESSAGE_ENCODING, read_recording};
+use homearm_cli::replay::replay;
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
 use homearm_ipc_types::system::Ping;
@@ -218,6 +219,46 @@ fn lives_split_inputs_and_excuse_only_an_ended_instances_unfinished_work() {
     }
     let e = replay(&mut Other, &read_recording(&alive).unwrap(), true).unwrap_err();
     assert!(e.contains("none of other"), "{e}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// The recorder may miss a message (a large payload's short buffer while it writes a chunk): the
+/// publisher's sequence numbers skip it in the recording. Replay's answer to it is then excused,
+/// and said so; a missing last answer (no gap to tell) stays a difference.
+#[test]
+fn outputs_the_recorder_missed_are_excused_by_their_sequence_gap() {
+    let d = scratch("gap");
+    let gap = d.join("gap.mcap");
+    write_mcap(
+        &gap,
+        &[
+            ("p/tool/ping", 10, ping(1, 10)),
+            ("p/tool/pong", 11, pong(1, 10)),
+            ("p/tool/ping", 20, ping(2, 20)),
+            ("p/tool/ping", 30, ping(3, 30)),
+            ("p/tool/pong", 31, pong(3, 30)),
+        ],
+    );
+    let report = replay(&mut Doubler, &read_recording(&gap).unwrap(), true).unwrap();
+    assert_eq!(report.differences, Vec::<String>::new());
+    assert_eq!(report.excused.len(), 1, "{:?}", report.excused);
+    assert!(
+        report.excused[0].contains("the recorder missed"),
+        "{:?}",
+        report.excused
+    );
+    let tail = d.join("tail.mcap");
+    write_mcap(
+        &tail,
+        &[
+            ("p/tool/ping", 10, ping(1, 10)),
+            ("p/tool/pong", 11, pong(1, 10)),
+            ("p/tool/ping", 20, ping(2, 20)),
+        ],
+    );
+    let report = replay(&mut Doubler, &read_recording(&tail).unwrap(), true).unwrap();
+    assert!(report.excused.is_empty());
+    assert!(report.differences[0].contains("produced 2 messages, the recording holds 1"));
     std::fs::remove_dir_all(&d).unwrap();
 }
 

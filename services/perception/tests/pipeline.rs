@@ -284,58 +284,41 @@ fn outputs_do_not_depend_on_how_frames_and_detections_interleave() {
         out
     };
     let [(f0, d0), (f1, d1), (f2, d2)] = [&rendered[0], &rendered[1], &rendered[2]];
-    let in_order = run(&[
-        In::Depth(f0),
-        In::Dets(d0),
-        In::Depth(f1),
-        In::Dets(d1),
-        In::Depth(f2),
-        In::Dets(d2),
-    ]);
-    assert_eq!(in_order.len(), 3);
-    let again = run(&[
-        In::Depth(f0),
-        In::Dets(d0),
-        In::Depth(f1),
-        In::Dets(d1),
-        In::Depth(f2),
-        In::Dets(d2),
-    ]);
-    for (k, (g, w)) in again.iter().zip(&in_order).enumerate() {
-        let first = g.iter().zip(w).position(|(a, b)| a != b);
-        assert_eq!(
-            first, None,
-            "the same order twice: output {k} differs from byte {first:?}"
-        );
-    }
-    for (oi, order) in [
-        // The live process drains depth before detections when both wait.
-        vec![
-            In::Depth(f0),
-            In::Depth(f1),
-            In::Dets(d0),
-            In::Depth(f2),
-            In::Dets(d1),
-            In::Dets(d2),
-        ],
-        // Detections first.
-        vec![
-            In::Dets(d0),
-            In::Depth(f0),
-            In::Dets(d1),
-            In::Depth(f1),
-            In::Dets(d2),
-            In::Depth(f2),
-        ],
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let got = run(&order);
-        assert_eq!(got.len(), in_order.len());
-        for (k, (g, w)) in got.iter().zip(&in_order).enumerate() {
+    let same = |got: &[Vec<u8>], want: &[Vec<u8>], what: &str| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (k, (g, w)) in got.iter().zip(want).enumerate() {
             let first = g.iter().zip(w).position(|(a, b)| a != b);
-            assert_eq!(first, None, "order {oi}: output {k} differs from byte {first:?}");
+            assert_eq!(first, None, "{what}: output {k} differs from byte {first:?}");
         }
-    }
+    };
+    let ordered = [
+        In::Depth(f0),
+        In::Dets(d0),
+        In::Depth(f1),
+        In::Dets(d1),
+        In::Depth(f2),
+        In::Dets(d2),
+    ];
+    let in_order = run(&ordered);
+    assert_eq!(in_order.len(), 3);
+    same(&run(&ordered), &in_order, "the same order twice");
+    // The live process drains depth before detections when both wait.
+    let depth_first = [
+        In::Depth(f0),
+        In::Depth(f1),
+        In::Dets(d0),
+        In::Depth(f2),
+        In::Dets(d1),
+        In::Dets(d2),
+    ];
+    same(&run(&depth_first), &in_order, "depth first");
+    let dets_first = [
+        In::Dets(d0),
+        In::Depth(f0),
+        In::Dets(d1),
+        In::Depth(f1),
+        In::Dets(d2),
+        In::Depth(f2),
+    ];
+    same(&run(&dets_first), &in_order, "detections first");
 }

@@ -4,6 +4,7 @@
 //! swap roles each iteration. States are valid when inside the joint limits with the validation
 //! clearance; edges are checked at `edge_resolution_rad`.
 
+use crate::validity::EndRelief;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -34,13 +35,9 @@ pub struct Validity<'a> {
     ws: Workspace,
     /// States checked.
     pub checked: usize,
-    /// Ends (start, goals) with their clearance below `clearance_m`.
-    ends: Vec<(Vec<f64>, f64)>,
+    /// The relief near ends (start, goals) closer than `clearance_m`.
+    relief: EndRelief,
 }
-
-/// Joint distance (max norm) over which the required clearance ramps from an end's own
-/// clearance up to the full one.
-pub const END_RAMP_RAD: f64 = 0.2;
 
 impl<'a> Validity<'a> {
     pub fn new(checker: &'a CollisionChecker, clearance_m: f64, resolution_rad: f64) -> Self {
@@ -50,29 +47,18 @@ impl<'a> Validity<'a> {
             resolution_rad,
             ws: checker.workspace(),
             checked: 0,
-            ends: Vec::new(),
+            relief: EndRelief::new(clearance_m),
         }
     }
 
     /// Registers a start or goal: if it sits closer than the clearance, states near it need
-    /// only its own clearance (ramping up over [`END_RAMP_RAD`]).
+    /// less (see [`EndRelief`]).
     pub fn add_end(&mut self, q: &[f64]) {
         self.checker.set_configuration(q, &mut self.ws);
         let c = self
             .checker
             .clearance(&self.ws, self.clearance_m, f64::NEG_INFINITY);
-        if c < self.clearance_m {
-            self.ends.push((q.to_vec(), c.max(0.0)));
-        }
-    }
-
-    fn required(&self, q: &[f64]) -> f64 {
-        let mut r = self.clearance_m;
-        for (e, c) in &self.ends {
-            let d = e.iter().zip(q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            r = r.min(c + (self.clearance_m - c) * (d / END_RAMP_RAD).min(1.0));
-        }
-        r
+        self.relief.add_end(q, c);
     }
 
     pub fn state(&mut self, q: &[f64]) -> bool {
@@ -87,7 +73,7 @@ impl<'a> Validity<'a> {
         {
             return false;
         }
-        let required = self.required(q);
+        let required = self.relief.required(q);
         self.checker.set_configuration(q, &mut self.ws);
         // Only contacts within the clearance matter: a tiny horizon keeps the broad phase tight.
         self.checker.clearance(&self.ws, required + 1e-4, required) >= required

@@ -11,6 +11,7 @@ pub mod settings;
 pub mod termination;
 pub mod timing;
 pub mod trajopt;
+pub mod validity;
 pub mod wire;
 
 pub use plan::{Method, Outcome, Plan, Planner};

@@ -25,10 +25,31 @@ pub struct RaceWon {
     pub losers: Vec<u32>,
 }
 
+/// One plan result as the judge needs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Answer {
+    request_id: u64,
+    pid: u32,
+    seed: u32,
+    /// The member's send stamp (monotonic clock).
+    stamp_ns: u64,
+    /// A valid success.
+    success: bool,
+}
+
 /// One open request: its planner code and the pids that answered it.
+#[derive(Debug)]
 struct Open {
     planner: u32,
     answered: Vec<u32>,
+}
+
+/// What the judge knows, apart from its ports: the open requests and the announced members.
+#[derive(Debug, Default)]
+struct Races {
+    open: BTreeMap<u64, Open>,
+    /// Each announcing process's planner bits, by pid.
+    members: BTreeMap<u32, u32>,
 }
 
 /// The judge's ports and what it knows.
@@ -36,9 +57,7 @@ pub struct PoolRaceJudge {
     requests: Subscriber<PlanRequest>,
     results: Subscriber<PlanResult>,
     reports: Publisher<PoolRace>,
-    open: BTreeMap<u64, Open>,
-    /// Each announcing process's planner bits, by pid.
-    members: BTreeMap<u32, u32>,
+    races: Races,
 }
 
 impl PoolRaceJudge {
@@ -47,8 +66,7 @@ impl PoolRaceJudge {
             requests: rt.subscriber(&rt.names.plan_request())?,
             results: rt.subscriber(&rt.names.plan_result())?,
             reports: rt.publisher(&rt.names.pool_race())?,
-            open: BTreeMap::new(),
-            members: BTreeMap::new(),
+            races: Races::default(),
         })
     }
 
@@ -59,52 +77,30 @@ impl PoolRaceJudge {
 
     /// A heartbeat of `pid` announcing `answers_planners` (0: not a pool member).
     pub fn heard(&mut self, pid: u32, answers_planners: u32) {
+        let members = &mut self.races.members;
         if answers_planners == 0 {
-            self.members.remove(&pid);
+            members.remove(&pid);
         } else {
-            self.members.insert(pid, answers_planners);
+            members.insert(pid, answers_planners);
         }
     }
 
     /// Reads new requests and results; returns the races won since the last call, each with its
     /// losers among the `live` pids.
     pub fn poll(&mut self, live: &[u32]) -> Result<Vec<RaceWon>, RuntimeError> {
-        self.requests.receive(|r| {
-            self.open.insert(
-                r.request_id,
-                Open {
-                    planner: r.planner,
-                    answered: Vec::new(),
-                },
-            );
-        })?;
-        while self.open.len() > OPEN_REQUESTS {
-            self.open.pop_first();
-        }
+        let races = &mut self.races;
+        self.requests.receive(|r| races.opened(r.request_id, r.planner))?;
         let mut results = Vec::new();
-        self.results.receive(|r| results.push(*r))?;
-        let mut won = Vec::new();
-        for r in results {
-            let read_ns = homearm_runtime::monotonic_ns();
-            let pid = r.header.publisher_pid;
-            let Some(open) = self.open.get_mut(&r.request_id) else {
-                continue;
-            };
-            open.answered.push(pid);
-            if r.outcome != PlanOutcome::Success as u32 || r.valid != 1 {
-                continue;
-            }
-            let open = self.open.remove(&r.request_id).expect("present");
-            won.push(RaceWon {
+        self.results.receive(|r| {
+            results.push(Answer {
                 request_id: r.request_id,
-                winner_pid: pid,
-                winner_seed: r.seed,
-                since_ns: r.header.stamp_ns.min(read_ns),
-                read_ns,
-                losers: losers(open.planner, pid, &open.answered, live, &self.members),
-            });
-        }
-        Ok(won)
+                pid: r.header.publisher_pid,
+                seed: r.seed,
+                stamp_ns: r.header.stamp_ns,
+                success: r.outcome == PlanOutcome::Success as u32 && r.valid == 1,
+            })
+        })?;
+        Ok(self.races.judge(&results, live, homearm_runtime::monotonic_ns()))
     }
 
     /// Publishes the race's report (`plan/pool_race`) once its losers are dead.
@@ -125,6 +121,48 @@ impl PoolRaceJudge {
                 r.killed_pids[k] = *p;
             }
         })
+    }
+}
+
+impl Races {
+    /// A request for planner code `planner` (the oldest forgotten beyond [`OPEN_REQUESTS`]).
+    fn opened(&mut self, request_id: u64, planner: u32) {
+        self.open.insert(
+            request_id,
+            Open {
+                planner,
+                answered: Vec::new(),
+            },
+        );
+        while self.open.len() > OPEN_REQUESTS {
+            self.open.pop_first();
+        }
+    }
+
+    /// Judges a batch of answers read at `read_ns`: every answer counts as given before any
+    /// winner is judged (members whose results came in the same batch as the winner's are not
+    /// losers), then the first valid success of each open request wins.
+    fn judge(&mut self, answers: &[Answer], live: &[u32], read_ns: u64) -> Vec<RaceWon> {
+        for a in answers {
+            if let Some(open) = self.open.get_mut(&a.request_id) {
+                open.answered.push(a.pid);
+            }
+        }
+        let mut won = Vec::new();
+        for a in answers.iter().filter(|a| a.success) {
+            let Some(open) = self.open.remove(&a.request_id) else {
+                continue;
+            };
+            won.push(RaceWon {
+                request_id: a.request_id,
+                winner_pid: a.pid,
+                winner_seed: a.seed,
+                since_ns: a.stamp_ns.min(read_ns),
+                read_ns,
+                losers: losers(open.planner, a.pid, &open.answered, live, &self.members),
+            });
+        }
+        won
     }
 }
 
@@ -176,5 +214,44 @@ mod tests {
             losers(PlannerKind::MAX + 1, 12, &[], &live, &members),
             Vec::<u32>::new()
         );
+    }
+    /// Two members' successes read in one batch: the first wins, and the second, having
+    /// answered, is no loser; a third still planning is; a later answer changes nothing.
+    #[test]
+    fn answers_of_one_batch_all_count_before_the_winner_is_judged() {
+        let trajopt = planner_bit(PlannerKind::TrajOpt as u32);
+        let mut r = Races {
+            members: BTreeMap::from([(10, trajopt), (11, trajopt), (12, trajopt)]),
+            ..Races::default()
+        };
+        r.opened(7, PlannerKind::TrajOpt as u32);
+        let answer = |pid: u32, success| Answer {
+            request_id: 7,
+            pid,
+            seed: pid - 10,
+            stamp_ns: 100,
+            success,
+        };
+        let won = r.judge(&[answer(10, true), answer(11, true)], &[10, 11, 12], 150);
+        assert_eq!(won.len(), 1);
+        assert_eq!((won[0].winner_pid, won[0].losers.clone()), (10, vec![12]));
+        assert_eq!((won[0].since_ns, won[0].read_ns), (100, 150));
+        assert!(
+            r.judge(&[answer(12, true)], &[11, 12], 200).is_empty(),
+            "the race is over"
+        );
+        // A failure answers without winning.
+        r.opened(8, PlannerKind::TrajOpt as u32);
+        let fail = Answer {
+            request_id: 8,
+            ..answer(11, false)
+        };
+        assert!(r.judge(&[fail], &[10, 11, 12], 300).is_empty());
+        let success = Answer {
+            request_id: 8,
+            ..answer(10, true)
+        };
+        let won = r.judge(&[success], &[10, 11, 12], 400);
+        assert_eq!(won[0].losers, vec![12], "11 answered (a failure) before");
     }
 }

@@ -94,7 +94,7 @@ impl Replay {
             return Err(InputError(format!("--service '{service}': services with a replay: {names}")).into());
         };
         let rec = homearm_cli::recording::read_recording(&file)?;
-        let report = homearm_cli::recording::replay(svc.as_mut(), &rec, check)
+        let report = homearm_cli::replay::replay(svc.as_mut(), &rec, check)
             .map_err(|e| InputError(format!("{}: {e}", file.display())))?;
         if json {
             print_json(&serde_json::to_value(&report).expect("serialisable"));
