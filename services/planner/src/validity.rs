@@ -6,9 +6,9 @@
 //!
 //! TrajOpt still ramps its clearance rows over three waypoints from a close end
 //! (`trajopt::END_RAMP_WAYPOINTS`): with this rule instead, a cramped tilted grasp approach
-//! (`pick_reaches_a_far_low_cup_with_a_tilted_approach`) became infeasible at 0.2 rad, and at
-//! 0.5 rad TrajOpt's Table II medians grew (quick set from hang 17.2 ms against 14.5); one rule
-//! both planners can share is still to find.
+//! (`pick_reaches_a_far_low_cup_with_a_tilted_approach`) became infeasible at 0.2 rad; at
+//! 0.5 rad it passed, and one quick Table II run gave TrajOpt from hang a median of 17.2 ms
+//! (runs of the unchanged code: 13.0-14.5 ms). One rule both planners can share is still to find.
 
 /// Joint distance (max norm) over which the required clearance ramps from an end's own
 /// clearance up to the full one.
