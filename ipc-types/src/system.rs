@@ -37,7 +37,7 @@ pub struct Heartbeat {
     /// [`planner_bit`](crate::plan::planner_bit)); 0 for every service outside the planner pool.
     /// How the supervisor's race judge learns which members a race's winner makes losers.
     pub answers_planners: u32,
-    pub reserved: u32,
+    pub _pad: u32,
     /// The service's name as the supervisor knows it (`planner-2`, say).
     pub name: Label,
 }

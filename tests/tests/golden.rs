@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use homearm_cli::recording::{Recorded, read_recording, registry, strip_prefix, write_recording};
 use homearm_e2e::{Scratch, record_default_pick, record_sim_run, replay_matches, repo, unique_prefix};
 use homearm_ipc_types::Payload;
+use homearm_ipc_types::replay::ReplayService;
 use homearm_ipc_types::system::Heartbeat;
 
 /// The services a golden recording is cut from a whole pick for, with how many of their first
@@ -86,13 +87,8 @@ fn source_stamp(m: &Recorded) -> u64 {
 /// they derive from) is at most that output's (plus [`CUT_SLACK_NS`]), and its own heartbeats
 /// until a little after them (so the instance is not taken to have ended). Replay then produces
 /// exactly the outputs kept. `None` when the service published fewer outputs.
-fn slice(recording: &[Recorded], service: &str, keep: usize) -> Option<Vec<Recorded>> {
-    let config = repo().join("config");
-    let reg = registry(&config).unwrap();
-    let svc = reg
-        .iter()
-        .find(|s| s.name() == service)
-        .expect("a replayable service");
+fn slice(recording: &[Recorded], svc: &dyn ReplayService, keep: usize) -> Option<Vec<Recorded>> {
+    let service = svc.name();
     let (inputs, outputs) = (svc.inputs(), svc.outputs());
     let cut = recording
         .iter()
@@ -130,8 +126,13 @@ fn regenerate_golden_recordings() {
     }
     record_sim_run(&prefix, &golden_dir().join("sim.mcap"), 1.0);
     let whole = read_recording(&record_default_pick(&prefix, &dir.0)).unwrap();
+    let services = registry(&repo().join("config")).unwrap();
     for (service, keep) in SLICED {
-        let part = slice(&whole, service, keep);
+        let svc = services
+            .iter()
+            .find(|s| s.name() == service)
+            .expect("a replayable service");
+        let part = slice(&whole, svc.as_ref(), keep);
         assert!(
             part.is_some() || service.starts_with("planner-"),
             "{service} published nothing"

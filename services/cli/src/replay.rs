@@ -193,11 +193,6 @@ fn feed(
     let (inputs, outputs) = (service.inputs(), service.outputs());
     let mut produced = ByLife::new();
     let mut recorded = ByLife::new();
-    let slot = |by: &mut ByLife, topic: &str, k: usize| -> usize {
-        by.entry(topic.to_string())
-            .or_insert_with(|| (0..lives.len()).map(|_| Vec::new()).collect());
-        k
-    };
     let mut n_inputs = 0;
     let mut current = 0;
     for m in recording {
@@ -206,13 +201,15 @@ fn feed(
             let pid = header_of(&m.data).map(|h| h.publisher_pid);
             let k = lives.iter().position(|l| l.pid.is_none() || l.pid == pid);
             if let Some(k) = k {
-                let mut b = comparable(&m.data);
-                service.normalize(topic, &mut b);
-                let k = slot(&mut recorded, topic, k);
-                recorded.get_mut(topic).expect("slot")[k].push(Output {
-                    bytes: b,
-                    time_ns: m.log_time,
-                });
+                push_output(
+                    &mut recorded,
+                    lives.len(),
+                    &*service,
+                    topic,
+                    k,
+                    &m.data,
+                    m.log_time,
+                );
             }
         }
         if !inputs.contains(&topic) {
@@ -232,25 +229,46 @@ fn feed(
             data: m.data.clone(),
         };
         for out in service.handle(&msg)? {
-            let mut b = comparable(&out.data);
-            service.normalize(&out.topic, &mut b);
-            let k = slot(&mut produced, &out.topic, k);
-            produced.get_mut(&out.topic).expect("slot")[k].push(Output {
-                bytes: b,
-                time_ns: m.log_time,
-            });
+            push_output(
+                &mut produced,
+                lives.len(),
+                &*service,
+                &out.topic,
+                k,
+                &out.data,
+                m.log_time,
+            );
         }
     }
     for out in service.finish()? {
-        let mut b = comparable(&out.data);
-        service.normalize(&out.topic, &mut b);
-        let k = slot(&mut produced, &out.topic, current);
-        produced.get_mut(&out.topic).expect("slot")[k].push(Output {
-            bytes: b,
-            time_ns: u64::MAX,
-        });
+        push_output(
+            &mut produced,
+            lives.len(),
+            &*service,
+            &out.topic,
+            current,
+            &out.data,
+            u64::MAX,
+        );
     }
     Ok((produced, recorded, n_inputs))
+}
+
+/// Adds an output of life `k` (of `n_lives`) on `topic`, in the form compared.
+fn push_output(
+    by: &mut ByLife,
+    n_lives: usize,
+    service: &dyn ReplayService,
+    topic: &str,
+    k: usize,
+    data: &[u8],
+    time_ns: u64,
+) {
+    let mut bytes = comparable(data);
+    service.normalize(topic, &mut bytes);
+    by.entry(topic.to_string())
+        .or_insert_with(|| (0..n_lives).map(|_| Vec::new()).collect())[k]
+        .push(Output { bytes, time_ns });
 }
 
 /// Compares one topic life by life into the report.

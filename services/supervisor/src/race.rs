@@ -103,14 +103,9 @@ impl PoolRaceJudge {
         Ok(self.races.judge(&results, live, homearm_runtime::monotonic_ns()))
     }
 
-    /// Publishes the race's report (`plan/pool_race`) once its losers are dead.
-    pub fn report(
-        &self,
-        rt: &Runtime,
-        won: &RaceWon,
-        killed: &[u32],
-        kill_ns: u64,
-    ) -> Result<(), RuntimeError> {
+    /// Publishes the race's report (`supervisor/pool_race`) once its losers are dead.
+    pub fn report(&self, rt: &Runtime, won: &RaceWon, kill_ns: u64) -> Result<(), RuntimeError> {
+        let killed = &won.losers;
         self.reports.publish(&rt.clock, 0, |r| {
             r.request_id = won.request_id;
             r.kill_losers_ns = kill_ns;

@@ -286,7 +286,7 @@ impl Supervisor {
                 kill_ns as f64 / 1e6,
                 (won.read_ns - won.since_ns) as f64 / 1e6
             ));
-            judge.report(rt, &won, &won.losers, kill_ns)?;
+            judge.report(rt, &won, kill_ns)?;
         }
         Ok(())
     }

@@ -59,11 +59,7 @@ impl Live {
             homearm_cli::recording::observe(&sys.config.ipc, std::time::Duration::from_secs_f64(duration))
                 .map_err(Failure::Failed)?;
         let v = homearm_cli::traffic::analyze(&obs);
-        if json {
-            print_json(&v);
-        } else {
-            print!("{}", homearm_cli::traffic::text(&v));
-        }
+        print_traffic(&v, json);
         Ok(())
     }
 }
@@ -130,11 +126,7 @@ fn file(_cfg: Option<&Path>, args: Vec<String>) -> Result<(), Failure> {
     };
     let rec = homearm_cli::recording::read_recording(&file)?;
     let v = homearm_cli::traffic::analyze(&homearm_cli::recording::observations(&rec));
-    if json {
-        print_json(&v);
-    } else {
-        print!("{}", homearm_cli::traffic::text(&v));
-    }
+    print_traffic(&v, json);
     Ok(())
 }
 
@@ -228,5 +220,14 @@ impl Pong {
         homearm_cli::latency::pong(&homearm_runtime::IpcConfig::new(&prefix), probe, mode)
             .map_err(Failure::Failed)?;
         Ok(())
+    }
+}
+
+/// A traffic analysis (live or from a recording): its JSON, or its text.
+fn print_traffic(v: &serde_json::Value, json: bool) {
+    if json {
+        print_json(v);
+    } else {
+        print!("{}", homearm_cli::traffic::text(v));
     }
 }
