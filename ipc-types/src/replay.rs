@@ -15,6 +15,33 @@ pub struct ReplayMessage {
     pub data: Vec<u8>,
 }
 
+/// Why a replay could not go on.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ReplayError {
+    /// A recorded message the service cannot take (wrong size, invalid, out of order).
+    #[error("{topic}: {why}")]
+    Input { topic: String, why: String },
+    /// The recording holds a restart of the service that its replay cannot follow.
+    #[error("the recording holds a restart of {0}, and its replay cannot follow one")]
+    Restart(String),
+    /// The recording is not one the service ran in (no heartbeat of it, say).
+    #[error("{0}")]
+    Recording(String),
+    /// The service's logic failed on an input it took.
+    #[error("{service}: {why}")]
+    Service { service: String, why: String },
+}
+
+impl ReplayError {
+    /// A recorded message on `topic` the service cannot take.
+    pub fn input(topic: &str, why: impl Into<String>) -> Self {
+        Self::Input {
+            topic: topic.to_string(),
+            why: why.into(),
+        }
+    }
+}
+
 /// A service whose logic can be replayed.
 pub trait ReplayService {
     /// The name `homearm replay --service` takes (`sim`, `perception`, ...).
@@ -24,20 +51,17 @@ pub trait ReplayService {
     /// Topics (without prefix) the service writes and replay compares.
     fn outputs(&self) -> Vec<&'static str>;
     /// Handles one input message; returns the messages the service publishes in response.
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String>;
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError>;
     /// Called once after the last input: the messages the service publishes then (a service
     /// that needs the whole recording before it can run, as the sim does). Default: none.
-    fn finish(&mut self) -> Result<Vec<ReplayMessage>, String> {
+    fn finish(&mut self) -> Result<Vec<ReplayMessage>, ReplayError> {
         Ok(Vec::new())
     }
     /// The live service was restarted at this point of the recording (a new process, seen by
     /// its heartbeats): take the state a freshly started process has. Default: an error, for a
     /// service whose replay cannot follow a restart.
-    fn restart(&mut self) -> Result<(), String> {
-        Err(format!(
-            "the recording holds a restart of {}, and its replay cannot follow one",
-            self.name()
-        ))
+    fn restart(&mut self) -> Result<(), ReplayError> {
+        Err(ReplayError::Restart(self.name().to_string()))
     }
     /// Whether a recorded output message is this service's (several instances may share a
     /// topic, as the planner pool's members do). Default: all are.

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use homearm_ipc_types::Payload;
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::system::Ping;
 use std::process::{Command, Output};
 
@@ -172,9 +172,14 @@ pub fn record_sim_run(prefix: &str, file: &Path, duration_s: f64) {
     drop((commands, hands, rt));
 }
 
+/// Where [`record_default_pick`] writes the pick's own trace (`homearm pick --record`).
+pub fn pick_trace(dir: &Path) -> PathBuf {
+    dir.join("pick-trace.mcap")
+}
+
 /// Records every topic of a system under `prefix` (its files in `dir`) while it starts, picks the
 /// default kitchen table's bottle (asserted lifted) and stops: a whole-system recording as the
-/// README makes one. Returns the recording's path.
+/// README makes one, and the pick's own trace at [`pick_trace`]. Returns the recording's path.
 pub fn record_default_pick(prefix: &str, dir: &Path) -> PathBuf {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::{Arc, mpsc};
@@ -202,7 +207,11 @@ pub fn record_default_pick(prefix: &str, dir: &Path) -> PathBuf {
         .expect("watchdog: the recorder started");
     let cfg = config.to_str().expect("utf-8 path");
     assert!(homearm(&["up", "--detach", "--system", &sys]).status.success());
-    let out = homearm(&["pick", "--system", &sys, "--config", cfg, "--json"]);
+    let trace = pick_trace(dir);
+    let trace = trace.to_str().expect("utf-8 path");
+    let out = homearm(&[
+        "pick", "--system", &sys, "--config", cfg, "--json", "--record", trace,
+    ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("pick prints JSON");
     assert_eq!(v["outcome"], "Success", "{v}");
     assert!(homearm(&["down", "--system", &sys]).status.success());
@@ -273,8 +282,9 @@ impl ReplayService for RelayReplay {
     fn outputs(&self) -> Vec<&'static str> {
         vec!["tool/pong"]
     }
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
-        let ping = Ping::from_bytes(&input.data).ok_or("not a ping")?;
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
+        let ping =
+            Ping::from_bytes(&input.data).ok_or_else(|| ReplayError::input(&input.topic, "not a ping"))?;
         if ping.validate().is_err() {
             return Ok(Vec::new());
         }

@@ -8,12 +8,15 @@
 //! ```
 //!
 //! which records a short sim run (`sim.mcap`) and a whole default pick, from which it keeps, for
-//! each other service, its own topics and heartbeats up to its first outputs.
+//! each other service, its own topics and heartbeats up to its first outputs; the pick's own
+//! trace (`homearm pick --record`) is `pick.mcap`.
 
 use std::path::PathBuf;
 
 use homearm_cli::recording::{Recorded, read_recording, registry, strip_prefix, write_recording};
-use homearm_e2e::{Scratch, record_default_pick, record_sim_run, replay_matches, repo, unique_prefix};
+use homearm_e2e::{
+    Scratch, pick_trace, record_default_pick, record_sim_run, replay_matches, repo, unique_prefix,
+};
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::replay::ReplayService;
 use homearm_ipc_types::system::Heartbeat;
@@ -49,7 +52,7 @@ fn golden_recordings_replay_clean() {
     let config = repo().join("config");
     let all = goldens();
     let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
-    for needed in ["sim", "perception", "grasp-ik"] {
+    for needed in ["sim", "perception", "grasp-ik", "pick"] {
         assert!(
             names.contains(&needed),
             "no golden recording of {needed}: regenerate (see this file's doc)"
@@ -126,6 +129,7 @@ fn regenerate_golden_recordings() {
     }
     record_sim_run(&prefix, &golden_dir().join("sim.mcap"), 1.0);
     let whole = read_recording(&record_default_pick(&prefix, &dir.0)).unwrap();
+    std::fs::copy(pick_trace(&dir.0), golden_dir().join("pick.mcap")).unwrap();
     let services = registry(&repo().join("config")).unwrap();
     for (service, keep) in SLICED {
         let svc = services

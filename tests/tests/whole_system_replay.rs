@@ -2,8 +2,9 @@
 //! recorded while the system starts, picks the bottle and stops; then each service that ran
 //! (sim, perception, grasp-ik, both planner seeds) replays clean with `homearm replay --check`:
 //! what its live instances saw, dropped, or were killed before finishing is part of the contract.
+//! The pick itself replays from the trace `homearm pick --record` wrote.
 
-use homearm_e2e::{Scratch, homearm, record_default_pick, replay_matches, repo, unique_prefix};
+use homearm_e2e::{Scratch, homearm, pick_trace, record_default_pick, replay_matches, repo, unique_prefix};
 
 #[test]
 fn a_recorded_pick_replays_clean_for_every_service() {
@@ -32,6 +33,18 @@ fn a_recorded_pick_replays_clean_for_every_service() {
         if service.starts_with("planner") {
             lives_of_members += r["lives"].as_u64().unwrap();
         }
+    }
+    let r = replay_matches(&pick_trace(&dir.0), "pick", &config);
+    for topic in [
+        "grasp_ik/request",
+        "planner/request",
+        "sim/cmd/hand",
+        "sim/cmd/joint_trajectory",
+    ] {
+        assert!(
+            r["produced"][topic].as_u64().unwrap_or(0) > 0,
+            "pick published no {topic}: {r}"
+        );
     }
     // Each member lived at least once (twice when it lost the race while still working: killed,
     // then restarted).

@@ -188,7 +188,7 @@ impl AllowedCollisionMatrix {
         }
     }
 
-    fn rebuild_index(&mut self) -> Result<(), String> {
+    fn rebuild_index(&mut self) -> Result<(), ModelError> {
         let n = self.links.len();
         let index: std::collections::HashMap<&str, usize> = self
             .links
@@ -199,7 +199,10 @@ impl AllowedCollisionMatrix {
         self.allowed = vec![false; n * n];
         for p in &self.pairs {
             let (Some(&a), Some(&b)) = (index.get(p.a.as_str()), index.get(p.b.as_str())) else {
-                return Err(format!("pair ({}, {}) names an unknown link", p.a, p.b));
+                return Err(ModelError::lookup(format!(
+                    "pair ({}, {}) names an unknown link",
+                    p.a, p.b
+                )));
             };
             self.allowed[a * n + b] = true;
             self.allowed[b * n + a] = true;

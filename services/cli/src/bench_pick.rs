@@ -91,6 +91,7 @@ pub fn bench_pick(
                 target: target.clone(),
                 deadline: o.deadline,
                 arm: None,
+                trace: None,
             },
         );
         down(&sys, Duration::from_secs(10))?;

@@ -414,7 +414,9 @@ pub fn triangles(
                 let (world, n) =
                     meshed_world(scene, p.target_object, target, piece_cell_m).map_err(InputError)?;
                 count = n;
-                p.planner.set_world(world).map_err(InputError)?;
+                p.planner
+                    .set_world(world)
+                    .map_err(|e| InputError(e.to_string()))?;
                 let r = crate::plan_cli::plan_in_process(p, choice, deadline);
                 if r.plan.outcome == Outcome::Success {
                     ok += 1;

@@ -228,7 +228,7 @@ impl Loaded {
             &q_base,
             self.settings.clone(),
         )
-        .map_err(InputError)?;
+        .map_err(|e| InputError(e.to_string()))?;
         Ok(Prepared {
             planner,
             start: start.to_vec(),

@@ -288,6 +288,8 @@ pub struct Recorded {
     pub data: Vec<u8>,
 }
 
+use homearm_pick::replay::{PICK_START_TYPE, PICK_TICK_TYPE};
+
 /// Reads a whole recording, checking it fully first: a corrupt or truncated file is an error
 /// naming the file, and nothing is returned from it.
 pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
@@ -310,13 +312,14 @@ pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
             .map(|s| s.name.clone())
             .unwrap_or_default();
         let size = payload_size(&type_name);
-        if size == 0 {
+        let pick_trace = [PICK_START_TYPE, PICK_TICK_TYPE].contains(&type_name.as_str());
+        if size == 0 && !pick_trace {
             return Err(fail(format!(
                 "channel '{}' has schema '{type_name}', not a homearm payload type",
                 m.channel.topic
             )));
         }
-        if m.data.len() != size {
+        if m.data.len() != size && !pick_trace {
             return Err(fail(format!(
                 "message {} on '{}' has {} bytes; a {type_name} has {size}",
                 out.len(),
@@ -342,7 +345,8 @@ pub fn strip_prefix(topic: &str) -> &str {
 
 /// The services `homearm replay --service` knows (each service issue adds its own), built from
 /// the configuration folder: `grasp-ik` on the default scene, as the service runs by default;
-/// `perception`; `sim` as it starts by default; every planner pool member.
+/// `perception`; `sim` as it starts by default; `pick` (from a `homearm pick --record` trace);
+/// every planner pool member.
 pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputError> {
     let robot = homearm_urdf::Robot::from_settings(&config_dir.join("robot.toml"))
         .map_err(|e| InputError(e.to_string()))?;
@@ -376,8 +380,14 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     )
     .map_err(InputError)?;
     let sim = homearm_sim::service::SimReplay::new(homearm_sim::service::SimLoop::new(sim, 1000.0));
-    let mut services: Vec<Box<dyn ReplayService>> =
-        vec![Box::new(grasp), Box::new(perception), Box::new(sim)];
+    let pick = homearm_pick::PickModel::load(config_dir).map_err(|e| InputError(e.to_string()))?;
+    let pick = homearm_pick::replay::PickReplay::new(pick);
+    let mut services: Vec<Box<dyn ReplayService>> = vec![
+        Box::new(grasp),
+        Box::new(perception),
+        Box::new(sim),
+        Box::new(pick),
+    ];
     // Every pool member of the default pool: each TrajOpt seed and BiRRT.
     let settings = homearm_planner::PlannerSettings::load(&config_dir.join("planner.toml"))
         .map_err(|e| InputError(e.to_string()))?;
@@ -395,7 +405,7 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
             &seed,
             &homearm_urdf::cache_dir(),
         )
-        .map_err(InputError)?;
+        .map_err(|e| InputError(e.to_string()))?;
         services.push(Box::new(homearm_planner::member::PlannerReplay::new(member)));
     }
     Ok(services)

@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 
 use homearm_ipc_types::plan::PoolRace;
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::system::{Heartbeat, ServiceState};
 use homearm_ipc_types::{Header, Payload};
 
@@ -147,16 +147,16 @@ pub fn replay(
     service: &mut dyn ReplayService,
     recording: &[Recorded],
     check: bool,
-) -> Result<ReplayReport, String> {
+) -> Result<ReplayReport, ReplayError> {
     let any_heartbeat = recording
         .iter()
         .any(|m| strip_prefix(&m.topic) == "system/heartbeat" && Heartbeat::from_bytes(&m.data).is_some());
     let lives = lives(recording, service.name());
     if any_heartbeat && lives[0].pid.is_none() {
-        return Err(format!(
+        return Err(ReplayError::Recording(format!(
             "the recording holds heartbeats, none of {}: it did not run while recording",
             service.name()
-        ));
+        )));
     }
     let (produced, recorded, n_inputs) = feed(service, recording, &lives)?;
     let mut report = ReplayReport {
@@ -189,7 +189,7 @@ fn feed(
     service: &mut dyn ReplayService,
     recording: &[Recorded],
     lives: &[Life],
-) -> Result<(ByLife, ByLife, u64), String> {
+) -> Result<(ByLife, ByLife, u64), ReplayError> {
     let (inputs, outputs) = (service.inputs(), service.outputs());
     let mut produced = ByLife::new();
     let mut recorded = ByLife::new();

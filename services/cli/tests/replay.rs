@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use homearm_cli::recording::{MESSAGE_ENCODING, read_recording};
 use homearm_cli::replay::replay;
 use homearm_ipc_types::Payload;
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::system::Ping;
 
 /// A deterministic service for the test: answers each ping with a pong whose payload doubles it.
@@ -23,8 +23,9 @@ impl ReplayService for Doubler {
     fn outputs(&self) -> Vec<&'static str> {
         vec!["tool/pong"]
     }
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
-        let mut p = Ping::from_bytes(&input.data).ok_or("not a ping")?;
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
+        let mut p =
+            Ping::from_bytes(&input.data).ok_or_else(|| ReplayError::input(&input.topic, "not a ping"))?;
         p.payload[0] *= 2;
         p.header.stamp_ns = input.time_ns;
         Ok(vec![ReplayMessage {
@@ -33,7 +34,7 @@ impl ReplayService for Doubler {
             data: p.as_bytes().to_vec(),
         }])
     }
-    fn restart(&mut self) -> Result<(), String> {
+    fn restart(&mut self) -> Result<(), ReplayError> {
         Ok(())
     }
 }
@@ -213,12 +214,15 @@ fn lives_split_inputs_and_excuse_only_an_ended_instances_unfinished_work() {
         fn outputs(&self) -> Vec<&'static str> {
             vec!["tool/pong"]
         }
-        fn handle(&mut self, _: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+        fn handle(&mut self, _: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
             Ok(Vec::new())
         }
     }
     let e = replay(&mut Other, &read_recording(&alive).unwrap(), true).unwrap_err();
-    assert!(e.contains("none of other"), "{e}");
+    assert!(
+        matches!(&e, ReplayError::Recording(m) if m.contains("none of other")),
+        "{e}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -4,7 +4,7 @@
 
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals, TargetKind};
 use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, SceneEstimate, SceneStatus};
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::JointState;
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
@@ -127,7 +127,7 @@ impl ReplayService for GraspReplay {
     fn outputs(&self) -> Vec<&'static str> {
         vec!["grasp_ik/goals"]
     }
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
         if input.topic == "sim/joint_state" {
             if let Some(s) = JointState::from_bytes(&input.data).filter(|s| s.validate().is_ok()) {
                 self.observe(&s);

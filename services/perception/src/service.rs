@@ -15,7 +15,7 @@ use nalgebra::Isometry3;
 
 use homearm_ipc_types::grasp::{GraspRequest, TargetKind};
 use homearm_ipc_types::perception::{ObstacleMesh, SceneEstimate};
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::{DepthFrame, Detections, JointState};
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_urdf::{Pose, RobotModel};
@@ -290,8 +290,13 @@ impl ReplayService for PerceptionService {
     fn outputs(&self) -> Vec<&'static str> {
         vec![SCENE, MESH]
     }
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
-        let bad = |t: &str| format!("{t}: {} bytes are not a message of the topic", input.data.len());
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
+        let bad = |t: &str| {
+            ReplayError::input(
+                t,
+                format!("{} bytes are not a message of the topic", input.data.len()),
+            )
+        };
         let out = match input.topic.as_str() {
             DEPTH => {
                 let f = DepthFrame::from_bytes(&input.data).ok_or_else(|| bad(DEPTH))?;

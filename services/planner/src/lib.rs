@@ -6,6 +6,7 @@
 pub mod birrt;
 pub mod member;
 pub mod plan;
+pub mod pool;
 pub mod race;
 pub mod settings;
 pub mod termination;
@@ -14,6 +15,6 @@ pub mod trajopt;
 pub mod validity;
 pub mod wire;
 
-pub use plan::{Method, Outcome, Plan, Planner};
+pub use plan::{Method, Outcome, Plan, Planner, PlannerError};
 pub use settings::PlannerSettings;
 pub use termination::{Stop, Termination};

@@ -9,12 +9,12 @@ use homearm_ipc_types::command::Group;
 use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::perception::{SceneEstimate, SceneStatus};
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
 use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
 
-use crate::plan::{Method, Planner};
+use crate::plan::{Method, Planner, PlannerError};
 use crate::settings::PlannerSettings;
 use crate::termination::Termination;
 use crate::wire;
@@ -46,7 +46,7 @@ impl PoolMember {
         scene: Scene,
         seed: &str,
         cache_dir: &std::path::Path,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PlannerError> {
         let method = if seed == "birrt" {
             Method::BiRrt
         } else if settings.seed(seed).is_some() {
@@ -55,16 +55,18 @@ impl PoolMember {
             }
         } else {
             let names: Vec<&str> = settings.seeds.iter().map(|s| s.name.as_str()).collect();
-            return Err(format!("--seed '{seed}': accepted birrt, {}", names.join(", ")));
+            return Err(PlannerError::UnknownSeed {
+                given: seed.to_string(),
+                accepted: names.join(", "),
+            });
         };
         let seed_index = settings
             .seeds
             .iter()
             .position(|s| s.name == seed)
             .unwrap_or(settings.seeds.len()) as u32;
-        let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)
-            .map_err(|e| e.to_string())?;
-        let q_default = robot.default_configuration().map_err(|e| e.to_string())?;
+        let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)?;
+        let q_default = robot.default_configuration()?;
         let mut m = Self {
             robot,
             acm,
@@ -81,7 +83,7 @@ impl PoolMember {
         Ok(m)
     }
 
-    fn planner(&mut self, group: Group) -> Result<&mut Planner, String> {
+    fn planner(&mut self, group: Group) -> Result<&mut Planner, PlannerError> {
         if let std::collections::btree_map::Entry::Vacant(e) = self.planners.entry(group as u32) {
             e.insert(Planner::new(
                 &self.robot,
@@ -121,7 +123,11 @@ impl PoolMember {
 
     /// The member's result for a (validated) request, header included but for the send stamp and
     /// pid; `None` when the request is for another planner, or its group cannot be planned.
-    pub fn answer(&mut self, r: &PlanRequest, stamp_ns: u64) -> Result<Option<Box<PlanResult>>, String> {
+    pub fn answer(
+        &mut self,
+        r: &PlanRequest,
+        stamp_ns: u64,
+    ) -> Result<Option<Box<PlanResult>>, PlannerError> {
         if !wire::answers(&self.method, r.planner, &self.settings) {
             return Ok(None);
         }
@@ -212,7 +218,7 @@ impl ReplayService for PlannerReplay {
     fn outputs(&self) -> Vec<&'static str> {
         vec!["planner/result"]
     }
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
         if input.topic == "perception/scene" {
             if let Some(e) = SceneEstimate::from_bytes(&input.data).filter(|e| e.validate().is_ok()) {
                 self.member.observe_scene(&e);
@@ -226,7 +232,11 @@ impl ReplayService for PlannerReplay {
         };
         Ok(self
             .member
-            .answer(&r, input.time_ns)?
+            .answer(&r, input.time_ns)
+            .map_err(|e| ReplayError::Service {
+                service: self.name().to_string(),
+                why: e.to_string(),
+            })?
             .map(|out| ReplayMessage {
                 topic: "planner/result".into(),
                 time_ns: input.time_ns,
@@ -235,7 +245,7 @@ impl ReplayService for PlannerReplay {
             .into_iter()
             .collect())
     }
-    fn restart(&mut self) -> Result<(), String> {
+    fn restart(&mut self) -> Result<(), ReplayError> {
         self.member.restart(self.last_scene.as_deref());
         Ok(())
     }

@@ -196,6 +196,23 @@ pub struct Planner {
     seeds: Vec<(String, Option<Vec<f64>>)>,
 }
 
+/// Why a planner or a pool member could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    /// The robot model, its groups or named configurations.
+    #[error(transparent)]
+    Model(#[from] homearm_urdf::ModelError),
+    /// The collision world (a barrier of the settings).
+    #[error(transparent)]
+    World(#[from] homearm_collision::world::WorldError),
+    /// A TrajOpt seed of the settings does not fit the group.
+    #[error("seed '{seed}': {why}")]
+    Seed { seed: String, why: String },
+    /// A pool member asked to run a seed the settings do not have.
+    #[error("--seed '{given}': accepted birrt, {accepted}")]
+    UnknownSeed { given: String, accepted: String },
+}
+
 impl Planner {
     /// A planner for `group` of `robot` in `world` (the barrier walls of the settings added), the
     /// rest of the robot at `q_base` (model variables).
@@ -206,11 +223,9 @@ impl Planner {
         mut world: CollisionWorld,
         q_base: &[f64],
         settings: PlannerSettings,
-    ) -> Result<Self, String> {
-        let chain = robot.group(group).map_err(|e| e.to_string())?;
-        world
-            .add_barriers(&settings.barriers)
-            .map_err(|e| e.to_string())?;
+    ) -> Result<Self, PlannerError> {
+        let chain = robot.group(group)?;
+        world.add_barriers(&settings.barriers)?;
         let nominal = robot
             .named_config(group, "natural")
             .map(|q| q.to_vec())
@@ -227,7 +242,10 @@ impl Planner {
                 (Some(name), _) => Some(
                     robot
                         .named_config(group, name)
-                        .map_err(|e| format!("seed '{}': {e}", s.name))?
+                        .map_err(|e| PlannerError::Seed {
+                            seed: s.name.clone(),
+                            why: e.to_string(),
+                        })?
                         .to_vec(),
                 ),
                 // An arm's via_q for a group with the waist before the arm: the waist as in the
@@ -237,12 +255,14 @@ impl Planner {
                     Some(nominal[..lead].iter().chain(q).copied().collect())
                 }
                 (None, Some(q)) if q.len() != chain.dof() => {
-                    return Err(format!(
-                        "seed '{}': via_q has {} values; group {group} has {} joints",
-                        s.name,
-                        q.len(),
-                        chain.dof()
-                    ));
+                    return Err(PlannerError::Seed {
+                        seed: s.name.clone(),
+                        why: format!(
+                            "via_q has {} values; group {group} has {} joints",
+                            q.len(),
+                            chain.dof()
+                        ),
+                    });
                 }
                 (None, q) => q.clone(),
             };
@@ -262,10 +282,8 @@ impl Planner {
     }
 
     /// Plans in `world` from now on (the settings' barrier walls added).
-    pub fn set_world(&mut self, mut world: CollisionWorld) -> Result<(), String> {
-        world
-            .add_barriers(&self.settings.barriers)
-            .map_err(|e| e.to_string())?;
+    pub fn set_world(&mut self, mut world: CollisionWorld) -> Result<(), PlannerError> {
+        world.add_barriers(&self.settings.barriers)?;
         self.checker.world = world;
         Ok(())
     }

@@ -4,7 +4,7 @@
 //! effect, as fast as possible.
 
 use homearm_ipc_types::command::{HandCommand, HandMode, JointTrajectory};
-use homearm_ipc_types::replay::{ReplayMessage, ReplayService};
+use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::{
     APPLIED_HAND, APPLIED_TRAJECTORY, Arm, CommandApplied, GroundTruth, HandRange, JointState,
     TrajectoryStatus,
@@ -240,7 +240,7 @@ impl ReplayService for SimReplay {
     /// Collects the commands, when they took effect and how far the recording runs; the
     /// simulation runs in [`ReplayService::finish`], once the whole schedule is known (the
     /// recorder may log topics out of step order).
-    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, String> {
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
         match input.topic.as_str() {
             "sim/cmd/joint_trajectory" => {
                 if let Some(t) = JointTrajectory::from_bytes(&input.data).filter(|t| t.validate().is_ok()) {
@@ -277,14 +277,14 @@ impl ReplayService for SimReplay {
         }
         Ok(Vec::new())
     }
-    fn finish(&mut self) -> Result<Vec<ReplayMessage>, String> {
+    fn finish(&mut self) -> Result<Vec<ReplayMessage>, ReplayError> {
         let Some(mut l) = self.sim_loop.take() else {
             return Ok(Vec::new());
         };
         if let Some(first) = self.first_joint_state.filter(|&f| f != 1) {
-            return Err(format!(
+            return Err(ReplayError::Recording(format!(
                 "the recording starts at the sim's joint state {first}: replaying the sim needs it from the sim's start (record first, then start the sim)"
-            ));
+            )));
         }
         let end_ms = self.last_joint_state * l.publish_every_ms();
         // In the order applied: by step, then by the applied messages' own sequence.
@@ -301,9 +301,12 @@ impl ReplayService for SimReplay {
                     .iter()
                     .find(|c| c.kind == a.kind && c.seq == a.command_seq && c.pid == a.command_pid)
                     .ok_or_else(|| {
-                        format!(
-                            "sim/applied at {} ms names command seq {} (pid {}), which the recording lacks",
-                            a.sim_ms, a.command_seq, a.command_pid
+                        ReplayError::input(
+                            "sim/applied",
+                            format!(
+                                "at {} ms names command seq {} (pid {}), which the recording lacks",
+                                a.sim_ms, a.command_seq, a.command_pid
+                            ),
                         )
                     })?;
                 if c.kind == APPLIED_TRAJECTORY {
@@ -319,7 +322,7 @@ impl ReplayService for SimReplay {
                 out.push(message("sim/applied", m.as_bytes()));
             }
             if applied.peek().is_some_and(|a| a.sim_ms < l.ms()) {
-                return Err("sim/applied messages out of order".into());
+                return Err(ReplayError::input("sim/applied", "messages out of order"));
             }
             if l.ms() >= end_ms {
                 break;
@@ -358,9 +361,12 @@ impl ReplayService for SimReplay {
             }
         }
         if let Some(a) = applied.next() {
-            return Err(format!(
-                "sim/applied at {} ms is after the recording's last joint state ({end_ms} ms)",
-                a.sim_ms
+            return Err(ReplayError::input(
+                "sim/applied",
+                format!(
+                    "at {} ms is after the recording's last joint state ({end_ms} ms)",
+                    a.sim_ms
+                ),
             ));
         }
         Ok(out)
@@ -420,7 +426,10 @@ mod tests {
         let mut r = replay();
         r.handle(&joint_state(7)).unwrap();
         let e = r.finish().unwrap_err();
-        assert!(e.contains("starts at the sim's joint state 7"), "{e}");
+        assert!(
+            matches!(&e, ReplayError::Recording(m) if m.contains("starts at the sim's joint state 7")),
+            "{e}"
+        );
 
         let mut r = replay();
         r.handle(&joint_state(1)).unwrap();
@@ -428,6 +437,9 @@ mod tests {
         a.command_seq = 3;
         r.handle(&message("sim/applied", a.as_bytes())).unwrap();
         let e = r.finish().unwrap_err();
-        assert!(e.contains("lacks"), "{e}");
+        assert!(
+            matches!(&e, ReplayError::Input { why, .. } if why.contains("lacks")),
+            "{e}"
+        );
     }
 }

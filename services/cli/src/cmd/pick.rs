@@ -19,6 +19,10 @@ pub struct Pick {
     /// Planning time allowed (default: config/planner.toml's default_deadline_ms).
     #[arg(long)]
     deadline_ms: Option<u64>,
+    /// Write the pick's trace to this MCAP file (its inputs as the policy took them, and what it
+    /// published): `homearm replay FILE --service pick --check` replays it.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -31,18 +35,21 @@ impl Pick {
             object,
             arm,
             deadline_ms,
+            record,
             json,
         } = self;
         use homearm_cli::pick;
-        let target = pick::TargetChoice::parse(object.as_deref())?;
-        let arm = pick::parse_arm(arm.as_deref())?;
+        let target = pick::TargetChoice::parse(object.as_deref()).map_err(InputError::from)?;
+        let arm = pick::parse_arm(arm.as_deref()).map_err(InputError::from)?;
         let dir = robot_cli::config_dir(cfg);
         let deadline = planning_deadline(&dir, deadline_ms)?;
         let sys = system.load(cfg)?;
+        homearm_cli::check_output("--record", record.as_deref(), Some("mcap"))?;
         let o = pick::PickOptions {
             target,
             deadline,
             arm,
+            trace: record,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
         let v = r.json();

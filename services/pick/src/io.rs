@@ -1,0 +1,190 @@
+//! The policy's plain inputs and outputs, and the exchange its steps read them through.
+//!
+//! The policy is written as an `async` function so its steps read in order; it runs on no
+//! executor and does no I/O. [`crate::PickPolicy::step`] hands it one [`Event`] and polls it once
+//! (with a no-op waker): it runs until it waits for its next input, and what it sent meanwhile
+//! is the step's [`Command`]s. The compiler turns it into the state machine.
+
+use std::cell::RefCell;
+use std::future::Future;
+use std::pin::Pin;
+use std::rc::Rc;
+use std::task::{Context, Poll};
+
+use homearm_ipc_types::command::{HandCommand, JointTrajectory};
+use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
+use homearm_ipc_types::perception::SceneEstimate;
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, PoolRace};
+use homearm_ipc_types::sim::{GroundTruth, HandRange, JointState, TrajectoryStatus};
+
+/// One input of the policy: a message it received, or time passing.
+#[derive(Debug, Clone)]
+pub enum Input {
+    Joints(Box<JointState>),
+    Status(Box<TrajectoryStatus>),
+    Range(Box<HandRange>),
+    Truth(Box<GroundTruth>),
+    Scene(Box<SceneEstimate>),
+    Goals(Box<IkGoals>),
+    PlanResult(Box<PlanResult>),
+    PoolRace(Box<PoolRace>),
+    /// Nothing arrived; only the time matters (a wait may have run out).
+    Tick,
+}
+
+/// The kinds of input, as bits of a mask of what the policy waits for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Joints = 1,
+    Status = 2,
+    Range = 4,
+    Truth = 8,
+    Scene = 16,
+    Goals = 32,
+    PlanResult = 64,
+    PoolRace = 128,
+}
+
+impl Kind {
+    pub const ALL: [Kind; 8] = [
+        Kind::Joints,
+        Kind::Status,
+        Kind::Range,
+        Kind::Truth,
+        Kind::Scene,
+        Kind::Goals,
+        Kind::PlanResult,
+        Kind::PoolRace,
+    ];
+
+    /// Whether `mask` holds this kind.
+    pub fn in_mask(self, mask: u32) -> bool {
+        mask & self as u32 != 0
+    }
+}
+
+impl Input {
+    /// The input's kind (`None`: a tick).
+    pub fn kind(&self) -> Option<Kind> {
+        Some(match self {
+            Input::Joints(_) => Kind::Joints,
+            Input::Status(_) => Kind::Status,
+            Input::Range(_) => Kind::Range,
+            Input::Truth(_) => Kind::Truth,
+            Input::Scene(_) => Kind::Scene,
+            Input::Goals(_) => Kind::Goals,
+            Input::PlanResult(_) => Kind::PlanResult,
+            Input::PoolRace(_) => Kind::PoolRace,
+            Input::Tick => return None,
+        })
+    }
+}
+
+/// An input with the time it was received, ns of the system clock.
+#[derive(Debug, Clone)]
+pub struct Event {
+    pub now_ns: u64,
+    pub input: Input,
+}
+
+/// One output of the policy: a message to publish (its header but the source stamp is the
+/// publisher's to write).
+#[derive(Debug, Clone)]
+pub enum Command {
+    Trajectory(Box<JointTrajectory>),
+    Hand(Box<HandCommand>),
+    Grasp(Box<GraspRequest>),
+    Plan(Box<PlanRequest>),
+}
+
+impl PartialEq for Command {
+    /// The same message, byte for byte.
+    fn eq(&self, other: &Self) -> bool {
+        self.bytes() == other.bytes()
+    }
+}
+
+/// What the policy waits for now: a mask of [`Kind`]s, and until when (ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wants {
+    pub mask: u32,
+    pub until_ns: u64,
+}
+
+#[derive(Default)]
+struct Exchange {
+    event: Option<Event>,
+    out: Vec<Command>,
+    wants: Option<Wants>,
+    now_ns: u64,
+}
+
+/// The policy's side of the exchange.
+#[derive(Clone, Default)]
+pub(crate) struct Io(Rc<RefCell<Exchange>>);
+
+impl Io {
+    pub(crate) fn send(&self, c: Command) {
+        self.0.borrow_mut().out.push(c);
+    }
+
+    /// The time of the latest input, ns.
+    pub(crate) fn now(&self) -> u64 {
+        self.0.borrow().now_ns
+    }
+
+    /// The next input of a kind in `mask`; `None` once an input arrives at or after `until_ns`
+    /// without one.
+    pub(crate) fn next(&self, mask: u32, until_ns: u64) -> NextInput<'_> {
+        self.0.borrow_mut().wants = Some(Wants { mask, until_ns });
+        NextInput { io: self }
+    }
+
+    /// The driver's side: hands over an event.
+    pub(crate) fn put(&self, e: Event) {
+        let mut x = self.0.borrow_mut();
+        x.now_ns = x.now_ns.max(e.now_ns);
+        x.event = Some(e);
+    }
+
+    /// The driver's side: the commands sent since the last call.
+    pub(crate) fn take_out(&self) -> Vec<Command> {
+        std::mem::take(&mut self.0.borrow_mut().out)
+    }
+
+    pub(crate) fn wants(&self) -> Option<Wants> {
+        self.0.borrow().wants
+    }
+
+    pub(crate) fn set_now(&self, now_ns: u64) {
+        self.0.borrow_mut().now_ns = now_ns;
+    }
+}
+
+/// The future of [`Io::next`].
+pub(crate) struct NextInput<'a> {
+    io: &'a Io,
+}
+
+impl Future for NextInput<'_> {
+    type Output = Option<Input>;
+
+    fn poll(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<Option<Input>> {
+        let mut x = self.io.0.borrow_mut();
+        let Some(wants) = x.wants else {
+            return Poll::Pending;
+        };
+        let Some(e) = x.event.take() else {
+            return Poll::Pending;
+        };
+        if e.input.kind().is_some_and(|k| k.in_mask(wants.mask)) {
+            x.wants = None;
+            return Poll::Ready(Some(e.input));
+        }
+        if e.now_ns >= wants.until_ns {
+            x.wants = None;
+            return Poll::Ready(None);
+        }
+        Poll::Pending
+    }
+}
