@@ -291,6 +291,8 @@ fn pick_bad_arguments_exit_2() {
         &["pick", "--deadline-ms", "0"],
         &["pick", "--scene", "/nonexistent/scene.toml"],
         &["pick", "--bogus"],
+        &["pick", "--record", "/nonexistent/trace.mcap"],
+        &["pick", "--record", "trace.txt"],
         &["bench", "pick", "--scenes", "0"],
         &["bench", "pick", "--objects", "0"],
         &["bench", "pick", "--object", "teapot"],
@@ -303,6 +305,29 @@ fn pick_bad_arguments_exit_2() {
             String::from_utf8_lossy(&out.stderr)
         );
         assert!(out.stdout.is_empty(), "{args:?}");
+    }
+    // A recording that is no pick trace is refused for the pick's replay, naming why.
+    let config = repo().join("config");
+    for (golden, why) in [
+        ("sim", "not a pick trace"),
+        ("grasp-ik", "did not run while recording"),
+    ] {
+        let file = repo().join(format!("tests/golden/{golden}.mcap"));
+        let out = homearm(&[
+            "--config",
+            config.to_str().unwrap(),
+            "replay",
+            file.to_str().unwrap(),
+            "--service",
+            "pick",
+            "--check",
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{golden}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(why),
+            "{golden}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }
 

@@ -22,8 +22,7 @@ pub fn depth(robot_toml: &Path, scene: &Path, frames: usize) -> Result<Value, In
         .group("neck")
         .map_err(|e| InputError(e.to_string()))?
         .scatter(&[homearm_urdf::DEFAULT_NECK_RAD], &mut q);
-    let sim =
-        homearm_sim::Sim::new(robot, scene, homearm_sim::SimParams::default(), &q, 1).map_err(InputError)?;
+    let sim = homearm_sim::Sim::new(robot, scene, homearm_sim::SimParams::default(), &q, 1)?;
     let cam = CameraParams::default();
     let shapes = sim.world_shapes();
     let pose = sim.camera_pose();

@@ -204,8 +204,7 @@ pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) ->
             homearm_sim::SimParams::default(),
             &q0,
             scene_seed,
-        )
-        .map_err(InputError)?;
+        )?;
         let mut p = Perception::new(settings);
         for k in 0..o.frames {
             let stamp_ns = (k as u64 + 1) * 33_333_333;

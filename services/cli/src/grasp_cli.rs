@@ -20,12 +20,12 @@ pub fn grasp_json(
 ) -> Result<Value, InputError> {
     let robot =
         Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
-    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml"))?;
     let scene = homearm_scene::Scene::load(scene).map_err(|e| InputError(e.to_string()))?;
     let q = robot
         .default_configuration()
         .map_err(|e| InputError(e.to_string()))?;
-    let grasper = Grasper::new(robot, options, &homearm_urdf::cache_dir()).map_err(InputError)?;
+    let grasper = Grasper::new(robot, options, &homearm_urdf::cache_dir())?;
     let choice = random.map(GoalChoice::Random).unwrap_or(GoalChoice::Natural);
     let t0 = std::time::Instant::now();
     let result = grasper.request(&scene, object, side, choice, &q);

@@ -29,6 +29,26 @@ impl std::fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
+/// A typed library error about a user's input (a settings file, a robot model, a scene, a
+/// planner's seed) as the CLI reports it.
+macro_rules! input_error_from {
+    ($($t:ty),*) => {
+        $(impl From<$t> for InputError {
+            fn from(e: $t) -> Self {
+                InputError(e.to_string())
+            }
+        })*
+    };
+}
+
+input_error_from!(
+    homearm_settings::SettingsError,
+    homearm_urdf::ModelError,
+    homearm_scene::SceneError,
+    homearm_planner::PlannerError,
+    homearm_sim::SimError
+);
+
 /// A path as reports show it: relative to the current folder when it lies inside it (so results
 /// written in a clone name files of the repository, not of the machine that made them).
 pub fn shown_path(path: &std::path::Path) -> String {

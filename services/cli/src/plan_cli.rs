@@ -154,13 +154,12 @@ impl Loaded {
             Robot::from_settings(&config_dir.join("robot.toml")).map_err(|e| InputError(e.to_string()))?;
         let settings =
             PlannerSettings::load(&config_dir.join("planner.toml")).map_err(|e| InputError(e.to_string()))?;
-        let mut options =
-            homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+        let mut options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml"))?;
         // The paper's protocol: plan to every pre-grasp goal of the heuristic's approach (the
         // service's approach check and tilted second try are for picks).
         options.require_approach = false;
         options.tilted_approach_deg = 0.0;
-        let grasper = Grasper::new(robot.clone(), options, &homearm_urdf::cache_dir()).map_err(InputError)?;
+        let grasper = Grasper::new(robot.clone(), options, &homearm_urdf::cache_dir())?;
         Ok(Self {
             robot,
             settings,

@@ -352,19 +352,17 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
         .map_err(|e| InputError(e.to_string()))?;
     let scene = homearm_scene::Scene::load(&config_dir.join("scenes/kitchen_table.toml"))
         .map_err(|e| InputError(e.to_string()))?;
-    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(InputError)?;
+    let options = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml"))?;
     let pool_robot = robot.clone();
-    let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_urdf::cache_dir())
-        .map_err(InputError)?;
-    let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene.clone()).map_err(InputError)?;
+    let grasper = homearm_grasp_ik::request::Grasper::new(robot, options, &homearm_urdf::cache_dir())?;
+    let grasp = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene.clone())?;
     let perception_settings =
         homearm_perception::settings::PerceptionSettings::load(&config_dir.join("perception.toml"))
             .map_err(|e| InputError(e.to_string()))?;
     let kinematics = homearm_perception::service::CameraKinematics::new(
         pool_robot.model.clone(),
         homearm_perception::CAMERA_LINK,
-    )
-    .map_err(InputError)?;
+    )?;
     let perception = homearm_perception::service::PerceptionService::new(perception_settings, kinematics);
     // The sim as `homearm-sim` starts by default: the default scene, both arms hanging, seed 1,
     // joint states at 1 kHz.
@@ -377,8 +375,7 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
         homearm_sim::SimParams::default(),
         &q0,
         1,
-    )
-    .map_err(InputError)?;
+    )?;
     let sim = homearm_sim::service::SimReplay::new(homearm_sim::service::SimLoop::new(sim, 1000.0));
     let pick = homearm_pick::PickModel::load(config_dir).map_err(|e| InputError(e.to_string()))?;
     let pick = homearm_pick::replay::PickReplay::new(pick);

@@ -7,25 +7,25 @@ use homearm_urdf::Pose;
 /// Settings of the heuristic, each with its default.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GraspOptions {
-    /// Step between tried approach angles, degrees. Default 10.
+    /// Step between tried approach angles, degrees.
     pub step_deg: f64,
-    /// Largest deviation from the best angle, degrees. Default 90.
+    /// Largest deviation from the best angle, degrees.
     pub max_deviation_deg: f64,
     /// The hand's wedge offset, degrees (the paper's 30; positive for the right arm).
     pub wrist_offset_deg: f64,
     /// The tool stops this far short of the grasp point along the approach, m (the final
-    /// approach is servoed on the palm sensor). Default 0.06.
+    /// approach is servoed on the palm sensor).
     pub standoff_m: f64,
     /// Grasp height above the object's bottom as a share of its height, capped at
-    /// `max_grasp_height_m`. Default 0.45.
+    /// `max_grasp_height_m`.
     pub grasp_height_fraction: f64,
-    /// Default 0.12 m.
+    /// The grasp is at most this high above the object's bottom, metres.
     pub max_grasp_height_m: f64,
     /// The grasp is at least this high (lower, the hand meets the table), or 1 cm below the top
-    /// of an object shorter than that. Default 0.038 m.
+    /// of an object shorter than that, metres.
     pub min_grasp_height_m: f64,
     /// The approach vector's tilt below the table plane, degrees (Algorithm 1's `A`; 0 is
-    /// horizontal). Default 0.
+    /// horizontal).
     pub approach_elevation_deg: f64,
 }
 

@@ -11,17 +11,17 @@ use homearm_urdf::{Chain, ChainState, Pose};
 /// IK settings, each with its default.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkOptions {
-    /// Position tolerance, m. Default 0.0005 (0.5 mm).
+    /// Position tolerance, m.
     pub position_tol: f64,
-    /// Orientation tolerance, rad. Default 0.005.
+    /// Orientation tolerance, rad.
     pub orientation_tol: f64,
-    /// Iterations per attempt. Default 60.
+    /// Iterations per attempt.
     pub max_iterations: usize,
-    /// Attempts (the first from the seed, then random restarts) before giving up. Default 150.
+    /// Attempts (the first from the seed, then random restarts) before giving up.
     pub max_attempts: usize,
-    /// Damping of the least-squares step. Default 0.02.
+    /// Damping of the least-squares step.
     pub damping: f64,
-    /// Two solutions are distinct when some joint differs by more than this, rad. Default 0.15.
+    /// Two solutions are distinct when some joint differs by more than this, rad.
     pub distinct_rad: f64,
     /// Seed of the restarts.
     pub seed: u64,

@@ -23,8 +23,8 @@ pub struct GraspReplay {
 }
 
 impl GraspReplay {
-    pub fn new(grasper: Grasper, scene: Scene) -> Result<Self, String> {
-        let q = grasper.robot.default_configuration().map_err(|e| e.to_string())?;
+    pub fn new(grasper: Grasper, scene: Scene) -> Result<Self, homearm_urdf::ModelError> {
+        let q = grasper.robot.default_configuration()?;
         Ok(Self {
             grasper,
             base_scene: scene,

@@ -9,7 +9,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 
 use homearm_scene::{ObjectKind, Scene};
-use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Chain, Pose, Robot};
+use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Chain, ModelError, Pose, Robot};
 
 use crate::collision::{SceneCollider, hits_self};
 use crate::grasp::{GraspOptions, GraspPose, box_grasps, cylinder_grasps};
@@ -123,20 +123,20 @@ impl Answer {
 pub struct RequestOptions {
     pub grasp: GraspOptions,
     pub ik: IkOptions,
-    /// IK solutions kept per grasp pose. Default 8.
+    /// IK solutions kept per grasp pose.
     pub solutions_per_grasp: usize,
-    /// IK starts per grasp pose (natural and wing first, then random). Default 10.
+    /// IK starts per grasp pose (natural and wing first, then random).
     pub attempts_per_grasp: usize,
     /// Keep only goals from which the tool can advance by the standoff along its z (the final
-    /// approach a pick servos) in local IK steps. Default false (the paper's protocol plans to
+    /// approach a pick servos) in local IK steps (the paper's protocol, the default, plans to
     /// every pre-grasp goal).
     pub require_approach: bool,
     /// When no grasp with the heuristic's approach has a goal, the same grasps again with the
     /// approach tilted down by this much, degrees (reaching far, low objects from above), then
-    /// by twice this much, and so on, [`RequestOptions::tilted_approach_tries`] times; 0: never.
-    /// Default 0 (the paper's protocol).
+    /// by twice this much, and so on, [`RequestOptions::tilted_approach_tries`] times; 0: never
+    /// (the paper's protocol, the default).
     pub tilted_approach_deg: f64,
-    /// How many tilted tries (each tilted `tilted_approach_deg` more than the last). Default 1.
+    /// How many tilted tries (each tilted `tilted_approach_deg` more than the last).
     pub tilted_approach_tries: u32,
 }
 
@@ -173,27 +173,19 @@ const APPROACH_MARGIN_M: f64 = 0.02;
 
 impl Grasper {
     /// Loads the allowed-collision matrix from `cache_dir` (computing it once if needed).
-    pub fn new(robot: Robot, options: RequestOptions, cache_dir: &Path) -> Result<Self, String> {
-        let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)
-            .map_err(|e| e.to_string())?;
+    pub fn new(robot: Robot, options: RequestOptions, cache_dir: &Path) -> Result<Self, ModelError> {
+        let acm = AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), cache_dir)?;
         Ok(Self { robot, acm, options })
     }
 
     /// Joint 3's position (the upper-arm centre) in the arm's ready (wing) configuration.
-    pub fn joint3_in_wing(&self, side: Side, q_full: &[f64]) -> Result<Vector3<f64>, String> {
+    pub fn joint3_in_wing(&self, side: Side, q_full: &[f64]) -> Result<Vector3<f64>, ModelError> {
         let m = &self.robot.model;
-        let chain = self.robot.group(side.group()).map_err(|e| e.to_string())?;
+        let chain = self.robot.group(side.group())?;
         let mut q = q_full.to_vec();
-        chain.scatter(
-            self.robot
-                .named_config(side.group(), "wing")
-                .map_err(|e| e.to_string())?,
-            &mut q,
-        );
+        chain.scatter(self.robot.named_config(side.group(), "wing")?, &mut q);
         let poses = m.link_poses(&q);
-        let j3 = m
-            .require_joint(&format!("{}_j3", side.prefix()))
-            .map_err(|e| e.to_string())?;
+        let j3 = m.require_joint(&format!("{}_j3", side.prefix()))?;
         Ok((poses[m.joints[j3].parent] * m.joints[j3].parent_from_joint)
             .translation
             .vector)
@@ -255,7 +247,7 @@ impl Grasper {
             .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?;
         let j3 = self
             .joint3_in_wing(side, q_full)
-            .map_err(GraspFailure::InvalidTarget)?;
+            .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?;
         let mut go = self.options.grasp;
         if side == Side::Left {
             go.wrist_offset_deg = -go.wrist_offset_deg;

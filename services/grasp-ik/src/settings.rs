@@ -55,18 +55,12 @@ struct File {
 }
 
 /// Reads the settings; every error names the file and the field and says what is accepted.
-pub fn load(path: &Path) -> Result<RequestOptions, String> {
+pub fn load(path: &Path) -> Result<RequestOptions, homearm_settings::SettingsError> {
     let file = path.display().to_string();
-    let fail = |field: &str, m: String| homearm_settings::SettingsError::new(&file, field, m).to_string();
-    let text = homearm_settings::read(path).map_err(|e| e.to_string())?;
-    let f: File = homearm_settings::parse(&text, &file).map_err(|e| e.to_string())?;
-    let range = |field: &str, v: f64, lo: f64, hi: f64| {
-        if v.is_finite() && v >= lo && v <= hi {
-            Ok(())
-        } else {
-            Err(fail(field, format!("{v} is outside {lo}..={hi}")))
-        }
-    };
+    let text = homearm_settings::read(path)?;
+    let f: File = homearm_settings::parse(&text, &file)?;
+    let r = homearm_settings::Ranges::new(&file);
+    let range = |field: &str, v: f64, lo: f64, hi: f64| r.within(field, v, lo, hi);
     let h = &f.heuristic;
     range("heuristic.step_deg", h.step_deg, 0.5, 90.0)?;
     range("heuristic.max_deviation_deg", h.max_deviation_deg, 0.0, 180.0)?;
@@ -105,7 +99,7 @@ pub fn load(path: &Path) -> Result<RequestOptions, String> {
     )?;
     let steepest = f.service.tilted_approach_deg * f64::from(f.service.tilted_approach_tries);
     if steepest > 60.0 {
-        return Err(fail(
+        return Err(r.error(
             "service.tilted_approach_tries",
             format!(
                 "{} tries of {} degrees tilt the approach {steepest} degrees: at most 60 are accepted",

@@ -148,6 +148,7 @@ fn grasp_settings_load_and_bad_values_are_named() {
         let p = dir.join("grasp.toml");
         std::fs::write(&p, good.replace(from, to)).unwrap();
         let e = homearm_grasp_ik::settings::load(&p).unwrap_err();
+        let e = e.to_string();
         assert!(e.contains("grasp.toml") && e.contains(needle), "{e}");
     }
     std::fs::remove_dir_all(&dir).unwrap();

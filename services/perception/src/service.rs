@@ -45,8 +45,8 @@ pub struct CameraKinematics {
 
 impl CameraKinematics {
     /// The kinematics of `model`, whose camera is the link `camera_link`.
-    pub fn new(model: RobotModel, camera_link: &str) -> Result<Self, String> {
-        let camera_link = model.require_link(camera_link).map_err(|e| e.to_string())?;
+    pub fn new(model: RobotModel, camera_link: &str) -> Result<Self, homearm_urdf::ModelError> {
+        let camera_link = model.require_link(camera_link)?;
         let poses = vec![Pose::identity(); model.links.len()];
         Ok(Self {
             model,

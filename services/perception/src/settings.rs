@@ -10,17 +10,17 @@ pub use homearm_settings::SettingsError;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CloudSettings {
-    /// Expected frame size, pixels. Default 640 x 480.
+    /// Expected frame size, pixels.
     pub width: usize,
     pub height: usize,
-    /// Every this many pixels in u and v enter the cloud. Default 2.
+    /// Every this many pixels in u and v enter the cloud.
     pub pixel_stride: usize,
-    /// Points farther than this from the camera are ignored, metres. Default 2.5.
+    /// Points farther than this from the camera are ignored, metres.
     pub max_depth_m: f64,
     /// The sensor's minimum range (nearer surfaces read as invalid), metres: an object with
-    /// points within 3 cm of it is flagged as possibly cut. Default 0.5 (the R200's).
+    /// points within 3 cm of it is flagged as possibly cut (the default is the R200's).
     pub sensor_min_depth_m: f64,
-    /// Voxel side of the downsampled cloud, metres. Default 0.01.
+    /// Voxel side of the downsampled cloud, metres.
     pub voxel_m: f64,
 }
 
@@ -41,20 +41,20 @@ impl Default for CloudSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlaneSettings {
-    /// Hypotheses drawn. Default 100.
+    /// Hypotheses drawn.
     pub iterations: usize,
-    /// Inlier distance, metres. Default 0.008.
+    /// Inlier distance, metres.
     pub inlier_m: f64,
-    /// Largest tilt of the plane's normal from the base z axis, degrees. Default 15.
+    /// Largest tilt of the plane's normal from the base z axis, degrees.
     pub max_tilt_deg: f64,
-    /// Base-frame heights a table may have, metres. Default 0.3 to 1.5.
+    /// Base-frame heights a table may have, metres.
     pub min_height_m: f64,
     pub max_height_m: f64,
-    /// Fewest inlier voxels of a table. Default 300.
+    /// Fewest inlier voxels of a table.
     pub min_inliers: usize,
-    /// Voxels scored per hypothesis (a random subset; the winner is refit on all). Default 1500.
+    /// Voxels scored per hypothesis (a random subset; the winner is refit on all).
     pub score_sample: usize,
-    /// Seed of the hypotheses (the pipeline is deterministic). Default 7.
+    /// Seed of the hypotheses (the pipeline is deterministic).
     pub seed: u64,
 }
 
@@ -77,18 +77,18 @@ impl Default for PlaneSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ClusterSettings {
-    /// Points at least this far above the plane belong to objects, metres. Default 0.012.
+    /// Points at least this far above the plane belong to objects, metres.
     pub min_height_m: f64,
-    /// Points higher than this above the plane are ignored, metres. Default 0.5.
+    /// Points higher than this above the plane are ignored, metres.
     pub max_height_m: f64,
     /// Voxels within this many voxel sides (rounded up, at least one) are connected, metres:
-    /// with one voxel, points up to two voxels apart join. Default 0.01.
+    /// with one voxel, points up to two voxels apart join.
     pub tolerance_m: f64,
-    /// Fewest points of a cluster. Default 40.
+    /// Fewest points of a cluster.
     pub min_points: usize,
-    /// Clusters of more points are not objects (a wall, say). Default 40000.
+    /// Clusters of more points are not objects (a wall, say).
     pub max_points: usize,
-    /// A point within this of a primitive's surface counts for its fit quality, metres. Default 0.006.
+    /// A point within this of a primitive's surface counts for its fit quality, metres.
     pub surface_tol_m: f64,
 }
 
@@ -109,11 +109,11 @@ impl Default for ClusterSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackSettings {
-    /// An object within this of a track's last position continues it, metres. Default 0.05.
+    /// An object within this of a track's last position continues it, metres.
     pub gate_m: f64,
-    /// A track unseen in this many consecutive frames ends. Default 15.
+    /// A track unseen in this many consecutive frames ends.
     pub max_missed: u32,
-    /// A detection box overlapping a cluster's pixel box by at least this IoU labels it. Default 0.3.
+    /// A detection box overlapping a cluster's pixel box by at least this IoU labels it.
     pub min_iou: f64,
 }
 
@@ -131,15 +131,15 @@ impl Default for TrackSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MeshSettings {
-    /// Triangles at most after decimation. Default 8000.
+    /// Triangles at most after decimation.
     pub triangle_budget: usize,
-    /// Pixel step of the grid the mesh starts from (6: about 1 cm at 1 m). Default 6.
+    /// Pixel step of the grid the mesh starts from (6: about 1 cm at 1 m).
     pub grid_step_px: usize,
-    /// Points within this horizontal distance of the base are in graspable range, metres. Default 1.3.
+    /// Points within this horizontal distance of the base are in graspable range, metres.
     pub range_m: f64,
-    /// Grid edges longer than this (depth discontinuities) are not meshed, metres. Default 0.04.
+    /// Grid edges longer than this (depth discontinuities) are not meshed, metres.
     pub max_edge_m: f64,
-    /// The excluded object's box is grown by this before its vertices are removed, metres. Default 0.015.
+    /// The excluded object's box is grown by this before its vertices are removed, metres.
     pub exclude_margin_m: f64,
 }
 
@@ -181,25 +181,10 @@ impl PerceptionSettings {
 
     /// Checks every value's range.
     pub fn validate(&self, file: &str) -> Result<(), SettingsError> {
-        let err = |field: &str, message: String| SettingsError {
-            file: file.into(),
-            field: field.into(),
-            message,
-        };
-        let positive = |field: &str, v: f64, max: f64| {
-            if v.is_finite() && v > 0.0 && v <= max {
-                Ok(())
-            } else {
-                Err(err(field, format!("{v}: accepted (0, {max}]")))
-            }
-        };
-        let count = |field: &str, v: usize, min: usize, max: usize| {
-            if (min..=max).contains(&v) {
-                Ok(())
-            } else {
-                Err(err(field, format!("{v}: accepted {min}..={max}")))
-            }
-        };
+        let r = homearm_settings::Ranges::new(file);
+        let err = |field: &str, message: String| r.error(field, message);
+        let positive = |field: &str, v: f64, max: f64| r.positive(field, v, max);
+        let count = |field: &str, v: usize, min: usize, max: usize| r.count(field, v, min, max);
         let c = &self.cloud;
         count("cloud.width", c.width, 1, homearm_ipc_types::sim::DEPTH_WIDTH)?;
         count("cloud.height", c.height, 1, homearm_ipc_types::sim::DEPTH_HEIGHT)?;
@@ -246,13 +231,7 @@ impl PerceptionSettings {
         count("mesh.grid_step_px", m.grid_step_px, 1, 64)?;
         positive("mesh.range_m", m.range_m, 10.0)?;
         positive("mesh.max_edge_m", m.max_edge_m, 1.0)?;
-        if !(m.exclude_margin_m.is_finite() && (0.0..=0.5).contains(&m.exclude_margin_m)) {
-            return Err(err(
-                "mesh.exclude_margin_m",
-                format!("{}: accepted 0..=0.5", m.exclude_margin_m),
-            ));
-        }
-        Ok(())
+        r.within("mesh.exclude_margin_m", m.exclude_margin_m, 0.0, 0.5)
     }
 }
 

@@ -206,6 +206,51 @@ mod tests {
     use super::*;
     use homearm_ipc_types::names::ServiceNames;
 
+    fn message(topic: &str, data: &[u8]) -> ReplayMessage {
+        ReplayMessage {
+            topic: topic.into(),
+            time_ns: 5,
+            data: data.to_vec(),
+        }
+    }
+
+    #[test]
+    fn a_trace_that_is_no_pick_trace_is_refused_naming_why() {
+        let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let mut r = PickReplay::new(PickModel::load(&config).unwrap());
+        let joints = JointState::boxed_zeroed();
+        let e = r
+            .handle(&message("sim/joint_state", joints.as_bytes()))
+            .unwrap_err();
+        assert!(
+            matches!(&e, ReplayError::Recording(m) if m.contains("before the trace's pick/start")),
+            "{e}"
+        );
+        let e = r.handle(&message(START_TOPIC, b"{\"target\": 3}")).unwrap_err();
+        assert!(
+            matches!(&e, ReplayError::Input { topic, .. } if topic == START_TOPIC),
+            "{e}"
+        );
+        let start = PickStart {
+            target: crate::TargetChoice::Nearest,
+            arm: Some(homearm_ipc_types::sim::Arm::Left),
+            deadline_ms: 100,
+            members: vec!["wing".into()],
+            id_base: 7,
+        };
+        let json = serde_json::to_vec(&start).unwrap();
+        assert!(String::from_utf8_lossy(&json).contains("\"arm\":\"left\""));
+        assert!(
+            r.handle(&message(START_TOPIC, &json)).unwrap().is_empty(),
+            "a pick first waits for an estimate"
+        );
+        let e = r.handle(&message("perception/scene", &[0u8; 12])).unwrap_err();
+        assert!(
+            matches!(&e, ReplayError::Input { topic, .. } if topic == "perception/scene"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn topics_are_the_systems() {
         let names = ServiceNames::new("p");

@@ -6,47 +6,46 @@ use serde::Deserialize;
 
 use homearm_collision::Barrier;
 
-/// TrajOpt settings, each with its default.
+/// TrajOpt settings; each default is written once, in `impl Default`.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrajOptSettings {
-    /// Waypoints including start and goal. Default 20.
+    /// Waypoints including start and goal.
     pub waypoints: usize,
-    /// Convex subproblems (QPs) at most, over all penalty rounds. Default 20.
+    /// Convex subproblems (QPs) at most, over all penalty rounds.
     pub max_iterations: usize,
-    /// Clearance every waypoint and swept sample keeps, metres. Default 0.02.
+    /// Clearance every waypoint and swept sample keeps, metres.
     pub safety_margin_m: f64,
     /// Clearance between the robot's own links (their hulls are already generous), metres.
-    /// Default 0.005.
     pub self_margin_m: f64,
-    /// Contacts up to this far beyond the margin enter the subproblem, metres. Default 0.1.
+    /// Contacts up to this far beyond the margin enter the subproblem, metres.
     pub penalty_zone_m: f64,
-    /// Weight of the squared, joint-weighted waypoint steps (eq. 1's velocity term). Default 1.
+    /// Weight of the squared, joint-weighted waypoint steps (eq. 1's velocity term).
     pub velocity_cost: f64,
-    /// Weight of the squared, joint-weighted deviation from the natural configuration. Default 0.02.
+    /// Weight of the squared, joint-weighted deviation from the natural configuration.
     pub nominal_cost: f64,
-    /// Initial l1 penalty on constraint violations. Default 10.
+    /// Initial l1 penalty on constraint violations.
     pub penalty: f64,
-    /// Penalty factor between rounds. Default 10.
+    /// Penalty factor between rounds.
     pub penalty_growth: f64,
-    /// Penalty rounds at most. Default 3.
+    /// Penalty rounds at most.
     pub penalty_rounds: usize,
-    /// Initial trust region (per joint), radians. Default 0.3.
+    /// Initial trust region (per joint), radians.
     pub trust_region_rad: f64,
-    /// The optimizer gives up a round below this trust region, radians. Default 0.001.
+    /// The optimizer gives up a round below this trust region, radians.
     pub min_trust_region_rad: f64,
-    /// Largest end-effector move per axis between waypoints (Cartesian velocity), metres. Default 0.1.
+    /// Largest end-effector move per axis between waypoints (Cartesian velocity), metres.
     pub max_ee_step_m: f64,
     /// Swept collision: samples between waypoints so no joint moves more than this between two
-    /// samples, radians. Default 0.04 (with a 0.9 m arm: 3.6 cm, below a thin wall's band of
-    /// thickness plus twice the margin).
+    /// samples, radians (the default's 0.04 with a 0.9 m arm: 3.6 cm, below a thin wall's band
+    /// of thickness plus twice the margin).
     pub swept_step_rad: f64,
     /// Converged when the trajectory is feasible and the merit improves by less than this
-    /// fraction. Default 0.1.
+    /// fraction.
     pub improve_ratio: f64,
     /// Weight of a desired end-effector orientation (eq. 1's Cartesian term, where a request
     /// gives one): on the squared distances, m^2, of two points [`crate::trajopt::FRAME_ARM_M`]
-    /// along the tool's approach and up axes from where the desired frame puts them. Default 50.
+    /// along the tool's approach and up axes from where the desired frame puts them.
     pub frame_cost: f64,
 }
 
@@ -84,12 +83,13 @@ pub struct SeedSettings {
     /// Or explicit joint values (radians) to pass through.
     #[serde(default)]
     pub via_q: Option<Vec<f64>>,
-    /// Whether `homearm plan --in-process` and the benches race this seed. Default true.
+    /// Whether `homearm plan --in-process` and the benches race this seed.
     /// (The process pool runs the seeds `config/system.toml` lists.)
     #[serde(default = "yes")]
     pub race: bool,
     /// Whether a portfolio race (this seed beside BiRRT) runs this seed, in-process and in the
-    /// process pool. Default true. A member more than the machine has cores slows every member.
+    /// process pool (by default, yes). A member more than the machine has cores slows every
+    /// member.
     #[serde(default = "yes")]
     pub portfolio: bool,
 }
@@ -102,18 +102,18 @@ fn yes() -> bool {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BiRrtSettings {
-    /// Largest extension step, radians (max norm). Default 0.3.
+    /// Largest extension step, radians (max norm).
     pub range_rad: f64,
-    /// Edges are checked at this joint resolution, radians. Default 0.0175 (1 degree).
+    /// Edges are checked at this joint resolution, radians.
     pub edge_resolution_rad: f64,
-    /// Shortcut attempts after a path is found. Default 100.
+    /// Shortcut attempts after a path is found.
     pub shortcut_iterations: usize,
-    /// Tree nodes at most (both trees). Default 50000.
+    /// Tree nodes at most (both trees).
     pub max_nodes: usize,
-    /// Random seed. Default 1.
+    /// Random seed.
     pub seed: u64,
     /// Clearance tree states and edges keep, metres: above the validation's, because the timed
-    /// trajectory rounds the path's corners and validation samples elsewhere. Default 0.015.
+    /// trajectory rounds the path's corners and validation samples elsewhere.
     pub clearance_m: f64,
 }
 
@@ -134,9 +134,9 @@ impl Default for BiRrtSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TimingSettings {
-    /// Share of each joint's URDF velocity limit used. Default 0.95.
+    /// Share of each joint's URDF velocity limit used.
     pub velocity_scale: f64,
-    /// Joint acceleration limit, rad/s^2 (the sim accepts 8). Default 6.
+    /// Joint acceleration limit, rad/s^2 (the sim accepts 8).
     pub accel_limit: f64,
 }
 
@@ -153,9 +153,9 @@ impl Default for TimingSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ValidationSettings {
-    /// Largest joint step between checked states, degrees. Default 1.
+    /// Largest joint step between checked states, degrees.
     pub max_step_deg: f64,
-    /// Clearance every checked state must keep, metres. Default 0.
+    /// Clearance every checked state must keep, metres.
     pub clearance_m: f64,
 }
 
@@ -193,7 +193,7 @@ struct File {
     validation: ValidationSettings,
     #[serde(default)]
     barrier: Vec<BarrierSettings>,
-    /// Planning time allowed when a request gives none, milliseconds. Default 2000.
+    /// Planning time allowed when a request gives none, milliseconds.
     #[serde(default = "default_deadline")]
     default_deadline_ms: u64,
 }
@@ -267,24 +267,18 @@ impl PlannerSettings {
                 .collect(),
             default_deadline_ms: f.default_deadline_ms,
         };
-        s.validate()
-            .map_err(|(field, message)| SettingsError::new(file, &field, message))?;
+        s.validate(file)?;
         Ok(s)
     }
 
-    fn validate(&self) -> Result<(), (String, String)> {
-        let err = |f: &str, m: String| Err((f.to_string(), m));
+    fn validate(&self, file: &str) -> Result<(), SettingsError> {
+        let r = homearm_settings::Ranges::new(file);
         let t = &self.trajopt;
-        if !(3..=200).contains(&t.waypoints) {
-            return err("trajopt.waypoints", format!("{}: accepted 3 to 200", t.waypoints));
-        }
-        if !(1..=1000).contains(&t.max_iterations) {
-            return err(
-                "trajopt.max_iterations",
-                format!("{}: accepted 1 to 1000", t.max_iterations),
-            );
-        }
-        let positive = [
+        r.count("trajopt.waypoints", t.waypoints, 3, 200)?;
+        r.count("trajopt.max_iterations", t.max_iterations, 1, 1000)?;
+        r.count("trajopt.penalty_rounds", t.penalty_rounds, 1, usize::MAX)?;
+        let any = f64::INFINITY;
+        for (f, v) in [
             ("trajopt.safety_margin_m", t.safety_margin_m),
             ("trajopt.self_margin_m", t.self_margin_m),
             ("trajopt.penalty_zone_m", t.penalty_zone_m),
@@ -298,54 +292,34 @@ impl PlannerSettings {
             ("trajopt.frame_cost", t.frame_cost),
             ("birrt.range_rad", self.birrt.range_rad),
             ("birrt.edge_resolution_rad", self.birrt.edge_resolution_rad),
-            ("timing.velocity_scale", self.timing.velocity_scale),
             ("timing.accel_limit", self.timing.accel_limit),
-            ("validation.max_step_deg", self.validation.max_step_deg),
-        ];
-        for (f, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return err(f, format!("{v}: must be a finite number above 0"));
-            }
+        ] {
+            r.positive(f, v, any)?;
         }
-        if !(t.nominal_cost.is_finite() && t.nominal_cost >= 0.0) {
-            return err(
-                "trajopt.nominal_cost",
-                format!("{}: must be 0 or more", t.nominal_cost),
-            );
-        }
-        if !(t.penalty_growth.is_finite() && t.penalty_growth > 1.0) {
-            return err(
-                "trajopt.penalty_growth",
-                format!("{}: must be above 1", t.penalty_growth),
-            );
-        }
-        if t.penalty_rounds == 0 {
-            return err("trajopt.penalty_rounds", "0: at least 1".into());
-        }
-        if self.timing.velocity_scale > 1.0 {
-            return err(
-                "timing.velocity_scale",
-                format!("{}: at most 1 (the URDF limit)", self.timing.velocity_scale),
-            );
-        }
-        if self.validation.max_step_deg > 5.0 {
-            return err(
-                "validation.max_step_deg",
-                format!("{}: at most 5 degrees", self.validation.max_step_deg),
-            );
-        }
-        if !(self.validation.clearance_m.is_finite() && self.validation.clearance_m >= 0.0) {
-            return err("validation.clearance_m", "must be 0 or more metres".into());
-        }
-        if !(self.birrt.clearance_m.is_finite() && self.birrt.clearance_m >= 0.0) {
-            return err("birrt.clearance_m", "must be 0 or more metres".into());
-        }
-        if self.birrt.max_nodes < 2 {
-            return err("birrt.max_nodes", "at least 2".into());
-        }
-        if self.default_deadline_ms == 0 {
-            return err("default_deadline_ms", "0: must be above 0".into());
-        }
+        r.within("trajopt.nominal_cost", t.nominal_cost, 0.0, f64::MAX)?;
+        r.above("trajopt.penalty_growth", t.penalty_growth, 1.0, any)?;
+        // At most the URDF limit.
+        r.positive("timing.velocity_scale", self.timing.velocity_scale, 1.0)?;
+        r.positive("validation.max_step_deg", self.validation.max_step_deg, 5.0)?;
+        r.within(
+            "validation.clearance_m",
+            self.validation.clearance_m,
+            0.0,
+            f64::MAX,
+        )?;
+        r.within("birrt.clearance_m", self.birrt.clearance_m, 0.0, f64::MAX)?;
+        r.count("birrt.max_nodes", self.birrt.max_nodes, 2, usize::MAX)?;
+        r.count(
+            "default_deadline_ms",
+            self.default_deadline_ms as usize,
+            1,
+            usize::MAX,
+        )?;
+        self.validate_seeds_and_barriers(&r)
+    }
+
+    fn validate_seeds_and_barriers(&self, r: &homearm_settings::Ranges<'_>) -> Result<(), SettingsError> {
+        let err = |f: &str, m: String| Err(r.error(f, m));
         let mut names = std::collections::BTreeSet::new();
         for (i, s) in self.seeds.iter().enumerate() {
             let f = format!("seed[{i}]");

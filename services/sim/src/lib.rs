@@ -147,17 +147,34 @@ pub struct Sim {
 
 const G: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
 
+/// Why a simulator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("initial configuration has {given} values; the model has {dof}")]
+    InitialConfiguration { given: usize, dof: usize },
+    /// A link or joint the hands need is missing from the model.
+    #[error(transparent)]
+    Model(#[from] homearm_urdf::ModelError),
+    #[error("{0}: a finger joint without a variable (neither actuated nor mimicking one)")]
+    Finger(String),
+}
+
 impl Sim {
     /// A simulator of `robot` in `scene`, starting at `q0` (model variables), seeded for noise.
-    pub fn new(robot: Robot, scene: Scene, params: SimParams, q0: &[f64], seed: u64) -> Result<Self, String> {
+    pub fn new(
+        robot: Robot,
+        scene: Scene,
+        params: SimParams,
+        q0: &[f64],
+        seed: u64,
+    ) -> Result<Self, SimError> {
         use rand::SeedableRng;
         let m = &robot.model;
         if q0.len() != m.dof() {
-            return Err(format!(
-                "initial configuration has {} values; the model has {}",
-                q0.len(),
-                m.dof()
-            ));
+            return Err(SimError::InitialConfiguration {
+                given: q0.len(),
+                dof: m.dof(),
+            });
         }
         let mut joints = Vec::new();
         for (v, &j) in m.variables.iter().enumerate() {
@@ -185,17 +202,15 @@ impl Sim {
                 },
             )));
         }
-        let hand = |side: &str| -> Result<Hand, String> {
-            let link = |n: &str| m.require_link(&format!("{side}_{n}")).map_err(|e| e.to_string());
-            let joint = |n: &str| m.require_joint(&format!("{side}_{n}")).map_err(|e| e.to_string());
-            let var = |n: &str| -> Result<usize, String> {
-                let j = m
-                    .require_joint(&format!("{side}_{n}"))
-                    .map_err(|e| e.to_string())?;
+        let hand = |side: &str| -> Result<Hand, SimError> {
+            let link = |n: &str| m.require_link(&format!("{side}_{n}"));
+            let joint = |n: &str| m.require_joint(&format!("{side}_{n}"));
+            let var = |n: &str| -> Result<usize, SimError> {
+                let j = m.require_joint(&format!("{side}_{n}"))?;
                 m.joints[j]
                     .variable
                     .or(m.joints[j].mimic.and_then(|mm| m.joints[mm.leader].variable))
-                    .ok_or("finger joint without variable".into())
+                    .ok_or_else(|| SimError::Finger(m.joints[j].name.clone()))
             };
             Ok(Hand {
                 target: FINGER_OPEN,
