@@ -29,15 +29,11 @@ impl Checks<'_> {
         }
     }
 
+    /// A length in `lo..=hi` metres (the range check every settings file uses).
     fn range(&self, field: String, v: f64, (lo, hi): (f64, f64)) -> Result<(), SceneError> {
-        if v.is_finite() && v >= lo && v <= hi {
-            Ok(())
-        } else {
-            Err(self.err(
-                field,
-                format!("{v} is outside {lo}..={hi} m (lengths are in metres)"),
-            ))
-        }
+        homearm_settings::Ranges::new(self.file)
+            .within(&field, v, lo, hi)
+            .map_err(|e| self.err(field, format!("{} (metres)", e.message)))
     }
 }
 
