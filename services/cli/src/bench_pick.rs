@@ -95,7 +95,7 @@ pub fn bench_pick(
             },
         );
         down(&sys, Duration::from_secs(10))?;
-        let r = r.map_err(LifecycleError::Failed)?;
+        let r = r.map_err(|e| LifecycleError::Failed(e.to_string()))?;
         if r.outcome == PickOutcome::Success {
             successes += 1;
         } else {

@@ -264,7 +264,7 @@ pub fn plot_histogram(
     runs: &[Run],
     planners: &[PlannerChoice],
     starts: &[String],
-) -> Result<(), String> {
+) -> Result<(), crate::plots::PlotError> {
     let edges = [
         0.0, 10.0, 25.0, 50.0, 100.0, 250.0, 1000.0, 2000.0, 5000.0, 10000.0,
     ];

@@ -8,7 +8,7 @@ use hdrhistogram::Histogram;
 use homearm_ipc_types::sim::DepthFrame;
 use homearm_ipc_types::system::Ping;
 use homearm_ipc_types::{Payload, Source};
-use homearm_runtime::{Control, IpcConfig, LoopMode, Publisher, Runtime, Subscriber, run_loop};
+use homearm_runtime::{Control, IpcConfig, LoopMode, Publisher, Runtime, RuntimeError, Subscriber, run_loop};
 use serde_json::{Value, json};
 
 /// Which payload travels.
@@ -109,19 +109,32 @@ impl RttStats {
     }
 }
 
+/// Why a latency measurement could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum LatencyError {
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("the echo process: {0}")]
+    Echo(String),
+    #[error("the histogram: {0}")]
+    Histogram(String),
+    #[error(transparent)]
+    Plot(#[from] crate::plots::PlotError),
+}
+
 /// The echo side: answers every ping with a pong carrying the ping's stamp as its source stamp.
 /// Runs until SIGTERM/SIGINT.
-pub fn pong(ipc: &IpcConfig, probe: Probe, mode: LoopMode) -> Result<(), String> {
-    let rt = Runtime::new(ipc, "latency-pong", Source::Tool, 0).map_err(|e| e.to_string())?;
+pub fn pong(ipc: &IpcConfig, probe: Probe, mode: LoopMode) -> Result<(), LatencyError> {
+    let rt = Runtime::new(ipc, "latency-pong", Source::Tool, 0)?;
     match probe {
         Probe::Small => echo::<Ping>(&rt, &rt.names.ping(), &rt.names.pong(), mode),
         Probe::Depth => echo::<DepthFrame>(&rt, &rt.names.ping_depth(), &rt.names.pong_depth(), mode),
     }
 }
 
-fn echo<T: ProbePayload>(rt: &Runtime, ping: &str, pong: &str, mode: LoopMode) -> Result<(), String> {
-    let sub: Subscriber<T> = rt.subscriber(ping).map_err(|e| e.to_string())?;
-    let publ: Publisher<T> = rt.publisher(pong).map_err(|e| e.to_string())?;
+fn echo<T: ProbePayload>(rt: &Runtime, ping: &str, pong: &str, mode: LoopMode) -> Result<(), LatencyError> {
+    let sub: Subscriber<T> = rt.subscriber(ping)?;
+    let publ: Publisher<T> = rt.publisher(pong)?;
     publ.set_notify(mode == LoopMode::WaitSet);
     run_loop(rt, &[&sub], None, mode, |_| {
         let mut stamps = Vec::new();
@@ -131,9 +144,8 @@ fn echo<T: ProbePayload>(rt: &Runtime, ping: &str, pong: &str, mode: LoopMode) -
             publ.publish_reusing(&rt.clock, s, T::prepare)?;
         }
         Ok(Control::Continue)
-    })
-    .map(|_| ())
-    .map_err(|e| e.to_string())
+    })?;
+    Ok(())
 }
 
 /// The timing side, in this process: `n` round trips after a warm-up. A round trip runs from just
@@ -144,43 +156,47 @@ fn ping_run<T: ProbePayload>(
     pong: &str,
     mode: LoopMode,
     n: usize,
-) -> Result<RttStats, String> {
-    let publ: Publisher<T> = rt.publisher(ping).map_err(|e| e.to_string())?;
+) -> Result<RttStats, LatencyError> {
+    let publ: Publisher<T> = rt.publisher(ping)?;
     // Busy-polling peers need no wake-up: skip the notification's system call.
     publ.set_notify(mode == LoopMode::WaitSet);
-    let sub: Subscriber<T> = rt.subscriber(pong).map_err(|e| e.to_string())?;
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).map_err(|e| e.to_string())?;
+    let sub: Subscriber<T> = rt.subscriber(pong)?;
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
+        .map_err(|e| LatencyError::Histogram(e.to_string()))?;
     // Warm-up: until the echo process answers, then a few hundred more round trips.
     let t0 = Instant::now();
     let mut answered = 0;
     while answered < 200 {
-        publ.publish_reusing(&rt.clock, 0, T::prepare)
-            .map_err(|e| e.to_string())?;
+        publ.publish_reusing(&rt.clock, 0, T::prepare)?;
         if wait_for_any(&sub, mode, Duration::from_millis(20))? {
             answered += 1;
         }
         if t0.elapsed() > Duration::from_secs(10) {
-            return Err("the echo process did not answer within 10 s".into());
+            return Err(LatencyError::Echo("did not answer within 10 s".into()));
         }
     }
     for _ in 0..n {
         let before = rt.clock.now_ns();
-        publ.publish_reusing(&rt.clock, 0, T::prepare)
-            .map_err(|e| e.to_string())?;
+        publ.publish_reusing(&rt.clock, 0, T::prepare)?;
         if !wait_for_any(&sub, mode, Duration::from_secs(1))? {
-            return Err("a ping got no pong within 1 s".into());
+            return Err(LatencyError::Echo("a ping got no pong within 1 s".into()));
         }
         let rtt = rt.clock.now_ns() - before;
-        hist.record(rtt.max(1)).map_err(|e| e.to_string())?;
+        hist.record(rtt.max(1))
+            .map_err(|e| LatencyError::Histogram(e.to_string()))?;
     }
     Ok(RttStats::from(&hist))
 }
 
 /// Waits until at least one message arrives (consuming everything queued).
-fn wait_for_any<T: Payload>(sub: &Subscriber<T>, mode: LoopMode, limit: Duration) -> Result<bool, String> {
+fn wait_for_any<T: Payload>(
+    sub: &Subscriber<T>,
+    mode: LoopMode,
+    limit: Duration,
+) -> Result<bool, RuntimeError> {
     let t0 = Instant::now();
     loop {
-        if sub.receive(|_| {}).map_err(|e| e.to_string())? > 0 {
+        if sub.receive(|_| {})? > 0 {
             return Ok(true);
         }
         if t0.elapsed() > limit {
@@ -262,14 +278,15 @@ impl Drop for EchoProcess {
 }
 
 /// Measures one case with a fresh echo process under its own prefix; returns the statistics.
-pub fn measure(case: &Case, n: usize) -> Result<RttStats, String> {
+pub fn measure(case: &Case, n: usize) -> Result<RttStats, LatencyError> {
     // Online CPUs, not `available_parallelism` (which shrinks to 1 once this process is pinned).
     // SAFETY: sysconf has no preconditions.
     let cpus = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
     let (ping_cpu, pong_cpu) = (case.ping_cpu % cpus, case.pong_cpu % cpus);
     let prefix = format!("lat{}_{}", std::process::id(), case.key);
     let ipc = IpcConfig::new(&prefix);
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let exe =
+        std::env::current_exe().map_err(|e| LatencyError::Echo(format!("cannot find this program: {e}")))?;
     let child = Command::new(exe)
         .args([
             "latency",
@@ -285,11 +302,11 @@ pub fn measure(case: &Case, n: usize) -> Result<RttStats, String> {
         ])
         .stdin(Stdio::null())
         .spawn()
-        .map_err(|e| format!("cannot start the echo process: {e}"))?;
+        .map_err(|e| LatencyError::Echo(format!("cannot start: {e}")))?;
     let echo = EchoProcess(child);
     pin_to_cpu(ping_cpu);
     let result = {
-        let rt = Runtime::new(&ipc, "latency-ping", Source::Tool, 0).map_err(|e| e.to_string())?;
+        let rt = Runtime::new(&ipc, "latency-ping", Source::Tool, 0)?;
         match case.probe {
             Probe::Small => ping_run::<Ping>(&rt, &rt.names.ping(), &rt.names.pong(), case.mode, n),
             Probe::Depth => {
@@ -308,7 +325,7 @@ pub fn transport(
     n_depth: usize,
     only: Option<&str>,
     mut progress: impl FnMut(&str),
-) -> Result<(Value, Vec<(String, RttStats)>), String> {
+) -> Result<(Value, Vec<(String, RttStats)>), LatencyError> {
     let mut obj = serde_json::Map::new();
     let mut all = Vec::new();
     for c in CASES.iter().filter(|c| only.is_none_or(|o| o == c.key)) {
@@ -329,7 +346,7 @@ pub fn transport(
 }
 
 /// Draws p50/p90/p99/max per case, log scale.
-pub fn plot(path: &std::path::Path, rows: &[(String, RttStats)]) -> Result<(), String> {
+pub fn plot(path: &std::path::Path, rows: &[(String, RttStats)]) -> Result<(), crate::plots::PlotError> {
     use crate::plots::{Series, grouped_bars_log};
     let cats: Vec<String> = rows.iter().map(|(k, _)| k.clone()).collect();
     let pick = |f: fn(&RttStats) -> f64| rows.iter().map(|(_, s)| f(s)).collect();

@@ -200,9 +200,20 @@ fn trajopt_members(system: &System, model: &PickModel) -> Vec<String> {
         .collect()
 }
 
+/// Why a pick could not run (how a pick that ran ended is its report's outcome).
+#[derive(Debug, thiserror::Error)]
+pub enum PickError {
+    #[error(transparent)]
+    Model(#[from] homearm_pick::ModelError),
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("the pick's trace: {0}")]
+    Trace(#[from] crate::recording::RecordingError),
+}
+
 /// Runs one pick on a running system.
-pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickReport, String> {
-    let model = PickModel::load(config_dir).map_err(|e| e.to_string())?;
+pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickReport, PickError> {
+    let model = PickModel::load(config_dir)?;
     let start = PickStart {
         target: o.target.clone(),
         arm: o.arm,
@@ -210,7 +221,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         members: trajopt_members(system, &model),
         id_base: (std::process::id() as u64) << 32,
     };
-    let ports = Ports::new(system).map_err(|e| e.to_string())?;
+    let ports = Ports::new(system)?;
     let mut trace = o.trace.as_ref().map(|_| Trace {
         prefix: system.config.ipc.prefix.clone(),
         messages: Vec::new(),
@@ -218,7 +229,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
     });
     let now = ports.rt.clock.now_ns();
     if let Some(t) = trace.as_mut() {
-        let json = serde_json::to_vec(&start).map_err(|e| e.to_string())?;
+        let json = serde_json::to_vec(&start).expect("a pick start serialises");
         t.push(START_TOPIC, PICK_START_TYPE, now, json);
     }
     let (mut policy, mut out) = PickPolicy::new(model, start, now);
@@ -235,13 +246,12 @@ fn drive(
     policy: &mut PickPolicy,
     out: &mut Vec<Command>,
     trace: &mut Option<Trace>,
-) -> Result<PickReport, String> {
-    let e = |e: RuntimeError| e.to_string();
+) -> Result<PickReport, RuntimeError> {
     let mut inputs = Vec::new();
     loop {
         let now = ports.rt.clock.now_ns();
         for c in out.drain(..) {
-            ports.publish(&c).map_err(e)?;
+            ports.publish(&c)?;
             if let Some(t) = trace.as_mut() {
                 t.command(now, &c);
             }
@@ -251,7 +261,7 @@ fn drive(
         }
         let _ = ports.rt.node().wait(Duration::from_micros(200));
         let wants = policy.wants().map_or(0, |w| w.mask);
-        ports.drain(wants, &mut inputs).map_err(e)?;
+        ports.drain(wants, &mut inputs)?;
         if inputs.is_empty()
             && policy
                 .wants()
@@ -298,7 +308,7 @@ pub fn pick_with_system(
     if !running {
         crate::lifecycle::up_detached(&sys, STARTUP)?;
     }
-    let r = pick(&sys, config_dir, o).map_err(LifecycleError::Failed);
+    let r = pick(&sys, config_dir, o).map_err(|e| LifecycleError::Failed(e.to_string()));
     if !running {
         crate::lifecycle::down(&sys, Duration::from_secs(10))?;
     }

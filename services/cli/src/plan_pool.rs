@@ -10,7 +10,7 @@ use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace, SC
 use homearm_planner::pool::{PoolAsk, RaceTally};
 use homearm_planner::race::RaceResult;
 use homearm_planner::{Method, PlannerSettings, wire};
-use homearm_runtime::{Publisher, Runtime, Subscriber};
+use homearm_runtime::{Publisher, Runtime, RuntimeError, Subscriber};
 
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
 use crate::plan_cli::{PlannerChoice, Prepared};
@@ -51,7 +51,7 @@ pub fn plan_through_pool(
     if started_here {
         down(system, Duration::from_secs(10))?;
     }
-    result.map_err(LifecycleError::Failed)
+    result.map_err(|e| LifecycleError::Failed(e.to_string()))
 }
 
 /// The pool members of `system` that run `kind` (a [`PlannerKind`] code) with `settings` (the
@@ -114,24 +114,17 @@ pub struct Raced {
 }
 
 impl PoolClient {
-    pub fn new(system: &System) -> Result<Self, String> {
+    pub fn new(system: &System) -> Result<Self, RuntimeError> {
         let rt = Runtime::new(
             &system.config.ipc,
             &format!("plan-cli-{}", std::process::id()),
             Source::Tool,
             0,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         Ok(Self {
-            requests: rt
-                .publisher::<PlanRequest>(&rt.names.plan_request())
-                .map_err(|e| e.to_string())?,
-            results: rt
-                .subscriber::<PlanResult>(&rt.names.plan_result())
-                .map_err(|e| e.to_string())?,
-            reports: rt
-                .subscriber::<PoolRace>(&rt.names.pool_race())
-                .map_err(|e| e.to_string())?,
+            requests: rt.publisher::<PlanRequest>(&rt.names.plan_request())?,
+            results: rt.subscriber::<PlanResult>(&rt.names.plan_result())?,
+            reports: rt.subscriber::<PoolRace>(&rt.names.pool_race())?,
             rt,
             races: 0,
         })
@@ -145,7 +138,7 @@ impl PoolClient {
         kind: u32,
         members: &[(String, Method)],
         deadline: Duration,
-    ) -> Result<Raced, String> {
+    ) -> Result<Raced, RuntimeError> {
         self.races += 1;
         race_on(self, p, kind, members, deadline)
     }
@@ -159,7 +152,7 @@ pub fn race(
     kind: u32,
     members: &[(String, Method)],
     deadline: Duration,
-) -> Result<(RaceResult, f64, Vec<u32>), String> {
+) -> Result<(RaceResult, f64, Vec<u32>), RuntimeError> {
     let r = PoolClient::new(system)?.race(p, kind, members, deadline)?;
     Ok((r.result, r.kill_ms, r.killed))
 }
@@ -170,26 +163,24 @@ fn race_on(
     kind: u32,
     members: &[(String, Method)],
     deadline: Duration,
-) -> Result<Raced, String> {
+) -> Result<Raced, RuntimeError> {
     let (rt, requests, results, reports) = (&c.rt, &c.requests, &c.results, &c.reports);
     // Results and reports of earlier races are not this one's.
-    results.receive(|_| {}).map_err(|e| e.to_string())?;
-    reports.receive(|_| {}).map_err(|e| e.to_string())?;
+    results.receive(|_| {})?;
+    reports.receive(|_| {})?;
     let request_id = (std::process::id() as u64) << 32 | ((rt.clock.now_ns() + c.races) & 0xffff_ffff);
     let methods = members.iter().map(|(_, m)| m.clone()).collect();
     let mut tally = RaceTally::new(request_id, methods, p.seed_names.clone());
     let began = Instant::now();
-    requests
-        .publish(&rt.clock, 0, |r| {
-            p.fill(request_id, kind, deadline.as_nanos() as u64, r)
-        })
-        .map_err(|e| e.to_string())?;
+    requests.publish(&rt.clock, 0, |r| {
+        p.fill(request_id, kind, deadline.as_nanos() as u64, r)
+    })?;
     let until = began + deadline + GRACE;
     let mut winner_at = None;
     while tally.awaits_answers() && Instant::now() < until {
         let _ = rt.node().wait(Duration::from_micros(200));
         let mut got = Vec::new();
-        results.receive(|r| got.push(*r)).map_err(|e| e.to_string())?;
+        results.receive(|r| got.push(*r))?;
         for r in got {
             tally.answer(&r, began.elapsed().as_secs_f64() * 1e3);
             if tally.has_winner() && winner_at.is_none() {
@@ -202,7 +193,7 @@ fn race_on(
         while !tally.reported() && Instant::now() < until {
             let _ = rt.node().wait(Duration::from_millis(1));
             let mut got = Vec::new();
-            reports.receive(|r| got.push(*r)).map_err(|e| e.to_string())?;
+            reports.receive(|r| got.push(*r))?;
             for r in got {
                 tally.report(&r);
             }

@@ -22,15 +22,26 @@ pub struct Series<'a> {
 }
 
 /// Grouped bars (one group per category, one bar per series) on a log-scale value axis.
+/// A plot that could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot draw: {why}")]
+pub struct PlotError {
+    pub path: std::path::PathBuf,
+    pub why: String,
+}
+
 pub fn grouped_bars_log(
     path: &Path,
     title: &str,
     y_label: &str,
     categories: &[String],
     series: &[Series],
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     register();
-    let e = |x: &dyn std::fmt::Display| format!("{}: cannot draw: {x}", path.display());
+    let e = |x: &dyn std::fmt::Display| PlotError {
+        path: path.to_path_buf(),
+        why: x.to_string(),
+    };
     let root = BitMapBackend::new(path, (1100, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
     let all: Vec<f64> = series

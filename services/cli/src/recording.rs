@@ -108,6 +108,37 @@ pub fn header_of(bytes: &[u8]) -> Option<Header> {
     })
 }
 
+/// Why a recording could not be made or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error(transparent)]
+    Runtime(#[from] homearm_runtime::RuntimeError),
+    /// A topic asked for that the system does not have.
+    #[error(transparent)]
+    Topics(#[from] InputError),
+    #[error("{path}: {source}")]
+    File {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: writing MCAP: {source}")]
+    Mcap {
+        path: std::path::PathBuf,
+        #[source]
+        source: mcap::McapError,
+    },
+}
+
+impl RecordingError {
+    fn mcap(path: &Path) -> impl FnOnce(mcap::McapError) -> Self + '_ {
+        move |source| Self::Mcap {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
+
 /// Records `topics` of the system under `ipc` into `out` until `stop` says so or SIGINT /
 /// SIGTERM arrives. `stop` is called once per poll cycle with `None` (the first call comes once
 /// every topic is subscribed) and once per recorded message with its topic and bytes. Whatever is
@@ -119,20 +150,17 @@ pub fn record(
     out: &Path,
     topics: &[String],
     mut stop: impl FnMut(Option<(&str, &[u8])>) -> bool,
-) -> Result<RecordSummary, String> {
-    let rt = Runtime::new(ipc, &format!("recorder-{}", std::process::id()), Source::Tool, 0)
-        .map_err(|e| e.to_string())?;
-    let chosen = select_topics(rt.names.all(), topics).map_err(|e| e.0)?;
-    let taps: Vec<Box<dyn Tap>> = chosen
-        .iter()
-        .map(|t| tap(&rt, t))
-        .collect::<Result<_, _>>()
-        .map_err(|e| e.to_string())?;
+) -> Result<RecordSummary, RecordingError> {
+    let rt = Runtime::new(ipc, &format!("recorder-{}", std::process::id()), Source::Tool, 0)?;
+    let chosen = select_topics(rt.names.all(), topics)?;
+    let taps: Vec<Box<dyn Tap>> = chosen.iter().map(|t| tap(&rt, t)).collect::<Result<_, _>>()?;
     let tmp = out.with_extension("mcap.partial");
     let mut w = create_writer(&tmp)?;
     let mut channels = Vec::new();
     for t in &chosen {
-        channels.push(add_channel(&mut w, &t.name, t.type_name, &ipc.prefix)?);
+        channels.push(
+            add_channel(&mut w, &t.name, t.type_name, &ipc.prefix).map_err(RecordingError::mcap(&tmp))?,
+        );
     }
     let mut summary = RecordSummary {
         file: out.to_path_buf(),
@@ -142,7 +170,7 @@ pub fn record(
     // a recording holds the traffic from its start on, so older samples are left out.
     let started_ns = rt.clock.now_ns();
     let mut seq = 0u32;
-    let result: Result<(), String> = (|| {
+    let result: Result<(), RecordingError> = (|| {
         let mut done = false;
         let mut last_pass = false;
         loop {
@@ -171,7 +199,7 @@ pub fn record(
                         publish_time: h.stamp_ns,
                     };
                     if let Err(e) = w.write_to_known_channel(&header, bytes) {
-                        err = Some(e.to_string());
+                        err = Some(e);
                     }
                     let name = &tp.topic().name;
                     *summary.messages.entry(name.clone()).or_default() += 1;
@@ -181,20 +209,22 @@ pub fn record(
                     if stop(Some((name, bytes))) {
                         done = true;
                     }
-                })
-                .map_err(|e| e.to_string())?;
+                })?;
                 if let Some(e) = err {
-                    return Err(e);
+                    return Err(RecordingError::mcap(&tmp)(e));
                 }
             }
         }
         Ok(())
     })();
-    let finished = result.and_then(|()| w.finish().map(|_| ()).map_err(|e| e.to_string()));
+    let finished = result.and_then(|()| w.finish().map(|_| ()).map_err(RecordingError::mcap(&tmp)));
     drop(w);
     match finished {
         Ok(()) => {
-            std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))?;
+            std::fs::rename(&tmp, out).map_err(|source| RecordingError::File {
+                path: out.to_path_buf(),
+                source,
+            })?;
             Ok(summary)
         }
         Err(e) => {
@@ -207,35 +237,40 @@ pub fn record(
 type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
 
 /// A recording's writer on a new file `path` (chunked, zstd, indexed).
-fn create_writer(path: &Path) -> Result<McapWriter, String> {
-    let file = std::fs::File::create(path).map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
+fn create_writer(path: &Path) -> Result<McapWriter, RecordingError> {
+    let file = std::fs::File::create(path).map_err(|source| RecordingError::File {
+        path: path.to_path_buf(),
+        source,
+    })?;
     mcap::WriteOptions::new()
         .profile("homearm")
         .library(concat!("homearm ", env!("CARGO_PKG_VERSION")))
         .create(BufWriter::new(file))
-        .map_err(|e| e.to_string())
+        .map_err(RecordingError::mcap(path))
 }
 
 /// A channel for `topic` (full name) of payload `type_name`; its id.
-fn add_channel(w: &mut McapWriter, topic: &str, type_name: &str, prefix: &str) -> Result<u16, String> {
+fn add_channel(
+    w: &mut McapWriter,
+    topic: &str,
+    type_name: &str,
+    prefix: &str,
+) -> Result<u16, mcap::McapError> {
     let schema_text = format!(
         "{} ({} bytes, #[repr(C)], little endian; see ipc-types)",
         type_name,
         payload_size(type_name)
     );
-    let sid = w
-        .add_schema(type_name, MESSAGE_ENCODING, schema_text.as_bytes())
-        .map_err(|e| e.to_string())?;
+    let sid = w.add_schema(type_name, MESSAGE_ENCODING, schema_text.as_bytes())?;
     let meta = BTreeMap::from([("prefix".to_string(), prefix.to_string())]);
     w.add_channel(sid, topic, MESSAGE_ENCODING, &meta)
-        .map_err(|e| e.to_string())
 }
 
 /// Writes `messages` (read from a recording, a part of one, say) as a recording at `out`: in the
 /// same format as [`record`], complete or not at all.
-pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), String> {
+pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), RecordingError> {
     let tmp = out.with_extension("mcap.partial");
-    let written = (|| -> Result<(), String> {
+    let written = (|| -> Result<(), RecordingError> {
         let mut w = create_writer(&tmp)?;
         let mut channels: BTreeMap<&str, u16> = BTreeMap::new();
         for (seq, m) in messages.iter().enumerate() {
@@ -243,7 +278,8 @@ pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), String> 
                 Some(id) => *id,
                 None => {
                     let prefix = m.topic.split_once('/').map_or("", |x| x.0);
-                    let id = add_channel(&mut w, &m.topic, &m.type_name, prefix)?;
+                    let id = add_channel(&mut w, &m.topic, &m.type_name, prefix)
+                        .map_err(RecordingError::mcap(&tmp))?;
                     channels.insert(&m.topic, id);
                     id
                 }
@@ -255,12 +291,15 @@ pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), String> 
                 publish_time: m.publish_time,
             };
             w.write_to_known_channel(&header, &m.data)
-                .map_err(|e| e.to_string())?;
+                .map_err(RecordingError::mcap(&tmp))?;
         }
-        w.finish().map(|_| ()).map_err(|e| e.to_string())
+        w.finish().map(|_| ()).map_err(RecordingError::mcap(&tmp))
     })();
     match written {
-        Ok(()) => std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display())),
+        Ok(()) => std::fs::rename(&tmp, out).map_err(|source| RecordingError::File {
+            path: out.to_path_buf(),
+            source,
+        }),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             Err(e)

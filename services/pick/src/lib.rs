@@ -27,6 +27,37 @@ pub mod replay;
 pub use io::{Command, Event, Input, Kind, Wants};
 pub use policy::{PickModel, PickPolicy, PickStart};
 
+impl Serialize for PickReport {
+    /// The `homearm pick --json` document.
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.json().serialize(s)
+    }
+}
+
+impl std::fmt::Display for PickReport {
+    /// The `homearm pick` line: outcome, object, lift, the stages' times, and why on a failure.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let stages: Vec<String> = STAGES
+            .iter()
+            .filter_map(|s| self.stages_ms.get(s).map(|ms| format!("{s} {ms:.0}")))
+            .collect();
+        write!(f, "{}", self.outcome.name())?;
+        if let Some(o) = self.object {
+            write!(f, " ({} {})", o.label.as_str().unwrap_or(""), o.id)?;
+        }
+        write!(
+            f,
+            ": lifted {:.3} m; stages ms: {}",
+            self.lifted_m,
+            stages.join(", ")
+        )?;
+        if !self.detail.is_empty() {
+            write!(f, "; {}", self.detail)?;
+        }
+        Ok(())
+    }
+}
+
 /// A pick option the policy cannot take (`--object ''`, an unknown arm).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]

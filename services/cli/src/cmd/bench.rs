@@ -223,7 +223,7 @@ impl Triangles {
                 &cats,
                 &series,
             )
-            .map_err(Failure::Failed)?;
+            .map_err(|e| Failure::Failed(e.to_string()))?;
         }
         if json {
             print_json(&v);
@@ -308,7 +308,7 @@ impl Table2 {
         }
         if let Some(path) = &plot {
             bench_plan::plot_histogram(path, "Table II: planning times", &runs, &planners, &o.starts)
-                .map_err(Failure::Failed)?;
+                .map_err(|e| Failure::Failed(e.to_string()))?;
         }
         if json {
             print_json(&v);

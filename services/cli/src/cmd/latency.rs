@@ -170,9 +170,9 @@ impl Transport {
         homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
         let (v, rows) =
             homearm_cli::latency::transport(n, n_depth, case.as_deref(), |k| eprintln!("measuring {k} ..."))
-                .map_err(Failure::Failed)?;
+                .map_err(|e| Failure::Failed(e.to_string()))?;
         if let Some(p) = &plot {
-            homearm_cli::latency::plot(p, &rows).map_err(Failure::Failed)?;
+            homearm_cli::latency::plot(p, &rows).map_err(|e| Failure::Failed(e.to_string()))?;
         }
         if json {
             print_json(&v);
@@ -218,7 +218,7 @@ impl Pong {
             .ok_or_else(|| InputError(format!("--mode '{mode}': accepted busy, waitset")))?;
         homearm_cli::latency::pin_to_cpu(cpu);
         homearm_cli::latency::pong(&homearm_runtime::IpcConfig::new(&prefix), probe, mode)
-            .map_err(Failure::Failed)?;
+            .map_err(|e| Failure::Failed(e.to_string()))?;
         Ok(())
     }
 }

@@ -52,28 +52,10 @@ impl Pick {
             trace: record,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
-        let v = r.json();
         if json {
-            print_json(&v);
+            print_json(&serde_json::to_value(&r).expect("serialisable"));
         } else {
-            let stages: Vec<String> = pick::STAGES
-                .iter()
-                .filter_map(|s| r.stages_ms.get(s).map(|ms| format!("{s} {ms:.0}")))
-                .collect();
-            println!(
-                "{}{}: lifted {:.3} m; stages ms: {}{}",
-                r.outcome.name(),
-                r.object
-                    .map(|o| format!(" ({} {})", o.label.as_str().unwrap_or(""), o.id))
-                    .unwrap_or_default(),
-                r.lifted_m,
-                stages.join(", "),
-                if r.detail.is_empty() {
-                    String::new()
-                } else {
-                    format!("; {}", r.detail)
-                }
-            );
+            println!("{r}");
         }
         if r.outcome != pick::PickOutcome::Success {
             return Err(Failure::Quiet);

@@ -46,7 +46,10 @@ impl Record {
             }
             deadline.is_some_and(|d| std::time::Instant::now() >= d)
         })
-        .map_err(Failure::Failed)?;
+        .map_err(|e| match e {
+            homearm_cli::recording::RecordingError::Topics(i) => Failure::Input(i),
+            e => Failure::Failed(e.to_string()),
+        })?;
         if json {
             print_json(&serde_json::to_value(&summary).expect("serialisable"));
         } else {
