@@ -37,6 +37,10 @@ pub struct Life {
 /// Heartbeat period of every service (see `homearm_runtime::HEARTBEAT_PERIOD`), ns.
 const HEARTBEAT_NS: u64 = 20_000_000;
 
+/// How long after a `Stopping` heartbeat the recorder may still log what the instance sent
+/// before it, ns (one recorder pass takes well under this).
+const STOP_GRACE_NS: u64 = HEARTBEAT_NS;
+
 /// The lives of service `name` in a recording, in order.
 pub fn lives(recording: &[Recorded], name: &str) -> Vec<Life> {
     let mut lives: Vec<Life> = Vec::new();
@@ -75,12 +79,16 @@ pub fn lives(recording: &[Recorded], name: &str) -> Vec<Life> {
     }
     for l in &mut lives {
         let pid = l.pid.expect("heartbeat lives have pids");
-        let end = [killed.get(&pid), stopped.get(&pid)]
-            .into_iter()
-            .flatten()
-            .copied()
-            .filter(|&t| t >= l.first_ns)
-            .min();
+        // A clean stop's last messages were sent before its `Stopping` heartbeat, but the
+        // recorder, draining topic by topic, may log them just after it: they are still its.
+        let end = [
+            killed.get(&pid).copied(),
+            stopped.get(&pid).map(|&t| t + STOP_GRACE_NS),
+        ]
+        .into_iter()
+        .flatten()
+        .filter(|&t| t >= l.first_ns)
+        .min();
         if let Some(t) = end {
             l.end_ns = t;
             l.ended = true;

@@ -229,6 +229,33 @@ fn lives_split_inputs_and_excuse_only_an_ended_instances_unfinished_work() {
 /// The recorder may miss a message (a large payload's short buffer while it writes a chunk): the
 /// publisher's sequence numbers skip it in the recording. Replay's answer to it is then excused,
 /// and said so; a missing last answer (no gap to tell) stays a difference.
+/// A clean stop's last input and answer may be logged just after its `Stopping` heartbeat (the
+/// recorder drains topic by topic): they are still the instance's.
+#[test]
+fn what_a_stopping_instance_sent_just_before_its_last_heartbeat_is_still_its() {
+    use homearm_ipc_types::system::ServiceState::{Running, Stopping};
+    let d = scratch("stopping");
+    let file = d.join("stopping.mcap");
+    let ms = 1_000_000;
+    write_mcap(
+        &file,
+        &[
+            ("p/system/heartbeat", 5 * ms, heartbeat(100, Running)),
+            ("p/tool/ping", 10 * ms, ping(1, 10 * ms)),
+            ("p/tool/pong", 11 * ms, pong_of(1, 10 * ms, 100)),
+            ("p/system/heartbeat", 20 * ms, heartbeat(100, Stopping)),
+            ("p/tool/ping", 21 * ms, ping(2, 21 * ms)),
+            ("p/tool/pong", 21 * ms + 10, pong_of(2, 21 * ms, 100)),
+            // Long after the stop: nobody's.
+            ("p/tool/ping", 90 * ms, ping(3, 90 * ms)),
+        ],
+    );
+    let report = replay(&mut Doubler, &read_recording(&file).unwrap(), true).unwrap();
+    assert_eq!((report.lives, report.inputs), (1, 2), "{report:?}");
+    assert_eq!(report.differences, Vec::<String>::new());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
 #[test]
 fn outputs_the_recorder_missed_are_excused_by_their_sequence_gap() {
     let d = scratch("gap");

@@ -51,14 +51,17 @@ impl<'a> Validity<'a> {
         }
     }
 
-    /// Registers a start or goal: if it sits closer than the clearance, states near it need
-    /// less (see [`EndRelief`]).
-    pub fn add_end(&mut self, q: &[f64]) {
-        self.checker.set_configuration(q, &mut self.ws);
-        let c = self
-            .checker
-            .clearance(&self.ws, self.clearance_m, f64::NEG_INFINITY);
-        self.relief.add_end(q, c);
+    /// The motion's start and goals: where one sits closer than the clearance, states near it
+    /// need less (see [`EndRelief`]).
+    pub fn set_ends(&mut self, start: &[f64], goals: &[&[f64]]) {
+        let mut clearance = |q: &[f64]| {
+            self.checker.set_configuration(q, &mut self.ws);
+            self.checker
+                .clearance(&self.ws, self.clearance_m, f64::NEG_INFINITY)
+        };
+        let start = (start, clearance(start));
+        let goals: Vec<(&[f64], f64)> = goals.iter().map(|&g| (g, clearance(g))).collect();
+        self.relief = EndRelief::of_motion(self.clearance_m, start, &goals);
     }
 
     pub fn state(&mut self, q: &[f64]) -> bool {

@@ -605,10 +605,8 @@ impl Planner {
         let clearance = s.birrt.clearance_m.max(s.validation.clearance_m);
         let mut v = Validity::new(&self.checker, clearance, s.birrt.edge_resolution_rad);
         // Near a start or goal closer than that, states keep what the end keeps.
-        v.add_end(start);
-        for (_, g) in goals {
-            v.add_end(g);
-        }
+        let ends: Vec<&[f64]> = goals.iter().map(|(_, g)| g.as_slice()).collect();
+        v.set_ends(start, &ends);
         let r = birrt::plan(&mut v, start, goals, &s.birrt, term);
         plan.iterations = v.checked;
         match r {

@@ -24,6 +24,7 @@ use homearm_collision::{CollisionChecker, LinkContact};
 
 use crate::settings::TrajOptSettings;
 use crate::termination::{Stop, Termination};
+use crate::validity::EndRelief;
 
 /// Interior waypoints stay this far inside the joint limits, so the executor's cubic
 /// interpolation between them cannot overshoot a limit.
@@ -31,9 +32,6 @@ pub const LIMIT_MARGIN_RAD: f64 = 1e-3;
 
 /// A constraint counts as met within this, metres (dense validation then checks the real thing).
 pub const CONSTRAINT_TOL_M: f64 = 1e-3;
-
-/// Waypoints from a fixed end (closer than the margin) to the full safety margin.
-pub const END_RAMP_WAYPOINTS: usize = 3;
 
 /// A Cartesian deviation term: `weight * |p(q_waypoint) - target|^2` for a point of a link, or
 /// with `relative_to`, `weight * |p(q_waypoint) - r(q_waypoint) - target|^2` for the vector to
@@ -322,14 +320,16 @@ impl<'a> TrajOpt<'a> {
             let c = ch.clearance(&self.ws, s.safety_margin_m, f64::NEG_INFINITY);
             end_required[i] = c.clamp(0.0, s.safety_margin_m);
         }
-        // Waypoints ramp up to the full margin over END_RAMP_WAYPOINTS from such an end, so a
-        // cramped grasp approach stays feasible.
-        let required_at = |t: usize| {
-            let ramp = |end: f64, steps: usize| {
-                end + (s.safety_margin_m - end) * (steps as f64 / END_RAMP_WAYPOINTS as f64).min(1.0)
-            };
-            ramp(end_required[0], t).min(ramp(end_required[1], t_count - 1 - t))
-        };
+        // Near such an end the requirement ramps up to the full margin (the planners' one
+        // notion, crate::validity), asked of each waypoint where the seed puts it, so the rows
+        // of a waypoint keep one requirement however the iterates move.
+        // (A free last waypoint's requirement stays the margin: it relaxes nothing.)
+        let relief = EndRelief::of_motion(
+            s.safety_margin_m,
+            (&p.seed[0], end_required[0]),
+            &[(&p.seed[t_count - 1], end_required[1])],
+        );
+        let required_at = |t: usize| relief.required(&p.seed[t]);
         let mut q = vec![0.0; n];
         let mut grad = vec![0.0; n];
         for t in 0..t_count - 1 {
