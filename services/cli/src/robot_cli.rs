@@ -233,25 +233,8 @@ pub fn bench_fk_jacobian(chain: &Chain, rounds: usize, per_round: usize, seed: u
     (means[means.len() / 2], means[means.len() * 99 / 100])
 }
 
-/// Where our robot's settings file is: `--config DIR`, `$HOMEARM_CONFIG`, a `config/` folder
-/// in the current directory or above it, else the one in the source tree this binary came from.
+/// The configuration folder (see [`homearm_runtime::config_dir`]: `--config DIR`,
+/// `$HOMEARM_CONFIG`, a `config/` folder here or above, else the source tree's).
 pub fn config_dir(flag: Option<&Path>) -> PathBuf {
-    if let Some(p) = flag {
-        return p.to_path_buf();
-    }
-    if let Ok(p) = std::env::var("HOMEARM_CONFIG") {
-        return PathBuf::from(p);
-    }
-    if let Ok(mut d) = std::env::current_dir() {
-        loop {
-            let c = d.join("config").join("robot.toml");
-            if c.is_file() {
-                return d.join("config");
-            }
-            if !d.pop() {
-                break;
-            }
-        }
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+    homearm_runtime::config_dir(flag.map(Path::to_path_buf))
 }

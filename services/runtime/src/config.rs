@@ -103,11 +103,24 @@ impl IpcConfig {
 /// Environment variable naming the configuration folder (set by the supervisor for its children).
 pub const ENV_CONFIG: &str = "HOMEARM_CONFIG";
 
-/// A service's configuration folder: `--config DIR`, else `$HOMEARM_CONFIG`, else the source
-/// tree's `config/`.
+/// The configuration folder of every homearm program: `--config DIR`, else `$HOMEARM_CONFIG`,
+/// else a `config/` folder holding `robot.toml` in the current directory or above it, else the
+/// source tree's `config/` (of the tree the binary was built from).
 pub fn config_dir(flag: Option<PathBuf>) -> PathBuf {
-    flag.or_else(|| std::env::var_os(ENV_CONFIG).map(PathBuf::from))
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
+    if let Some(p) = flag.or_else(|| std::env::var_os(ENV_CONFIG).map(PathBuf::from)) {
+        return p;
+    }
+    if let Ok(mut d) = std::env::current_dir() {
+        loop {
+            if d.join("config").join("robot.toml").is_file() {
+                return d.join("config");
+            }
+            if !d.pop() {
+                break;
+            }
+        }
+    }
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
 }
 
 /// A file named on the command line: as given if it exists (or is absolute), else relative to
