@@ -12,10 +12,8 @@ use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, PoolRace};
 use homearm_ipc_types::sim::{Arm, GroundTruth, HandRange, JointState, TrajectoryStatus};
 use homearm_ipc_types::{Payload, Source};
-use homearm_pick::replay::{
-    PICK_START_TYPE, PICK_TICK_TYPE, START_TOPIC, Sequencer, TICK_TOPIC, input_topic,
-};
-use homearm_pick::{Command, Event, Input, Kind, PickModel, PickPolicy, PickStart};
+use homearm_pick::replay::{PICK_START_TYPE, PICK_TICK_TYPE, START_TOPIC, Sequencer, TICK_TOPIC};
+use homearm_pick::{Command, Event, Input, Kind, PickModel, PickPolicy, PickStart, input_topic};
 use homearm_planner::Method;
 use homearm_runtime::{Publisher, Runtime, RuntimeError, Subscriber};
 

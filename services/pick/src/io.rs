@@ -16,6 +16,7 @@ use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
 use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PoolRace};
 use homearm_ipc_types::sim::{GroundTruth, HandRange, JointState, TrajectoryStatus};
+use homearm_ipc_types::{Header, Payload};
 
 /// One input of the policy: a message it received, or time passing.
 #[derive(Debug, Clone)]
@@ -95,6 +96,60 @@ pub enum Command {
     Hand(Box<HandCommand>),
     Grasp(Box<GraspRequest>),
     Plan(Box<PlanRequest>),
+}
+
+/// The topic (without prefix) of each input kind.
+pub fn input_topic(k: Kind) -> &'static str {
+    match k {
+        Kind::Joints => "sim/joint_state",
+        Kind::Status => "sim/trajectory_status",
+        Kind::Range => "sim/hand_range",
+        Kind::Truth => "sim/ground_truth",
+        Kind::Scene => "perception/scene",
+        Kind::Goals => "grasp_ik/goals",
+        Kind::PlanResult => "planner/result",
+        Kind::PoolRace => "supervisor/pool_race",
+    }
+}
+
+/// The topics (without prefix) the pick publishes on.
+pub const OUTPUT_TOPICS: [&str; 4] = [
+    "sim/cmd/joint_trajectory",
+    "sim/cmd/hand",
+    "grasp_ik/request",
+    "planner/request",
+];
+
+impl Command {
+    /// The topic (without prefix) the command is published on.
+    pub fn topic(&self) -> &'static str {
+        match self {
+            Command::Trajectory(_) => OUTPUT_TOPICS[0],
+            Command::Hand(_) => OUTPUT_TOPICS[1],
+            Command::Grasp(_) => OUTPUT_TOPICS[2],
+            Command::Plan(_) => OUTPUT_TOPICS[3],
+        }
+    }
+
+    /// The message, header included.
+    pub fn header_mut(&mut self) -> &mut Header {
+        match self {
+            Command::Trajectory(m) => m.header_mut(),
+            Command::Hand(m) => m.header_mut(),
+            Command::Grasp(m) => m.header_mut(),
+            Command::Plan(m) => m.header_mut(),
+        }
+    }
+
+    /// The message's bytes, header included.
+    pub fn bytes(&self) -> &[u8] {
+        match self {
+            Command::Trajectory(m) => m.as_bytes(),
+            Command::Hand(m) => m.as_bytes(),
+            Command::Grasp(m) => m.as_bytes(),
+            Command::Plan(m) => m.as_bytes(),
+        }
+    }
 }
 
 impl PartialEq for Command {

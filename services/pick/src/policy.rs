@@ -26,7 +26,7 @@ use homearm_planner::{Method, Outcome};
 use homearm_urdf::Robot;
 
 use crate::io::{Command, Event, Input, Io, Kind, Wants};
-use crate::{ModelError, PickOutcome, PickReport, TargetChoice, arm_group, arm_name};
+use crate::report::{ModelError, PickOutcome, PickReport, TargetChoice, arm_group, arm_name, select_targets};
 
 /// Finger closure of the open hand (the sim's fully splayed), rad.
 const OPEN_RAD: f64 = homearm_sim::FINGER_OPEN;
@@ -115,14 +115,14 @@ mod arm_field {
 
     pub fn serialize<S: Serializer>(arm: &Option<Arm>, s: S) -> Result<S::Ok, S::Error> {
         match arm {
-            Some(a) => s.serialize_some(crate::arm_name(*a)),
+            Some(a) => s.serialize_some(crate::report::arm_name(*a)),
             None => s.serialize_none(),
         }
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Arm>, D::Error> {
         let name = Option::<String>::deserialize(d)?;
-        crate::parse_arm(name.as_deref()).map_err(serde::de::Error::custom)
+        crate::report::parse_arm(name.as_deref()).map_err(serde::de::Error::custom)
     }
 }
 
@@ -794,7 +794,7 @@ async fn survey(p: &mut Pick, report: &mut PickReport) -> Step<(ObjectEstimate, 
     let survey = p.perceive().await?;
     stage(report, "perceive", t0, p.now());
     let candidates =
-        crate::select_targets(&survey, &p.start.target).map_err(|e| (PickOutcome::ObjectNotFound, e.0))?;
+        select_targets(&survey, &p.start.target).map_err(|e| (PickOutcome::ObjectNotFound, e.0))?;
     let t0 = p.now();
     let mut chosen = None;
     let mut steep = None;

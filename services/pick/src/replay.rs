@@ -14,7 +14,7 @@ use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::{GroundTruth, HandRange, JointState, TrajectoryStatus};
 use homearm_ipc_types::{Header, Payload, Source};
 
-use crate::io::{Command, Event, Input, Kind};
+use crate::io::{Command, Event, Input, Kind, OUTPUT_TOPICS, input_topic};
 use crate::policy::{PickModel, PickPolicy, PickStart};
 
 /// The trace's topic (without prefix) of the pick's start: a [`PickStart`] as JSON.
@@ -27,60 +27,6 @@ pub const PICK_TICK_TYPE: &str = "homearm::PickTick (empty)";
 /// The trace's topic (without prefix) of a tick: no message came while the policy waited, and
 /// its wait ran out (an empty message).
 pub const TICK_TOPIC: &str = "pick/tick";
-
-/// The topic (without prefix) of each input kind.
-pub fn input_topic(k: Kind) -> &'static str {
-    match k {
-        Kind::Joints => "sim/joint_state",
-        Kind::Status => "sim/trajectory_status",
-        Kind::Range => "sim/hand_range",
-        Kind::Truth => "sim/ground_truth",
-        Kind::Scene => "perception/scene",
-        Kind::Goals => "grasp_ik/goals",
-        Kind::PlanResult => "planner/result",
-        Kind::PoolRace => "supervisor/pool_race",
-    }
-}
-
-/// The topics (without prefix) the pick publishes on.
-pub const OUTPUT_TOPICS: [&str; 4] = [
-    "sim/cmd/joint_trajectory",
-    "sim/cmd/hand",
-    "grasp_ik/request",
-    "planner/request",
-];
-
-impl Command {
-    /// The topic (without prefix) the command is published on.
-    pub fn topic(&self) -> &'static str {
-        match self {
-            Command::Trajectory(_) => OUTPUT_TOPICS[0],
-            Command::Hand(_) => OUTPUT_TOPICS[1],
-            Command::Grasp(_) => OUTPUT_TOPICS[2],
-            Command::Plan(_) => OUTPUT_TOPICS[3],
-        }
-    }
-
-    /// The message, header included.
-    pub fn header_mut(&mut self) -> &mut Header {
-        match self {
-            Command::Trajectory(m) => m.header_mut(),
-            Command::Hand(m) => m.header_mut(),
-            Command::Grasp(m) => m.header_mut(),
-            Command::Plan(m) => m.header_mut(),
-        }
-    }
-
-    /// The message's bytes, header included.
-    pub fn bytes(&self) -> &[u8] {
-        match self {
-            Command::Trajectory(m) => m.as_bytes(),
-            Command::Hand(m) => m.as_bytes(),
-            Command::Grasp(m) => m.as_bytes(),
-            Command::Plan(m) => m.as_bytes(),
-        }
-    }
-}
 
 /// The input a message of `topic` (without prefix) is, if it is one of the pick's and its bytes
 /// are a valid message of the topic's type.
@@ -232,7 +178,7 @@ mod tests {
             "{e}"
         );
         let start = PickStart {
-            target: crate::TargetChoice::Nearest,
+            target: crate::report::TargetChoice::Nearest,
             arm: Some(homearm_ipc_types::sim::Arm::Left),
             deadline_ms: 100,
             members: vec!["wing".into()],
