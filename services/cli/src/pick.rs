@@ -14,7 +14,6 @@ use homearm_ipc_types::sim::{Arm, GroundTruth, HandRange, JointState, Trajectory
 use homearm_ipc_types::{Payload, Source};
 use homearm_pick::replay::{PICK_START_TYPE, PICK_TICK_TYPE, START_TOPIC, Sequencer, TICK_TOPIC};
 use homearm_pick::{Command, Event, Input, Kind, PickModel, PickPolicy, PickStart, input_topic};
-use homearm_planner::Method;
 use homearm_runtime::{Publisher, Runtime, RuntimeError, Subscriber};
 
 pub use homearm_pick::{PickOutcome, PickReport, STAGES, TargetChoice, parse_arm, select_targets};
@@ -151,7 +150,7 @@ impl Trace {
     }
 
     fn input(&mut self, now_ns: u64, input: &Input) {
-        match (input.kind(), input_bytes(input)) {
+        match (input.kind(), input.message()) {
             (Some(k), Some((name, bytes))) => self.push(input_topic(k), name, now_ns, bytes.to_vec()),
             _ => self.push(TICK_TOPIC, PICK_TICK_TYPE, now_ns, Vec::new()),
         }
@@ -160,29 +159,8 @@ impl Trace {
     fn command(&mut self, now_ns: u64, c: &Command) {
         let mut c = c.clone();
         self.seq.stamp(&mut c);
-        let name = match &c {
-            Command::Trajectory(_) => JointTrajectory::TYPE_NAME,
-            Command::Hand(_) => HandCommand::TYPE_NAME,
-            Command::Grasp(_) => GraspRequest::TYPE_NAME,
-            Command::Plan(_) => PlanRequest::TYPE_NAME,
-        };
-        self.push(c.topic(), name, now_ns, c.bytes().to_vec());
+        self.push(c.topic(), c.type_name(), now_ns, c.bytes().to_vec());
     }
-}
-
-/// An input's payload type name and bytes (`None`: a tick).
-fn input_bytes(input: &Input) -> Option<(&'static str, &[u8])> {
-    Some(match input {
-        Input::Joints(m) => (JointState::TYPE_NAME, m.as_bytes()),
-        Input::Status(m) => (TrajectoryStatus::TYPE_NAME, m.as_bytes()),
-        Input::Range(m) => (HandRange::TYPE_NAME, m.as_bytes()),
-        Input::Truth(m) => (GroundTruth::TYPE_NAME, m.as_bytes()),
-        Input::Scene(m) => (SceneEstimate::TYPE_NAME, m.as_bytes()),
-        Input::Goals(m) => (IkGoals::TYPE_NAME, m.as_bytes()),
-        Input::PlanResult(m) => (PlanResult::TYPE_NAME, m.as_bytes()),
-        Input::PoolRace(m) => (PoolRace::TYPE_NAME, m.as_bytes()),
-        Input::Tick => return None,
-    })
 }
 
 /// The pool members of `system` that answer TrajOpt requests, by their `--seed` names.
@@ -191,10 +169,7 @@ fn trajopt_members(system: &System, model: &PickModel) -> Vec<String> {
     let members = pool_members(system, &model.settings, kind, PlannerChoice::TrajOpt).unwrap_or_default();
     members
         .into_iter()
-        .map(|(_, m)| match m {
-            Method::TrajOpt { seed } => seed,
-            Method::BiRrt => "birrt".to_string(),
-        })
+        .map(|(_, m)| m.seed_name().to_string())
         .collect()
 }
 

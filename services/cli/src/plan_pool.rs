@@ -87,12 +87,7 @@ pub fn pool_method(inst: &crate::system::Instance) -> Option<Method> {
         .windows(2)
         .find(|w| w[0] == "--seed")
         .map(|w| w[1].as_str())?;
-    is_planner.then_some(match seed {
-        "birrt" => Method::BiRrt,
-        _ => Method::TrajOpt {
-            seed: seed.to_string(),
-        },
-    })
+    is_planner.then(|| Method::from_seed_name(seed))
 }
 
 /// The ports a client of the pool races through (made once, reused for many races).

@@ -65,6 +65,21 @@ impl Kind {
 }
 
 impl Input {
+    /// The message's payload type name and bytes (`None`: a tick).
+    pub fn message(&self) -> Option<(&'static str, &[u8])> {
+        Some(match self {
+            Input::Joints(m) => (JointState::TYPE_NAME, m.as_bytes()),
+            Input::Status(m) => (TrajectoryStatus::TYPE_NAME, m.as_bytes()),
+            Input::Range(m) => (HandRange::TYPE_NAME, m.as_bytes()),
+            Input::Truth(m) => (GroundTruth::TYPE_NAME, m.as_bytes()),
+            Input::Scene(m) => (SceneEstimate::TYPE_NAME, m.as_bytes()),
+            Input::Goals(m) => (IkGoals::TYPE_NAME, m.as_bytes()),
+            Input::PlanResult(m) => (PlanResult::TYPE_NAME, m.as_bytes()),
+            Input::PoolRace(m) => (PoolRace::TYPE_NAME, m.as_bytes()),
+            Input::Tick => return None,
+        })
+    }
+
     /// The input's kind (`None`: a tick).
     pub fn kind(&self) -> Option<Kind> {
         Some(match self {
@@ -138,6 +153,16 @@ impl Command {
             Command::Hand(m) => m.header_mut(),
             Command::Grasp(m) => m.header_mut(),
             Command::Plan(m) => m.header_mut(),
+        }
+    }
+
+    /// The message's payload type name.
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Command::Trajectory(_) => JointTrajectory::TYPE_NAME,
+            Command::Hand(_) => HandCommand::TYPE_NAME,
+            Command::Grasp(_) => GraspRequest::TYPE_NAME,
+            Command::Plan(_) => PlanRequest::TYPE_NAME,
         }
     }
 

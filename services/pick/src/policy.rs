@@ -128,15 +128,7 @@ mod arm_field {
 
 impl PickStart {
     fn methods(&self) -> Vec<Method> {
-        self.members
-            .iter()
-            .map(|s| match s.as_str() {
-                "birrt" => Method::BiRrt,
-                seed => Method::TrajOpt {
-                    seed: seed.to_string(),
-                },
-            })
-            .collect()
+        self.members.iter().map(|s| Method::from_seed_name(s)).collect()
     }
 }
 

@@ -47,19 +47,14 @@ impl PoolMember {
         seed: &str,
         cache_dir: &std::path::Path,
     ) -> Result<Self, PlannerError> {
-        let method = if seed == "birrt" {
-            Method::BiRrt
-        } else if settings.seed(seed).is_some() {
-            Method::TrajOpt {
-                seed: seed.to_string(),
-            }
-        } else {
+        let method = Method::from_seed_name(seed);
+        if method != Method::BiRrt && settings.seed(seed).is_none() {
             let names: Vec<&str> = settings.seeds.iter().map(|s| s.name.as_str()).collect();
             return Err(PlannerError::UnknownSeed {
                 given: seed.to_string(),
                 accepted: names.join(", "),
             });
-        };
+        }
         let seed_index = settings
             .seeds
             .iter()

@@ -141,10 +141,21 @@ impl Method {
             Method::BiRrt => "birrt",
         }
     }
+    /// The `homearm-planner --seed` name: the TrajOpt seed's, or `birrt`.
     pub fn seed_name(&self) -> &str {
         match self {
             Method::TrajOpt { seed } => seed,
             Method::BiRrt => "birrt",
+        }
+    }
+
+    /// The method a `--seed` name runs (the inverse of [`Method::seed_name`]).
+    pub fn from_seed_name(name: &str) -> Self {
+        match name {
+            "birrt" => Method::BiRrt,
+            seed => Method::TrajOpt {
+                seed: seed.to_string(),
+            },
         }
     }
 }
