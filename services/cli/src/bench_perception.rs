@@ -5,7 +5,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use serde_json::{Value, json};
+use std::fmt;
+
+use serde::Serialize;
 
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections};
@@ -15,6 +17,7 @@ use homearm_perception::{OBJECT_AT_FRAME_EDGE, OBJECT_TOO_CLOSE, Perception, Sta
 use homearm_sim::camera::{CameraParams, DetectorParams, render_into};
 
 use crate::InputError;
+use crate::report::or_dash;
 
 /// What one run measures.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,49 +112,121 @@ impl Tally {
         }
     }
 
-    fn report(mut self, o: &Options) -> Value {
+    fn report(mut self, o: &Options) -> PerceptionReport {
         let frames = o.scenes * o.frames;
         let within_16 = self.frame_ms.iter().filter(|&&t| t <= 16.0).count() as f64 / frames as f64;
         let rate = |n: usize, d: usize| if d == 0 { 0.0 } else { n as f64 / d as f64 };
-        json!({
-            "frames": frames,
-            "scenes": o.scenes,
-            "objects_per_scene": o.objects,
-            "seed": o.seed,
-            "median_ms": median(&mut self.frame_ms),
-            "p99_ms": quantile(&mut self.frame_ms, 0.99),
-            "max_ms": quantile(&mut self.frame_ms, 1.0),
-            "share_within_16ms": within_16,
-            "stages_ms": {
-                "estimate_median": median(&mut self.estimate_ms),
-                "mesh_median": median(&mut self.mesh_ms),
+        PerceptionReport {
+            frames,
+            scenes: o.scenes,
+            objects_per_scene: o.objects,
+            seed: o.seed,
+            median_ms: median(&mut self.frame_ms),
+            p99_ms: quantile(&mut self.frame_ms, 0.99),
+            max_ms: quantile(&mut self.frame_ms, 1.0),
+            share_within_16ms: within_16,
+            stages_ms: StageMedians {
+                estimate_median: median(&mut self.estimate_ms),
+                mesh_median: median(&mut self.mesh_ms),
             },
-            "objects": self.visible,
-            "objects_in_scenes": frames * o.objects,
-            "objects_in_view": self.in_view,
-            "found": self.found,
-            "found_rate": rate(self.found, self.visible),
-            "center_err_mm_median": median(&mut self.center_mm),
-            "center_err_mm_p95": quantile(&mut self.center_mm, 0.95),
-            "center_err_mm_median_fully_seen": median(&mut self.center_full_mm),
-            "radius_err_mm_median": median(&mut self.radius_mm),
-            "radius_err_mm_p95": quantile(&mut self.radius_mm, 0.95),
-            "height_err_mm_median_fully_seen": median(&mut self.height_mm),
-            "cut_objects": self.cut,
-            "cut_too_close": self.too_close,
-            "shape_accuracy": rate(self.shape_ok, self.found),
-            "label_accuracy": rate(self.label_ok, self.found),
-            "false_positives": self.false_positives,
-            "false_positives_flagged_cut": self.false_positives_cut,
-            "frames_without_table": self.not_ok,
-            "mesh_triangles_median": median(&mut self.triangles),
-            "protocol": {
-                "start": "hang",
-                "neck_rad": homearm_urdf::DEFAULT_NECK_RAD,
-                "visible_min_pixels": MIN_VISIBLE_PIXELS,
-                "match_radius_m": MATCH_RADIUS_M,
+            objects: self.visible,
+            objects_in_scenes: frames * o.objects,
+            objects_in_view: self.in_view,
+            found: self.found,
+            found_rate: rate(self.found, self.visible),
+            center_err_mm_median: median(&mut self.center_mm),
+            center_err_mm_p95: quantile(&mut self.center_mm, 0.95),
+            center_err_mm_median_fully_seen: median(&mut self.center_full_mm),
+            radius_err_mm_median: median(&mut self.radius_mm),
+            radius_err_mm_p95: quantile(&mut self.radius_mm, 0.95),
+            height_err_mm_median_fully_seen: median(&mut self.height_mm),
+            cut_objects: self.cut,
+            cut_too_close: self.too_close,
+            shape_accuracy: rate(self.shape_ok, self.found),
+            label_accuracy: rate(self.label_ok, self.found),
+            false_positives: self.false_positives,
+            false_positives_flagged_cut: self.false_positives_cut,
+            frames_without_table: self.not_ok,
+            mesh_triangles_median: median(&mut self.triangles),
+            protocol: PerceptionProtocol {
+                start: "hang",
+                neck_rad: homearm_urdf::DEFAULT_NECK_RAD,
+                visible_min_pixels: MIN_VISIBLE_PIXELS,
+                match_radius_m: MATCH_RADIUS_M,
             },
-        })
+        }
+    }
+}
+
+/// `homearm bench perception`: time per frame, detection rate and estimate errors against the
+/// generated scenes' ground truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct PerceptionReport {
+    pub frames: usize,
+    pub scenes: usize,
+    pub objects_per_scene: usize,
+    pub seed: u64,
+    /// Time per frame (one core): estimate plus obstacle mesh.
+    pub median_ms: Option<f64>,
+    pub p99_ms: Option<f64>,
+    pub max_ms: Option<f64>,
+    pub share_within_16ms: f64,
+    pub stages_ms: StageMedians,
+    /// Visible objects, summed over frames.
+    pub objects: usize,
+    pub objects_in_scenes: usize,
+    pub objects_in_view: usize,
+    pub found: usize,
+    pub found_rate: f64,
+    pub center_err_mm_median: Option<f64>,
+    pub center_err_mm_p95: Option<f64>,
+    pub center_err_mm_median_fully_seen: Option<f64>,
+    pub radius_err_mm_median: Option<f64>,
+    pub radius_err_mm_p95: Option<f64>,
+    pub height_err_mm_median_fully_seen: Option<f64>,
+    pub cut_objects: usize,
+    pub cut_too_close: usize,
+    pub shape_accuracy: f64,
+    pub label_accuracy: f64,
+    pub false_positives: usize,
+    pub false_positives_flagged_cut: usize,
+    pub frames_without_table: usize,
+    pub mesh_triangles_median: Option<f64>,
+    pub protocol: PerceptionProtocol,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct StageMedians {
+    pub estimate_median: Option<f64>,
+    pub mesh_median: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PerceptionProtocol {
+    pub start: &'static str,
+    pub neck_rad: f64,
+    pub visible_min_pixels: usize,
+    pub match_radius_m: f64,
+}
+
+impl fmt::Display for PerceptionReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mm = |v: Option<f64>| or_dash(v, 1, " mm");
+        writeln!(
+            f,
+            "{} frames: median {}, p99 {} per frame; found {:.1}% of {} visible objects; \
+             centre error median {} ({} fully seen), radius {}, height {}; {} false positives",
+            self.frames,
+            or_dash(self.median_ms, 2, " ms"),
+            or_dash(self.p99_ms, 2, " ms"),
+            self.found_rate * 100.0,
+            self.objects,
+            mm(self.center_err_mm_median),
+            mm(self.center_err_mm_median_fully_seen),
+            mm(self.radius_err_mm_median),
+            mm(self.height_err_mm_median_fully_seen),
+            self.false_positives
+        )
     }
 }
 
@@ -175,7 +250,11 @@ fn visible_truths(job: &homearm_sim::camera::RenderJob, ids: &[u8], truth: &[Tru
 }
 
 /// Runs the benchmark; `progress` is called after each scene.
-pub fn perception(config_dir: &Path, o: &Options, mut progress: impl FnMut()) -> Result<Value, InputError> {
+pub fn perception(
+    config_dir: &Path,
+    o: &Options,
+    mut progress: impl FnMut(),
+) -> Result<PerceptionReport, InputError> {
     if o.scenes == 0 || o.frames == 0 || o.objects == 0 {
         return Err(InputError(
             "--scenes, --frames and --objects must be at least 1".into(),

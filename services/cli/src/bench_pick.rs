@@ -7,11 +7,14 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
-use serde_json::{Value, json};
+use std::fmt;
+
+use serde::Serialize;
 
 use crate::InputError;
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
-use crate::pick::{PickOptions, PickOutcome, STAGES, TargetChoice, pick};
+use crate::pick::{PickOptions, PickOutcome, PickReport, STAGES, TargetChoice, pick};
+use crate::report::{or_dash, quantile};
 use crate::system::System;
 
 /// What one run measures.
@@ -26,13 +29,68 @@ pub struct Options {
     pub label: Option<String>,
 }
 
-fn percentiles(v: &mut [f64]) -> Value {
-    if v.is_empty() {
-        return json!({"p50": null, "p95": null, "n": 0});
+/// The median and 95th percentile of some values (`null` when there are none), and how many.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Percentiles {
+    pub p50: Option<f64>,
+    pub p95: Option<f64>,
+    pub n: usize,
+}
+
+impl Percentiles {
+    pub fn of(mut v: Vec<f64>) -> Self {
+        v.sort_by(f64::total_cmp);
+        Self {
+            p50: quantile(&v, 0.5),
+            p95: quantile(&v, 0.95),
+            n: v.len(),
+        }
     }
-    v.sort_by(f64::total_cmp);
-    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
-    json!({"p50": q(0.5), "p95": q(0.95), "n": v.len()})
+}
+
+/// `homearm bench pick`: per scene a pick on a fresh system; outcomes and stage latencies.
+#[derive(Debug, Clone, Serialize)]
+pub struct PickBenchReport {
+    pub scenes: usize,
+    pub seed: u64,
+    pub objects_per_scene: usize,
+    /// `--object`: the label picked (`null`: the nearest graspable cylinder).
+    pub object: Option<String>,
+    pub picks: usize,
+    /// Seeds of the scenes without such an object.
+    pub skipped_seeds: Vec<u64>,
+    pub success_rate: Option<f64>,
+    /// Outcome name to count, of the failed picks.
+    pub failures: BTreeMap<&'static str, usize>,
+    pub sensor_to_plan_ms: Percentiles,
+    pub stages_ms: BTreeMap<&'static str, Percentiles>,
+    pub runs: Vec<PickRun>,
+}
+
+/// One pick of the benchmark: its report and its scene's seed.
+#[derive(Debug, Clone, Serialize)]
+pub struct PickRun {
+    #[serde(flatten)]
+    pub report: PickReport,
+    pub scene_seed: u64,
+}
+
+impl fmt::Display for PickBenchReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let failures: Vec<String> = self.failures.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        writeln!(
+            f,
+            "{} scenes: {} picks, {} skipped (no such object); success {}, failures {{{}}}; sensor to plan p50 {}, p95 {}",
+            self.scenes,
+            self.picks,
+            self.skipped_seeds.len(),
+            self.success_rate
+                .map_or("-".to_string(), |r| format!("{:.0}%", r * 100.0)),
+            failures.join(", "),
+            or_dash(self.sensor_to_plan_ms.p50, 1, " ms"),
+            or_dash(self.sensor_to_plan_ms.p95, 1, " ms")
+        )
+    }
 }
 
 /// Runs the benchmark; `progress` gets each scene's outcome (`None`: skipped, no such object).
@@ -41,7 +99,7 @@ pub fn bench_pick(
     config_dir: &Path,
     o: &Options,
     mut progress: impl FnMut(Option<PickOutcome>),
-) -> Result<Value, LifecycleError> {
+) -> Result<PickBenchReport, LifecycleError> {
     if o.scenes == 0 || o.objects == 0 {
         return Err(LifecycleError::Input(InputError(
             "--scenes and --objects must be at least 1".into(),
@@ -65,9 +123,9 @@ pub fn bench_pick(
     std::fs::create_dir_all(&system.state_dir)
         .map_err(|e| LifecycleError::Failed(format!("{}: {e}", system.state_dir.display())))?;
     let scene_file = system.state_dir.join("bench-pick-scene.toml");
-    let (mut successes, mut failures) = (0usize, BTreeMap::<&str, usize>::new());
+    let (mut successes, mut failures) = (0usize, BTreeMap::<&'static str, usize>::new());
     let mut sensor_to_plan = Vec::new();
-    let mut stages: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut stages: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
     let (mut runs, mut skipped) = (Vec::new(), Vec::new());
     for i in 0..o.scenes {
         let seed = o.seed.wrapping_add(i as u64);
@@ -107,31 +165,27 @@ pub fn bench_pick(
         for (k, v) in &r.stages_ms {
             stages.entry(k).or_default().push(*v);
         }
-        let mut run = r.json();
-        run["scene_seed"] = json!(seed);
-        runs.push(run);
         progress(Some(r.outcome));
+        runs.push(PickRun {
+            report: r,
+            scene_seed: seed,
+        });
     }
-    let stages_json: serde_json::Map<String, Value> = STAGES
+    let stages_ms = STAGES
         .iter()
-        .map(|s| {
-            (
-                s.to_string(),
-                percentiles(stages.get_mut(s).map(|v| &mut v[..]).unwrap_or(&mut [])),
-            )
-        })
+        .map(|&s| (s, Percentiles::of(stages.remove(s).unwrap_or_default())))
         .collect();
-    Ok(json!({
-        "scenes": o.scenes,
-        "seed": o.seed,
-        "objects_per_scene": o.objects,
-        "object": o.label,
-        "picks": runs.len(),
-        "skipped_seeds": skipped,
-        "success_rate": (!runs.is_empty()).then(|| successes as f64 / runs.len() as f64),
-        "failures": failures,
-        "sensor_to_plan_ms": percentiles(&mut sensor_to_plan),
-        "stages_ms": stages_json,
-        "runs": runs,
-    }))
+    Ok(PickBenchReport {
+        scenes: o.scenes,
+        seed: o.seed,
+        objects_per_scene: o.objects,
+        object: o.label.clone(),
+        picks: runs.len(),
+        skipped_seeds: skipped,
+        success_rate: (!runs.is_empty()).then(|| successes as f64 / runs.len() as f64),
+        failures,
+        sensor_to_plan_ms: Percentiles::of(sensor_to_plan),
+        stages_ms,
+        runs,
+    })
 }

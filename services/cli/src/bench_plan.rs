@@ -2,10 +2,12 @@
 //! plan is a race in threads of this process (`homearm plan --in-process`), with the same planner
 //! code as the pool.
 
+use std::collections::BTreeMap;
+use std::fmt;
 use std::path::Path;
 use std::time::Duration;
 
-use serde_json::{Value, json};
+use serde::Serialize;
 
 use homearm_grasp_ik::ik::weighted_distance;
 use homearm_grasp_ik::request::GoalChoice;
@@ -16,6 +18,7 @@ use homearm_scene::Scene;
 
 use crate::InputError;
 use crate::plan_cli::{Loaded, PlannerChoice, Target};
+use crate::report::{or_dash, quantile};
 
 /// The Table II grid over the part of the table the right arm reaches (base frame, metres):
 /// x = 0.42 + 0.02 i (i = 0..10, 11 rows away from the robot), y = -0.50 + 0.033 j (j = 0..17,
@@ -123,12 +126,66 @@ fn run_of(pose: usize, planner: &'static str, start: &str, p: &Planner, r: &Race
     }
 }
 
-fn pct(sorted: &[f64], q: f64) -> Option<f64> {
-    (!sorted.is_empty()).then(|| sorted[((sorted.len() - 1) as f64 * q).round() as usize])
+/// Per planner and start of a planning benchmark: successes, the paper's bins, finer bins, time
+/// statistics, path quality.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub planner: String,
+    pub start: String,
+    /// `bench heuristic`: with_heuristic or without_heuristic.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub variant: Option<&'static str>,
+    /// `bench ik-choice`: natural or random.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ik_choice: Option<&'static str>,
+    pub n: usize,
+    pub success: usize,
+    pub success_rate: f64,
+    /// Outcome name to count, of the failed plans.
+    pub failures: BTreeMap<&'static str, usize>,
+    /// The paper's bins: successes per planning-time range, seconds.
+    pub bins_s: BTreeMap<&'static str, usize>,
+    /// Successes within so many milliseconds.
+    pub bins_ms: BTreeMap<&'static str, usize>,
+    pub mean_ms: Option<f64>,
+    pub median_ms: Option<f64>,
+    pub p95_ms: Option<f64>,
+    pub max_ms: Option<f64>,
+    /// Means over the successful plans (the clearance: the smallest).
+    pub quality: QualitySummary,
+    /// `bench heuristic`, without the heuristic: the final approach axis's error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub approach_error_deg: Option<MedianMax>,
 }
 
-/// Per planner and start: successes, the paper's bins, finer bins, time statistics, quality.
-pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Value {
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct QualitySummary {
+    pub joint_path_len: Option<f64>,
+    pub ee_path_ratio: Option<f64>,
+    pub max_natural_dev: Option<f64>,
+    pub smoothness: Option<f64>,
+    pub min_clearance_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MedianMax {
+    pub median: Option<f64>,
+    pub max: Option<f64>,
+}
+
+impl MedianMax {
+    /// Of unsorted values.
+    pub fn of(mut v: Vec<f64>) -> Self {
+        v.sort_by(f64::total_cmp);
+        Self {
+            median: quantile(&v, 0.5),
+            max: v.last().copied(),
+        }
+    }
+}
+
+/// Summarises the runs of `planner` from `start`.
+pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Summary {
     let rs: Vec<&Run> = runs
         .iter()
         .filter(|r| r.planner == planner && r.start == start)
@@ -146,31 +203,153 @@ pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Value {
         let v: Vec<f64> = ok.iter().filter_map(|r| r.quality.as_ref().map(f)).collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
     };
-    let mut failures = std::collections::BTreeMap::new();
+    let mut failures = BTreeMap::new();
     for r in rs.iter().filter(|r| r.outcome != Outcome::Success) {
         *failures.entry(r.outcome.name()).or_insert(0) += 1;
     }
-    json!({
-        "planner": planner,
-        "start": start,
-        "n": rs.len(),
-        "success": ok.len(),
-        "success_rate": if rs.is_empty() { 0.0 } else { ok.len() as f64 / rs.len() as f64 },
-        "failures": failures,
-        "bins_s": {"0-1": in_s(0.0, 1.0), "1-2": in_s(1.0, 2.0), "2-3": in_s(2.0, 3.0), "3-5": in_s(3.0, 5.0), "5-10": in_s(5.0, 10.0)},
-        "bins_ms": {"10": at_most(10.0), "25": at_most(25.0), "50": at_most(50.0), "100": at_most(100.0), "250": at_most(250.0), "1000": at_most(1000.0)},
-        "mean_ms": (!ms.is_empty()).then(|| ms.iter().sum::<f64>() / ms.len() as f64),
-        "median_ms": pct(&ms, 0.5),
-        "p95_ms": pct(&ms, 0.95),
-        "max_ms": ms.last(),
-        "quality": {
-            "joint_path_len": mean_q(&|q| q.joint_path_len),
-            "ee_path_ratio": mean_q(&|q| q.ee_path_ratio),
-            "max_natural_dev": mean_q(&|q| q.max_natural_dev),
-            "smoothness": mean_q(&|q| q.smoothness),
-            "min_clearance_m": ok.iter().filter_map(|r| r.quality.map(|q| q.min_clearance_m)).reduce(f64::min),
+    let bins_s = [
+        ("0-1", 0.0, 1.0),
+        ("1-2", 1.0, 2.0),
+        ("2-3", 2.0, 3.0),
+        ("3-5", 3.0, 5.0),
+        ("5-10", 5.0, 10.0),
+    ];
+    let bins_ms = [
+        ("10", 10.0),
+        ("25", 25.0),
+        ("50", 50.0),
+        ("100", 100.0),
+        ("250", 250.0),
+        ("1000", 1000.0),
+    ];
+    Summary {
+        planner: planner.to_string(),
+        start: start.to_string(),
+        variant: None,
+        ik_choice: None,
+        n: rs.len(),
+        success: ok.len(),
+        success_rate: if rs.is_empty() {
+            0.0
+        } else {
+            ok.len() as f64 / rs.len() as f64
         },
-    })
+        failures,
+        bins_s: bins_s.iter().map(|&(k, lo, hi)| (k, in_s(lo, hi))).collect(),
+        bins_ms: bins_ms.iter().map(|&(k, lim)| (k, at_most(lim))).collect(),
+        mean_ms: (!ms.is_empty()).then(|| ms.iter().sum::<f64>() / ms.len() as f64),
+        median_ms: quantile(&ms, 0.5),
+        p95_ms: quantile(&ms, 0.95),
+        max_ms: ms.last().copied(),
+        quality: QualitySummary {
+            joint_path_len: mean_q(&|q| q.joint_path_len),
+            ee_path_ratio: mean_q(&|q| q.ee_path_ratio),
+            max_natural_dev: mean_q(&|q| q.max_natural_dev),
+            smoothness: mean_q(&|q| q.smoothness),
+            min_clearance_m: ok
+                .iter()
+                .filter_map(|r| r.quality.map(|q| q.min_clearance_m))
+                .reduce(f64::min),
+        },
+        approach_error_deg: None,
+    }
+}
+
+/// A planning benchmark's report: how it was run, and one summary per planner (or variant) and
+/// start.
+#[derive(Debug, Clone, Serialize)]
+pub struct GridReport<P> {
+    pub protocol: P,
+    pub results: Vec<Summary>,
+}
+
+/// `bench table2`'s protocol.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table2Protocol {
+    pub poses: usize,
+    pub scene: String,
+    pub quick: bool,
+    pub grid: &'static str,
+    pub deadline_ms: u64,
+}
+
+/// `bench ik-choice`'s protocol.
+#[derive(Debug, Clone, Serialize)]
+pub struct IkChoiceProtocol {
+    pub poses: usize,
+    pub quick: bool,
+    pub random_seed: u64,
+    pub planner: &'static str,
+}
+
+/// `bench heuristic`'s protocol.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeuristicProtocol {
+    pub poses: usize,
+    pub quick: bool,
+    pub scene: String,
+    pub without_heuristic: &'static str,
+}
+
+impl Summary {
+    /// The line `bench table2` prints.
+    pub fn table2_line(&self) -> String {
+        format!(
+            "{:>9} from {:<4}: {}/{} succeeded, median {}, p95 {}, max {}",
+            self.planner,
+            self.start,
+            self.success,
+            self.n,
+            or_dash(self.median_ms, 1, " ms"),
+            or_dash(self.p95_ms, 1, " ms"),
+            or_dash(self.max_ms, 1, " ms")
+        )
+    }
+}
+
+impl fmt::Display for GridReport<Table2Protocol> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.results
+            .iter()
+            .try_for_each(|r| writeln!(f, "{}", r.table2_line()))
+    }
+}
+
+impl fmt::Display for GridReport<IkChoiceProtocol> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for r in &self.results {
+            writeln!(
+                f,
+                "{:>7} IK from {:<4}: {}/{} succeeded, median {}, joint path {} rad, natural deviation {}",
+                r.ik_choice.unwrap_or(""),
+                r.start,
+                r.success,
+                r.n,
+                or_dash(r.median_ms, 1, " ms"),
+                or_dash(r.quality.joint_path_len, 2, ""),
+                or_dash(r.quality.max_natural_dev, 2, "")
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for GridReport<HeuristicProtocol> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for r in &self.results {
+            writeln!(
+                f,
+                "{:>17} from {:<4}: {}/{} succeeded, median {}, p95 {}",
+                r.variant.unwrap_or(""),
+                r.start,
+                r.success,
+                r.n,
+                or_dash(r.median_ms, 1, " ms"),
+                or_dash(r.p95_ms, 1, " ms")
+            )?;
+        }
+        Ok(())
+    }
 }
 
 /// Options of `homearm bench table2`.
@@ -188,7 +367,7 @@ pub fn table2(
     config_dir: &Path,
     o: &Table2Options,
     mut progress: impl FnMut(&Run),
-) -> Result<(Value, Vec<Run>), InputError> {
+) -> Result<(GridReport<Table2Protocol>, Vec<Run>), InputError> {
     let loaded = Loaded::new(config_dir)?;
     let scene_file = config_dir.join("scenes/table2.toml");
     let base = Scene::load(&scene_file).map_err(|e| InputError(e.to_string()))?;
@@ -207,25 +386,23 @@ pub fn table2(
             }
         }
     }
-    let results: Vec<Value> = o
+    let results = o
         .planners
         .iter()
         .flat_map(|c| o.starts.iter().map(move |s| (c.name(), s.clone())))
         .map(|(c, s)| summarize(&runs, c, &s))
         .collect();
-    Ok((
-        json!({
-            "protocol": {
-                "poses": grid.len(),
-                "scene": crate::shown_path(&scene_file),
-                "quick": o.quick,
-                "grid": "x = 0.42 + 0.02 i (i < 11), y = -0.50 + 0.033 j (j < 18), base frame; quick: every fifth",
-                "deadline_ms": o.deadline.as_millis() as u64,
-            },
-            "results": results,
-        }),
-        runs,
-    ))
+    let report = GridReport {
+        protocol: Table2Protocol {
+            poses: grid.len(),
+            scene: crate::shown_path(&scene_file),
+            quick: o.quick,
+            grid: "x = 0.42 + 0.02 i (i < 11), y = -0.50 + 0.033 j (j < 18), base frame; quick: every fifth",
+            deadline_ms: o.deadline.as_millis() as u64,
+        },
+        results,
+    };
+    Ok((report, runs))
 }
 
 /// The runs as CSV.
@@ -377,6 +554,52 @@ pub fn meshed_world(
     Ok((world, count))
 }
 
+/// `homearm bench triangles`'s report: one point per mesh size and planner.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrianglesReport {
+    pub protocol: TrianglesProtocol,
+    pub points: Vec<TrianglesPoint>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrianglesProtocol {
+    pub scene: String,
+    pub start: &'static str,
+    pub poses: usize,
+    pub deadline_ms: u64,
+    /// `convex pieces` or `triangle mesh`.
+    pub mesh: &'static str,
+    pub piece_cell_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrianglesPoint {
+    /// Triangles of the surfaces' mesh.
+    pub triangles: usize,
+    pub planner: &'static str,
+    pub median_ms: Option<f64>,
+    pub p95_ms: Option<f64>,
+    pub success: usize,
+    pub n: usize,
+}
+
+impl fmt::Display for TrianglesReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for p in &self.points {
+            writeln!(
+                f,
+                "{:>7} triangles {:>9}: {}/{} succeeded, median {}",
+                p.triangles,
+                p.planner,
+                p.success,
+                p.n,
+                or_dash(p.median_ms, 1, " ms")
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// `homearm bench triangles`: planning time against the obstacle mesh's triangle count (Fig. 11):
 /// the table2 scene's surfaces as a mesh of about 1k to 200k triangles, `poses` positions of the
 /// Table II grid (evenly spread), from the hang start, per planner.
@@ -388,7 +611,7 @@ pub fn triangles(
     deadline: Duration,
     piece_cell_m: Option<f64>,
     mut progress: impl FnMut(&str),
-) -> Result<Value, InputError> {
+) -> Result<TrianglesReport, InputError> {
     let loaded = Loaded::new(config_dir)?;
     let scene_file = config_dir.join("scenes/table2.toml");
     let base = Scene::load(&scene_file).map_err(|e| InputError(e.to_string()))?;
@@ -430,27 +653,31 @@ pub fn triangles(
                 ));
             }
             ms.sort_by(f64::total_cmp);
-            points.push(json!({
-                "triangles": count,
-                "planner": choice.name(),
-                "median_ms": pct(&ms, 0.5),
-                "p95_ms": pct(&ms, 0.95),
-                "success": ok,
-                "n": prepared.len(),
-            }));
+            points.push(TrianglesPoint {
+                triangles: count,
+                planner: choice.name(),
+                median_ms: quantile(&ms, 0.5),
+                p95_ms: quantile(&ms, 0.95),
+                success: ok,
+                n: prepared.len(),
+            });
         }
     }
-    Ok(json!({
-        "protocol": {
-            "scene": crate::shown_path(&scene_file),
-            "start": "hang",
-            "poses": prepared.len(),
-            "deadline_ms": deadline.as_millis() as u64,
-            "mesh": if piece_cell_m.is_some() { "convex pieces" } else { "triangle mesh" },
-            "piece_cell_m": piece_cell_m,
+    Ok(TrianglesReport {
+        protocol: TrianglesProtocol {
+            scene: crate::shown_path(&scene_file),
+            start: "hang",
+            poses: prepared.len(),
+            deadline_ms: deadline.as_millis() as u64,
+            mesh: if piece_cell_m.is_some() {
+                "convex pieces"
+            } else {
+                "triangle mesh"
+            },
+            piece_cell_m,
         },
-        "points": points,
-    }))
+        points,
+    })
 }
 
 /// `homearm bench ik-choice`: the Table II protocol with the TrajOpt pool, once with the IK goals
@@ -461,7 +688,7 @@ pub fn ik_choice(
     deadline: Duration,
     seed: u64,
     mut progress: impl FnMut(&Run),
-) -> Result<Value, InputError> {
+) -> Result<GridReport<IkChoiceProtocol>, InputError> {
     let mut results = Vec::new();
     for (label, goal_choice) in [
         ("natural", GoalChoice::Natural),
@@ -474,16 +701,21 @@ pub fn ik_choice(
             planners: vec![PlannerChoice::TrajOpt],
             starts: vec!["hang".into(), "wing".into()],
         };
-        let (v, _) = table2(config_dir, &o, &mut progress)?;
-        for mut r in v["results"].as_array().cloned().unwrap_or_default() {
-            r["ik_choice"] = json!(label);
-            results.push(r);
-        }
+        let (report, _) = table2(config_dir, &o, &mut progress)?;
+        results.extend(report.results.into_iter().map(|r| Summary {
+            ik_choice: Some(label),
+            ..r
+        }));
     }
-    Ok(json!({
-        "protocol": {"poses": table2_grid(quick).len(), "quick": quick, "random_seed": seed, "planner": "trajopt"},
-        "results": results,
-    }))
+    Ok(GridReport {
+        protocol: IkChoiceProtocol {
+            poses: table2_grid(quick).len(),
+            quick,
+            random_seed: seed,
+            planner: "trajopt",
+        },
+        results,
+    })
 }
 
 /// Where the hand goes without the grasp heuristic (base from tool): the grasp point of object 1
@@ -530,7 +762,7 @@ pub fn heuristic(
     quick: bool,
     deadline: Duration,
     mut progress: impl FnMut(&Run),
-) -> Result<Value, InputError> {
+) -> Result<GridReport<HeuristicProtocol>, InputError> {
     let loaded = Loaded::new(config_dir)?;
     let scene_file = config_dir.join("scenes/table2.toml");
     let base = Scene::load(&scene_file).map_err(|e| InputError(e.to_string()))?;
@@ -572,27 +804,23 @@ pub fn heuristic(
             runs.push(run);
         }
     }
-    let results: Vec<Value> = ["with_heuristic", "without_heuristic"]
+    let results = ["with_heuristic", "without_heuristic"]
         .iter()
         .flat_map(|v| starts.iter().map(move |s| (*v, *s)))
-        .map(|(v, s)| {
-            let mut r = summarize(&runs, v, s);
-            r["variant"] = json!(v);
-            if v == "without_heuristic" {
-                let mut e = errors.get(s).cloned().unwrap_or_default();
-                e.sort_by(f64::total_cmp);
-                r["approach_error_deg"] = json!({"median": pct(&e, 0.5), "max": e.last()});
-            }
-            r
+        .map(|(v, s)| Summary {
+            variant: Some(v),
+            approach_error_deg: (v == "without_heuristic")
+                .then(|| MedianMax::of(errors.get(s).cloned().unwrap_or_default())),
+            ..summarize(&runs, v, s)
         })
         .collect();
-    Ok(json!({
-        "protocol": {
-            "poses": grid.len(),
-            "quick": quick,
-            "scene": crate::shown_path(&scene_file),
-            "without_heuristic": "end-effector origin within 1 cm per axis of the grasp point pulled back by the standoff; the hand approaching horizontally from the robot's base, its x axis up, as a Cartesian cost (approach_error_deg: the angle between the plans' final approach axis and that one)",
+    Ok(GridReport {
+        protocol: HeuristicProtocol {
+            poses: grid.len(),
+            quick,
+            scene: crate::shown_path(&scene_file),
+            without_heuristic: "end-effector origin within 1 cm per axis of the grasp point pulled back by the standoff; the hand approaching horizontally from the robot's base, its x axis up, as a Cartesian cost (approach_error_deg: the angle between the plans' final approach axis and that one)",
         },
-        "results": results,
-    }))
+        results,
+    })
 }

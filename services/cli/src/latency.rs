@@ -1,6 +1,8 @@
 //! `homearm latency transport`: ping-pong between two processes over iceoryx2, small payload and a
 //! full depth frame, busy-poll and WaitSet, round trips in an HDR histogram.
 
+use std::collections::BTreeMap;
+use std::fmt;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -9,7 +11,7 @@ use homearm_ipc_types::sim::DepthFrame;
 use homearm_ipc_types::system::Ping;
 use homearm_ipc_types::{Payload, Source};
 use homearm_runtime::{Control, IpcConfig, LoopMode, Publisher, Runtime, RuntimeError, Subscriber, run_loop};
-use serde_json::{Value, json};
+use serde::Serialize;
 
 /// Which payload travels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,7 +85,7 @@ impl ProbePayload for DepthFrame {
 }
 
 /// Round-trip percentiles in microseconds.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RttStats {
     pub n: u64,
     pub p50_us: f64,
@@ -102,10 +104,6 @@ impl RttStats {
             p99_us: us(0.99),
             max_us: h.max() as f64 / 1000.0,
         }
-    }
-
-    pub fn json(&self) -> Value {
-        json!({"p50_us": self.p50_us, "p90_us": self.p90_us, "p99_us": self.p99_us, "max_us": self.max_us, "n": self.n})
     }
 }
 
@@ -319,30 +317,78 @@ pub fn measure(case: &Case, n: usize) -> Result<RttStats, LatencyError> {
     result
 }
 
-/// The `latency transport` JSON over all [`CASES`].
+/// `homearm latency transport`: round-trip percentiles per case, and how the cases were set up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransportReport {
+    /// Per case measured, in [`CASES`] order: its key and round trips.
+    pub cases: Vec<(String, RttStats)>,
+}
+
+/// The setup of the transport cases (the `setup` object of the JSON).
+#[derive(Serialize)]
+struct TransportSetup {
+    payload_bytes: BTreeMap<&'static str, usize>,
+    cpus: BTreeMap<&'static str, &'static str>,
+}
+
+impl Serialize for TransportReport {
+    /// One object per case key, and `setup`.
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(self.cases.len() + 1))?;
+        for (k, stats) in &self.cases {
+            m.serialize_entry(k, stats)?;
+        }
+        let setup = TransportSetup {
+            payload_bytes: [
+                ("small", std::mem::size_of::<Ping>()),
+                ("depth", std::mem::size_of::<DepthFrame>()),
+            ]
+            .into(),
+            cpus: [
+                ("busy", "ping on CPU 0, echo on CPU 1"),
+                ("waitset", "both on CPU 0"),
+                ("small_waitset_cross_core", "ping on CPU 0, echo on CPU 1"),
+            ]
+            .into(),
+        };
+        m.serialize_entry("setup", &setup)?;
+        m.end()
+    }
+}
+
+impl fmt::Display for TransportReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{:26} {:>9} {:>9} {:>9} {:>9}",
+            "round trip (us)", "p50", "p90", "p99", "max"
+        )?;
+        for (k, s) in &self.cases {
+            writeln!(
+                f,
+                "{k:26} {:9.2} {:9.2} {:9.2} {:9.2}",
+                s.p50_us, s.p90_us, s.p99_us, s.max_us
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Measures every one of [`CASES`] (or `only`).
 pub fn transport(
     n_small: usize,
     n_depth: usize,
     only: Option<&str>,
     mut progress: impl FnMut(&str),
-) -> Result<(Value, Vec<(String, RttStats)>), LatencyError> {
-    let mut obj = serde_json::Map::new();
-    let mut all = Vec::new();
+) -> Result<TransportReport, LatencyError> {
+    let mut cases = Vec::new();
     for c in CASES.iter().filter(|c| only.is_none_or(|o| o == c.key)) {
         progress(c.key);
         let n = if c.probe == Probe::Depth { n_depth } else { n_small };
-        let s = measure(c, n)?;
-        obj.insert(c.key.to_string(), s.json());
-        all.push((c.key.to_string(), s));
+        cases.push((c.key.to_string(), measure(c, n)?));
     }
-    obj.insert(
-        "setup".into(),
-        json!({
-            "payload_bytes": {"small": std::mem::size_of::<Ping>(), "depth": std::mem::size_of::<DepthFrame>()},
-            "cpus": {"busy": "ping on CPU 0, echo on CPU 1", "waitset": "both on CPU 0", "small_waitset_cross_core": "ping on CPU 0, echo on CPU 1"},
-        }),
-    );
-    Ok((Value::Object(obj), all))
+    Ok(TransportReport { cases })
 }
 
 /// Draws p50/p90/p99/max per case, log scale.
@@ -397,18 +443,58 @@ pub struct SpinFloor {
 }
 
 impl SpinFloor {
-    pub fn json(&self) -> Value {
-        json!({
-            "realtime": self.realtime,
-            "cpu": self.cpu,
-            "spinning_s": self.spinning_s,
-            "clock_reads": self.clock_reads,
-            "gaps_over_100us": self.gaps_over_100us,
-            "gaps_over_500us": self.gaps_over_500us,
-            "gaps_over_500us_per_minute": self.gaps_over_500us as f64 * 60.0 / self.spinning_s.max(1e-9),
-            "max_gap_us": self.max_gap_us,
-            "lost_ms": self.lost_ms,
-        })
+    pub fn gaps_over_500us_per_minute(&self) -> f64 {
+        self.gaps_over_500us as f64 * 60.0 / self.spinning_s.max(1e-9)
+    }
+}
+
+impl Serialize for SpinFloor {
+    /// Its fields and `gaps_over_500us_per_minute`.
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Shown {
+            realtime: bool,
+            cpu: Option<usize>,
+            spinning_s: f64,
+            clock_reads: u64,
+            gaps_over_100us: u64,
+            gaps_over_500us: u64,
+            gaps_over_500us_per_minute: f64,
+            max_gap_us: f64,
+            lost_ms: f64,
+        }
+        Shown {
+            realtime: self.realtime,
+            cpu: self.cpu,
+            spinning_s: self.spinning_s,
+            clock_reads: self.clock_reads,
+            gaps_over_100us: self.gaps_over_100us,
+            gaps_over_500us: self.gaps_over_500us,
+            gaps_over_500us_per_minute: self.gaps_over_500us_per_minute(),
+            max_gap_us: self.max_gap_us,
+            lost_ms: self.lost_ms,
+        }
+        .serialize(s)
+    }
+}
+
+impl fmt::Display for SpinFloor {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "spun {:.1} s{} ({}): {} gaps over 100 us, {} over 500 us (half a 1 kHz period), longest {:.0} us, {:.1} ms lost",
+            self.spinning_s,
+            self.cpu.map(|c| format!(" on CPU {c}")).unwrap_or_default(),
+            if self.realtime {
+                "SCHED_FIFO 50"
+            } else {
+                "normal priority: no real-time privilege"
+            },
+            self.gaps_over_100us,
+            self.gaps_over_500us,
+            self.max_gap_us,
+            self.lost_ms
+        )
     }
 }
 

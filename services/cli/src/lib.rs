@@ -13,6 +13,7 @@ pub mod plan_pool;
 pub mod plots;
 pub mod recording;
 pub mod replay;
+pub mod report;
 pub mod robot_cli;
 pub mod system;
 pub mod traffic;

@@ -1,15 +1,16 @@
 //! `homearm plan`: grasp goals for a target, then the planner race (in threads here, or through
 //! the process pool), as JSON.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use serde_json::{Value, json};
+use serde::Serialize;
 
 use homearm_collision::CollisionWorld;
 use homearm_grasp_ik::request::{GoalChoice, Grasper, Side};
 use homearm_planner::race::RaceResult;
-use homearm_planner::{Method, Outcome, Plan, Planner, PlannerSettings};
+use homearm_planner::{Method, Outcome, Planner, PlannerSettings};
 use homearm_scene::Scene;
 use homearm_urdf::Robot;
 
@@ -276,59 +277,137 @@ pub fn prepare(
     loaded.prepare(&scene, scene_file, &start, target, GoalChoice::Natural)
 }
 
-/// The `homearm plan` JSON of a race.
-pub fn plan_json(
-    p: &Prepared,
-    choice: PlannerChoice,
-    r: &RaceResult,
-    mode: &str,
-    kill_losers_ms: f64,
-    killed_pids: &[u32],
-) -> Value {
-    let plan = &r.plan;
-    let mut detail = plan.detail.clone();
-    if p.goals.is_empty() && !p.grasp_detail.is_empty() {
-        detail = p.grasp_detail.clone();
-    }
-    json!({
-        "outcome": plan.outcome.name(),
-        "planner": plan.method.planner_name(),
-        "requested_planner": choice.name(),
-        "seed": plan.method.seed_name(),
-        "mode": mode,
-        "plan_ms": plan.plan_ms,
-        "kill_losers_ms": kill_losers_ms,
-        "killed_pids": killed_pids,
-        "iterations": plan.iterations,
-        "goal_index": plan.goal_index,
-        "goals": p.goals.len(),
-        "grasp_ms": p.grasp_ms,
-        "target_object": p.target_object,
-        "detail": detail,
-        "trajectory": trajectory_json(&p.planner, plan),
-        "checks": plan.checks.as_ref().map(|c| json!({
-            "max_joint_velocity": c.max_joint_velocity,
-            "min_clearance_m": c.min_clearance_m,
-            "valid": c.valid,
-        })),
-        "members": r.members.iter().map(|m| json!({
-            "planner": m.method.planner_name(),
-            "seed": m.method.seed_name(),
-            "outcome": m.outcome.name(),
-            "plan_ms": m.plan_ms,
-            "iterations": m.iterations,
-        })).collect::<Vec<_>>(),
-    })
+/// `homearm plan`: the race's result, its winner's trajectory and every member's answer.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanReport {
+    pub outcome: &'static str,
+    /// The planner of the returned plan (the winner, or the most telling failure).
+    pub planner: &'static str,
+    pub requested_planner: &'static str,
+    pub seed: String,
+    /// `in-process` or `pool`.
+    pub mode: &'static str,
+    pub plan_ms: f64,
+    pub kill_losers_ms: f64,
+    pub killed_pids: Vec<u32>,
+    pub iterations: usize,
+    pub goal_index: Option<usize>,
+    /// Goals the grasp heuristic and IK gave.
+    pub goals: usize,
+    pub grasp_ms: f64,
+    pub target_object: Option<u32>,
+    pub detail: String,
+    pub trajectory: Option<TrajectoryReport>,
+    pub checks: Option<ChecksReport>,
+    pub members: Vec<MemberReport>,
 }
 
-fn trajectory_json(planner: &Planner, plan: &Plan) -> Value {
-    match &plan.trajectory {
-        None => Value::Null,
-        Some(t) => json!({
-            "joint_names": planner.joint_names,
-            "duration_s": t.duration(),
-            "points": (0..t.t.len()).map(|i| json!({"t": t.t[i], "q": t.q[i], "qd": t.qd[i]})).collect::<Vec<_>>(),
-        }),
+#[derive(Debug, Clone, Serialize)]
+pub struct TrajectoryReport {
+    pub joint_names: Vec<String>,
+    pub duration_s: f64,
+    pub points: Vec<TrajectoryPoint>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrajectoryPoint {
+    pub t: f64,
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ChecksReport {
+    pub max_joint_velocity: f64,
+    pub min_clearance_m: f64,
+    pub valid: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MemberReport {
+    pub planner: &'static str,
+    pub seed: String,
+    pub outcome: &'static str,
+    pub plan_ms: f64,
+    pub iterations: usize,
+}
+
+/// How a race was run and stopped.
+pub struct RaceRun<'a> {
+    pub mode: &'static str,
+    pub kill_losers_ms: f64,
+    pub killed_pids: &'a [u32],
+}
+
+impl PlanReport {
+    pub fn of(p: &Prepared, choice: PlannerChoice, r: &RaceResult, run: RaceRun) -> Self {
+        let plan = &r.plan;
+        let mut detail = plan.detail.clone();
+        if p.goals.is_empty() && !p.grasp_detail.is_empty() {
+            detail = p.grasp_detail.clone();
+        }
+        Self {
+            outcome: plan.outcome.name(),
+            planner: plan.method.planner_name(),
+            requested_planner: choice.name(),
+            seed: plan.method.seed_name().to_string(),
+            mode: run.mode,
+            plan_ms: plan.plan_ms,
+            kill_losers_ms: run.kill_losers_ms,
+            killed_pids: run.killed_pids.to_vec(),
+            iterations: plan.iterations,
+            goal_index: plan.goal_index,
+            goals: p.goals.len(),
+            grasp_ms: p.grasp_ms,
+            target_object: p.target_object,
+            detail,
+            trajectory: plan.trajectory.as_ref().map(|t| TrajectoryReport {
+                joint_names: p.planner.joint_names.clone(),
+                duration_s: t.duration(),
+                points: (0..t.t.len())
+                    .map(|i| TrajectoryPoint {
+                        t: t.t[i],
+                        q: t.q[i].clone(),
+                        qd: t.qd[i].clone(),
+                    })
+                    .collect(),
+            }),
+            checks: plan.checks.as_ref().map(|c| ChecksReport {
+                max_joint_velocity: c.max_joint_velocity,
+                min_clearance_m: c.min_clearance_m,
+                valid: c.valid,
+            }),
+            members: r
+                .members
+                .iter()
+                .map(|m| MemberReport {
+                    planner: m.method.planner_name(),
+                    seed: m.method.seed_name().to_string(),
+                    outcome: m.outcome.name(),
+                    plan_ms: m.plan_ms,
+                    iterations: m.iterations,
+                })
+                .collect(),
+        }
+    }
+
+    pub fn succeeded(&self) -> bool {
+        self.outcome == Outcome::Success.name()
+    }
+}
+
+impl fmt::Display for PlanReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let goal = self.goal_index.map_or("-".to_string(), |g| g.to_string());
+        write!(
+            f,
+            "{} by {} seed {} in {:.1} ms (goal {goal}, {} iterations); losers stopped in {:.2} ms",
+            self.outcome, self.planner, self.seed, self.plan_ms, self.iterations, self.kill_losers_ms
+        )?;
+        if !self.detail.is_empty() {
+            write!(f, ": {}", self.detail)?;
+        }
+        writeln!(f)
     }
 }
 
@@ -336,9 +415,4 @@ fn trajectory_json(planner: &Planner, plan: &Plan) -> Value {
 pub fn plan_in_process(p: &Prepared, choice: PlannerChoice, deadline: Duration) -> RaceResult {
     let methods = choice.methods(&p.planner.settings);
     homearm_planner::race::race(&p.planner, &methods, &p.start, &p.goals, deadline)
-}
-
-/// Exit status of a plan: 0 for Success, 1 otherwise.
-pub fn succeeded(r: &RaceResult) -> bool {
-    r.plan.outcome == Outcome::Success
 }

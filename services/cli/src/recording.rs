@@ -90,6 +90,18 @@ pub struct RecordSummary {
     pub file: PathBuf,
 }
 
+impl std::fmt::Display for RecordSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let total: u64 = self.messages.values().sum();
+        writeln!(
+            f,
+            "recorded {total} messages on {} topics to {}",
+            self.messages.len(),
+            self.file.display()
+        )
+    }
+}
+
 /// The first bytes of every payload are its [`Header`].
 pub fn header_of(bytes: &[u8]) -> Option<Header> {
     if bytes.len() < std::mem::size_of::<Header>() {

@@ -138,6 +138,17 @@ pub struct ReplayReport {
     pub excused: Vec<String>,
 }
 
+impl std::fmt::Display for ReplayReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "replayed {} inputs to {}: produced {:?}",
+            self.inputs, self.service, self.produced
+        )?;
+        self.differences.iter().try_for_each(|d| writeln!(f, "  {d}"))
+    }
+}
+
 /// One replayed or recorded output: its comparable bytes and the log time of the input that
 /// caused it (replayed) or of its recording (recorded).
 struct Output {

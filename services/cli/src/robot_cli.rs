@@ -1,16 +1,19 @@
 //! `homearm robot ...`: describe a robot, forward kinematics, kinematics benchmark.
 
+use std::collections::BTreeMap;
+use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde_json::{Value, json};
+use serde::Serialize;
 
 use homearm_urdf::{Chain, LoadOptions, Robot};
 
 use crate::InputError;
+use crate::report::PoseReport;
 
 /// Which robot a command is about: ours (from the settings file) or a bare URDF.
 #[derive(Debug, Clone)]
@@ -55,101 +58,146 @@ pub fn resolve_chain(robot: &Robot, spec: Option<&ChainSpec>) -> Result<(String,
     }
 }
 
-fn finite_or_null(v: f64) -> Value {
-    if v.is_finite() { json!(v) } else { Value::Null }
+/// `homearm robot info`: links, joints, groups, named configurations, joint weights.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotInfo {
+    pub robot: String,
+    pub source: String,
+    pub dof: usize,
+    pub links: Vec<String>,
+    pub joints: Vec<JointInfo>,
+    /// Group name to its joints, in chain order.
+    pub groups: BTreeMap<String, Vec<String>>,
+    pub configs: BTreeMap<String, BTreeMap<String, Vec<f64>>>,
+    pub joint_weights: BTreeMap<String, Vec<f64>>,
+    /// Group name to its (base, tip) links (text only).
+    #[serde(skip)]
+    pub group_links: BTreeMap<String, (String, String)>,
 }
 
-/// The `robot info` JSON document.
-pub fn info_json(robot: &Robot) -> Value {
-    let m = &robot.model;
-    let joints: Vec<Value> = m
-        .joints
-        .iter()
-        .enumerate()
-        .map(|(i, j)| {
-            let a = j.axis.into_inner();
-            let ab = m.axis_in_base_at_zero(i);
-            json!({
-                "name": j.name,
-                "type": j.kind.as_str(),
-                "parent": m.links[j.parent].name,
-                "child": m.links[j.child].name,
-                "axis": [a.x, a.y, a.z],
-                "axis_in_base": [ab.x, ab.y, ab.z],
-                "lower": finite_or_null(j.limits.lower),
-                "upper": finite_or_null(j.limits.upper),
-                "velocity": j.limits.velocity,
-                "effort": j.limits.effort,
-                "mimic": j.mimic.map(|mm| json!({
-                    "joint": m.joints[mm.leader].name,
-                    "multiplier": mm.multiplier,
-                    "offset": mm.offset,
-                })),
+#[derive(Debug, Clone, Serialize)]
+pub struct JointInfo {
+    pub name: String,
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    pub parent: String,
+    pub child: String,
+    pub axis: [f64; 3],
+    pub axis_in_base: [f64; 3],
+    /// `null` when unbounded (continuous joints).
+    pub lower: Option<f64>,
+    pub upper: Option<f64>,
+    pub velocity: f64,
+    pub effort: f64,
+    pub mimic: Option<MimicInfo>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MimicInfo {
+    pub joint: String,
+    pub multiplier: f64,
+    pub offset: f64,
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+impl RobotInfo {
+    pub fn of(robot: &Robot) -> Self {
+        let m = &robot.model;
+        let joints = m
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| {
+                let a = j.axis.into_inner();
+                let ab = m.axis_in_base_at_zero(i);
+                JointInfo {
+                    name: j.name.clone(),
+                    kind: j.kind.as_str(),
+                    parent: m.links[j.parent].name.clone(),
+                    child: m.links[j.child].name.clone(),
+                    axis: [a.x, a.y, a.z],
+                    axis_in_base: [ab.x, ab.y, ab.z],
+                    lower: finite(j.limits.lower),
+                    upper: finite(j.limits.upper),
+                    velocity: j.limits.velocity,
+                    effort: j.limits.effort,
+                    mimic: j.mimic.map(|mm| MimicInfo {
+                        joint: m.joints[mm.leader].name.clone(),
+                        multiplier: mm.multiplier,
+                        offset: mm.offset,
+                    }),
+                }
             })
-        })
-        .collect();
-    let groups: serde_json::Map<String, Value> = robot
-        .groups
-        .iter()
-        .map(|(k, c)| (k.clone(), json!(c.joint_names)))
-        .collect();
-    let weights: serde_json::Map<String, Value> = robot
-        .groups
-        .iter()
-        .map(|(k, c)| (k.clone(), json!(homearm_urdf::joint_weights(m, c))))
-        .collect();
-    json!({
-        "robot": m.name,
-        "source": m.source.display().to_string(),
-        "dof": m.dof(),
-        "links": m.links.iter().map(|l| l.name.clone()).collect::<Vec<_>>(),
-        "joints": joints,
-        "groups": groups,
-        "configs": robot.configs,
-        "joint_weights": weights,
-    })
-}
-
-/// Human-readable summary of `robot info`.
-pub fn info_text(robot: &Robot) -> String {
-    let m = &robot.model;
-    let mut s = format!(
-        "robot '{}' from {}: {} links, {} joints, {} degrees of freedom\n",
-        m.name,
-        m.source.display(),
-        m.links.len(),
-        m.joints.len(),
-        m.dof()
-    );
-    s.push_str("joints (name, type, limits rad|m, velocity, effort):\n");
-    for j in m.joints.iter().filter(|j| j.is_movable()) {
-        s.push_str(&format!(
-            "  {:32} {:10} [{:8.4}, {:8.4}]  v {:6.3}  e {:7.2}{}\n",
-            j.name,
-            j.kind.as_str(),
-            j.limits.lower,
-            j.limits.upper,
-            j.limits.velocity,
-            j.limits.effort,
-            j.mimic
-                .map(|mm| format!("  mimics {} x{}", m.joints[mm.leader].name, mm.multiplier))
-                .unwrap_or_default()
-        ));
-    }
-    for (g, c) in &robot.groups {
-        s.push_str(&format!(
-            "group {g}: {} -> {}: {}\n",
-            m.links[c.base].name,
-            m.links[c.tip].name,
-            c.joint_names.join(", ")
-        ));
-        if let Some(named) = robot.configs.get(g) {
-            for (n, q) in named {
-                s.push_str(&format!("  {n:8} {q:?}\n"));
-            }
+            .collect();
+        let per_group =
+            |f: &dyn Fn(&Chain) -> Vec<f64>| robot.groups.iter().map(|(k, c)| (k.clone(), f(c))).collect();
+        Self {
+            robot: m.name.clone(),
+            source: m.source.display().to_string(),
+            dof: m.dof(),
+            links: m.links.iter().map(|l| l.name.clone()).collect(),
+            joints,
+            groups: robot
+                .groups
+                .iter()
+                .map(|(k, c)| (k.clone(), c.joint_names.clone()))
+                .collect(),
+            configs: robot.configs.clone(),
+            joint_weights: per_group(&|c| homearm_urdf::joint_weights(m, c)),
+            group_links: robot
+                .groups
+                .iter()
+                .map(|(k, c)| {
+                    (
+                        k.clone(),
+                        (m.links[c.base].name.clone(), m.links[c.tip].name.clone()),
+                    )
+                })
+                .collect(),
         }
     }
-    s
+}
+
+impl fmt::Display for RobotInfo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "robot '{}' from {}: {} links, {} joints, {} degrees of freedom",
+            self.robot,
+            self.source,
+            self.links.len(),
+            self.joints.len(),
+            self.dof
+        )?;
+        writeln!(f, "joints (name, type, limits rad|m, velocity, effort):")?;
+        for j in self.joints.iter().filter(|j| j.kind != "fixed") {
+            writeln!(
+                f,
+                "  {:32} {:10} [{:8.4}, {:8.4}]  v {:6.3}  e {:7.2}{}",
+                j.name,
+                j.kind,
+                j.lower.unwrap_or(f64::NEG_INFINITY),
+                j.upper.unwrap_or(f64::INFINITY),
+                j.velocity,
+                j.effort,
+                j.mimic
+                    .as_ref()
+                    .map(|mm| format!("  mimics {} x{}", mm.joint, mm.multiplier))
+                    .unwrap_or_default()
+            )?;
+        }
+        for (g, joints) in &self.groups {
+            let (base, tip) = &self.group_links[g];
+            writeln!(f, "group {g}: {base} -> {tip}: {}", joints.join(", "))?;
+            for (n, q) in self.configs.get(g).into_iter().flatten() {
+                writeln!(f, "  {n:8} {q:?}")?;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Parses `--q v1,v2,...` for a chain of `dof` joints.
@@ -176,19 +224,37 @@ pub fn parse_q(text: &str, chain: &Chain) -> Result<Vec<f64>, InputError> {
     Ok(values)
 }
 
-/// The `robot fk` JSON: the tip pose in the chain's base frame.
-pub fn fk_json(robot: &Robot, chain: &Chain, q: &[f64]) -> Value {
-    let pose = chain.fk(q);
-    let t = pose.translation.vector;
-    let r = UnitQuaternion::from_rotation_matrix(&pose.rotation);
-    json!({
-        "base": robot.model.links[chain.base].name,
-        "tip": robot.model.links[chain.tip].name,
-        "joints": chain.joint_names,
-        "q": q,
-        "position": [t.x, t.y, t.z],
-        "quaternion_xyzw": [r.i, r.j, r.k, r.w],
-    })
+/// `homearm robot fk`: the tip pose in the chain's base frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct FkReport {
+    pub base: String,
+    pub tip: String,
+    pub joints: Vec<String>,
+    pub q: Vec<f64>,
+    #[serde(flatten)]
+    pub pose: PoseReport,
+}
+
+impl FkReport {
+    pub fn of(robot: &Robot, chain: &Chain, q: &[f64]) -> Self {
+        Self {
+            base: robot.model.links[chain.base].name.clone(),
+            tip: robot.model.links[chain.tip].name.clone(),
+            joints: chain.joint_names.clone(),
+            q: q.to_vec(),
+            pose: PoseReport::of(&chain.fk(q)),
+        }
+    }
+}
+
+impl fmt::Display for FkReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{} in {}: position {:?} quaternion_xyzw {:?}",
+            self.tip, self.base, self.pose.position, self.pose.quaternion_xyzw
+        )
+    }
 }
 
 /// Random configurations within the chain's limits (continuous joints in [-pi, pi]).
@@ -212,9 +278,44 @@ pub fn random_configs(chain: &Chain, n: usize, seed: u64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// Median nanoseconds of one FK-of-all-chain-links plus tip Jacobian, over `rounds` rounds of
-/// `per_round` random configurations each (the median of the per-round means).
-pub fn bench_fk_jacobian(chain: &Chain, rounds: usize, per_round: usize, seed: u64) -> (f64, f64) {
+/// `homearm robot bench`: FK of every chain link plus the tip Jacobian, timed.
+#[derive(Debug, Clone, Serialize)]
+pub struct FkBenchReport {
+    pub robot: String,
+    pub chain: String,
+    pub dof: usize,
+    pub moving_links: usize,
+    pub rounds: usize,
+    pub evaluations_per_round: usize,
+    /// Median over rounds of the per-round mean, ns.
+    pub fk_jacobian_ns: f64,
+    pub fk_jacobian_ns_p99_round: f64,
+}
+
+impl fmt::Display for FkBenchReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{} chain '{}' ({} dof): FK of {} links + tip Jacobian: median {:.0} ns (p99 round {:.0} ns)",
+            self.robot,
+            self.chain,
+            self.dof,
+            self.moving_links,
+            self.fk_jacobian_ns,
+            self.fk_jacobian_ns_p99_round
+        )
+    }
+}
+
+/// Times one FK-of-all-chain-links plus tip Jacobian over `rounds` rounds of `per_round` random
+/// configurations each: the median and the 99th percentile of the per-round means.
+pub fn bench_fk_jacobian(
+    robot: &Robot,
+    (name, chain): (&str, &Chain),
+    rounds: usize,
+    per_round: usize,
+    seed: u64,
+) -> FkBenchReport {
     let configs = random_configs(chain, per_round, seed);
     let mut st = chain.state();
     let point = Vector3::zeros();
@@ -230,7 +331,16 @@ pub fn bench_fk_jacobian(chain: &Chain, rounds: usize, per_round: usize, seed: u
     }
     std::hint::black_box(checksum);
     means.sort_by(f64::total_cmp);
-    (means[means.len() / 2], means[means.len() * 99 / 100])
+    FkBenchReport {
+        robot: robot.model.name.clone(),
+        chain: name.to_string(),
+        dof: chain.dof(),
+        moving_links: chain.moving_links(),
+        rounds,
+        evaluations_per_round: per_round,
+        fk_jacobian_ns: means[means.len() / 2],
+        fk_jacobian_ns_p99_round: means[means.len() * 99 / 100],
+    }
 }
 
 /// The configuration folder (see [`homearm_runtime::config_dir`]: `--config DIR`,

@@ -5,7 +5,6 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
 
 use homearm_grasp_ik::grasp::cylinder_fits_open_hand;
 use homearm_ipc_types::command::Group;
@@ -15,7 +14,62 @@ use homearm_ipc_types::sim::Arm;
 impl Serialize for PickReport {
     /// The `homearm pick --json` document.
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        self.json().serialize(s)
+        ShownPick::of(self).serialize(s)
+    }
+}
+
+/// [`PickReport`] as `homearm pick --json` shows it.
+#[derive(Serialize)]
+struct ShownPick<'a> {
+    outcome: &'static str,
+    object: Option<ShownObject>,
+    arm: &'static str,
+    torso: bool,
+    stages_ms: &'a BTreeMap<&'static str, f64>,
+    lifted_m: f64,
+    sensor_to_plan_ms: Option<f64>,
+    returned_to_ready: bool,
+    approach_axis: Option<[f64; 3]>,
+    detail: &'a str,
+}
+
+/// The picked (or last tried) object's estimate.
+#[derive(Serialize)]
+struct ShownObject {
+    id: u32,
+    label: String,
+    /// cylinder or box.
+    kind: &'static str,
+    position: homearm_ipc_types::Vec3,
+    dimensions: homearm_ipc_types::Vec3,
+    flags: u32,
+}
+
+impl<'a> ShownPick<'a> {
+    fn of(r: &'a PickReport) -> Self {
+        Self {
+            outcome: r.outcome.name(),
+            object: r.object.map(|o| ShownObject {
+                id: o.id,
+                label: o.label.as_str().unwrap_or("").to_string(),
+                kind: if o.kind == ObjectKind::Cylinder as u32 {
+                    "cylinder"
+                } else {
+                    "box"
+                },
+                position: o.position,
+                dimensions: o.dimensions,
+                flags: o.flags,
+            }),
+            arm: arm_name(r.arm),
+            torso: r.torso,
+            stages_ms: &r.stages_ms,
+            lifted_m: r.lifted_m,
+            sensor_to_plan_ms: r.sensor_to_plan_ms,
+            returned_to_ready: r.returned_to_ready,
+            approach_axis: r.approach_axis,
+            detail: &r.detail,
+        }
     }
 }
 
@@ -145,34 +199,6 @@ pub struct PickReport {
     pub returned_to_ready: bool,
     /// The tool's axis (base frame) at the end of the last final approach, if one ended.
     pub approach_axis: Option<[f64; 3]>,
-}
-
-impl PickReport {
-    /// The `homearm pick` JSON.
-    pub fn json(&self) -> Value {
-        let object = self.object.map(|o| {
-            json!({
-                "id": o.id,
-                "label": o.label.as_str().unwrap_or(""),
-                "kind": if o.kind == ObjectKind::Cylinder as u32 { "cylinder" } else { "box" },
-                "position": o.position,
-                "dimensions": o.dimensions,
-                "flags": o.flags,
-            })
-        });
-        json!({
-            "outcome": self.outcome.name(),
-            "object": object,
-            "arm": arm_name(self.arm),
-            "torso": self.torso,
-            "stages_ms": self.stages_ms,
-            "lifted_m": self.lifted_m,
-            "sensor_to_plan_ms": self.sensor_to_plan_ms,
-            "returned_to_ready": self.returned_to_ready,
-            "approach_axis": self.approach_axis,
-            "detail": self.detail,
-        })
-    }
 }
 
 /// `--arm right|left` (none: either).

@@ -8,6 +8,7 @@
 
 pub mod perceived;
 mod resolve;
+pub mod show;
 
 use std::path::Path;
 
@@ -316,38 +317,9 @@ impl Scene {
         toml::to_string_pretty(&self.file).expect("scene files serialise")
     }
 
-    /// The `scene show --json` document: objects, surfaces and the base pose, base frame.
-    pub fn show_json(&self) -> serde_json::Value {
-        let pos = |i: &Isometry3<f64>| {
-            let t = i.translation.vector;
-            [t.x, t.y, t.z]
-        };
-        let quat = |i: &Isometry3<f64>| {
-            let q = i.rotation;
-            [q.i, q.j, q.k, q.w]
-        };
-        serde_json::json!({
-            "name": self.file.name,
-            "frame": "robot base",
-            "objects": self.objects.iter().map(|o| serde_json::json!({
-                "id": o.id,
-                "label": o.label,
-                "kind": match o.kind { ObjectKind::Cylinder => "cylinder", ObjectKind::Box => "box" },
-                "position": pos(&o.base_from_object),
-                "quaternion_xyzw": quat(&o.base_from_object),
-                "dimensions": o.dimensions,
-                "surface": o.surface,
-            })).collect::<Vec<_>>(),
-            "surfaces": self.file.surfaces.iter().map(|s| {
-                let parts: Vec<_> = self.boxes.iter().filter(|(n, _)| n == &s.name).map(|(_, b)| serde_json::json!({
-                    "position": pos(&b.base_from_box),
-                    "quaternion_xyzw": quat(&b.base_from_box),
-                    "half_extents": [b.half_extents.x, b.half_extents.y, b.half_extents.z],
-                })).collect();
-                serde_json::json!({"name": s.name, "kind": s.kind, "height": s.height, "boxes": parts})
-            }).collect::<Vec<_>>(),
-            "base_pose": {"position": self.file.base_pose.position, "yaw_deg": self.file.base_pose.yaw_deg},
-        })
+    /// What `scene show` reports: objects, surfaces and the base pose, base frame.
+    pub fn show(&self) -> show::SceneShow {
+        show::SceneShow::of(self)
     }
 }
 

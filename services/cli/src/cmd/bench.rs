@@ -59,24 +59,9 @@ impl Heuristic {
             deadline_ms,
             json,
         } = self;
-        grid_bench(
-            cfg,
-            quick,
-            deadline_ms,
-            json,
-            |dir, deadline, bar| homearm_cli::bench_plan::heuristic(dir, quick, deadline, |_| bar.inc(1)),
-            |r| {
-                format!(
-                    "{:>17} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms",
-                    r["variant"].as_str().unwrap_or(""),
-                    r["start"].as_str().unwrap_or(""),
-                    r["success"],
-                    r["n"],
-                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
-                    r["p95_ms"].as_f64().unwrap_or(f64::NAN)
-                )
-            },
-        )?;
+        grid_bench(cfg, quick, deadline_ms, json, |dir, deadline, bar| {
+            homearm_cli::bench_plan::heuristic(dir, quick, deadline, |_| bar.inc(1))
+        })?;
         Ok(())
     }
 }
@@ -102,27 +87,9 @@ impl IkChoice {
             seed,
             json,
         } = self;
-        grid_bench(
-            cfg,
-            quick,
-            deadline_ms,
-            json,
-            |dir, deadline, bar| {
-                homearm_cli::bench_plan::ik_choice(dir, quick, deadline, seed, |_| bar.inc(1))
-            },
-            |r| {
-                format!(
-                    "{:>7} IK from {:<4}: {}/{} succeeded, median {:.1} ms, joint path {:.2} rad, natural deviation {:.2}",
-                    r["ik_choice"].as_str().unwrap_or(""),
-                    r["start"].as_str().unwrap_or(""),
-                    r["success"],
-                    r["n"],
-                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
-                    r["quality"]["joint_path_len"].as_f64().unwrap_or(f64::NAN),
-                    r["quality"]["max_natural_dev"].as_f64().unwrap_or(f64::NAN)
-                )
-            },
-        )?;
+        grid_bench(cfg, quick, deadline_ms, json, |dir, deadline, bar| {
+            homearm_cli::bench_plan::ik_choice(dir, quick, deadline, seed, |_| bar.inc(1))
+        })?;
         Ok(())
     }
 }
@@ -190,29 +157,30 @@ impl Triangles {
         homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
         let dir = robot_cli::config_dir(cfg);
         let bar = progress_bar(poses * triangles.len() * planners.len(), "plans");
-        let v = bench_plan::triangles(&dir, &triangles, poses, &planners, deadline, piece_cell_m, |m| {
-            bar.set_message(m.to_string());
-            bar.inc(1);
-        })?;
+        let report =
+            bench_plan::triangles(&dir, &triangles, poses, &planners, deadline, piece_cell_m, |m| {
+                bar.set_message(m.to_string());
+                bar.inc(1);
+            })?;
         bar.finish_and_clear();
         if let Some(path) = &plot {
-            let pts = v["points"].as_array().cloned().unwrap_or_default();
             let mut cats: Vec<String> = Vec::new();
-            for p in &pts {
-                let c = format!("{}", p["triangles"]);
+            for p in &report.points {
+                let c = p.triangles.to_string();
                 if !cats.contains(&c) {
                     cats.push(c);
                 }
             }
-            let names: Vec<String> = planners.iter().map(|p| p.name().to_string()).collect();
+            let names: Vec<&str> = planners.iter().map(|p| p.name()).collect();
             let series: Vec<homearm_cli::plots::Series> = names
                 .iter()
-                .map(|n| homearm_cli::plots::Series {
+                .map(|&n| homearm_cli::plots::Series {
                     name: n,
-                    values: pts
+                    values: report
+                        .points
                         .iter()
-                        .filter(|p| p["planner"] == n.as_str())
-                        .map(|p| p["median_ms"].as_f64().unwrap_or(0.0))
+                        .filter(|p| p.planner == n)
+                        .map(|p| p.median_ms.unwrap_or(0.0))
                         .collect(),
                 })
                 .collect();
@@ -225,20 +193,7 @@ impl Triangles {
             )
             .map_err(|e| Failure::Failed(e.to_string()))?;
         }
-        if json {
-            print_json(&v);
-        } else {
-            for p in v["points"].as_array().into_iter().flatten() {
-                println!(
-                    "{:>7} triangles {:>9}: {}/{} succeeded, median {:.1} ms",
-                    p["triangles"],
-                    p["planner"].as_str().unwrap_or(""),
-                    p["success"],
-                    p["n"],
-                    p["median_ms"].as_f64().unwrap_or(f64::NAN)
-                );
-            }
-        }
+        print_report(&report, json);
         Ok(())
     }
 }
@@ -291,7 +246,7 @@ impl Table2 {
         };
         let total = bench_plan::table2_grid(quick).len() * o.starts.len() * planners.len();
         let bar = progress_bar(total, "plans");
-        let (v, runs) = bench_plan::table2(&dir, &o, |r| {
+        let (report, runs) = bench_plan::table2(&dir, &o, |r| {
             bar.set_message(format!(
                 "{} from {}: {} {:.0} ms",
                 r.planner,
@@ -310,22 +265,7 @@ impl Table2 {
             bench_plan::plot_histogram(path, "Table II: planning times", &runs, &planners, &o.starts)
                 .map_err(|e| Failure::Failed(e.to_string()))?;
         }
-        if json {
-            print_json(&v);
-        } else {
-            for r in v["results"].as_array().into_iter().flatten() {
-                println!(
-                    "{:>9} from {:<4}: {}/{} succeeded, median {:.1} ms, p95 {:.1} ms, max {:.1} ms",
-                    r["planner"].as_str().unwrap_or(""),
-                    r["start"].as_str().unwrap_or(""),
-                    r["success"],
-                    r["n"],
-                    r["median_ms"].as_f64().unwrap_or(f64::NAN),
-                    r["p95_ms"].as_f64().unwrap_or(f64::NAN),
-                    r["max_ms"].as_f64().unwrap_or(f64::NAN)
-                );
-            }
-        }
+        print_report(&report, json);
         Ok(())
     }
 }
@@ -361,28 +301,9 @@ impl Perception {
             frames,
         };
         let bar = progress_bar(scenes, "scenes");
-        let v = homearm_cli::bench_perception::perception(&dir, &o, || bar.inc(1))?;
+        let report = homearm_cli::bench_perception::perception(&dir, &o, || bar.inc(1))?;
         bar.finish_and_clear();
-        if json {
-            print_json(&v);
-        } else {
-            let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-            println!(
-                "{} frames: median {:.2} ms, p99 {:.2} ms per frame; found {:.1}% of {} visible objects; \
-                 centre error median {:.1} mm ({:.1} mm fully seen), radius {:.1} mm, height {:.1} mm; \
-                 {} false positives",
-                v["frames"],
-                f("median_ms"),
-                f("p99_ms"),
-                f("found_rate") * 100.0,
-                v["objects"],
-                f("center_err_mm_median"),
-                f("center_err_mm_median_fully_seen"),
-                f("radius_err_mm_median"),
-                f("height_err_mm_median_fully_seen"),
-                v["false_positives"]
-            );
-        }
+        print_report(&report, json);
         Ok(())
     }
 }
@@ -429,28 +350,12 @@ impl PickBench {
             label: object,
         };
         let bar = progress_bar(scenes, "picks");
-        let v = homearm_cli::bench_pick::bench_pick(&sys, &dir, &o, |r| {
+        let report = homearm_cli::bench_pick::bench_pick(&sys, &dir, &o, |r| {
             bar.set_message(r.map_or("skipped", |r| r.name()));
             bar.inc(1)
         })?;
         bar.finish_and_clear();
-        if json {
-            print_json(&v);
-        } else {
-            let ms = |x: &serde_json::Value| x.as_f64().map_or("-".to_string(), |m| format!("{m:.1} ms"));
-            println!(
-                "{} scenes: {} picks, {} skipped (no such object); success {}, failures {}; sensor to plan p50 {}, p95 {}",
-                v["scenes"],
-                v["picks"],
-                v["skipped_seeds"].as_array().map_or(0, Vec::len),
-                v["success_rate"]
-                    .as_f64()
-                    .map_or("-".to_string(), |r| format!("{:.0}%", r * 100.0)),
-                v["failures"],
-                ms(&v["sensor_to_plan_ms"]["p50"]),
-                ms(&v["sensor_to_plan_ms"]["p95"])
-            );
-        }
+        print_report(&report, json);
         Ok(())
     }
 }
@@ -474,18 +379,10 @@ impl Depth {
         }
         let dir = robot_cli::config_dir(cfg);
         let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
-        let v = homearm_cli::bench::depth(&dir.join("robot.toml"), &scene, frames)?;
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "depth render 640x480 on {}: median {:.2} ms, p99 {:.2} ms, {:.0}% valid pixels",
-                scene.display(),
-                v["median_ms"].as_f64().unwrap_or(0.0),
-                v["p99_ms"].as_f64().unwrap_or(0.0),
-                v["valid_fraction"].as_f64().unwrap_or(0.0) * 100.0
-            );
-        }
+        print_report(
+            &homearm_cli::bench::depth(&dir.join("robot.toml"), &scene, frames)?,
+            json,
+        );
         Ok(())
     }
 }

@@ -36,27 +36,9 @@ impl Grasp {
         };
         let dir = robot_cli::config_dir(cfg);
         let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
-        let v = homearm_cli::grasp_cli::grasp_json(&dir, &scene, object, side, random_seed)?;
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "{} for object {object} ({} arm): theta_best {:.1} deg, {:.2} ms",
-                v["outcome"],
-                arm,
-                v["theta_best_deg"].as_f64().unwrap_or(f64::NAN),
-                v["request_ms"].as_f64().unwrap_or(0.0)
-            );
-            for g in v["grasps"].as_array().into_iter().flatten() {
-                println!(
-                    "  theta {:7.1} deg: {} IK solutions, best weighted distance {}",
-                    g["theta_deg"].as_f64().unwrap_or(0.0),
-                    g["ik"].as_array().map(|a| a.len()).unwrap_or(0),
-                    g["ik"][0]["weighted_distance"]
-                );
-            }
-        }
-        if v["outcome"] != "Success" {
+        let report = homearm_cli::grasp_cli::grasp(&dir, &scene, object, side, random_seed)?;
+        print_report(&report, json);
+        if !report.succeeded() {
             return Err(Failure::Failed(format!(
                 "no collision-free IK solution for object {object}"
             )));

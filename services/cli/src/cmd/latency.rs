@@ -58,8 +58,7 @@ impl Live {
         let obs =
             homearm_cli::recording::observe(&sys.config.ipc, std::time::Duration::from_secs_f64(duration))
                 .map_err(Failure::Failed)?;
-        let v = homearm_cli::traffic::analyze(&obs);
-        print_traffic(&v, json);
+        print_report(&homearm_cli::traffic::analyze(&obs), json);
         Ok(())
     }
 }
@@ -89,25 +88,10 @@ impl Spin {
         if let Some(c) = cpu.filter(|&c| c >= cpus) {
             return Err(InputError(format!("--cpu {c}: this machine has CPUs 0 to {}", cpus - 1)).into());
         }
-        let f = homearm_cli::latency::spin_floor(std::time::Duration::from_secs_f64(duration), cpu);
-        if json {
-            print_json(&f.json());
-        } else {
-            println!(
-                "spun {:.1} s{} ({}): {} gaps over 100 us, {} over 500 us (half a 1 kHz period), longest {:.0} us, {:.1} ms lost",
-                f.spinning_s,
-                cpu.map(|c| format!(" on CPU {c}")).unwrap_or_default(),
-                if f.realtime {
-                    "SCHED_FIFO 50"
-                } else {
-                    "normal priority: no real-time privilege"
-                },
-                f.gaps_over_100us,
-                f.gaps_over_500us,
-                f.max_gap_us,
-                f.lost_ms
-            );
-        }
+        print_report(
+            &homearm_cli::latency::spin_floor(std::time::Duration::from_secs_f64(duration), cpu),
+            json,
+        );
         Ok(())
     }
 }
@@ -125,8 +109,10 @@ fn file(_cfg: Option<&Path>, args: Vec<String>) -> Result<(), Failure> {
         }
     };
     let rec = homearm_cli::recording::read_recording(&file)?;
-    let v = homearm_cli::traffic::analyze(&homearm_cli::recording::observations(&rec));
-    print_traffic(&v, json);
+    print_report(
+        &homearm_cli::traffic::analyze(&homearm_cli::recording::observations(&rec)),
+        json,
+    );
     Ok(())
 }
 
@@ -168,26 +154,13 @@ impl Transport {
             return Err(InputError(format!("--case '{c}': accepted {}", keys.join(", "))).into());
         }
         homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
-        let (v, rows) =
+        let report =
             homearm_cli::latency::transport(n, n_depth, case.as_deref(), |k| eprintln!("measuring {k} ..."))
                 .map_err(|e| Failure::Failed(e.to_string()))?;
         if let Some(p) = &plot {
-            homearm_cli::latency::plot(p, &rows).map_err(|e| Failure::Failed(e.to_string()))?;
+            homearm_cli::latency::plot(p, &report.cases).map_err(|e| Failure::Failed(e.to_string()))?;
         }
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "{:26} {:>9} {:>9} {:>9} {:>9}",
-                "round trip (us)", "p50", "p90", "p99", "max"
-            );
-            for (k, s) in rows {
-                println!(
-                    "{k:26} {:9.2} {:9.2} {:9.2} {:9.2}",
-                    s.p50_us, s.p90_us, s.p99_us, s.max_us
-                );
-            }
-        }
+        print_report(&report, json);
         Ok(())
     }
 }
@@ -220,14 +193,5 @@ impl Pong {
         homearm_cli::latency::pong(&homearm_runtime::IpcConfig::new(&prefix), probe, mode)
             .map_err(|e| Failure::Failed(e.to_string()))?;
         Ok(())
-    }
-}
-
-/// A traffic analysis (live or from a recording): its JSON, or its text.
-fn print_traffic(v: &serde_json::Value, json: bool) {
-    if json {
-        print_json(v);
-    } else {
-        print!("{}", homearm_cli::traffic::text(v));
     }
 }

@@ -91,7 +91,7 @@ pub fn robot_source(cli_config: Option<&std::path::Path>, arg: &RobotArg) -> Rob
     }
 }
 
-/// A command's typed report: JSON on stdout with `--json`, else its text.
+/// A command's typed report: JSON on stdout with `--json`, else its text (ending in a newline).
 pub fn print_report<R: serde::Serialize + std::fmt::Display>(report: &R, json: bool) {
     if json {
         println!(
@@ -99,15 +99,12 @@ pub fn print_report<R: serde::Serialize + std::fmt::Display>(report: &R, json: b
             serde_json::to_string_pretty(report).expect("reports serialise")
         );
     } else {
-        print!("{report}");
+        let text = report.to_string();
+        print!("{text}");
+        if !text.ends_with('\n') {
+            println!();
+        }
     }
-}
-
-pub fn print_json(v: &serde_json::Value) {
-    println!(
-        "{}",
-        serde_json::to_string_pretty(v).expect("JSON values serialise")
-    );
 }
 
 /// `--deadline-ms`: a planning time above 0.
@@ -133,36 +130,25 @@ pub fn planning_deadline(
     }
 }
 
-/// A progress bar on stderr (stdout stays JSON-only) for `total` steps named `unit`.
 /// A bench of four plans per Table II pose (`bench heuristic`, `bench ik-choice`): a progress
-/// bar, then the JSON, or a line per result.
-pub fn grid_bench(
+/// bar, then the report.
+pub fn grid_bench<R: serde::Serialize + std::fmt::Display>(
     cfg: Option<&std::path::Path>,
     quick: bool,
     deadline_ms: u64,
     json: bool,
-    run: impl FnOnce(
-        &std::path::Path,
-        std::time::Duration,
-        &indicatif::ProgressBar,
-    ) -> Result<serde_json::Value, InputError>,
-    line: impl Fn(&serde_json::Value) -> String,
+    run: impl FnOnce(&std::path::Path, std::time::Duration, &indicatif::ProgressBar) -> Result<R, InputError>,
 ) -> Result<(), Failure> {
     let deadline = deadline_arg(deadline_ms)?;
     let dir = robot_cli::config_dir(cfg);
     let bar = progress_bar(homearm_cli::bench_plan::table2_grid(quick).len() * 4, "plans");
-    let v = run(&dir, deadline, &bar)?;
+    let report = run(&dir, deadline, &bar)?;
     bar.finish_and_clear();
-    if json {
-        print_json(&v);
-    } else {
-        for r in v["results"].as_array().into_iter().flatten() {
-            println!("{}", line(r));
-        }
-    }
+    print_report(&report, json);
     Ok(())
 }
 
+/// A progress bar on stderr (stdout stays JSON-only) for `total` steps named `unit`.
 pub fn progress_bar(total: usize, unit: &str) -> indicatif::ProgressBar {
     let bar =
         indicatif::ProgressBar::with_draw_target(Some(total as u64), indicatif::ProgressDrawTarget::stderr());

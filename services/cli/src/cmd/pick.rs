@@ -52,11 +52,7 @@ impl Pick {
             trace: record,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
-        if json {
-            print_json(&serde_json::to_value(&r).expect("serialisable"));
-        } else {
-            println!("{r}");
-        }
+        print_report(&r, json);
         if r.outcome != pick::PickOutcome::Success {
             return Err(Failure::Quiet);
         }

@@ -73,33 +73,27 @@ impl Plan {
                 homearm_cli::plan_pool::plan_through_pool(&sys, &prepared, choice, deadline)?;
             (r, "pool", k, killed)
         };
-        let v = plan_cli::plan_json(&prepared, choice, &result, mode, kill_ms, &killed);
+        let report = plan_cli::PlanReport::of(
+            &prepared,
+            choice,
+            &result,
+            plan_cli::RaceRun {
+                mode,
+                kill_losers_ms: kill_ms,
+                killed_pids: &killed,
+            },
+        );
         if let Some(path) = &out {
             homearm_supervisor::os::write_atomic(
                 path,
-                serde_json::to_string_pretty(&v).expect("JSON").as_bytes(),
+                serde_json::to_string_pretty(&report)
+                    .expect("reports serialise")
+                    .as_bytes(),
             )
             .map_err(|e| InputError(format!("--out {}: {e}", path.display())))?;
         }
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "{} by {} seed {} in {:.1} ms (goal {}, {} iterations); losers stopped in {:.2} ms{}",
-                v["outcome"].as_str().unwrap_or(""),
-                v["planner"].as_str().unwrap_or(""),
-                v["seed"].as_str().unwrap_or(""),
-                v["plan_ms"].as_f64().unwrap_or(0.0),
-                v["goal_index"],
-                v["iterations"],
-                kill_ms,
-                match v["detail"].as_str() {
-                    Some(d) if !d.is_empty() => format!(": {d}"),
-                    _ => String::new(),
-                }
-            );
-        }
-        if !plan_cli::succeeded(&result) {
+        print_report(&report, json);
+        if !report.succeeded() {
             return Err(Failure::Quiet);
         }
         Ok(())

@@ -50,16 +50,7 @@ impl Record {
             homearm_cli::recording::RecordingError::Topics(i) => Failure::Input(i),
             e => Failure::Failed(e.to_string()),
         })?;
-        if json {
-            print_json(&serde_json::to_value(&summary).expect("serialisable"));
-        } else {
-            let total: u64 = summary.messages.values().sum();
-            println!(
-                "recorded {total} messages on {} topics to {}",
-                summary.messages.len(),
-                out.display()
-            );
-        }
+        print_report(&summary, json);
         Ok(())
     }
 }
@@ -99,17 +90,7 @@ impl Replay {
         let rec = homearm_cli::recording::read_recording(&file)?;
         let report = homearm_cli::replay::replay(svc.as_mut(), &rec, check)
             .map_err(|e| InputError(format!("{}: {e}", file.display())))?;
-        if json {
-            print_json(&serde_json::to_value(&report).expect("serialisable"));
-        } else {
-            println!(
-                "replayed {} inputs to {}: produced {:?}",
-                report.inputs, report.service, report.produced
-            );
-            for d in &report.differences {
-                println!("  {d}");
-            }
-        }
+        print_report(&report, json);
         if check && !report.differences.is_empty() {
             return Err(Failure::Failed(format!(
                 "{} differences between replayed and recorded outputs",

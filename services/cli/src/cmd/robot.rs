@@ -35,11 +35,7 @@ impl Info {
     pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
         let Self { robot, json } = self;
         let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
-        if json {
-            print_json(&robot_cli::info_json(&r));
-        } else {
-            print!("{}", robot_cli::info_text(&r));
-        }
+        print_report(&robot_cli::RobotInfo::of(&r), json);
         Ok(())
     }
 }
@@ -68,15 +64,7 @@ impl Fk {
         let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
         let (_, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
         let q = robot_cli::parse_q(&q, &c)?;
-        let v = robot_cli::fk_json(&r, &c, &q);
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "{} in {}: position {} quaternion_xyzw {}",
-                v["tip"], v["base"], v["position"], v["quaternion_xyzw"]
-            );
-        }
+        print_report(&robot_cli::FkReport::of(&r, &c, &q), json);
         Ok(())
     }
 }
@@ -107,30 +95,10 @@ impl RobotBench {
         }
         let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
         let (name, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
-        let (median, p99) = robot_cli::bench_fk_jacobian(&c, rounds, 1000, 1);
-        let v = serde_json::json!({
-            "robot": r.model.name,
-            "chain": name,
-            "dof": c.dof(),
-            "moving_links": c.moving_links(),
-            "rounds": rounds,
-            "evaluations_per_round": 1000,
-            "fk_jacobian_ns": median,
-            "fk_jacobian_ns_p99_round": p99,
-        });
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "{} chain '{}' ({} dof): FK of {} links + tip Jacobian: median {:.0} ns (p99 round {:.0} ns)",
-                r.model.name,
-                name,
-                c.dof(),
-                c.moving_links(),
-                median,
-                p99
-            );
-        }
+        print_report(
+            &robot_cli::bench_fk_jacobian(&r, (&name, &c), rounds, 1000, 1),
+            json,
+        );
         Ok(())
     }
 }
@@ -178,23 +146,7 @@ impl IkBench {
         }
         let r = robot_cli::load_robot(&robot_source(cfg, &robot))?;
         let (name, c) = robot_cli::resolve_chain(&r, chain.spec().as_ref())?;
-        let mut v = homearm_cli::bench::ik(c, n, seed);
-        v["chain"] = serde_json::json!(name);
-        v["robot"] = serde_json::json!(r.model.name);
-        if json {
-            print_json(&v);
-        } else {
-            println!(
-                "IK on {} '{}' ({} poses): success {:.2}%, median {:.1} us, p99 {:.1} us, {} solutions per pose (median)",
-                r.model.name,
-                name,
-                n,
-                v["success_rate"].as_f64().unwrap_or(0.0) * 100.0,
-                v["median_us"].as_f64().unwrap_or(f64::NAN),
-                v["p99_us"].as_f64().unwrap_or(f64::NAN),
-                v["solutions_per_pose_median"]
-            );
-        }
+        print_report(&homearm_cli::bench::ik(&r, &name, c, n, seed), json);
         Ok(())
     }
 }

@@ -52,18 +52,7 @@ impl Show {
     pub fn run(self, _cfg: Option<&Path>) -> Result<(), Failure> {
         let Self { file, json } = self;
         let scene = homearm_scene::Scene::load(&file).map_err(|e| InputError(e.to_string()))?;
-        let v = scene.show_json();
-        if json {
-            print_json(&v);
-        } else {
-            for o in &scene.objects {
-                let t = o.base_from_object.translation.vector;
-                println!(
-                    "{:3} {:12} {:?} at ({:.3}, {:.3}, {:.3}) dims {:?} on {}",
-                    o.id, o.label, o.kind, t.x, t.y, t.z, o.dimensions, o.surface
-                );
-            }
-        }
+        print_report(&scene.show(), json);
         Ok(())
     }
 }
