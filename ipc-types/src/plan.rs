@@ -27,7 +27,7 @@ pub fn planner_bit(kind: u32) -> u32 {
     if kind > PlannerKind::MAX { 0 } else { 1 << kind }
 }
 
-/// `scene_seq`: plan among the objects perception saw last.
+/// `scene_seq`: plan among the objects perception saw last (estimates' sequence numbers start at 1).
 pub const LATEST_SCENE: u64 = 0;
 /// `scene_seq`: plan among the objects of the member's scene file.
 pub const SCENE_FILE: u64 = u64::MAX;
@@ -41,9 +41,10 @@ pub struct PlanRequest {
     pub request_id: u64,
     /// Time allowed from receipt, nanoseconds.
     pub deadline_ns: u64,
-    /// Which scene to plan in: [`LATEST_SCENE`] (perception's latest usable estimate, the
-    /// member's scene file until one has arrived) or [`SCENE_FILE`] (the member's scene file,
-    /// whose object ids `homearm plan` uses).
+    /// Which scene to plan in: the header sequence number of the scene estimate the request's
+    /// goals came from (a member keeps the last few usable ones; one it no longer holds, or
+    /// [`LATEST_SCENE`], means the latest; the member's scene file until one has arrived), or
+    /// [`SCENE_FILE`] (the member's scene file, whose object ids `homearm plan` uses).
     pub scene_seq: u64,
     pub start: [f64; MAX_GOAL_JOINTS],
     pub goals: [[f64; MAX_GOAL_JOINTS]; MAX_IK_GOALS],

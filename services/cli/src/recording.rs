@@ -163,6 +163,7 @@ pub fn record(
     topics: &[String],
     mut stop: impl FnMut(Option<(&str, &[u8])>) -> bool,
 ) -> Result<RecordSummary, RecordingError> {
+    homearm_runtime::log_only_iceoryx2_errors();
     let rt = Runtime::new(ipc, &format!("recorder-{}", std::process::id()), Source::Tool, 0)?;
     let chosen = select_topics(rt.names.all(), topics)?;
     let taps: Vec<Box<dyn Tap>> = chosen.iter().map(|t| tap(&rt, t)).collect::<Result<_, _>>()?;

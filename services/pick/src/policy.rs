@@ -218,6 +218,9 @@ struct Pick {
     vmax: Vec<f64>,
     /// The outcome of the last pool race.
     plan_outcome: Option<Outcome>,
+    /// The header sequence number of the last usable estimate perceived ([`LATEST_SCENE`]
+    /// before one): plan requests name it, so the members plan among the objects pick saw.
+    scene_seq: u64,
     next_id: u64,
 }
 
@@ -266,6 +269,7 @@ impl Pick {
             chain,
             vmax,
             plan_outcome: None,
+            scene_seq: LATEST_SCENE,
         })
     }
 
@@ -474,7 +478,7 @@ impl Pick {
     }
 
     /// The first usable scene estimate captured after now.
-    async fn perceive(&self) -> Step<Box<SceneEstimate>> {
+    async fn perceive(&mut self) -> Step<Box<SceneEstimate>> {
         let after_ns = self.now();
         let mut last_status = None;
         let found = self
@@ -486,6 +490,9 @@ impl Pick {
                 _ => None,
             })
             .await;
+        if let Some(e) = &found {
+            self.scene_seq = e.header.seq;
+        }
         found.ok_or_else(|| {
             (
                 PickOutcome::PerceptionFailed,
@@ -573,7 +580,7 @@ impl Pick {
             robot: Some(robot),
             goals: goals.to_vec(),
             target_object: target,
-            scene_seq: LATEST_SCENE,
+            scene_seq: self.scene_seq,
             seed_names: self.model.settings.seeds.iter().map(|s| s.name.clone()).collect(),
         };
         let id = self.fresh_id();
@@ -843,9 +850,9 @@ async fn look_again(
 }
 
 /// Plans to one of `goals`; when the members find a goal in collision the first time (they
-/// plan in perception's latest estimate, grasp-ik answered from an earlier one: its goals may
-/// collide with an object seen a little differently now), once, fresh goals from a fresh
-/// estimate. Returns the plan, and the estimate and goals it was planned to.
+/// plan in the estimate pick perceived last, grasp-ik answered from its own latest one: its
+/// goals may collide with an object seen a little differently there), once, fresh goals from a
+/// fresh estimate. Returns the plan, and the estimate and goals it was planned to.
 async fn plan_to_grasp(
     p: &mut Pick,
     report: &mut PickReport,

@@ -32,6 +32,10 @@ struct World {
     queued: VecDeque<Input>,
     objects: Vec<ObjectEstimate>,
     scenes: bool,
+    /// Estimates given so far (each one's header sequence number is its count), and per plan
+    /// request the scene it named and the estimate given last before it.
+    scenes_given: u64,
+    plan_scenes: Vec<(u64, u64)>,
     grasp: GraspScript,
     /// The outcome of each plan request in turn (then Success).
     plans: VecDeque<Outcome>,
@@ -129,6 +133,8 @@ impl World {
             queued: VecDeque::new(),
             objects: vec![bottle()],
             scenes: true,
+            scenes_given: 0,
+            plan_scenes: Vec::new(),
             grasp: Box::new(|r, robot| goals(r, robot, &[(0, 0.0)])),
             plans: VecDeque::new(),
             holds: VecDeque::new(),
@@ -190,6 +196,7 @@ impl World {
     }
 
     fn plan(&mut self, r: &PlanRequest) {
+        self.plan_scenes.push((r.scene_seq, self.scenes_given));
         let outcome = self.plans.pop_front().unwrap_or(Outcome::Success);
         let mut res = PlanResult::boxed_zeroed();
         res.header.publisher_pid = PLANNER_PID;
@@ -243,6 +250,8 @@ impl World {
         }
         if Kind::Scene.in_mask(mask) && self.scenes {
             let mut e = SceneEstimate::boxed_zeroed();
+            self.scenes_given += 1;
+            e.header.seq = self.scenes_given;
             e.header.source_stamp_ns = self.now;
             e.status = SceneStatus::Ok as u32;
             e.n_objects = self.objects.len() as u32;
@@ -360,6 +369,14 @@ fn a_goal_in_collision_is_planned_again_once_from_fresh_goals() {
     assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
     // The survey's, the one from ready, and the fresh one after the collision.
     assert_eq!((w.grasp_requests().len(), w.plan_requests().len()), (3, 2));
+    // Each plan names the estimate pick perceived last (its goals came from there), not
+    // whichever the members happen to hold latest: the second a fresher one than the first.
+    assert_eq!(w.plan_scenes.len(), 2);
+    for &(named, given) in &w.plan_scenes {
+        assert!(given > 0);
+        assert_eq!(named, given);
+    }
+    assert!(w.plan_scenes[1].0 > w.plan_scenes[0].0);
 
     let mut w = World::new();
     w.plans = VecDeque::from([Outcome::GoalInCollision, Outcome::GoalInCollision]);

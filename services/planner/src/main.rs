@@ -56,10 +56,9 @@ fn run(args: Args) -> ServiceResult {
         if pending.is_empty() {
             return Ok(Control::Continue);
         }
-        // The objects as perception last saw them.
-        if let Some(e) = scenes.latest()? {
-            member.observe_scene(&e);
-        }
+        // Every estimate since the last request, in order: a request names the one its goals
+        // came from (replay feeds them the same way).
+        scenes.receive(|e| member.observe_scene(e))?;
         for r in pending {
             match member.answer(&r, rt.clock.now_ns()) {
                 // The header is the publisher's (sequence, source, stamp at send); the source

@@ -1,14 +1,14 @@
 //! One pool member's logic: a plan request in, its result out. The `homearm-planner` process
 //! and `homearm replay --service planner-SEED` both run it.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
 use homearm_collision::CollisionWorld;
 use homearm_ipc_types::command::Group;
 use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::perception::{SceneEstimate, SceneStatus};
-use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
+use homearm_ipc_types::plan::{LATEST_SCENE, PlanRequest, PlanResult, SCENE_FILE};
 use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
@@ -19,15 +19,19 @@ use crate::settings::PlannerSettings;
 use crate::termination::Termination;
 use crate::wire;
 
+/// Usable scene estimates a member keeps, so a request can name the one its goals came from
+/// (about a second of perception at 30 Hz).
+pub const KEPT_ESTIMATES: usize = 32;
+
 /// A pool member: its method, and a pre-loaded planner per group it has seen.
 pub struct PoolMember {
     robot: Robot,
     acm: AllowedCollisionMatrix,
     settings: PlannerSettings,
     scene: Scene,
-    /// The latest usable scene estimate; its scenes are built when a request comes, not for
-    /// every frame.
-    estimate: Option<Box<SceneEstimate>>,
+    /// The latest usable scene estimates, oldest first (at most [`KEPT_ESTIMATES`]); a
+    /// request's scene is built when it comes, not for every frame.
+    estimates: VecDeque<Box<SceneEstimate>>,
     pub method: Method,
     /// Index of the seed in the settings (the number of seeds for BiRRT).
     pub seed_index: u32,
@@ -67,7 +71,7 @@ impl PoolMember {
             acm,
             settings,
             scene,
-            estimate: None,
+            estimates: VecDeque::new(),
             method,
             seed_index,
             q_default,
@@ -101,7 +105,7 @@ impl PoolMember {
     /// `latest` (the one its subscriber's history hands a new process), if usable.
     pub fn restart(&mut self, latest: Option<&SceneEstimate>) {
         self.seq = 0;
-        self.estimate = None;
+        self.estimates.clear();
         if let Some(e) = latest {
             self.observe_scene(e);
         }
@@ -110,10 +114,29 @@ impl PoolMember {
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
         if e.status == SceneStatus::Ok as u32 {
+            if self.estimates.len() == KEPT_ESTIMATES {
+                self.estimates.pop_front();
+            }
             let mut b = SceneEstimate::boxed_zeroed();
             *b = *e;
-            self.estimate = Some(b);
+            self.estimates.push_back(b);
         }
+    }
+
+    /// The estimate a request plans in: none for [`SCENE_FILE`]; the one with sequence number
+    /// `scene_seq` (the newest such, should perception have restarted), else the latest.
+    fn estimate_for(&self, scene_seq: u64) -> Option<&SceneEstimate> {
+        match scene_seq {
+            SCENE_FILE => None,
+            LATEST_SCENE => self.estimates.back(),
+            seq => self
+                .estimates
+                .iter()
+                .rev()
+                .find(|e| e.header.seq == seq)
+                .or(self.estimates.back()),
+        }
+        .map(|e| &**e)
     }
 
     /// The member's result for a (validated) request, header included but for the send stamp and
@@ -136,17 +159,13 @@ impl PoolMember {
         };
         let method = self.method.clone();
         // Perception's objects, with cut ones grown (what members plan in) and as seen.
-        let perceived = self
-            .estimate
-            .as_deref()
-            .filter(|_| r.scene_seq != SCENE_FILE)
-            .and_then(|e| {
-                use homearm_scene::perceived::with_perceived_objects;
-                Some((
-                    with_perceived_objects(&self.scene, e, true)?,
-                    with_perceived_objects(&self.scene, e, false)?,
-                ))
-            });
+        let perceived = self.estimate_for(r.scene_seq).and_then(|e| {
+            use homearm_scene::perceived::with_perceived_objects;
+            Some((
+                with_perceived_objects(&self.scene, e, true)?,
+                with_perceived_objects(&self.scene, e, false)?,
+            ))
+        });
         let file_scene = self.scene.clone();
         let p = self.planner(group)?;
         let (start, goals) = wire::request_states(r);
@@ -362,6 +381,36 @@ mod tests {
         e.objects[0].flags = 0;
         m.observe_scene(&e);
         assert_eq!(outcome(&mut m), PlanOutcome::StartInCollision as u32);
+        let _ = std::fs::remove_dir_all(cache);
+    }
+
+    /// A request names the estimate its goals came from: the member plans among that one's
+    /// objects, though a later one has arrived; a request naming one it no longer holds, or
+    /// none, plans in the latest; the scene file's requests in neither.
+    #[test]
+    fn a_request_plans_in_the_estimate_it_names() {
+        let robot = Robot::from_settings(&config("robot.toml")).unwrap();
+        let settings = PlannerSettings::load(&config("planner.toml")).unwrap();
+        let scene = Scene::load(&config("scenes/kitchen_table.toml")).unwrap();
+        let cache = std::env::temp_dir().join(format!("homearm-member-pinned-{}", std::process::id()));
+        let mut m = PoolMember::new(robot, settings, scene, "straight", &cache).unwrap();
+        let estimate = |seq: u64| {
+            let mut e = SceneEstimate::boxed_zeroed();
+            e.header.seq = seq;
+            e.status = SceneStatus::Ok as u32;
+            e
+        };
+        for seq in 1..=(KEPT_ESTIMATES as u64 + 3) {
+            m.observe_scene(&estimate(seq));
+        }
+        let latest = KEPT_ESTIMATES as u64 + 3;
+        let named = |m: &PoolMember, s: u64| m.estimate_for(s).map(|e| e.header.seq);
+        assert_eq!(named(&m, 10), Some(10));
+        assert_eq!(named(&m, LATEST_SCENE), Some(latest));
+        assert_eq!(named(&m, 2), Some(latest), "dropped: the oldest go first");
+        assert_eq!(named(&m, SCENE_FILE), None);
+        m.restart(None);
+        assert_eq!(named(&m, 10), None);
         let _ = std::fs::remove_dir_all(cache);
     }
 }

@@ -49,6 +49,14 @@ pub fn service_exit(program: &str, result: ServiceResult) -> std::process::ExitC
     }
 }
 
+/// Limits iceoryx2's own log to errors in this process, unless `IOX2_LOG_LEVEL` says otherwise.
+/// For tools that watch a system which may go down beneath them (the recorder): `homearm down`
+/// removes the system's shared memory while they still hold it, and iceoryx2 warns about each
+/// piece it finds gone when they drop their ports.
+pub fn log_only_iceoryx2_errors() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
 /// Removes the resources of dead nodes (processes killed with -9) of this system: creating a node
 /// cleans them up, and so does the explicit call for any left over.
 pub fn cleanup_dead_nodes(ipc: &IpcConfig) -> Result<(), RuntimeError> {
