@@ -95,10 +95,27 @@ impl PlanOutcome {
     pub const MAX: u32 = 6;
 }
 
+/// Where a member's planning time went, per stage, nanoseconds (see `homearm_planner::Profile`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("homearm::StageProfile::v1")]
+pub struct StageProfile {
+    pub qp_ns: u64,
+    pub qp_setup_ns: u64,
+    pub qp_formulate_ns: u64,
+    pub eval_ns: u64,
+    pub search_ns: u64,
+    pub validate_ns: u64,
+    pub timing_ns: u64,
+    /// TrajOpt subproblems solved (or tried).
+    pub qps: u32,
+    pub _pad: u32,
+}
+
 /// One pool member's result: the outcome and, on success, a validated, time-parameterised trajectory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::PlanResult::v2")]
+#[type_name("homearm::PlanResult::v3")]
 pub struct PlanResult {
     pub header: Header,
     pub request_id: u64,
@@ -119,12 +136,13 @@ pub struct PlanResult {
     pub n_points: u32,
     /// 1 if dense validation passed.
     pub valid: u32,
+    pub profile: StageProfile,
     pub time_s: [f64; MAX_TRAJ_POINTS],
     pub positions: [[f64; MAX_TRAJ_JOINTS]; MAX_TRAJ_POINTS],
     pub velocities: [[f64; MAX_TRAJ_JOINTS]; MAX_TRAJ_POINTS],
 }
 
-payload!(PlanResult, "homearm::PlanResult::v2", |s, c| {
+payload!(PlanResult, "homearm::PlanResult::v3", |s, c| {
     c.code("outcome", s.outcome, PlanOutcome::MAX)?;
     c.code("planner", s.planner, PlannerKind::MAX)?;
     c.code("valid", s.valid, 1)?;

@@ -234,7 +234,7 @@ fn grasp_and_plan_payloads() {
     );
     let _ = layout!(
         PlanResult,
-        "homearm::PlanResult::v2",
+        "homearm::PlanResult::v3",
         8,
         [
             Header,
@@ -250,12 +250,19 @@ fn grasp_and_plan_payloads() {
             u32,
             u32,
             u32,
+            StageProfile,
             [f64; 256],
             [[f64; 8]; 256],
             [[f64; 8]; 256]
         ]
     );
     type_name_matches::<PlanResult>();
+    let _ = layout!(
+        StageProfile,
+        "homearm::StageProfile::v1",
+        8,
+        [u64, u64, u64, u64, u64, u64, u64, u32, u32]
+    );
     let _ = layout!(
         PoolRace,
         "homearm::PoolRace::v1",

@@ -297,6 +297,34 @@ fn plan_in_process_reports_outcomes() {
     ] {
         assert!(v.get(key).is_some(), "missing {key}");
     }
+    // The stage profile: QPs were solved, every stage is a time, and the stages with what they
+    // leave make up the planning time.
+    let p = &v["profile"];
+    assert!(p["qps"].as_u64().unwrap() >= 1, "{p}");
+    let stage = |k: &str| p[k].as_f64().unwrap_or_else(|| panic!("profile.{k}: {p}"));
+    let staged: f64 = [
+        "qp_ms",
+        "eval_ms",
+        "search_ms",
+        "validate_ms",
+        "timing_ms",
+        "other_ms",
+    ]
+    .into_iter()
+    .map(stage)
+    .sum();
+    assert!(
+        stage("qp_ms") > 0.0 && stage("eval_ms") > 0.0 && stage("validate_ms") > 0.0,
+        "{p}"
+    );
+    assert!(
+        stage("qp_setup_ms") <= stage("qp_ms") && stage("search_ms") == 0.0,
+        "{p}"
+    );
+    assert!((staged - v["plan_ms"].as_f64().unwrap()).abs() < 1e-6, "{p}: {v}");
+    for m in v["members"].as_array().unwrap() {
+        assert!(m["profile"]["qp_ms"].is_f64(), "{m}");
+    }
     let t = &v["trajectory"];
     assert_eq!(t["joint_names"].as_array().unwrap().len(), 7);
     let pts = t["points"].as_array().unwrap();

@@ -105,6 +105,8 @@ pub struct Run {
     pub seed: String,
     pub plan_ms: f64,
     pub quality: Option<Quality>,
+    /// Where its time went.
+    pub profile: homearm_planner::Profile,
     /// Why it failed.
     pub detail: String,
 }
@@ -118,6 +120,7 @@ fn run_of(pose: usize, planner: &'static str, start: &str, p: &Planner, r: &Race
         outcome: plan.outcome,
         seed: plan.method.seed_name().to_string(),
         plan_ms: plan.plan_ms,
+        profile: plan.profile,
         detail: plan.detail.clone(),
         quality: match (&plan.trajectory, &plan.checks) {
             (Some(t), Some(c)) if plan.outcome == Outcome::Success => Some(quality(p, t, c.min_clearance_m)),
@@ -153,6 +156,8 @@ pub struct Summary {
     pub max_ms: Option<f64>,
     /// Means over the successful plans (the clearance: the smallest).
     pub quality: QualitySummary,
+    /// Medians over the successful plans, stage by stage (each its own median).
+    pub profile: ProfileMedians,
     /// `bench heuristic`, without the heuristic: the final approach axis's error.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub approach_error_deg: Option<MedianMax>,
@@ -165,6 +170,45 @@ pub struct QualitySummary {
     pub max_natural_dev: Option<f64>,
     pub smoothness: Option<f64>,
     pub min_clearance_m: Option<f64>,
+}
+
+/// Per stage of [`homearm_planner::Profile`], the median over some plans, ms (`qps`: a count);
+/// `null` without plans.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ProfileMedians {
+    pub qps: Option<f64>,
+    pub qp_ms: Option<f64>,
+    pub qp_setup_ms: Option<f64>,
+    pub qp_formulate_ms: Option<f64>,
+    pub eval_ms: Option<f64>,
+    pub search_ms: Option<f64>,
+    pub validate_ms: Option<f64>,
+    pub timing_ms: Option<f64>,
+    pub other_ms: Option<f64>,
+    /// Per QP (qp_ms / qps of each plan with QPs), the median.
+    pub per_qp_ms: Option<f64>,
+}
+
+impl ProfileMedians {
+    pub fn of(runs: &[&Run]) -> Self {
+        let median = |f: &dyn Fn(&Run) -> Option<f64>| {
+            let mut v: Vec<f64> = runs.iter().filter_map(|r| f(r)).collect();
+            v.sort_by(f64::total_cmp);
+            quantile(&v, 0.5)
+        };
+        Self {
+            qps: median(&|r| Some(r.profile.qps as f64)),
+            qp_ms: median(&|r| Some(r.profile.qp_ms)),
+            qp_setup_ms: median(&|r| Some(r.profile.qp_setup_ms)),
+            qp_formulate_ms: median(&|r| Some(r.profile.qp_formulate_ms)),
+            eval_ms: median(&|r| Some(r.profile.eval_ms)),
+            search_ms: median(&|r| Some(r.profile.search_ms)),
+            validate_ms: median(&|r| Some(r.profile.validate_ms)),
+            timing_ms: median(&|r| Some(r.profile.timing_ms)),
+            other_ms: median(&|r| Some(r.profile.other_ms(r.plan_ms))),
+            per_qp_ms: median(&|r| (r.profile.qps > 0).then(|| r.profile.qp_ms / r.profile.qps as f64)),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -251,6 +295,7 @@ pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Summary {
                 .filter_map(|r| r.quality.map(|q| q.min_clearance_m))
                 .reduce(f64::min),
         },
+        profile: ProfileMedians::of(&ok),
         approach_error_deg: None,
     }
 }
@@ -307,11 +352,32 @@ impl Summary {
     }
 }
 
+impl fmt::Display for ProfileMedians {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let ms = |v: Option<f64>| or_dash(v, 2, "");
+        write!(
+            f,
+            "{} QPs {} ({} per QP, setup {}), evaluation {}, search {}, validation {}, timing {}, other {}",
+            or_dash(self.qps, 0, ""),
+            ms(self.qp_ms),
+            ms(self.per_qp_ms),
+            ms(self.qp_setup_ms),
+            ms(self.eval_ms),
+            ms(self.search_ms),
+            ms(self.validate_ms),
+            ms(self.timing_ms),
+            ms(self.other_ms)
+        )
+    }
+}
+
 impl fmt::Display for GridReport<Table2Protocol> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        self.results
-            .iter()
-            .try_for_each(|r| writeln!(f, "{}", r.table2_line()))
+        for r in &self.results {
+            writeln!(f, "{}", r.table2_line())?;
+            writeln!(f, "{:>20}stage medians, ms: {}", "", r.profile)?;
+        }
+        Ok(())
     }
 }
 

@@ -10,7 +10,7 @@ use serde::Serialize;
 use homearm_collision::CollisionWorld;
 use homearm_grasp_ik::request::{GoalChoice, Grasper, Side};
 use homearm_planner::race::RaceResult;
-use homearm_planner::{Method, Outcome, Planner, PlannerSettings};
+use homearm_planner::{Method, Outcome, Plan, Planner, PlannerSettings};
 use homearm_scene::Scene;
 use homearm_urdf::Robot;
 
@@ -299,7 +299,27 @@ pub struct PlanReport {
     pub detail: String,
     pub trajectory: Option<TrajectoryReport>,
     pub checks: Option<ChecksReport>,
+    /// Where the returned plan's time went.
+    pub profile: ProfileReport,
     pub members: Vec<MemberReport>,
+}
+
+/// A plan's time per stage, ms (see [`homearm_planner::Profile`]), and `other_ms`: what the
+/// stages leave of its planning time.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ProfileReport {
+    #[serde(flatten)]
+    pub stages: homearm_planner::Profile,
+    pub other_ms: f64,
+}
+
+impl ProfileReport {
+    pub fn of(plan: &Plan) -> Self {
+        Self {
+            stages: plan.profile,
+            other_ms: plan.profile.other_ms(plan.plan_ms),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -330,6 +350,7 @@ pub struct MemberReport {
     pub outcome: &'static str,
     pub plan_ms: f64,
     pub iterations: usize,
+    pub profile: ProfileReport,
 }
 
 /// How a race was run and stopped.
@@ -377,6 +398,7 @@ impl PlanReport {
                 min_clearance_m: c.min_clearance_m,
                 valid: c.valid,
             }),
+            profile: ProfileReport::of(plan),
             members: r
                 .members
                 .iter()
@@ -386,6 +408,7 @@ impl PlanReport {
                     outcome: m.outcome.name(),
                     plan_ms: m.plan_ms,
                     iterations: m.iterations,
+                    profile: ProfileReport::of(m),
                 })
                 .collect(),
         }
@@ -407,7 +430,26 @@ impl fmt::Display for PlanReport {
         if !self.detail.is_empty() {
             write!(f, ": {}", self.detail)?;
         }
-        writeln!(f)
+        writeln!(f)?;
+        writeln!(f, "  stages ms: {}", self.profile)
+    }
+}
+
+impl fmt::Display for ProfileReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} QPs {:.2} (setup {:.2}, formulate {:.2}), evaluation {:.2}, search {:.2}, validation {:.2}, timing {:.2}, other {:.2}",
+            self.stages.qps,
+            self.stages.qp_ms,
+            self.stages.qp_setup_ms,
+            self.stages.qp_formulate_ms,
+            self.stages.eval_ms,
+            self.stages.search_ms,
+            self.stages.validate_ms,
+            self.stages.timing_ms,
+            self.other_ms
+        )
     }
 }
 

@@ -7,6 +7,7 @@ pub mod birrt;
 pub mod member;
 pub mod plan;
 pub mod pool;
+pub mod profile;
 pub mod race;
 pub mod settings;
 pub mod termination;
@@ -16,5 +17,6 @@ pub mod validity;
 pub mod wire;
 
 pub use plan::{Method, Outcome, Plan, Planner, PlannerError};
+pub use profile::Profile;
 pub use settings::PlannerSettings;
 pub use termination::{Stop, Termination};

@@ -196,7 +196,8 @@ impl PoolMember {
 }
 
 /// `homearm replay --service planner-SEED`: the member's logic on recorded requests. Planning
-/// time (`plan_ns`) is not part of the output contract and is not compared; only this member's
+/// times (`plan_ns`, the stage profile's times; not its QP count) are not part of the output
+/// contract and are not compared; only this member's
 /// recorded results (by the header's instance) are.
 pub struct PlannerReplay {
     pub member: PoolMember,
@@ -216,10 +217,15 @@ impl PlannerReplay {
     }
 }
 
-/// Byte range of `plan_ns` in a `PlanResult`.
-fn plan_ns_range() -> std::ops::Range<usize> {
-    let o = std::mem::offset_of!(PlanResult, plan_ns);
-    o..o + 8
+/// Byte ranges of the times in a `PlanResult`: `plan_ns` and the profile's times.
+fn time_ranges() -> [std::ops::Range<usize>; 2] {
+    use homearm_ipc_types::plan::StageProfile;
+    let plan = std::mem::offset_of!(PlanResult, plan_ns);
+    let profile = std::mem::offset_of!(PlanResult, profile);
+    [
+        plan..plan + 8,
+        profile..profile + std::mem::offset_of!(StageProfile, qps),
+    ]
 }
 
 impl ReplayService for PlannerReplay {
@@ -268,7 +274,9 @@ impl ReplayService for PlannerReplay {
     }
     fn normalize(&self, _topic: &str, data: &mut [u8]) {
         if data.len() == std::mem::size_of::<PlanResult>() {
-            data[plan_ns_range()].fill(0);
+            for r in time_ranges() {
+                data[r].fill(0);
+            }
         }
     }
 }

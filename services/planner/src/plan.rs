@@ -9,6 +9,7 @@ use homearm_scene::Scene;
 use homearm_urdf::{AllowedCollisionMatrix, Robot};
 
 use crate::birrt::{self, BiRrtOutcome, Validity};
+use crate::profile::{Profile, timed};
 use crate::settings::PlannerSettings;
 use crate::termination::{Stop, Termination};
 use crate::timing::{self, Checks, Timed};
@@ -172,6 +173,8 @@ pub struct Plan {
     pub trajectory: Option<Timed>,
     pub checks: Option<Checks>,
     pub plan_ms: f64,
+    /// Where the time went.
+    pub profile: Profile,
     /// What went wrong, for outcomes other than Success.
     pub detail: String,
 }
@@ -187,6 +190,7 @@ impl Plan {
             trajectory: None,
             checks: None,
             plan_ms: 0.0,
+            profile: Profile::default(),
             detail: String::new(),
         }
     }
@@ -417,13 +421,22 @@ impl Planner {
     fn finish_path(&self, path: &[Vec<f64>], goal_index: usize, plan: &mut Plan) -> Result<(), String> {
         const BUDGET: usize = homearm_ipc_types::command::MAX_TRAJ_POINTS;
         let s = &self.settings;
-        let check = |tr: &Timed| timing::validate(&self.checker, tr, &self.vmax, &s.timing, &s.validation);
-        let mut tr = timing::parameterize(path, &self.vmax, &s.timing, BUDGET);
+        let prof = &mut plan.profile;
+        let mut check = |tr: &Timed| {
+            timed(&mut prof.validate_ms, || {
+                timing::validate(&self.checker, tr, &self.vmax, &s.timing, &s.validation)
+            })
+        };
+        let mut tr = timed(&mut prof.timing_ms, || {
+            timing::parameterize(path, &self.vmax, &s.timing, BUDGET)
+        });
         let mut checks = check(&tr);
         if !checks.valid && path.len() > 2 {
             // The rounded corners touched something: stop at the corners instead (exactly the
             // path that was checked), if the point budget allows.
-            let stops = timing::parameterize_with_stops(path, &self.vmax, &s.timing, BUDGET);
+            let stops = timed(&mut prof.timing_ms, || {
+                timing::parameterize_with_stops(path, &self.vmax, &s.timing, BUDGET)
+            });
             if stops.t.len() <= BUDGET {
                 let c = check(&stops);
                 if c.valid {
@@ -485,6 +498,21 @@ impl Planner {
         plan: &mut Plan,
     ) -> Result<(), (Outcome, String)> {
         let mut opt = TrajOpt::new(&self.checker, self.settings.trajopt);
+        let r = self.trajopt_to_goals(&mut opt, seed, start, goals, term, plan);
+        plan.profile.add(&opt.profile);
+        r
+    }
+
+    /// TrajOpt to each goal in turn until one plan validates.
+    fn trajopt_to_goals(
+        &self,
+        opt: &mut TrajOpt,
+        seed: &str,
+        start: &[f64],
+        goals: &[(usize, Vec<f64>)],
+        term: &Termination,
+        plan: &mut Plan,
+    ) -> Result<(), (Outcome, String)> {
         let mut why = Vec::new();
         for (gi, goal) in goals {
             let mut problem = TrajOptProblem {
@@ -576,7 +604,9 @@ impl Planner {
                     tolerance_m,
                 }),
             };
-            let r = TrajOpt::new(&self.checker, self.settings.trajopt).optimize(&problem, term);
+            let mut opt = TrajOpt::new(&self.checker, self.settings.trajopt);
+            let r = opt.optimize(&problem, term);
+            plan.profile.add(&opt.profile);
             plan.iterations = r.iterations;
             match r.status {
                 TrajOptStatus::Stopped(s) => Err((s.into(), "stopped".into())),
@@ -618,7 +648,9 @@ impl Planner {
         // Near a start or goal closer than that, states keep what the end keeps.
         let ends: Vec<&[f64]> = goals.iter().map(|(_, g)| g.as_slice()).collect();
         v.set_ends(start, &ends);
-        let r = birrt::plan(&mut v, start, goals, &s.birrt, term);
+        let r = timed(&mut plan.profile.search_ms, || {
+            birrt::plan(&mut v, start, goals, &s.birrt, term)
+        });
         plan.iterations = v.checked;
         match r {
             BiRrtOutcome::Found { path, goal_index } => self

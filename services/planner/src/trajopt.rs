@@ -15,6 +15,8 @@
 //! penalty grows, up to a number of rounds.
 //! Reconstruct: the waypoints, with whether every constraint holds.
 
+use std::time::Instant;
+
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{Matrix3xX, Vector3};
@@ -22,6 +24,7 @@ use nalgebra::{Matrix3xX, Vector3};
 use homearm_collision::checker::Workspace;
 use homearm_collision::{CollisionChecker, LinkContact};
 
+use crate::profile::Profile;
 use crate::settings::TrajOptSettings;
 use crate::termination::{Stop, Termination};
 use crate::validity::EndRelief;
@@ -169,6 +172,8 @@ pub struct TrajOpt<'a> {
     contacts: Vec<LinkContact>,
     /// Swept samples per segment, fixed within a penalty round.
     samples: Vec<usize>,
+    /// Time in subproblems and evaluations over every `optimize` so far.
+    pub profile: Profile,
 }
 
 impl<'a> TrajOpt<'a> {
@@ -180,6 +185,7 @@ impl<'a> TrajOpt<'a> {
             ws: checker.workspace(),
             contacts: Vec::new(),
             samples: Vec::new(),
+            profile: Profile::default(),
         }
     }
 
@@ -299,8 +305,16 @@ impl<'a> TrajOpt<'a> {
             .collect();
     }
 
-    /// Costs, violations and linearisations at trajectory `x` (waypoint-major, all T waypoints).
+    /// Costs, violations and linearisations at trajectory `x` (waypoint-major, all T waypoints),
+    /// timed.
     fn evaluate(&mut self, p: &TrajOptProblem, x: &[f64]) -> Evaluation {
+        let t0 = Instant::now();
+        let ev = self.evaluate_at(p, x);
+        self.profile.eval_ms += t0.elapsed().as_secs_f64() * 1e3;
+        ev
+    }
+
+    fn evaluate_at(&mut self, p: &TrajOptProblem, x: &[f64]) -> Evaluation {
         let ch = self.checker;
         let n = ch.chain.dof();
         let t_count = x.len() / n;
@@ -471,20 +485,26 @@ impl<'a> TrajOpt<'a> {
     /// Solves the convex subproblem at `x` within trust region `delta`: formulate, solve,
     /// reconstruct. The new trajectory, or why the QP gave none.
     fn solve_qp(
-        &self,
+        &mut self,
         p: &TrajOptProblem,
         x: &[f64],
         ev: &Evaluation,
         mu: f64,
         delta: f64,
     ) -> Result<Vec<f64>, QpFailure> {
+        let t0 = Instant::now();
         let layout = Layout::new(
             self.checker.chain.dof(),
             p.vars_end(x.len() / self.checker.chain.dof()),
         );
         let qp = self.formulate(p, x, ev, mu, delta, &layout);
-        let y = solve_qp_clarabel(&qp)?;
-        Ok(self.reconstruct(x, &y, &layout))
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        self.profile.qp_formulate_ms += ms(t0);
+        let y = solve_qp_clarabel(&qp, &mut self.profile.qp_setup_ms);
+        let step = y.map(|y| self.reconstruct(x, &y, &layout));
+        self.profile.qps += 1;
+        self.profile.qp_ms += ms(t0);
+        step
     }
 
     /// The subproblem's QP: eq. (1) linearised at `x` (objective), the joint limits within the
@@ -755,8 +775,9 @@ struct Qp {
     rows: Rows,
 }
 
-/// Solves a subproblem with Clarabel (A y <= b as a nonnegative cone).
-fn solve_qp_clarabel(qp: &Qp) -> Result<Vec<f64>, QpFailure> {
+/// Solves a subproblem with Clarabel (A y <= b as a nonnegative cone), adding the solver's setup
+/// time to `setup_ms`.
+fn solve_qp_clarabel(qp: &Qp, setup_ms: &mut f64) -> Result<Vec<f64>, QpFailure> {
     let nv = qp.n_vars;
     let p = &qp.p_upper;
     let pm = CscMatrix::new_from_triplets(nv, nv, p.i.clone(), p.j.clone(), p.v.clone());
@@ -774,8 +795,10 @@ fn solve_qp_clarabel(qp: &Qp) -> Result<Vec<f64>, QpFailure> {
         .iterative_refinement_enable(false)
         .build()
         .expect("valid Clarabel settings");
-    let mut solver = DefaultSolver::new(&pm, &qp.c, &am, &qp.rows.b, &cones, settings)
-        .map_err(|e| QpFailure::Setup(format!("{e:?}")))?;
+    let mut solver = crate::profile::timed(setup_ms, || {
+        DefaultSolver::new(&pm, &qp.c, &am, &qp.rows.b, &cones, settings)
+    })
+    .map_err(|e| QpFailure::Setup(format!("{e:?}")))?;
     solver.solve();
     match solver.solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x),

@@ -1,8 +1,9 @@
 //! Plans to and from the wire's `PlanResult`.
 
-use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind};
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, PlannerKind, StageProfile};
 
 use crate::plan::{Method, Outcome, Plan};
+use crate::profile::Profile;
 use crate::settings::PlannerSettings;
 use crate::timing::{Checks, Timed};
 
@@ -65,6 +66,7 @@ pub fn fill_result(plan: &Plan, request_id: u64, seed_index: u32, out: &mut Plan
     out.max_joint_velocity = plan.checks.as_ref().map(|c| c.max_joint_velocity).unwrap_or(0.0);
     out.min_clearance_m = plan.checks.as_ref().map(|c| c.min_clearance_m).unwrap_or(0.0);
     out.valid = plan.checks.as_ref().is_some_and(|c| c.valid) as u32;
+    out.profile = stage_profile(&plan.profile);
     out.n_joints = 0;
     out.n_points = 0;
     if let Some(t) = &plan.trajectory {
@@ -96,13 +98,46 @@ pub fn plan_from_result(r: &PlanResult, method: Method) -> Plan {
         }),
         trajectory,
         plan_ms: r.plan_ns as f64 / 1e6,
+        profile: profile_of(&r.profile),
         detail: String::new(),
+    }
+}
+
+/// A profile as the wire carries it (nanoseconds).
+pub fn stage_profile(p: &Profile) -> StageProfile {
+    let ns = |ms: f64| (ms * 1e6).round() as u64;
+    StageProfile {
+        qp_ns: ns(p.qp_ms),
+        qp_setup_ns: ns(p.qp_setup_ms),
+        qp_formulate_ns: ns(p.qp_formulate_ms),
+        eval_ns: ns(p.eval_ms),
+        search_ns: ns(p.search_ms),
+        validate_ns: ns(p.validate_ms),
+        timing_ns: ns(p.timing_ms),
+        qps: p.qps.min(u32::MAX as usize) as u32,
+        _pad: 0,
+    }
+}
+
+/// A profile from the wire.
+pub fn profile_of(w: &StageProfile) -> Profile {
+    let ms = |ns: u64| ns as f64 / 1e6;
+    Profile {
+        qps: w.qps as usize,
+        qp_ms: ms(w.qp_ns),
+        qp_setup_ms: ms(w.qp_setup_ns),
+        qp_formulate_ms: ms(w.qp_formulate_ns),
+        eval_ms: ms(w.eval_ns),
+        search_ms: ms(w.search_ns),
+        validate_ms: ms(w.validate_ns),
+        timing_ms: ms(w.timing_ns),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use homearm_ipc_types::Payload;
 
     #[test]
     fn portfolios_run_birrt_and_the_seeds_not_kept_out() {
@@ -134,5 +169,25 @@ mod tests {
         );
         // The default: every seed runs in portfolios.
         assert!(answers(&straight, portfolio, &PlannerSettings::default()));
+    }
+
+    #[test]
+    fn a_profile_crosses_the_wire_to_the_nanosecond() {
+        let p = Profile {
+            qps: 3,
+            qp_ms: 1.5,
+            qp_setup_ms: 0.375,
+            qp_formulate_ms: 0.125,
+            eval_ms: 0.75,
+            search_ms: 0.0,
+            validate_ms: 0.5,
+            timing_ms: 0.03125,
+        };
+        let mut plan = Plan::empty(&Method::BiRrt);
+        plan.profile = p;
+        let mut r = PlanResult::boxed_zeroed();
+        fill_result(&plan, 1, 0, &mut r);
+        assert_eq!(r.profile.qp_setup_ns, 375_000);
+        assert_eq!(plan_from_result(&r, Method::BiRrt).profile, p);
     }
 }
