@@ -17,6 +17,23 @@ pub enum Other {
     Link(usize),
 }
 
+impl Other {
+    /// `world` for an obstacle, `own` for a robot link.
+    pub fn pick(self, world: f64, own: f64) -> f64 {
+        match self {
+            Other::Obstacle(_) => world,
+            Other::Link(_) => own,
+        }
+    }
+}
+
+/// A configuration's clearance from the world and from the robot's own links, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearances {
+    pub world_m: f64,
+    pub self_m: f64,
+}
+
 /// The signed distance between one link and an obstacle or another link, base frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkContact {
@@ -159,17 +176,50 @@ impl CollisionChecker {
     /// last set in `ws`, one contact per pair of shapes.
     pub fn contacts(&self, ws: &Workspace, max_distance: f64, out: &mut Vec<LinkContact>) {
         out.clear();
-        self.visit(ws, max_distance, |c| {
+        self.visit(ws, max_distance, f64::INFINITY, |c| {
             out.push(c);
             max_distance
         });
+    }
+
+    /// Whether every link keeps `world_m` from the world and `self_m` from the robot's other
+    /// links at the configuration last set in `ws` (stops at the first pair closer).
+    pub fn keeps(&self, ws: &Workspace, world_m: f64, self_m: f64) -> bool {
+        let horizon = world_m.max(self_m) + 1e-4;
+        let mut kept = true;
+        self.visit(ws, horizon, self_m + 1e-4, |c| {
+            if c.distance < c.other.pick(world_m, self_m) {
+                kept = false;
+                f64::NEG_INFINITY
+            } else {
+                horizon
+            }
+        });
+        kept
+    }
+
+    /// The smallest signed distance to the world and to the robot's own links (each `cap` if
+    /// none is closer) at the configuration last set in `ws`.
+    pub fn clearances(&self, ws: &Workspace, cap: f64) -> Clearances {
+        let mut c = Clearances {
+            world_m: cap,
+            self_m: cap,
+        };
+        self.visit(ws, cap, f64::INFINITY, |k| {
+            match k.other {
+                Other::Obstacle(_) => c.world_m = c.world_m.min(k.distance),
+                Other::Link(_) => c.self_m = c.self_m.min(k.distance),
+            }
+            cap
+        });
+        c
     }
 
     /// The smallest signed distance over all checked pairs, or `cap` if none is closer. Stops
     /// early once a distance below `stop_below` is found.
     pub fn clearance(&self, ws: &Workspace, cap: f64, stop_below: f64) -> f64 {
         let mut best = cap;
-        self.visit(ws, cap, |c| {
+        self.visit(ws, cap, f64::INFINITY, |c| {
             best = best.min(c.distance);
             if best < stop_below {
                 f64::NEG_INFINITY
@@ -181,8 +231,9 @@ impl CollisionChecker {
     }
 
     /// Calls `f` with every contact within the current horizon; `f` returns the new horizon
-    /// (`-inf` stops the visit).
-    fn visit(&self, ws: &Workspace, max_distance: f64, mut f: impl FnMut(LinkContact) -> f64) {
+    /// (`-inf` stops the visit). Pairs of the robot's own links are visited within at most
+    /// `self_cap` (`f64::INFINITY`: the same horizon).
+    fn visit(&self, ws: &Workspace, max_distance: f64, self_cap: f64, mut f: impl FnMut(LinkContact) -> f64) {
         let poses = &ws.poses;
         let mut horizon = max_distance;
         for &a in &self.moving {
@@ -212,6 +263,7 @@ impl CollisionChecker {
                 }
             }
         }
+        horizon = horizon.min(self_cap);
         for &(a, b) in &self.self_pairs {
             for sa in &self.model.links[a].collision {
                 let pa = poses[a] * sa.link_from_shape;
@@ -230,7 +282,7 @@ impl CollisionChecker {
                         sb.parry.as_ref(),
                         horizon,
                     ) {
-                        horizon = f(to_contact(a, Other::Link(b), &c));
+                        horizon = f(to_contact(a, Other::Link(b), &c)).min(self_cap);
                         if horizon == f64::NEG_INFINITY {
                             return;
                         }
@@ -459,5 +511,37 @@ mod tests {
         let mut cs = Vec::new();
         ch.contacts(&ws, 1.0, &mut cs);
         assert_eq!(cs.iter().map(|c| c.distance).fold(1.0, f64::min), c);
+    }
+
+    /// The world's and the robot's own clearances, each the smallest of its kind of contact;
+    /// `keeps` holds exactly when both requirements are met.
+    #[test]
+    fn clearances_split_by_kind_and_keeps_agrees() {
+        let r = robot();
+        let q = r.named_config("right_arm", "natural").unwrap().to_vec();
+        let mut w = CollisionWorld::default();
+        w.add_box(
+            "b".into(),
+            &Isometry3::translation(0.6, -0.2, 0.8),
+            Vector3::new(0.2, 0.2, 0.05),
+        );
+        let ch = checker(w);
+        let mut ws = ch.workspace();
+        ch.set_configuration(&q, &mut ws);
+        let c = ch.clearances(&ws, 1.0);
+        let mut cs = Vec::new();
+        ch.contacts(&ws, 1.0, &mut cs);
+        let of = |world: bool| {
+            cs.iter()
+                .filter(|k| matches!(k.other, Other::Obstacle(_)) == world)
+                .map(|k| k.distance)
+                .fold(1.0, f64::min)
+        };
+        assert_eq!((c.world_m, c.self_m), (of(true), of(false)));
+        assert!(c.world_m < 1.0 && c.self_m < 1.0, "{c:?}");
+        assert_eq!(ch.clearance(&ws, 1.0, f64::NEG_INFINITY), c.world_m.min(c.self_m));
+        assert!(ch.keeps(&ws, c.world_m, c.self_m));
+        assert!(!ch.keeps(&ws, c.world_m + 1e-3, 0.0));
+        assert!(!ch.keeps(&ws, 0.0, c.self_m + 1e-3));
     }
 }

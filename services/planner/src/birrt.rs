@@ -4,15 +4,15 @@
 //! swap roles each iteration. States are valid when inside the joint limits with the validation
 //! clearance; edges are checked at `edge_resolution_rad`.
 
-use crate::validity::EndRelief;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use homearm_collision::CollisionChecker;
 use homearm_collision::checker::Workspace;
+use homearm_collision::{Clearances, CollisionChecker};
 
 use crate::settings::BiRrtSettings;
 use crate::termination::{Stop, Termination};
+use crate::validity::{EndRelief, Required};
 
 /// How a BiRRT run ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,38 +30,40 @@ pub enum BiRrtOutcome {
 /// The validity checks BiRRT uses.
 pub struct Validity<'a> {
     pub checker: &'a CollisionChecker,
-    pub clearance_m: f64,
+    /// From the world and between the robot's own links (ramping near a close start or goal,
+    /// see [`EndRelief`]).
+    pub margin: Required,
     pub resolution_rad: f64,
     ws: Workspace,
     /// States checked.
     pub checked: usize,
-    /// The relief near ends (start, goals) closer than `clearance_m`.
+    /// The relief near ends (start, goals) closer than the margins.
     relief: EndRelief,
 }
 
 impl<'a> Validity<'a> {
-    pub fn new(checker: &'a CollisionChecker, clearance_m: f64, resolution_rad: f64) -> Self {
+    pub fn new(checker: &'a CollisionChecker, margin: Required, resolution_rad: f64) -> Self {
         Self {
             checker,
-            clearance_m,
+            margin,
             resolution_rad,
             ws: checker.workspace(),
             checked: 0,
-            relief: EndRelief::new(clearance_m),
+            relief: EndRelief::new(margin),
         }
     }
 
     /// The motion's start and goals: where one sits closer than the clearance, states near it
     /// need less (see [`EndRelief`]).
     pub fn set_ends(&mut self, start: &[f64], goals: &[&[f64]]) {
-        let mut clearance = |q: &[f64]| {
+        let cap = self.margin.world_m.max(self.margin.self_m);
+        let mut clearances = |q: &[f64]| {
             self.checker.set_configuration(q, &mut self.ws);
-            self.checker
-                .clearance(&self.ws, self.clearance_m, f64::NEG_INFINITY)
+            self.checker.clearances(&self.ws, cap)
         };
-        let start = (start, clearance(start));
-        let goals: Vec<(&[f64], f64)> = goals.iter().map(|&g| (g, clearance(g))).collect();
-        self.relief = EndRelief::of_motion(self.clearance_m, start, &goals);
+        let start = (start, clearances(start));
+        let goals: Vec<(&[f64], Clearances)> = goals.iter().map(|&g| (g, clearances(g))).collect();
+        self.relief = EndRelief::of_motion(self.margin, start, &goals);
     }
 
     pub fn state(&mut self, q: &[f64]) -> bool {
@@ -79,7 +81,7 @@ impl<'a> Validity<'a> {
         let required = self.relief.required(q);
         self.checker.set_configuration(q, &mut self.ws);
         // Only contacts within the clearance matter: a tiny horizon keeps the broad phase tight.
-        self.checker.clearance(&self.ws, required + 1e-4, required) >= required
+        self.checker.keeps(&self.ws, required.world_m, required.self_m)
     }
 
     /// Whether the straight edge from `a` to `b` is valid (the end `a` assumed checked).

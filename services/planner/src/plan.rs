@@ -14,6 +14,7 @@ use crate::settings::PlannerSettings;
 use crate::termination::{Stop, Termination};
 use crate::timing::{self, Checks, Timed};
 use crate::trajopt::{CartesianTerm, TrajOpt, TrajOptProblem, TrajOptStatus};
+use crate::validity::Required;
 
 /// What a planning attempt ended with (the wire's `PlanOutcome`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -644,7 +645,12 @@ impl Planner {
     ) -> Result<(), (Outcome, String)> {
         let s = &self.settings;
         let clearance = s.birrt.clearance_m.max(s.validation.clearance_m);
-        let mut v = Validity::new(&self.checker, clearance, s.birrt.edge_resolution_rad);
+        // Between the robot's own links, the optimizer's self margin: one notion of valid.
+        let margin = Required {
+            world_m: clearance,
+            self_m: s.trajopt.self_margin_m.max(s.validation.clearance_m),
+        };
+        let mut v = Validity::new(&self.checker, margin, s.birrt.edge_resolution_rad);
         // Near a start or goal closer than that, states keep what the end keeps.
         let ends: Vec<&[f64]> = goals.iter().map(|(_, g)| g.as_slice()).collect();
         v.set_ends(start, &ends);

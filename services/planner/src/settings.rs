@@ -16,7 +16,8 @@ pub struct TrajOptSettings {
     pub max_iterations: usize,
     /// Clearance every waypoint and swept sample keeps, metres.
     pub safety_margin_m: f64,
-    /// Clearance between the robot's own links (their hulls are already generous), metres.
+    /// Clearance between the robot's own links (their hulls are already generous), metres;
+    /// BiRRT's states keep it too.
     pub self_margin_m: f64,
     /// Contacts up to this far beyond the margin enter the subproblem, metres.
     pub penalty_zone_m: f64,
@@ -112,8 +113,9 @@ pub struct BiRrtSettings {
     pub max_nodes: usize,
     /// Random seed.
     pub seed: u64,
-    /// Clearance tree states and edges keep, metres: above the validation's, because the timed
-    /// trajectory rounds the path's corners and validation samples elsewhere.
+    /// Clearance from the world tree states and edges keep, metres: above the validation's,
+    /// because the timed trajectory rounds the path's corners and validation samples elsewhere.
+    /// (From the robot's own links: `trajopt.self_margin_m`.)
     pub clearance_m: f64,
 }
 

@@ -22,12 +22,12 @@ use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverSt
 use nalgebra::{Matrix3xX, Vector3};
 
 use homearm_collision::checker::Workspace;
-use homearm_collision::{CollisionChecker, LinkContact};
+use homearm_collision::{Clearances, CollisionChecker, LinkContact};
 
 use crate::profile::Profile;
 use crate::settings::TrajOptSettings;
 use crate::termination::{Stop, Termination};
-use crate::validity::EndRelief;
+use crate::validity::{EndRelief, Required};
 
 /// Interior waypoints stay this far inside the joint limits, so the executor's cubic
 /// interpolation between them cannot overshoot a limit.
@@ -326,22 +326,28 @@ impl<'a> TrajOpt<'a> {
         let horizon = s.safety_margin_m + s.penalty_zone_m;
         // The fixed ends may sit closer than the margin (a grasp goal near the table, approached
         // parallel to it): a segment's samples keep the smaller requirement of its two ends.
-        let mut end_required = [s.safety_margin_m; 2];
+        let margin = Required {
+            world_m: s.safety_margin_m,
+            self_m: s.self_margin_m,
+        };
+        let mut end_clearance = [Clearances {
+            world_m: margin.world_m,
+            self_m: margin.self_m,
+        }; 2];
         // A free last waypoint (a position goal) is no fixed end: it keeps the full margin.
         let fixed_ends = if p.goal_position.is_some() { 1 } else { 2 };
         for (i, t) in [0, t_count - 1].into_iter().enumerate().take(fixed_ends) {
             ch.set_configuration(wp(t), &mut self.ws);
-            let c = ch.clearance(&self.ws, s.safety_margin_m, f64::NEG_INFINITY);
-            end_required[i] = c.clamp(0.0, s.safety_margin_m);
+            end_clearance[i] = ch.clearances(&self.ws, s.safety_margin_m);
         }
-        // Near such an end the requirement ramps up to the full margin (the planners' one
-        // notion, crate::validity), asked of each waypoint where the seed puts it, so the rows
-        // of a waypoint keep one requirement however the iterates move.
+        // Near such an end the requirement ramps up to the margins (the planners' one notion,
+        // crate::validity), asked of each waypoint where the seed puts it, so the rows of a
+        // waypoint keep one requirement however the iterates move.
         // (A free last waypoint's requirement stays the margin: it relaxes nothing.)
         let relief = EndRelief::of_motion(
-            s.safety_margin_m,
-            (&p.seed[0], end_required[0]),
-            &[(&p.seed[t_count - 1], end_required[1])],
+            margin,
+            (&p.seed[0], end_clearance[0]),
+            &[(&p.seed[t_count - 1], end_clearance[1])],
         );
         let required_at = |t: usize| relief.required(&p.seed[t]);
         let mut q = vec![0.0; n];
@@ -367,10 +373,7 @@ impl<'a> TrajOpt<'a> {
                 ch.contacts(&self.ws, horizon, &mut self.contacts);
                 for c in &self.contacts {
                     let key = (c.link, c.other);
-                    let required = match c.other {
-                        homearm_collision::Other::Link(_) => required.min(s.self_margin_m),
-                        homearm_collision::Other::Obstacle(_) => required,
-                    };
+                    let required = c.other.pick(required.world_m, required.self_m);
                     let slack = c.distance - required;
                     let existing = rows[first_row..].iter().position(|r: &ContactRow| r.key == key);
                     if let Some(i) = existing
