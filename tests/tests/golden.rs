@@ -11,7 +11,7 @@
 //! each other service, its own topics and heartbeats up to its first outputs; the pick's own
 //! trace (`homearm pick --record`) is `pick.mcap`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use homearm_cli::recording::{Recorded, read_recording, registry, strip_prefix, write_recording};
 use homearm_e2e::{
@@ -35,10 +35,10 @@ fn golden_dir() -> PathBuf {
     repo().join("tests/golden")
 }
 
-/// Every golden recording, by service (the file's stem).
-fn goldens() -> Vec<(String, PathBuf)> {
-    let mut v: Vec<(String, PathBuf)> = std::fs::read_dir(golden_dir())
-        .expect("tests/golden exists")
+/// Every golden recording in `dir`, by service (the file's stem).
+fn goldens(dir: &Path) -> Vec<(String, PathBuf)> {
+    let mut v: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
+        .expect("the golden folder exists")
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
         .map(|p| (p.file_stem().unwrap().to_string_lossy().to_string(), p))
@@ -49,8 +49,13 @@ fn goldens() -> Vec<(String, PathBuf)> {
 
 #[test]
 fn golden_recordings_replay_clean() {
+    check_goldens(&golden_dir());
+}
+
+/// Every service's golden recording in `dir` is there and replays clean to some output.
+fn check_goldens(dir: &Path) {
     let config = repo().join("config");
-    let all = goldens();
+    let all = goldens(dir);
     let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
     for needed in ["sim", "perception", "grasp-ik", "pick"] {
         assert!(
@@ -123,13 +128,12 @@ fn slice(recording: &[Recorded], svc: &dyn ReplayService, keep: usize) -> Option
 fn regenerate_golden_recordings() {
     let prefix = unique_prefix("golden");
     let dir = Scratch::new(&prefix);
-    std::fs::create_dir_all(golden_dir()).unwrap();
-    for (_, old) in goldens() {
-        std::fs::remove_file(old).unwrap();
-    }
-    record_sim_run(&prefix, &golden_dir().join("sim.mcap"), 1.0);
+    // Made and checked in a scratch folder first: a failed run leaves tests/golden as it was.
+    let fresh = dir.0.join("golden");
+    std::fs::create_dir_all(&fresh).unwrap();
+    record_sim_run(&prefix, &fresh.join("sim.mcap"), 1.0);
     let whole = read_recording(&record_default_pick(&prefix, &dir.0)).unwrap();
-    std::fs::copy(pick_trace(&dir.0), golden_dir().join("pick.mcap")).unwrap();
+    std::fs::copy(pick_trace(&dir.0), fresh.join("pick.mcap")).unwrap();
     let services = registry(&repo().join("config")).unwrap();
     for (service, keep) in SLICED {
         let svc = services
@@ -142,8 +146,15 @@ fn regenerate_golden_recordings() {
             "{service} published nothing"
         );
         if let Some(part) = part {
-            write_recording(&golden_dir().join(format!("{service}.mcap")), &part).unwrap();
+            write_recording(&fresh.join(format!("{service}.mcap")), &part).unwrap();
         }
     }
-    golden_recordings_replay_clean();
+    check_goldens(&fresh);
+    std::fs::create_dir_all(golden_dir()).unwrap();
+    for (_, old) in goldens(&golden_dir()) {
+        std::fs::remove_file(old).unwrap();
+    }
+    for (service, file) in goldens(&fresh) {
+        std::fs::copy(&file, golden_dir().join(format!("{service}.mcap"))).unwrap();
+    }
 }
