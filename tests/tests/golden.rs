@@ -126,9 +126,24 @@ fn slice(recording: &[Recorded], svc: &dyn ReplayService, keep: usize) -> Option
 #[test]
 #[ignore = "regenerates tests/golden/ after a deliberate behaviour change (see the file's doc)"]
 fn regenerate_golden_recordings() {
+    // The recorder can miss a large message under load (an obstacle mesh, in about one run of
+    // eight: its subscriber holds two), which the replay of that cut then reports as an output
+    // the recording lacks: such a recording is made again, up to three times.
+    for attempt in 1..=3 {
+        let made = std::panic::catch_unwind(make_goldens);
+        match made {
+            Ok(()) => return,
+            Err(_) if attempt < 3 => eprintln!("attempt {attempt} failed (above): recording again"),
+            Err(e) => std::panic::resume_unwind(e),
+        }
+    }
+}
+
+/// Records and cuts every golden recording in a scratch folder, checks them there, and only then
+/// puts them in tests/golden (a failed run leaves it as it was).
+fn make_goldens() {
     let prefix = unique_prefix("golden");
     let dir = Scratch::new(&prefix);
-    // Made and checked in a scratch folder first: a failed run leaves tests/golden as it was.
     let fresh = dir.0.join("golden");
     std::fs::create_dir_all(&fresh).unwrap();
     record_sim_run(&prefix, &fresh.join("sim.mcap"), 1.0);
