@@ -72,6 +72,23 @@ fn bench_table2_quick_json() {
         ] {
             assert!(r["quality"].get(q).is_some(), "quality.{q}");
         }
+        // The stage medians: TrajOpt solves QPs, BiRRT searches; both validate.
+        let p = &r["profile"];
+        for k in [
+            "qps",
+            "qp_ms",
+            "qp_setup_ms",
+            "eval_ms",
+            "search_ms",
+            "validate_ms",
+            "timing_ms",
+            "other_ms",
+        ] {
+            assert!(p[k].is_f64(), "profile.{k} in {r}");
+        }
+        let trajopt = r["planner"] == "trajopt";
+        assert_eq!(p["qps"].as_f64().unwrap() >= 1.0, trajopt, "{p}");
+        assert!(p["validate_ms"].as_f64().unwrap() > 0.0, "{p}");
         assert_eq!(r["n"], 40);
         let success = r["success"].as_u64().unwrap();
         match r["planner"].as_str().unwrap() {
@@ -175,4 +192,64 @@ fn unwritable_outputs_are_refused_before_the_run() {
             "{args:?}: {err}"
         );
     }
+}
+
+/// `bench table2 --scene`: the grid is in the robot's base frame wherever the scene puts the
+/// base; the target stands where asked on whatever surface is under it, or the position is
+/// skipped with why; a scene that cannot be read is an error (exit 2).
+#[test]
+fn table2_on_another_scene_places_the_target_in_the_base_frame() {
+    use homearm_cli::bench_plan::scene_with_target_added;
+    let text = r#"
+name = "moved"
+[base_pose]
+position = [1.0, 2.0, 0.0]
+yaw_deg = 90.0
+[[surface]]
+name = "table"
+kind = "table"
+center = [0.4, 2.6]
+size = [0.6, 0.8]
+height = 0.7
+[[object]]
+id = 4
+label = "can"
+kind = "cylinder"
+surface = "table"
+position = [0.6, 2.55]
+radius = 0.033
+height = 0.12
+"#;
+    let file: homearm_scene::SceneFile = toml::from_str(text).unwrap();
+    let scene = homearm_scene::Scene::from_file(file, "moved").unwrap();
+    let table2 = homearm_scene::Scene::load(&config().join("scenes/table2.toml")).unwrap();
+    let template = table2.file.objects.iter().find(|o| o.id == 1).unwrap();
+    // The table's centre is 0.6 m ahead of the base (which looks along the scene's +y) and 0.6 m
+    // to its left; (0.5, 0.55) of the base frame is (0.45, 2.5) of the scene's.
+    let (placed, id) = scene_with_target_added(&scene, template, [0.5, 0.55]).unwrap();
+    assert_eq!(id, 5, "the next free id");
+    let t = placed.object(id).unwrap();
+    let c = t.base_from_object.translation.vector;
+    assert!((c.x - 0.5).abs() < 1e-9 && (c.y - 0.55).abs() < 1e-9, "{c:?}");
+    assert!((c.z - (0.7 + 0.1)).abs() < 1e-9, "on the table: {c:?}");
+    assert_eq!(placed.objects.len(), 2, "the scene's own objects stay");
+    let no_table = scene_with_target_added(&scene, template, [0.5, -1.0]).unwrap_err();
+    assert!(no_table.contains("position"), "{no_table}");
+    let on_the_can = scene_with_target_added(&scene, template, [0.55, 0.4]).unwrap_err();
+    assert!(on_the_can.contains("overlaps object 4"), "{on_the_can}");
+
+    let cfg = config().display().to_string();
+    let bad = homearm(&[
+        "bench",
+        "table2",
+        "--quick",
+        "--scene",
+        "/nonexistent/scene.toml",
+        "--config",
+        &cfg,
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(bad.stdout.is_empty());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--scene") && err.lines().count() == 1, "{err}");
 }

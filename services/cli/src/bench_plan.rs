@@ -48,6 +48,42 @@ pub fn scene_with_target(scene: &Scene, xy: [f64; 2]) -> Result<Scene, InputErro
     Scene::from_file(file, "table2").map_err(|e| InputError(e.to_string()))
 }
 
+/// `scene` with the target (a copy of `template`, given the next free id) standing at `xy` of
+/// the robot's base frame on whatever surface is under it: the scene and the target's id, or why
+/// it cannot stand there (no surface under it, an object in the way).
+pub fn scene_with_target_added(
+    scene: &Scene,
+    template: &homearm_scene::Object,
+    xy: [f64; 2],
+) -> Result<(Scene, u32), String> {
+    let mut file = scene.file.clone();
+    let id = file.objects.iter().map(|o| o.id).max().unwrap_or(0) + 1;
+    // The grid is in the base frame; object positions are in the scene's, where the base
+    // stands at base_pose.
+    let b = &file.base_pose;
+    let (sin, cos) = b.yaw_deg.to_radians().sin_cos();
+    let mut target = template.clone();
+    target.id = id;
+    target.position = vec![
+        b.position[0] + cos * xy[0] - sin * xy[1],
+        b.position[1] + sin * xy[0] + cos * xy[1],
+    ];
+    target.surface = None;
+    target.level = None;
+    file.objects.push(target);
+    let name = file.name.clone();
+    Scene::from_file(file, &name)
+        .map(|s| (s, id))
+        .map_err(|e| e.to_string())
+}
+
+/// A grid position `bench table2 --scene` could not place its target at, and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct Skipped {
+    pub pose: usize,
+    pub why: String,
+}
+
 /// Path quality of a trajectory.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Quality {
@@ -313,6 +349,10 @@ pub struct GridReport<P> {
 pub struct Table2Protocol {
     pub poses: usize,
     pub scene: String,
+    /// `moved object 1` (config/scenes/table2.toml) or `added` (`--scene`).
+    pub target: &'static str,
+    /// Positions with no surface under the target or an object in its way (`--scene`).
+    pub skipped: Vec<Skipped>,
     pub quick: bool,
     pub grid: &'static str,
     pub deadline_ms: u64,
@@ -373,6 +413,16 @@ impl fmt::Display for ProfileMedians {
 
 impl fmt::Display for GridReport<Table2Protocol> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let p = &self.protocol;
+        if !p.skipped.is_empty() {
+            writeln!(
+                f,
+                "{}: {} of {} positions skipped (no surface under the target, or an object in its way)",
+                p.scene,
+                p.skipped.len(),
+                p.poses
+            )?;
+        }
         for r in &self.results {
             writeln!(f, "{}", r.table2_line())?;
             writeln!(f, "{:>20}stage medians, ms: {}", "", r.profile)?;
@@ -426,6 +476,9 @@ pub struct Table2Options {
     pub deadline: Duration,
     pub planners: Vec<PlannerChoice>,
     pub starts: Vec<String>,
+    /// `--scene`: another scene, to which the target is added at each position (`None`:
+    /// config/scenes/table2.toml, whose object 1 is the target, moved).
+    pub scene: Option<std::path::PathBuf>,
 }
 
 /// Runs the Table II protocol; every run, in order, with a progress callback after each.
@@ -435,15 +488,36 @@ pub fn table2(
     mut progress: impl FnMut(&Run),
 ) -> Result<(GridReport<Table2Protocol>, Vec<Run>), InputError> {
     let loaded = Loaded::new(config_dir)?;
-    let scene_file = config_dir.join("scenes/table2.toml");
-    let base = Scene::load(&scene_file).map_err(|e| InputError(e.to_string()))?;
+    let table2_file = config_dir.join("scenes/table2.toml");
+    let table2 = Scene::load(&table2_file).map_err(|e| InputError(e.to_string()))?;
+    let scene_file = o.scene.clone().unwrap_or_else(|| table2_file.clone());
+    let base = match &o.scene {
+        Some(f) => Scene::load(f).map_err(|e| InputError(format!("--scene: {e}")))?,
+        None => table2.clone(),
+    };
+    let template = table2
+        .file
+        .objects
+        .iter()
+        .find(|o| o.id == 1)
+        .cloned()
+        .ok_or_else(|| InputError("table2 scene: object 1 (the target cylinder) is missing".into()))?;
     let grid = table2_grid(o.quick);
-    let mut runs = Vec::new();
+    let (mut runs, mut skipped) = (Vec::new(), Vec::new());
     for (i, xy) in grid.iter().enumerate() {
-        let scene = scene_with_target(&base, *xy)?;
+        let (scene, target) = match &o.scene {
+            None => (scene_with_target(&base, *xy)?, 1),
+            Some(_) => match scene_with_target_added(&base, &template, *xy) {
+                Ok(placed) => placed,
+                Err(why) => {
+                    skipped.push(Skipped { pose: i, why });
+                    continue;
+                }
+            },
+        };
         for start in &o.starts {
             let q0 = crate::plan_cli::parse_start(&loaded.robot, "right_arm", start)?;
-            let p = loaded.prepare(&scene, &scene_file, &q0, &Target::Object(1), o.goal_choice)?;
+            let p = loaded.prepare(&scene, &scene_file, &q0, &Target::Object(target), o.goal_choice)?;
             for &choice in &o.planners {
                 let r = crate::plan_cli::plan_in_process(&p, choice, o.deadline);
                 let run = run_of(i, choice.name(), start, &p.planner, &r);
@@ -462,6 +536,12 @@ pub fn table2(
         protocol: Table2Protocol {
             poses: grid.len(),
             scene: crate::shown_path(&scene_file),
+            target: if o.scene.is_some() {
+                "added"
+            } else {
+                "moved object 1"
+            },
+            skipped,
             quick: o.quick,
             grid: "x = 0.42 + 0.02 i (i < 11), y = -0.50 + 0.033 j (j < 18), base frame; quick: every fifth",
             deadline_ms: o.deadline.as_millis() as u64,
@@ -766,6 +846,7 @@ pub fn ik_choice(
             deadline,
             planners: vec![PlannerChoice::TrajOpt],
             starts: vec!["hang".into(), "wing".into()],
+            scene: None,
         };
         let (report, _) = table2(config_dir, &o, &mut progress)?;
         results.extend(report.results.into_iter().map(|r| Summary {

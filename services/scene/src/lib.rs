@@ -316,11 +316,6 @@ impl Scene {
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(&self.file).expect("scene files serialise")
     }
-
-    /// What `scene show` reports: objects, surfaces and the base pose, base frame.
-    pub fn show(&self) -> show::SceneShow {
-        show::SceneShow::of(self)
-    }
 }
 
 /// A kind of generated object: label, primitive, range of radius (or footprint x), range of height.

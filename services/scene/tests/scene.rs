@@ -39,7 +39,7 @@ fn kitchen_table_geometry_in_the_base_frame() {
         .find(|(n, b)| n == "table" && b.half_extents.x > 0.3)
         .unwrap();
     assert!((top.base_from_box.translation.z + top.half_extents.z - 0.74).abs() < 1e-12);
-    let json = serde_json::to_value(s.show()).unwrap();
+    let json = serde_json::to_value(homearm_scene::show::SceneShow::of(&s)).unwrap();
     assert_eq!(json["objects"].as_array().unwrap().len(), 4);
     assert!(
         json["surfaces"]

@@ -208,6 +208,10 @@ pub struct Table2 {
     /// Planners to run, comma-separated: birrt, trajopt, portfolio.
     #[arg(long, value_delimiter = ',', default_value = "birrt,trajopt,portfolio")]
     planners: Vec<String>,
+    /// Another scene: the same grid of positions (base frame), the target cylinder added to it
+    /// on whatever surface is under each (positions without one are skipped).
+    #[arg(long)]
+    scene: Option<PathBuf>,
     /// Also write one CSV row per plan to this file.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -224,6 +228,7 @@ impl Table2 {
             quick,
             deadline_ms,
             planners,
+            scene,
             csv,
             plot,
             json,
@@ -243,6 +248,7 @@ impl Table2 {
             deadline,
             planners: planners.clone(),
             starts: vec!["hang".into(), "wing".into()],
+            scene,
         };
         let total = bench_plan::table2_grid(quick).len() * o.starts.len() * planners.len();
         let bar = progress_bar(total, "plans");

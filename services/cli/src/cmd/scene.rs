@@ -52,7 +52,7 @@ impl Show {
     pub fn run(self, _cfg: Option<&Path>) -> Result<(), Failure> {
         let Self { file, json } = self;
         let scene = homearm_scene::Scene::load(&file).map_err(|e| InputError(e.to_string()))?;
-        print_report(&scene.show(), json);
+        print_report(&homearm_scene::show::SceneShow::of(&scene), json);
         Ok(())
     }
 }
