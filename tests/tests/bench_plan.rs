@@ -253,3 +253,37 @@ height = 0.12
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("--scene") && err.lines().count() == 1, "{err}");
 }
+
+/// `bench qp` on the checked-in subproblems: at least 200, every one solved by Clarabel as
+/// TrajOpt runs it, in agreement with Clarabel solved tightly; a file that is not one exits 2.
+#[test]
+fn bench_qp_on_the_recorded_subproblems() {
+    let cfg = config().display().to_string();
+    let out = homearm(&["bench", "qp", "--json", "--repeat", "1", "--config", &cfg]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let n = v["subproblems"].as_u64().unwrap();
+    assert!(n >= 200, "{v}");
+    let clarabel = &v["solvers"][0];
+    assert_eq!(clarabel["solver"], "clarabel");
+    assert_eq!(clarabel["n"].as_u64(), Some(n), "{v}");
+    assert!(clarabel["max_rel_objective_diff"].as_f64().unwrap() < 1e-5, "{v}");
+    assert!(clarabel["max_violation"].as_f64().unwrap() < 1e-6, "{v}");
+    for k in ["median_us", "p95_us"] {
+        assert!(clarabel[k].as_f64().unwrap() > 0.0, "{k}: {v}");
+    }
+    let not_qps = config().join("scenes/table2.toml");
+    let bad = homearm(&[
+        "bench",
+        "qp",
+        "--file",
+        not_qps.to_str().unwrap(),
+        "--config",
+        &cfg,
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("table2.toml") && err.lines().count() == 1, "{err}");
+    let misuse = homearm(&["bench", "qp", "--quick", "--config", &cfg]);
+    assert_eq!(misuse.status.code(), Some(2));
+}

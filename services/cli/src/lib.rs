@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_perception;
 pub mod bench_pick;
 pub mod bench_plan;
+pub mod bench_qp;
 pub mod grasp_cli;
 pub mod latency;
 pub mod lifecycle;

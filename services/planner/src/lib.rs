@@ -10,6 +10,7 @@ pub mod pool;
 pub mod profile;
 pub mod race;
 pub mod settings;
+pub mod subproblem;
 pub mod termination;
 pub mod timing;
 pub mod trajopt;

@@ -11,6 +11,7 @@ use homearm_urdf::{AllowedCollisionMatrix, Robot};
 use crate::birrt::{self, BiRrtOutcome, Validity};
 use crate::profile::{Profile, timed};
 use crate::settings::PlannerSettings;
+use crate::subproblem::Subproblem;
 use crate::termination::{Stop, Termination};
 use crate::timing::{self, Checks, Timed};
 use crate::trajopt::{CartesianTerm, TrajOpt, TrajOptProblem, TrajOptStatus};
@@ -210,6 +211,8 @@ pub struct Planner {
     pub ee_link: usize,
     /// Via configuration of each seed (None: the straight line).
     seeds: Vec<(String, Option<Vec<f64>>)>,
+    /// When `Some`, TrajOpt's subproblems are kept here (see [`Planner::record_subproblems`]).
+    subproblems: std::sync::Mutex<Option<Vec<Subproblem>>>,
 }
 
 /// Why a planner or a pool member could not be set up.
@@ -293,6 +296,7 @@ impl Planner {
             vmax,
             ee_link: chain.tip,
             seeds,
+            subproblems: std::sync::Mutex::new(None),
             settings,
         })
     }
@@ -490,6 +494,21 @@ impl Planner {
         })
     }
 
+    /// From now on keeps every TrajOpt subproblem formulated (`on`), or stops (and drops them).
+    pub fn record_subproblems(&self, on: bool) {
+        *self.subproblems.lock().expect("not poisoned") = on.then(Vec::new);
+    }
+
+    /// The subproblems kept since the last call (none unless recording).
+    pub fn take_subproblems(&self) -> Vec<Subproblem> {
+        self.subproblems
+            .lock()
+            .expect("not poisoned")
+            .as_mut()
+            .map(std::mem::take)
+            .unwrap_or_default()
+    }
+
     fn run_trajopt(
         &self,
         seed: &str,
@@ -499,8 +518,16 @@ impl Planner {
         plan: &mut Plan,
     ) -> Result<(), (Outcome, String)> {
         let mut opt = TrajOpt::new(&self.checker, self.settings.trajopt);
+        let recording = self.subproblems.lock().expect("not poisoned").is_some();
+        opt.recorded = recording.then(Vec::new);
         let r = self.trajopt_to_goals(&mut opt, seed, start, goals, term, plan);
         plan.profile.add(&opt.profile);
+        if let (Some(kept), Some(log)) = (
+            opt.recorded,
+            self.subproblems.lock().expect("not poisoned").as_mut(),
+        ) {
+            log.extend(kept);
+        }
         r
     }
 

@@ -17,8 +17,6 @@
 
 use std::time::Instant;
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{Matrix3xX, Vector3};
 
 use homearm_collision::checker::Workspace;
@@ -26,6 +24,8 @@ use homearm_collision::{Clearances, CollisionChecker, LinkContact};
 
 use crate::profile::Profile;
 use crate::settings::TrajOptSettings;
+pub use crate::subproblem::QpFailure;
+use crate::subproblem::{Subproblem, Tolerance, Triplets};
 use crate::termination::{Stop, Termination};
 use crate::validity::{EndRelief, Required};
 
@@ -174,6 +174,8 @@ pub struct TrajOpt<'a> {
     samples: Vec<usize>,
     /// Time in subproblems and evaluations over every `optimize` so far.
     pub profile: Profile,
+    /// When `Some`, every subproblem formulated is kept here (`homearm bench qp --record`).
+    pub recorded: Option<Vec<Subproblem>>,
 }
 
 impl<'a> TrajOpt<'a> {
@@ -186,6 +188,7 @@ impl<'a> TrajOpt<'a> {
             contacts: Vec::new(),
             samples: Vec::new(),
             profile: Profile::default(),
+            recorded: None,
         }
     }
 
@@ -503,7 +506,10 @@ impl<'a> TrajOpt<'a> {
         let qp = self.formulate(p, x, ev, mu, delta, &layout);
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         self.profile.qp_formulate_ms += ms(t0);
-        let y = solve_qp_clarabel(&qp, &mut self.profile.qp_setup_ms);
+        let y = qp.solve_clarabel(Tolerance::TRAJOPT, &mut self.profile.qp_setup_ms);
+        if let Some(log) = &mut self.recorded {
+            log.push(qp);
+        }
         let step = y.map(|y| self.reconstruct(x, &y, &layout));
         self.profile.qps += 1;
         self.profile.qp_ms += ms(t0);
@@ -521,15 +527,20 @@ impl<'a> TrajOpt<'a> {
         mu: f64,
         delta: f64,
         layout: &Layout,
-    ) -> Qp {
+    ) -> Subproblem {
         let (p_upper, mut c) = self.objective(p, x, ev, layout);
         let (rows, n_vars) = self.constraints(p, x, ev, delta, layout);
         c.resize(n_vars, mu);
-        Qp {
+        Subproblem {
             n_vars,
             p_upper,
             c,
-            rows,
+            a: Triplets {
+                i: rows.i,
+                j: rows.j,
+                v: rows.v,
+            },
+            b: rows.b,
         }
     }
 
@@ -718,16 +729,6 @@ impl<'a> TrajOpt<'a> {
     }
 }
 
-/// Why a subproblem gave no step.
-#[derive(Debug, Clone, PartialEq)]
-pub enum QpFailure {
-    /// Clarabel refused the QP's data (its message).
-    Setup(String),
-    /// Clarabel ended without a usable solution: its status (infeasible, an iteration limit,
-    /// numerical trouble, ...).
-    Status(SolverStatus),
-}
-
 /// Where the variables of a subproblem live: waypoint `t`'s joint `k` for the variable waypoints
 /// `1..vars_end` (the start, and a fixed goal, are constants), then the slacks.
 struct Layout {
@@ -748,64 +749,6 @@ impl Layout {
     /// The number of waypoint variables (the slacks come after).
     fn n_waypoint_vars(&self) -> usize {
         (self.vars_end - 1) * self.n
-    }
-}
-
-/// A symmetric matrix's upper triangle as triplets.
-#[derive(Debug, Default)]
-struct Triplets {
-    i: Vec<usize>,
-    j: Vec<usize>,
-    v: Vec<f64>,
-}
-
-impl Triplets {
-    /// Adds `v` at `(a, b)` of the symmetric matrix (kept in the upper triangle: an off-diagonal
-    /// entry appears twice in y'Py, the triangle holds it once).
-    fn add_sym(&mut self, a: usize, b: usize, v: f64) {
-        let (i, j) = if a <= b { (a, b) } else { (b, a) };
-        self.i.push(i);
-        self.j.push(j);
-        self.v.push(v);
-    }
-}
-
-/// A subproblem: minimise `1/2 y'Py + c'y` subject to `A y <= b`.
-struct Qp {
-    n_vars: usize,
-    p_upper: Triplets,
-    c: Vec<f64>,
-    rows: Rows,
-}
-
-/// Solves a subproblem with Clarabel (A y <= b as a nonnegative cone), adding the solver's setup
-/// time to `setup_ms`.
-fn solve_qp_clarabel(qp: &Qp, setup_ms: &mut f64) -> Result<Vec<f64>, QpFailure> {
-    let nv = qp.n_vars;
-    let p = &qp.p_upper;
-    let pm = CscMatrix::new_from_triplets(nv, nv, p.i.clone(), p.j.clone(), p.v.clone());
-    let m = qp.rows.b.len();
-    let am = CscMatrix::new_from_triplets(m, nv, qp.rows.i.clone(), qp.rows.j.clone(), qp.rows.v.clone());
-    let cones = [SupportedConeT::NonnegativeConeT(m)];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(100)
-        .tol_gap_abs(1e-6)
-        .tol_gap_rel(1e-6)
-        .tol_feas(1e-6)
-        // Refinement steps cost extra triangular solves per iteration; the SQP's ratio test,
-        // not the QP's last digits, decides a step.
-        .iterative_refinement_enable(false)
-        .build()
-        .expect("valid Clarabel settings");
-    let mut solver = crate::profile::timed(setup_ms, || {
-        DefaultSolver::new(&pm, &qp.c, &am, &qp.rows.b, &cones, settings)
-    })
-    .map_err(|e| QpFailure::Setup(format!("{e:?}")))?;
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x),
-        other => Err(QpFailure::Status(other)),
     }
 }
 

@@ -26,6 +26,10 @@ pub enum BenchCommand {
     Pick(PickBench),
     /// Time the simulator's 640x480 depth render (one core) on a scene.
     Depth(Depth),
+    /// QP solvers on recorded TrajOpt subproblems of the Table II protocol (the repository's
+    /// services/planner/data/table2_subproblems.mcap), each against Clarabel solved tightly.
+    /// `--record` makes the file again from the current planner.
+    Qp(QpBench),
 }
 
 impl BenchCommand {
@@ -38,6 +42,7 @@ impl BenchCommand {
             Self::Perception(c) => c.run(cfg),
             Self::Pick(c) => c.run(cfg),
             Self::Depth(c) => c.run(cfg),
+            Self::Qp(c) => c.run(cfg),
         }
     }
 }
@@ -389,6 +394,70 @@ impl Depth {
             &homearm_cli::bench::depth(&dir.join("robot.toml"), &scene, frames)?,
             json,
         );
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct QpBench {
+    /// The recorded subproblems (default: services/planner/data/table2_subproblems.mcap).
+    #[arg(long)]
+    file: Option<PathBuf>,
+    /// Record them first (the Table II protocol, every racing seed alone from both starts) and
+    /// write the file.
+    #[arg(long)]
+    record: bool,
+    /// With --record: the 40 positions of `bench table2 --quick`.
+    #[arg(long)]
+    quick: bool,
+    /// With --record: how many subproblems to keep, evenly spread over those made.
+    #[arg(long, default_value_t = 200)]
+    keep: usize,
+    /// Solves per subproblem and solver (the median is taken).
+    #[arg(long, default_value_t = 5)]
+    repeat: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+impl QpBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            file,
+            record,
+            quick,
+            keep,
+            repeat,
+            json,
+        } = self;
+        use homearm_cli::bench_qp;
+        if repeat == 0 || keep == 0 {
+            return Err(InputError("--repeat and --keep must be at least 1".into()).into());
+        }
+        if (quick || keep != 200) && !record {
+            return Err(InputError("--quick and --keep are options of --record".into()).into());
+        }
+        let dir = robot_cli::config_dir(cfg);
+        let file = file.unwrap_or_else(|| bench_qp::default_file(&dir));
+        if record {
+            homearm_cli::check_output("--file", Some(&file), Some("mcap"))?;
+            let made = bench_qp::record(&dir, quick, keep)?;
+            bench_qp::write(&file, &made)?;
+            eprintln!(
+                "wrote {} subproblems to {}",
+                made.len(),
+                homearm_cli::shown_path(&file)
+            );
+        }
+        if !file.exists() {
+            return Err(InputError(format!(
+                "--file {}: no such file (the repository's services/planner/data/table2_subproblems.mcap; --record makes one)",
+                file.display()
+            ))
+            .into());
+        }
+        let subproblems = bench_qp::read(&file)?;
+        print_report(&bench_qp::bench(&subproblems, repeat), json);
         Ok(())
     }
 }
