@@ -88,26 +88,20 @@ pub fn write(path: &Path, subproblems: &[Subproblem]) -> Result<(), InputError> 
 
 /// Reads a file [`write`] made; any fault names the file and the message.
 pub fn read(path: &Path) -> Result<Vec<Subproblem>, InputError> {
-    let fail = |m: String| InputError(format!("{}: {m}", path.display()));
-    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
-    let stream =
-        mcap::MessageStream::new(&bytes).map_err(|e| fail(format!("not a readable MCAP file: {e}")))?;
     let mut out = Vec::new();
-    for m in stream {
-        let m = m.map_err(|e| fail(format!("corrupt MCAP after {} subproblems: {e}", out.len())))?;
+    crate::recording::for_each_mcap_message(path, |m| {
         if m.channel.topic != TOPIC || m.channel.message_encoding != ENCODING {
-            return Err(fail(format!(
+            return Err(format!(
                 "channel '{}' ({}): accepted only '{TOPIC}' ({ENCODING}), as `homearm bench qp --record` writes",
                 m.channel.topic, m.channel.message_encoding
-            )));
+            ));
         }
-        out.push(
-            Subproblem::from_bytes(&m.data)
-                .map_err(|e| fail(format!("subproblem {}: {e}", out.len() + 1)))?,
-        );
-    }
+        let s = Subproblem::from_bytes(&m.data).map_err(|e| format!("subproblem {}: {e}", out.len() + 1))?;
+        out.push(s);
+        Ok(())
+    })?;
     if out.is_empty() {
-        return Err(fail("holds no subproblem".into()));
+        return Err(InputError(format!("{}: holds no subproblem", path.display())));
     }
     Ok(out)
 }

@@ -342,21 +342,33 @@ pub struct Recorded {
 
 use homearm_pick::replay::{PICK_START_TYPE, PICK_TICK_TYPE};
 
-/// Reads a whole recording, checking it fully first: a corrupt or truncated file is an error
-/// naming the file, and nothing is returned from it.
-pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
+/// Reads an MCAP file whole and hands `each` its messages in order; a file that cannot be read,
+/// is no MCAP, is corrupt or truncated, or a message `each` refuses (its reason) is an error
+/// naming the file.
+pub fn for_each_mcap_message(
+    path: &Path,
+    mut each: impl FnMut(mcap::Message<'_>) -> Result<(), String>,
+) -> Result<(), InputError> {
     let fail = |m: String| InputError(format!("{}: {m}", path.display()));
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
     let stream =
         mcap::MessageStream::new(&bytes).map_err(|e| fail(format!("not a readable MCAP file: {e}")))?;
-    let mut out = Vec::new();
-    for m in stream {
+    for (read, m) in stream.enumerate() {
         let m = m.map_err(|e| {
             fail(format!(
-                "corrupt or truncated MCAP ({} messages read before the fault): {e}",
-                out.len()
+                "corrupt or truncated MCAP ({read} messages read before the fault): {e}"
             ))
         })?;
+        each(m).map_err(fail)?;
+    }
+    Ok(())
+}
+
+/// Reads a whole recording, checking it fully first: a corrupt or truncated file is an error
+/// naming the file, and nothing is returned from it.
+pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
+    let mut out = Vec::new();
+    for_each_mcap_message(path, |m| {
         let type_name = m
             .channel
             .schema
@@ -366,18 +378,18 @@ pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
         let size = payload_size(&type_name);
         let pick_trace = [PICK_START_TYPE, PICK_TICK_TYPE].contains(&type_name.as_str());
         if size == 0 && !pick_trace {
-            return Err(fail(format!(
+            return Err(format!(
                 "channel '{}' has schema '{type_name}', not a homearm payload type",
                 m.channel.topic
-            )));
+            ));
         }
         if m.data.len() != size && !pick_trace {
-            return Err(fail(format!(
+            return Err(format!(
                 "message {} on '{}' has {} bytes; a {type_name} has {size}",
                 out.len(),
                 m.channel.topic,
                 m.data.len()
-            )));
+            ));
         }
         out.push(Recorded {
             topic: m.channel.topic.clone(),
@@ -386,7 +398,8 @@ pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
             publish_time: m.publish_time,
             data: m.data.into_owned(),
         });
-    }
+        Ok(())
+    })?;
     Ok(out)
 }
 
