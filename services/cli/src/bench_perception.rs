@@ -41,11 +41,8 @@ fn median(v: &mut [f64]) -> Option<f64> {
 }
 
 fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
     v.sort_by(f64::total_cmp);
-    Some(v[((v.len() - 1) as f64 * q).round() as usize])
+    crate::report::quantile(v, q)
 }
 
 /// What the benchmark accumulates over frames.

@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::InputError;
 use crate::lifecycle::{LifecycleError, down, running_supervisor, up_detached};
 use crate::pick::{PickOptions, PickOutcome, PickReport, STAGES, TargetChoice, pick};
-use crate::report::{or_dash, quantile};
+use crate::report::{or_dash, quantile, sorted};
 use crate::system::System;
 
 /// What one run measures.
@@ -38,8 +38,8 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    pub fn of(mut v: Vec<f64>) -> Self {
-        v.sort_by(f64::total_cmp);
+    pub fn of(v: Vec<f64>) -> Self {
+        let v = sorted(v);
         Self {
             p50: quantile(&v, 0.5),
             p95: quantile(&v, 0.95),

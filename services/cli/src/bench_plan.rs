@@ -18,7 +18,7 @@ use homearm_scene::Scene;
 
 use crate::InputError;
 use crate::plan_cli::{Loaded, PlannerChoice, Target};
-use crate::report::{or_dash, quantile};
+use crate::report::{or_dash, quantile, sorted};
 
 /// The Table II grid over the part of the table the right arm reaches (base frame, metres):
 /// x = 0.42 + 0.02 i (i = 0..10, 11 rows away from the robot), y = -0.50 + 0.033 j (j = 0..17,
@@ -228,9 +228,7 @@ pub struct ProfileMedians {
 impl ProfileMedians {
     pub fn of(runs: &[&Run]) -> Self {
         let median = |f: &dyn Fn(&Run) -> Option<f64>| {
-            let mut v: Vec<f64> = runs.iter().filter_map(|r| f(r)).collect();
-            v.sort_by(f64::total_cmp);
-            quantile(&v, 0.5)
+            quantile(&sorted(runs.iter().filter_map(|r| f(r)).collect()), 0.5)
         };
         Self {
             qps: median(&|r| Some(r.profile.qps as f64)),
@@ -255,8 +253,8 @@ pub struct MedianMax {
 
 impl MedianMax {
     /// Of unsorted values.
-    pub fn of(mut v: Vec<f64>) -> Self {
-        v.sort_by(f64::total_cmp);
+    pub fn of(v: Vec<f64>) -> Self {
+        let v = sorted(v);
         Self {
             median: quantile(&v, 0.5),
             max: v.last().copied(),

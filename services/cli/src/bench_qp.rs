@@ -18,7 +18,7 @@ use homearm_scene::Scene;
 use crate::InputError;
 use crate::bench_plan::{scene_with_target, table2_grid};
 use crate::plan_cli::{Loaded, PlannerChoice, Target, parse_start};
-use crate::report::quantile;
+use crate::report::{quantile, sorted};
 
 /// The recorded subproblems' file, in the repository beside the planner.
 pub fn default_file(config_dir: &Path) -> PathBuf {
@@ -180,17 +180,11 @@ pub fn bench(subproblems: &[Subproblem], repeat: usize) -> QpBenchReport {
         }
         let Some(y) = solution else { continue };
         n += 1;
-        times.sort_by(f64::total_cmp);
-        setups.sort_by(f64::total_cmp);
-        us.extend(quantile(&times, 0.5));
-        setup_us.extend(quantile(&setups, 0.5));
+        us.extend(quantile(&sorted(times), 0.5));
+        setup_us.extend(quantile(&sorted(setups), 0.5));
         worst = worst.max((s.objective(&y) - f_ref).abs() / f_ref.abs().max(1.0));
         violation = violation.max(s.max_violation(&y));
     }
-    let sorted = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v
-    };
     let (us, setup_us) = (sorted(us), sorted(setup_us));
     let vars = sorted(subproblems.iter().map(|s| s.n_vars as f64).collect());
     let rows = sorted(subproblems.iter().map(|s| s.b.len() as f64).collect());

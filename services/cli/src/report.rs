@@ -21,6 +21,12 @@ impl PoseReport {
     }
 }
 
+/// `v` in ascending order.
+pub fn sorted(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(f64::total_cmp);
+    v
+}
+
 /// The `q`-quantile of an ascending slice (nearest rank), `None` when empty.
 pub fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
     (!sorted.is_empty()).then(|| sorted[((sorted.len() - 1) as f64 * q).round() as usize])
