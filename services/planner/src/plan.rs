@@ -517,10 +517,22 @@ impl Planner {
         term: &Termination,
         plan: &mut Plan,
     ) -> Result<(), (Outcome, String)> {
+        let mut opt = self.trajopt();
+        let r = self.trajopt_to_goals(&mut opt, seed, start, goals, term, plan);
+        self.absorb(opt, plan);
+        r
+    }
+
+    /// An optimizer on this planner's checker, keeping its subproblems while recording.
+    fn trajopt(&self) -> TrajOpt<'_> {
         let mut opt = TrajOpt::new(&self.checker, self.settings.trajopt);
         let recording = self.subproblems.lock().expect("not poisoned").is_some();
         opt.recorded = recording.then(Vec::new);
-        let r = self.trajopt_to_goals(&mut opt, seed, start, goals, term, plan);
+        opt
+    }
+
+    /// What `opt` measured into `plan`'s profile, what it kept into the recording.
+    fn absorb(&self, opt: TrajOpt, plan: &mut Plan) {
         plan.profile.add(&opt.profile);
         if let (Some(kept), Some(log)) = (
             opt.recorded,
@@ -528,7 +540,6 @@ impl Planner {
         ) {
             log.extend(kept);
         }
-        r
     }
 
     /// TrajOpt to each goal in turn until one plan validates.
@@ -632,9 +643,9 @@ impl Planner {
                     tolerance_m,
                 }),
             };
-            let mut opt = TrajOpt::new(&self.checker, self.settings.trajopt);
+            let mut opt = self.trajopt();
             let r = opt.optimize(&problem, term);
-            plan.profile.add(&opt.profile);
+            self.absorb(opt, &mut plan);
             plan.iterations = r.iterations;
             match r.status {
                 TrajOptStatus::Stopped(s) => Err((s.into(), "stopped".into())),
