@@ -35,19 +35,35 @@ pub fn residue(ipc: &IpcConfig) -> Vec<PathBuf> {
         .collect()
 }
 
-/// Cleans up dead nodes through iceoryx2, then removes what [`residue`] still finds, and the
-/// per-node folders that held only such files; returns the removed files. Call only when no
-/// process of the system runs any more.
+/// Whether iceoryx2 is still creating this file: it creates shared memory owner-write-only
+/// and gives it its final permissions once initialised.
+fn half_created(p: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::metadata(p).is_ok_and(|m| m.permissions().mode() & 0o777 == 0o200)
+}
+
+/// Removes this system's files that a process killed while creating them left half-created
+/// (iceoryx2's dead-node cleanup waits for such a file to be initialised, for ever: a planner
+/// killed by a race while it opened a connection hung `homearm down` on one). Returns them.
+/// Call only when no process of the system runs any more.
+pub fn remove_half_created(ipc: &IpcConfig) -> Vec<PathBuf> {
+    residue(ipc)
+        .into_iter()
+        .filter(|p| half_created(p) && std::fs::remove_file(p).is_ok())
+        .collect()
+}
+
+/// Removes half-created files, cleans up dead nodes through iceoryx2, then removes what
+/// [`residue`] still finds, and the per-node folders that held only such files; returns the
+/// removed files. Call only when no process of the system runs any more.
 pub fn remove_residue(ipc: &IpcConfig) -> Vec<PathBuf> {
+    let mut removed = remove_half_created(ipc);
     if !residue(ipc).is_empty() {
         let _ = homearm_runtime::cleanup_dead_nodes(ipc);
     }
     let files = residue(ipc);
     let root = ipc.effective_root();
-    let removed: Vec<PathBuf> = files
-        .into_iter()
-        .filter(|p| std::fs::remove_file(p).is_ok())
-        .collect();
+    removed.extend(files.into_iter().filter(|p| std::fs::remove_file(p).is_ok()));
     for dir in removed.iter().filter_map(|p| p.parent()) {
         // Only folders below the root's own subfolders (iceoryx2's per-node folders); remove_dir
         // fails, harmlessly, on a folder that still holds something.
@@ -56,4 +72,28 @@ pub fn remove_residue(ipc: &IpcConfig) -> Vec<PathBuf> {
         }
     }
     removed
+}
+
+#[cfg(test)]
+mod tests {
+    use std::os::unix::fs::PermissionsExt;
+
+    use super::*;
+
+    #[test]
+    fn half_created_files_go_first_and_residue_after() {
+        let ipc = IpcConfig::new(&format!("tcleanup{}", std::process::id()));
+        let dir = Path::new(SHM_DIR);
+        let half = dir.join(format!("{}x.connection", ipc.file_prefix()));
+        let done = dir.join(format!("{}y.connection", ipc.file_prefix()));
+        for (p, mode) in [(&half, 0o200), (&done, 0o600)] {
+            std::fs::write(p, b"").unwrap();
+            std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap();
+        }
+        assert_eq!(remove_half_created(&ipc), vec![half.clone()]);
+        assert!(!half.exists() && done.exists());
+        // (With iceoryx2's own cleanup node's file.)
+        assert!(remove_residue(&ipc).contains(&done));
+        assert!(residue(&ipc).is_empty());
+    }
 }

@@ -201,9 +201,12 @@ impl Supervisor {
         self.reporter.say("stopping");
         self.stop_all();
         self.reporter.state(self.state());
+        // Every child is stopped: a file one left half-created would hang the cleanup.
+        let half = crate::cleanup::remove_half_created(&ipc);
         let _ = rt.node().try_cleanup_dead_nodes();
         drop((heartbeats, judge, rt));
-        let removed = crate::cleanup::remove_residue(&ipc);
+        let mut removed = crate::cleanup::remove_residue(&ipc);
+        removed.extend(half);
         if !removed.is_empty() {
             self.reporter
                 .say(format!("removed {} stale iceoryx2 files", removed.len()));
