@@ -109,7 +109,8 @@ pub struct StageProfile {
     pub timing_ns: u64,
     /// TrajOpt subproblems solved (or tried).
     pub qps: u32,
-    pub _pad: u32,
+    /// Of them, those the banded solver left to Clarabel (0 in recordings made before it).
+    pub qp_fallbacks: u32,
 }
 
 /// One pool member's result: the outcome and, on success, a validated, time-parameterised trajectory.

@@ -264,13 +264,26 @@ fn bench_qp_on_the_recorded_subproblems() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let n = v["subproblems"].as_u64().unwrap();
     assert!(n >= 200, "{v}");
-    let clarabel = &v["solvers"][0];
-    assert_eq!(clarabel["solver"], "clarabel");
-    assert_eq!(clarabel["n"].as_u64(), Some(n), "{v}");
-    assert!(clarabel["max_rel_objective_diff"].as_f64().unwrap() < 1e-5, "{v}");
-    assert!(clarabel["max_violation"].as_f64().unwrap() < 1e-6, "{v}");
-    for k in ["median_us", "p95_us"] {
-        assert!(clarabel[k].as_f64().unwrap() > 0.0, "{k}: {v}");
+    let solver = |name: &str| {
+        v["solvers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["solver"] == name)
+            .unwrap_or_else(|| panic!("no {name}: {v}"))
+            .clone()
+    };
+    // The cross-check: each solver at its TrajOpt tolerance against Clarabel at 1e-9 on every
+    // recorded subproblem; the banded solver within 1e-6 of the objective, its solutions
+    // feasible within its tolerance (1e-7 relative to max(1, |b|)).
+    let (banded, clarabel) = (solver("banded"), solver("clarabel"));
+    for (s, objective) in [(&banded, 1e-6), (&clarabel, 1e-5)] {
+        assert_eq!(s["n"].as_u64(), Some(n), "{v}");
+        assert!(s["max_rel_objective_diff"].as_f64().unwrap() <= objective, "{v}");
+        assert!(s["max_violation"].as_f64().unwrap() < 1e-6, "{v}");
+        for k in ["median_us", "p95_us"] {
+            assert!(s[k].as_f64().unwrap() > 0.0, "{k}: {v}");
+        }
     }
     let not_qps = config().join("scenes/table2.toml");
     let bad = homearm(&[

@@ -223,6 +223,8 @@ pub struct ProfileMedians {
     pub other_ms: Option<f64>,
     /// Per QP (qp_ms / qps of each plan with QPs), the median.
     pub per_qp_ms: Option<f64>,
+    /// Subproblems the banded solver left to Clarabel, summed over the plans.
+    pub qp_fallbacks: usize,
 }
 
 impl ProfileMedians {
@@ -241,6 +243,7 @@ impl ProfileMedians {
             timing_ms: median(&|r| Some(r.profile.timing_ms)),
             other_ms: median(&|r| Some(r.profile.other_ms(r.plan_ms))),
             per_qp_ms: median(&|r| (r.profile.qps > 0).then(|| r.profile.qp_ms / r.profile.qps as f64)),
+            qp_fallbacks: runs.iter().map(|r| r.profile.qp_fallbacks).sum(),
         }
     }
 }
@@ -395,11 +398,12 @@ impl fmt::Display for ProfileMedians {
         let ms = |v: Option<f64>| or_dash(v, 2, "");
         write!(
             f,
-            "{} QPs {} ({} per QP, setup {}), evaluation {}, search {}, validation {}, timing {}, other {}",
+            "{} QPs {} ({} per QP, setup {}, {} left to Clarabel), evaluation {}, search {}, validation {}, timing {}, other {}",
             or_dash(self.qps, 0, ""),
             ms(self.qp_ms),
             ms(self.per_qp_ms),
             ms(self.qp_setup_ms),
+            self.qp_fallbacks,
             ms(self.eval_ms),
             ms(self.search_ms),
             ms(self.validate_ms),

@@ -154,6 +154,18 @@ impl fmt::Display for QpBenchReport {
     }
 }
 
+/// A solver as the bench runs it: a solve at its operating tolerance, adding its setup to the
+/// given ms.
+type Solve = fn(&Subproblem, &mut f64) -> Option<Vec<f64>>;
+
+/// The solvers timed: TrajOpt's banded solver and Clarabel as TrajOpt runs each.
+const SOLVERS: [(&str, Solve); 2] = [
+    ("banded", |s, setup| s.solve_banded(Tolerance::BANDED, setup).ok()),
+    ("clarabel", |s, setup| {
+        s.solve_clarabel(Tolerance::TRAJOPT, setup).ok()
+    }),
+];
+
 /// Solves every subproblem with the reference, then times each solver `repeat` times on it.
 pub fn bench(subproblems: &[Subproblem], repeat: usize) -> QpBenchReport {
     let reference: Vec<Option<f64>> = subproblems
@@ -164,8 +176,29 @@ pub fn bench(subproblems: &[Subproblem], repeat: usize) -> QpBenchReport {
                 .map(|y| s.objective(&y))
         })
         .collect();
+    let vars = sorted(subproblems.iter().map(|s| s.n_vars as f64).collect());
+    let rows = sorted(subproblems.iter().map(|s| s.b.len() as f64).collect());
+    QpBenchReport {
+        subproblems: subproblems.len(),
+        median_vars: quantile(&vars, 0.5),
+        median_rows: quantile(&rows, 0.5),
+        solvers: SOLVERS
+            .iter()
+            .map(|&(name, solve)| solver_row(name, solve, subproblems, &reference, repeat))
+            .collect(),
+    }
+}
+
+/// One solver's times and agreement over the subproblems the reference solved.
+fn solver_row(
+    solver: &'static str,
+    solve: Solve,
+    subproblems: &[Subproblem],
+    reference: &[Option<f64>],
+    repeat: usize,
+) -> SolverRow {
     let (mut us, mut setup_us, mut worst, mut violation, mut n) = (Vec::new(), Vec::new(), 0.0f64, 0.0f64, 0);
-    for (s, f_ref) in subproblems.iter().zip(&reference) {
+    for (s, f_ref) in subproblems.iter().zip(reference) {
         let Some(f_ref) = f_ref else { continue };
         let mut times = Vec::with_capacity(repeat);
         let mut setups = Vec::with_capacity(repeat);
@@ -173,10 +206,9 @@ pub fn bench(subproblems: &[Subproblem], repeat: usize) -> QpBenchReport {
         for _ in 0..repeat.max(1) {
             let mut setup_ms = 0.0;
             let t0 = Instant::now();
-            let y = s.solve_clarabel(Tolerance::TRAJOPT, &mut setup_ms);
+            solution = solve(s, &mut setup_ms);
             times.push(t0.elapsed().as_secs_f64() * 1e6);
             setups.push(setup_ms * 1e3);
-            solution = y.ok();
         }
         let Some(y) = solution else { continue };
         n += 1;
@@ -186,20 +218,13 @@ pub fn bench(subproblems: &[Subproblem], repeat: usize) -> QpBenchReport {
         violation = violation.max(s.max_violation(&y));
     }
     let (us, setup_us) = (sorted(us), sorted(setup_us));
-    let vars = sorted(subproblems.iter().map(|s| s.n_vars as f64).collect());
-    let rows = sorted(subproblems.iter().map(|s| s.b.len() as f64).collect());
-    QpBenchReport {
-        subproblems: subproblems.len(),
-        median_vars: quantile(&vars, 0.5),
-        median_rows: quantile(&rows, 0.5),
-        solvers: vec![SolverRow {
-            solver: "clarabel",
-            n,
-            median_us: quantile(&us, 0.5),
-            p95_us: quantile(&us, 0.95),
-            median_setup_us: quantile(&setup_us, 0.5),
-            max_rel_objective_diff: worst,
-            max_violation: violation,
-        }],
+    SolverRow {
+        solver,
+        n,
+        median_us: quantile(&us, 0.5),
+        p95_us: quantile(&us, 0.95),
+        median_setup_us: quantile(&setup_us, 0.5),
+        max_rel_objective_diff: worst,
+        max_violation: violation,
     }
 }

@@ -3,6 +3,7 @@
 //! validation of every trajectory. No IPC here: `main.rs` wires a [`plan::Planner`] to the pool's
 //! topics, `homearm plan --in-process` calls it from threads.
 
+pub mod banded;
 pub mod birrt;
 pub mod member;
 pub mod plan;

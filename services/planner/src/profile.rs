@@ -12,8 +12,10 @@ pub struct Profile {
     pub qps: usize,
     /// The subproblems, whole: formulation, the solver's setup, its iterations, reconstruction.
     pub qp_ms: f64,
+    /// Subproblems the banded solver refused or did not solve, solved by Clarabel instead.
+    pub qp_fallbacks: usize,
     /// Of `qp_ms`: the solver's setup (Clarabel: data checks, ordering, symbolic factorization,
-    /// allocation).
+    /// allocation; banded: the structure analysis).
     pub qp_setup_ms: f64,
     /// Of `qp_ms`: building the QP (objective and constraint triplets) from an evaluation.
     pub qp_formulate_ms: f64,
@@ -38,6 +40,7 @@ impl Profile {
     /// Adds another's counts and times.
     pub fn add(&mut self, o: &Profile) {
         self.qps += o.qps;
+        self.qp_fallbacks += o.qp_fallbacks;
         self.qp_ms += o.qp_ms;
         self.qp_setup_ms += o.qp_setup_ms;
         self.qp_formulate_ms += o.qp_formulate_ms;
@@ -64,6 +67,7 @@ mod tests {
     fn other_is_what_the_stages_leave_and_adding_sums_every_field() {
         let mut p = Profile {
             qps: 2,
+            qp_fallbacks: 1,
             qp_ms: 1.0,
             qp_setup_ms: 0.25,
             qp_formulate_ms: 0.125,
@@ -77,6 +81,7 @@ mod tests {
         let q = p;
         p.add(&q);
         assert_eq!((p.qps, p.qp_ms, p.qp_setup_ms, p.timing_ms), (4, 2.0, 0.5, 0.25));
+        assert_eq!(p.qp_fallbacks, 2);
         let mut ms = 0.0;
         assert_eq!(timed(&mut ms, || 7), 7);
         assert!(ms >= 0.0);

@@ -48,6 +48,19 @@ pub struct TrajOptSettings {
     /// gives one): on the squared distances, m^2, of two points [`crate::trajopt::FRAME_ARM_M`]
     /// along the tool's approach and up axes from where the desired frame puts them.
     pub frame_cost: f64,
+    /// The subproblems' QP solver.
+    pub qp_solver: QpSolver,
+}
+
+/// Which solver TrajOpt's subproblems go to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QpSolver {
+    /// The structure-exploiting interior-point solver ([`crate::banded`]); a subproblem it
+    /// refuses or does not solve goes to Clarabel.
+    Banded,
+    /// Clarabel alone (the reference).
+    Clarabel,
 }
 
 impl Default for TrajOptSettings {
@@ -69,6 +82,7 @@ impl Default for TrajOptSettings {
             swept_step_rad: 0.04,
             improve_ratio: 0.1,
             frame_cost: 50.0,
+            qp_solver: QpSolver::Banded,
         }
     }
 }
@@ -378,6 +392,7 @@ mod tests {
             ("[trajopt]\nwaypoints = 1", "trajopt.waypoints"),
             ("[trajopt]\nsafety_margin_m = -0.1", "trajopt.safety_margin_m"),
             ("[trajopt]\nbogus = 1", "toml"),
+            ("[trajopt]\nqp_solver = \"fast\"", "toml"),
             ("[timing]\nvelocity_scale = 1.5", "timing.velocity_scale"),
             ("[[seed]]\nname = \"a\"\n[[seed]]\nname = \"a\"", "seed[1].name"),
             ("[[seed]]\nname = \"a b\"", "seed[0].name"),

@@ -3,6 +3,9 @@
 //! QP solvers can be timed and cross-checked on real subproblems (`homearm bench qp`).
 
 use clarabel::algebra::CscMatrix;
+
+use crate::banded::{Banded, BandedFailure};
+use crate::settings::QpSolver;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
 /// Why a subproblem gave no step.
@@ -67,6 +70,12 @@ pub struct Tolerance {
 impl Tolerance {
     pub const TRAJOPT: Tolerance = Tolerance {
         gap_and_feasibility: 1e-6,
+        refinement: false,
+    };
+    /// The banded solver in TrajOpt: a little tighter than Clarabel's, so its objective is
+    /// within 1e-6 of the reference's (its last iterations converge fast).
+    pub const BANDED: Tolerance = Tolerance {
+        gap_and_feasibility: 1e-7,
         refinement: false,
     };
     /// For cross-checks: about 1e-9.
@@ -138,6 +147,31 @@ impl Subproblem {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x),
             other => Err(QpFailure::Status(other)),
         }
+    }
+
+    /// Solves as TrajOpt does with `solver`: a subproblem the banded solver refuses (not
+    /// banded) or does not solve goes to Clarabel, counted in `fallbacks`; each solver's setup
+    /// is added to `setup_ms`.
+    pub fn solve(
+        &self,
+        solver: QpSolver,
+        setup_ms: &mut f64,
+        fallbacks: &mut usize,
+    ) -> Result<Vec<f64>, QpFailure> {
+        if solver == QpSolver::Banded {
+            match self.solve_banded(Tolerance::BANDED, setup_ms) {
+                Ok(y) => return Ok(y),
+                Err(_) => *fallbacks += 1,
+            }
+        }
+        self.solve_clarabel(Tolerance::TRAJOPT, setup_ms)
+    }
+
+    /// Solves with the banded interior-point solver ([`crate::banded`]) at `tol`, adding its
+    /// structure analysis to `setup_ms`.
+    pub fn solve_banded(&self, tol: Tolerance, setup_ms: &mut f64) -> Result<Vec<f64>, BandedFailure> {
+        let qp = crate::profile::timed(setup_ms, || Banded::new(self))?;
+        qp.solve(tol)
     }
 
     /// Little-endian bytes: counts (u32 n_vars, rows, P and A entries), then P's entries (u16

@@ -25,7 +25,7 @@ use homearm_collision::{Clearances, CollisionChecker, LinkContact};
 use crate::profile::Profile;
 use crate::settings::TrajOptSettings;
 pub use crate::subproblem::QpFailure;
-use crate::subproblem::{Subproblem, Tolerance, Triplets};
+use crate::subproblem::{Subproblem, Triplets};
 use crate::termination::{Stop, Termination};
 use crate::validity::{EndRelief, Required};
 
@@ -506,7 +506,12 @@ impl<'a> TrajOpt<'a> {
         let qp = self.formulate(p, x, ev, mu, delta, &layout);
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         self.profile.qp_formulate_ms += ms(t0);
-        let y = qp.solve_clarabel(Tolerance::TRAJOPT, &mut self.profile.qp_setup_ms);
+        let prof = &mut self.profile;
+        let y = qp.solve(
+            self.settings.qp_solver,
+            &mut prof.qp_setup_ms,
+            &mut prof.qp_fallbacks,
+        );
         if let Some(log) = &mut self.recorded {
             log.push(qp);
         }

@@ -115,7 +115,7 @@ pub fn stage_profile(p: &Profile) -> StageProfile {
         validate_ns: ns(p.validate_ms),
         timing_ns: ns(p.timing_ms),
         qps: p.qps.min(u32::MAX as usize) as u32,
-        _pad: 0,
+        qp_fallbacks: p.qp_fallbacks.min(u32::MAX as usize) as u32,
     }
 }
 
@@ -124,6 +124,7 @@ pub fn profile_of(w: &StageProfile) -> Profile {
     let ms = |ns: u64| ns as f64 / 1e6;
     Profile {
         qps: w.qps as usize,
+        qp_fallbacks: w.qp_fallbacks as usize,
         qp_ms: ms(w.qp_ns),
         qp_setup_ms: ms(w.qp_setup_ns),
         qp_formulate_ms: ms(w.qp_formulate_ns),
@@ -175,6 +176,7 @@ mod tests {
     fn a_profile_crosses_the_wire_to_the_nanosecond() {
         let p = Profile {
             qps: 3,
+            qp_fallbacks: 1,
             qp_ms: 1.5,
             qp_setup_ms: 0.375,
             qp_formulate_ms: 0.125,
