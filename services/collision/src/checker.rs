@@ -57,11 +57,23 @@ struct Influence {
     multiplier: f64,
 }
 
-/// Scratch space of one thread's queries: the full configuration and the link poses.
+/// Scratch space of one thread's queries: the full configuration, the link poses and the
+/// collision shapes' poses (`shapes[shape_start[link] + k]`: link's k-th shape), all from
+/// [`CollisionChecker::set_configuration`].
 #[derive(Debug, Clone)]
 pub struct Workspace {
     pub q_full: Vec<f64>,
     pub poses: Vec<Pose>,
+    shapes: Vec<Pose>,
+    shape_start: Vec<usize>,
+}
+
+impl Workspace {
+    /// The world pose of `link`'s `k`-th collision shape.
+    #[inline]
+    fn shape(&self, link: usize, k: usize) -> &Pose {
+        &self.shapes[self.shape_start[link] + k]
+    }
 }
 
 /// Collision queries of one group (a [`Chain`]) with the rest of the robot held still.
@@ -155,16 +167,27 @@ impl CollisionChecker {
 
     /// Scratch space for one thread.
     pub fn workspace(&self) -> Workspace {
+        let mut shape_start = vec![0];
+        for l in &self.model.links {
+            shape_start.push(shape_start.last().copied().unwrap_or(0) + l.collision.len());
+        }
         Workspace {
             q_full: self.q_base.clone(),
             poses: vec![Pose::identity(); self.model.links.len()],
+            shapes: vec![Pose::identity(); *shape_start.last().unwrap_or(&0)],
+            shape_start,
         }
     }
 
-    /// Link poses for group configuration `q`.
+    /// Link and collision shape poses for group configuration `q`.
     pub fn set_configuration(&self, q: &[f64], ws: &mut Workspace) {
         self.chain.scatter(q, &mut ws.q_full);
         self.model.forward_kinematics(&ws.q_full, &mut ws.poses);
+        for (l, link) in self.model.links.iter().enumerate() {
+            for (k, shape) in link.collision.iter().enumerate() {
+                ws.shapes[ws.shape_start[l] + k] = ws.poses[l] * shape.link_from_shape;
+            }
+        }
     }
 
     /// Number of link pairs checked between robot links.
@@ -234,11 +257,10 @@ impl CollisionChecker {
     /// (`-inf` stops the visit). Pairs of the robot's own links are visited within at most
     /// `self_cap` (`f64::INFINITY`: the same horizon).
     fn visit(&self, ws: &Workspace, max_distance: f64, self_cap: f64, mut f: impl FnMut(LinkContact) -> f64) {
-        let poses = &ws.poses;
         let mut horizon = max_distance;
         for &a in &self.moving {
-            for sa in &self.model.links[a].collision {
-                let pa = poses[a] * sa.link_from_shape;
+            for (ka, sa) in self.model.links[a].collision.iter().enumerate() {
+                let pa = *ws.shape(a, ka);
                 let ca = pa.translation.vector;
                 let mut parry_a = None;
                 for (oi, o) in self.world.obstacles.iter().enumerate() {
@@ -265,20 +287,21 @@ impl CollisionChecker {
         }
         horizon = horizon.min(self_cap);
         for &(a, b) in &self.self_pairs {
-            for sa in &self.model.links[a].collision {
-                let pa = poses[a] * sa.link_from_shape;
-                for sb in &self.model.links[b].collision {
-                    let pb = poses[b] * sb.link_from_shape;
-                    let gap = (pa.translation.vector - pb.translation.vector).norm()
-                        - sa.bounding_radius
-                        - sb.bounding_radius;
-                    if gap > horizon {
+            for (ka, sa) in self.model.links[a].collision.iter().enumerate() {
+                let pa = ws.shape(a, ka);
+                for (kb, sb) in self.model.links[b].collision.iter().enumerate() {
+                    let pb = ws.shape(b, kb);
+                    // Bounding spheres farther apart than the horizon (squared: no root).
+                    let reach = horizon + sa.bounding_radius + sb.bounding_radius;
+                    if reach < 0.0
+                        || (pa.translation.vector - pb.translation.vector).norm_squared() > reach * reach
+                    {
                         continue;
                     }
                     if let Ok(Some(c)) = contact(
-                        &to_parry_pose(&pa),
+                        &to_parry_pose(pa),
                         sa.parry.as_ref(),
-                        &to_parry_pose(&pb),
+                        &to_parry_pose(pb),
                         sb.parry.as_ref(),
                         horizon,
                     ) {
