@@ -48,6 +48,10 @@ pub enum BandedFailure {
 /// A's rows over the solver's variable order (the core, then the eliminated ones): row `r`'s
 /// core part is a dense segment `val[ptr[r]..ptr[r + 1]]` over core indices from `first[r]`
 /// (gaps filled with zeros), plus `coef[r]` times eliminated variable `elim[r]` (or none).
+///
+/// Rows of one core entry and no eliminated one (the bounds: half of TrajOpt's rows) are also
+/// listed in `unit` (row, core index, value) and the others in `general`, so products take
+/// them in a loop of their own.
 #[derive(Debug, Clone, Default)]
 struct Rows {
     first: Vec<usize>,
@@ -55,34 +59,56 @@ struct Rows {
     val: Vec<f64>,
     elim: Vec<usize>,
     coef: Vec<f64>,
+    unit: Vec<(usize, usize, f64)>,
+    general: Vec<usize>,
 }
 
 impl Rows {
     fn len(&self) -> usize {
         self.first.len()
     }
+
+    #[inline]
     fn segment(&self, r: usize) -> (usize, &[f64]) {
         (self.first[r], &self.val[self.ptr[r]..self.ptr[r + 1]])
     }
 
+    /// Sorts the rows into `unit` and `general`.
+    fn classify(&mut self) {
+        for r in 0..self.len() {
+            let (f, v) = self.segment(r);
+            if v.len() == 1 && self.elim[r] == NONE {
+                self.unit.push((r, f, v[0]));
+            } else {
+                self.general.push(r);
+            }
+        }
+    }
+
     /// `out = A y`, `y` over the solver's order with the eliminated variables from `nc`.
     fn mul(&self, nc: usize, y: &[f64], out: &mut [f64]) {
-        for (r, o) in out.iter_mut().enumerate() {
+        for &(r, c, v) in &self.unit {
+            out[r] = v * y[c];
+        }
+        for &r in &self.general {
             let (f, v) = self.segment(r);
-            *o = dot(v, &y[f..f + v.len()]);
+            out[r] = dot(v, &y[f..f + v.len()]);
             if self.elim[r] != NONE {
-                *o += self.coef[r] * y[nc + self.elim[r]];
+                out[r] += self.coef[r] * y[nc + self.elim[r]];
             }
         }
     }
 
     /// `out += A'z`.
     fn tmul_add(&self, nc: usize, z: &[f64], out: &mut [f64]) {
-        for (r, &zr) in z.iter().enumerate() {
+        for &(r, c, v) in &self.unit {
+            out[c] += v * z[r];
+        }
+        for &r in &self.general {
             let (f, v) = self.segment(r);
-            axpy(zr, v, &mut out[f..f + v.len()]);
+            axpy(z[r], v, &mut out[f..f + v.len()]);
             if self.elim[r] != NONE {
-                out[nc + self.elim[r]] += self.coef[r] * zr;
+                out[nc + self.elim[r]] += self.coef[r] * z[r];
             }
         }
     }
@@ -339,14 +365,24 @@ impl Banded {
         let (mut aff, mut dir) = (Iterate::zeros(n, m), Iterate::zeros(n, m));
         let (b_norm, c_norm) = (inf_norm(&self.b).max(1.0), inf_norm(&self.c).max(1.0));
         let tol = tol.gap_and_feasibility;
+        // The residuals are updated along each step ((1 - alpha) of both: the Newton system's
+        // equations, up to rounding) and computed afresh before convergence is declared.
+        self.residuals(&it, &mut res);
+        let mut exact = true;
         for _ in 0..MAX_ITERATIONS {
-            self.residuals(&it, &mut res);
             let gap: f64 = dot(&it.s, &it.z);
-            if inf_norm(&res.p) <= tol * b_norm
-                && inf_norm(&res.d) <= tol * c_norm
-                && gap <= tol * self.objective(&it.y, &mut nt.vars).abs().max(1.0)
-            {
-                return Ok(self.original_order(&it.y));
+            let converged = |res: &Residuals, nt: &mut Newton| {
+                inf_norm(&res.p) <= tol * b_norm
+                    && inf_norm(&res.d) <= tol * c_norm
+                    && gap <= tol * self.objective(&it.y, &mut nt.vars).abs().max(1.0)
+            };
+            if converged(&res, &mut nt) {
+                if !exact {
+                    self.residuals(&it, &mut res);
+                }
+                if converged(&res, &mut nt) {
+                    return Ok(self.original_order(&it.y));
+                }
             }
             for i in 0..m {
                 nt.inv_s[i] = 1.0 / it.s[i];
@@ -377,6 +413,11 @@ impl Banded {
             if !it.y.iter().all(|v| v.is_finite()) {
                 break;
             }
+            res.p
+                .iter_mut()
+                .chain(res.d.iter_mut())
+                .for_each(|r| *r *= 1.0 - alpha);
+            exact = false;
         }
         Err(BandedFailure::NoConvergence)
     }
@@ -450,7 +491,12 @@ impl Banded {
         for &(r, paired) in &self.outer {
             let (f, v) = self.rows.segment(r);
             let wr = if paired { w[r] + w[r + 1] } else { w[r] };
-            nt.h.add_outer(wr, f, v);
+            if let [v0] = v {
+                let at = nt.h.row0(f) + f;
+                nt.h.a[at] += wr * v0 * v0;
+            } else {
+                nt.h.add_outer(wr, f, v);
+            }
         }
         for (k, e) in self.elim.iter().enumerate() {
             let (d, cp) = (&mut nt.d[k], &mut nt.coupling[k]);
@@ -626,6 +672,7 @@ fn segments(a: &Csr, eliminable: &[bool], index: &[usize], elim: &mut [Eliminate
             }
         }
     }
+    rows.classify();
     rows
 }
 
