@@ -47,6 +47,57 @@ pub struct LinkContact {
     pub point_other: Vector3<f64>,
     /// Unit normal from the link toward the other shape.
     pub normal: Vector3<f64>,
+    /// The checked pair's index (see [`PairBounds`]).
+    pub pair: usize,
+}
+
+/// Lower bounds on every checked pair's signed distance, carried from one configuration to the
+/// next: a step `dq` of the group brings two shapes closer by at most how far it moves their
+/// points, `sum_i |dq_i| reach_i` (each joint's step times the largest distance from its axis
+/// to a point of the link, from the URDF's link lengths: configuration-free). A query given
+/// bounds skips every pair whose bound already reaches what the query needs of it (its
+/// horizon, or a caller's `need`), so its answer is the one it would give without them.
+#[derive(Debug, Clone)]
+pub struct PairBounds {
+    lb: Vec<f64>,
+    skip: Vec<bool>,
+    /// Per pair, the distance below which the caller wants to hear of it (default: any).
+    pub need: Vec<f64>,
+    link_step: Vec<f64>,
+}
+
+impl PairBounds {
+    /// Forgets every bound (the next query checks every pair).
+    pub fn forget(&mut self) {
+        self.lb.iter_mut().for_each(|b| *b = f64::NEG_INFINITY);
+    }
+
+    /// The pair's lower bound.
+    pub fn lower_bound(&self, pair: usize) -> f64 {
+        self.lb[pair]
+    }
+
+    /// Decides the skips of one query within `horizon`; the pairs it will check get bound +inf,
+    /// lowered by what the query finds.
+    fn plan(&mut self, horizon: f64) {
+        for ((lb, skip), need) in self.lb.iter_mut().zip(&mut self.skip).zip(&self.need) {
+            *skip = *lb >= horizon.min(*need);
+            if !*skip {
+                *lb = f64::INFINITY;
+            }
+        }
+    }
+
+    #[inline]
+    fn skips(&self, pair: usize) -> bool {
+        self.skip[pair]
+    }
+
+    /// The pair is at least `d` away (one of its shapes' results).
+    #[inline]
+    fn found(&mut self, pair: usize, d: f64) {
+        self.lb[pair] = self.lb[pair].min(d);
+    }
 }
 
 /// A joint moving with a group variable: `value = multiplier * q[dof] + offset`.
@@ -95,6 +146,39 @@ pub struct CollisionChecker {
     influences: Vec<Influence>,
     /// `moved_by[i][link]`: influence `i` moves `link`.
     moved_by: Vec<Vec<bool>>,
+    /// `reach[i][link]`: how far a unit step of influence `i` moves a point of `link`'s shapes
+    /// at most (0 for links it does not move).
+    reach: Vec<Vec<f64>>,
+}
+
+/// The largest distance from `joint`'s axis to a point of `link`'s shapes, for any
+/// configuration (`link` below the joint): the link lengths along the chain, prismatic joints
+/// at their longest, plus the shapes' extent; per unit of a prismatic joint's travel, 1.
+fn reach(model: &RobotModel, joint: usize, link: usize) -> f64 {
+    let j = &model.joints[joint];
+    if j.kind == homearm_urdf::model::JointKind::Prismatic {
+        return 1.0;
+    }
+    let Ok(path) = model.path(j.child, link) else {
+        return f64::INFINITY;
+    };
+    let chain: f64 = path
+        .iter()
+        .map(|&k| {
+            let jk = &model.joints[k];
+            let travel = match jk.kind {
+                homearm_urdf::model::JointKind::Prismatic => jk.limits.lower.abs().max(jk.limits.upper.abs()),
+                _ => 0.0,
+            };
+            jk.parent_from_joint.translation.vector.norm() + travel
+        })
+        .sum();
+    let extent = model.links[link]
+        .collision
+        .iter()
+        .map(|s| s.link_from_shape.translation.vector.norm() + s.bounding_radius)
+        .fold(0.0, f64::max);
+    chain + extent
 }
 
 impl CollisionChecker {
@@ -147,6 +231,21 @@ impl CollisionChecker {
                 self_pairs.push((a, b));
             }
         }
+        let reach = influences
+            .iter()
+            .zip(&moved_by)
+            .map(|(inf, moved)| {
+                (0..n)
+                    .map(|l| {
+                        if moved[l] {
+                            inf.multiplier.abs() * reach(model, inf.joint, l)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
         Self {
             model: model.clone(),
             chain,
@@ -156,6 +255,7 @@ impl CollisionChecker {
             self_pairs,
             influences,
             moved_by,
+            reach,
         }
     }
 
@@ -195,11 +295,83 @@ impl CollisionChecker {
         self.self_pairs.len()
     }
 
+    /// Pairs checked: (moving link, obstacle) pairs first, numbered `moving * obstacles +
+    /// obstacle`, then the self pairs.
+    pub fn pair_count(&self) -> usize {
+        self.moving.len() * self.world.obstacles.len() + self.self_pairs.len()
+    }
+
+    /// Bounds for every pair, none known yet.
+    pub fn pair_bounds(&self) -> PairBounds {
+        let n = self.pair_count();
+        PairBounds {
+            lb: vec![f64::NEG_INFINITY; n],
+            skip: vec![false; n],
+            need: vec![f64::INFINITY; n],
+            link_step: vec![0.0; self.model.links.len()],
+        }
+    }
+
+    /// Lowers every bound by how much closer its pair can have come in the group step `dq`
+    /// (any path between the two configurations whose joints stay within `|dq|` of the first).
+    pub fn advance_bounds(&self, b: &mut PairBounds, dq: &[f64]) {
+        b.link_step.iter_mut().for_each(|v| *v = 0.0);
+        for (inf, reach) in self.influences.iter().zip(&self.reach) {
+            let step = dq[inf.dof].abs();
+            if step > 0.0 {
+                b.link_step
+                    .iter_mut()
+                    .zip(reach)
+                    .for_each(|(v, r)| *v += step * r);
+            }
+        }
+        let n_obst = self.world.obstacles.len();
+        for (ma, &a) in self.moving.iter().enumerate() {
+            let step = b.link_step[a];
+            b.lb[ma * n_obst..(ma + 1) * n_obst]
+                .iter_mut()
+                .for_each(|lb| *lb -= step);
+        }
+        let off = self.moving.len() * n_obst;
+        for (p, &(a, o)) in self.self_pairs.iter().enumerate() {
+            b.lb[off + p] -= b.link_step[a] + b.link_step[o];
+        }
+    }
+
+    /// [`CollisionChecker::contacts`], skipping the pairs `bounds` prove farther than
+    /// `max_distance` or their `need`, and tightening the bounds of the others.
+    pub fn contacts_bounded(
+        &self,
+        ws: &Workspace,
+        max_distance: f64,
+        bounds: &mut PairBounds,
+        out: &mut Vec<LinkContact>,
+    ) {
+        out.clear();
+        bounds.plan(max_distance);
+        self.visit(ws, max_distance, f64::INFINITY, Some(bounds), |c| {
+            out.push(c);
+            max_distance
+        });
+    }
+
+    /// [`CollisionChecker::clearance`] without early stop, skipping the pairs `bounds` prove
+    /// at least `cap` away, and tightening the bounds of the others.
+    pub fn clearance_bounded(&self, ws: &Workspace, cap: f64, bounds: &mut PairBounds) -> f64 {
+        let mut best = cap;
+        bounds.plan(cap);
+        self.visit(ws, cap, f64::INFINITY, Some(bounds), |c| {
+            best = best.min(c.distance);
+            best
+        });
+        best
+    }
+
     /// Every link-obstacle and link-link pair closer than `max_distance` at the configuration
     /// last set in `ws`, one contact per pair of shapes.
     pub fn contacts(&self, ws: &Workspace, max_distance: f64, out: &mut Vec<LinkContact>) {
         out.clear();
-        self.visit(ws, max_distance, f64::INFINITY, |c| {
+        self.visit(ws, max_distance, f64::INFINITY, None, |c| {
             out.push(c);
             max_distance
         });
@@ -210,7 +382,7 @@ impl CollisionChecker {
     pub fn keeps(&self, ws: &Workspace, world_m: f64, self_m: f64) -> bool {
         let horizon = world_m.max(self_m) + 1e-4;
         let mut kept = true;
-        self.visit(ws, horizon, self_m + 1e-4, |c| {
+        self.visit(ws, horizon, self_m + 1e-4, None, |c| {
             if c.distance < c.other.pick(world_m, self_m) {
                 kept = false;
                 f64::NEG_INFINITY
@@ -228,7 +400,7 @@ impl CollisionChecker {
             world_m: cap,
             self_m: cap,
         };
-        self.visit(ws, cap, f64::INFINITY, |k| {
+        self.visit(ws, cap, f64::INFINITY, None, |k| {
             match k.other {
                 Other::Obstacle(_) => c.world_m = c.world_m.min(k.distance),
                 Other::Link(_) => c.self_m = c.self_m.min(k.distance),
@@ -242,7 +414,7 @@ impl CollisionChecker {
     /// early once a distance below `stop_below` is found.
     pub fn clearance(&self, ws: &Workspace, cap: f64, stop_below: f64) -> f64 {
         let mut best = cap;
-        self.visit(ws, cap, f64::INFINITY, |c| {
+        self.visit(ws, cap, f64::INFINITY, None, |c| {
             best = best.min(c.distance);
             if best < stop_below {
                 f64::NEG_INFINITY
@@ -256,27 +428,49 @@ impl CollisionChecker {
     /// Calls `f` with every contact within the current horizon; `f` returns the new horizon
     /// (`-inf` stops the visit). Pairs of the robot's own links are visited within at most
     /// `self_cap` (`f64::INFINITY`: the same horizon).
-    fn visit(&self, ws: &Workspace, max_distance: f64, self_cap: f64, mut f: impl FnMut(LinkContact) -> f64) {
+    ///
+    /// With `bounds` (planned for this visit), pairs it skips are not checked, and each checked
+    /// pair's bound becomes the smallest of its shapes' distances (or the horizon they were
+    /// found beyond).
+    fn visit(
+        &self,
+        ws: &Workspace,
+        max_distance: f64,
+        self_cap: f64,
+        mut bounds: Option<&mut PairBounds>,
+        mut f: impl FnMut(LinkContact) -> f64,
+    ) {
         let mut horizon = max_distance;
-        for &a in &self.moving {
+        let n_obst = self.world.obstacles.len();
+        for (ma, &a) in self.moving.iter().enumerate() {
             for (ka, sa) in self.model.links[a].collision.iter().enumerate() {
                 let pa = *ws.shape(a, ka);
                 let ca = pa.translation.vector;
                 let mut parry_a = None;
                 for (oi, o) in self.world.obstacles.iter().enumerate() {
-                    if o.aabb_distance(&ca) - sa.bounding_radius > horizon {
+                    let pair = ma * n_obst + oi;
+                    if bounds.as_ref().is_some_and(|b| b.skips(pair)) {
                         continue;
                     }
-                    let pp = *parry_a.get_or_insert_with(|| to_parry_pose(&pa));
-                    let found = if o.shape.as_composite_shape().is_some() {
-                        mesh_contact(a, oi, &pp, sa.parry.as_ref(), o, horizon)
+                    let gap = o.aabb_distance(&ca) - sa.bounding_radius;
+                    let found = if gap > horizon {
+                        None
                     } else {
-                        contact(&pp, sa.parry.as_ref(), &o.pose, o.shape.as_ref(), horizon)
-                            .ok()
-                            .flatten()
-                            .map(|c| to_contact(a, Other::Obstacle(oi), &c))
+                        let pp = *parry_a.get_or_insert_with(|| to_parry_pose(&pa));
+                        if o.shape.as_composite_shape().is_some() {
+                            mesh_contact(a, oi, &pp, sa.parry.as_ref(), o, horizon)
+                        } else {
+                            contact(&pp, sa.parry.as_ref(), &o.pose, o.shape.as_ref(), horizon)
+                                .ok()
+                                .flatten()
+                                .map(|c| to_contact(a, Other::Obstacle(oi), &c))
+                        }
                     };
-                    if let Some(c) = found {
+                    if let Some(b) = bounds.as_mut() {
+                        b.found(pair, found.map_or(gap.max(horizon), |c| c.distance));
+                    }
+                    if let Some(mut c) = found {
+                        c.pair = pair;
                         horizon = f(c);
                         if horizon == f64::NEG_INFINITY {
                             return;
@@ -286,26 +480,41 @@ impl CollisionChecker {
             }
         }
         horizon = horizon.min(self_cap);
-        for &(a, b) in &self.self_pairs {
+        let off = self.moving.len() * n_obst;
+        for (p, &(a, b)) in self.self_pairs.iter().enumerate() {
+            let pair = off + p;
+            if bounds.as_ref().is_some_and(|bd| bd.skips(pair)) {
+                continue;
+            }
             for (ka, sa) in self.model.links[a].collision.iter().enumerate() {
                 let pa = ws.shape(a, ka);
                 for (kb, sb) in self.model.links[b].collision.iter().enumerate() {
                     let pb = ws.shape(b, kb);
                     // Bounding spheres farther apart than the horizon (squared: no root).
                     let reach = horizon + sa.bounding_radius + sb.bounding_radius;
-                    if reach < 0.0
-                        || (pa.translation.vector - pb.translation.vector).norm_squared() > reach * reach
-                    {
-                        continue;
+                    let apart = (pa.translation.vector - pb.translation.vector).norm_squared();
+                    let found = if reach < 0.0 || apart > reach * reach {
+                        None
+                    } else {
+                        contact(
+                            &to_parry_pose(pa),
+                            sa.parry.as_ref(),
+                            &to_parry_pose(pb),
+                            sb.parry.as_ref(),
+                            horizon,
+                        )
+                        .ok()
+                        .flatten()
+                    };
+                    if let Some(bd) = bounds.as_mut() {
+                        // Beyond the horizon: at least the bounding spheres' gap.
+                        let gap = apart.sqrt() - sa.bounding_radius - sb.bounding_radius;
+                        bd.found(pair, found.map_or(gap.max(horizon), |c| c.dist));
                     }
-                    if let Ok(Some(c)) = contact(
-                        &to_parry_pose(pa),
-                        sa.parry.as_ref(),
-                        &to_parry_pose(pb),
-                        sb.parry.as_ref(),
-                        horizon,
-                    ) {
-                        horizon = f(to_contact(a, Other::Link(b), &c)).min(self_cap);
+                    if let Some(c) = found {
+                        let mut c = to_contact(a, Other::Link(b), &c);
+                        c.pair = pair;
+                        horizon = f(c).min(self_cap);
                         if horizon == f64::NEG_INFINITY {
                             return;
                         }
@@ -397,6 +606,7 @@ fn mesh_contact(
                     point_link: a,
                     point_other: b,
                     normal: (b - a) / d,
+                    pair: 0,
                 });
             }
             contact(pose, shape, &o.pose, o.shape.as_ref(), 0.0)
@@ -421,6 +631,7 @@ fn to_contact(link: usize, other: Other, c: &parry3d_f64::query::Contact) -> Lin
         point_link: v(c.point1),
         point_other: v(c.point2),
         normal: v(c.normal1),
+        pair: 0,
     }
 }
 
@@ -447,6 +658,79 @@ mod tests {
                 .unwrap();
         let chain = r.group("right_arm").unwrap();
         CollisionChecker::new(&r.model, &acm, chain, world, &vec![0.0; r.model.dof()])
+    }
+
+    /// Along a random walk near obstacles, the bounded queries answer as the plain ones, and
+    /// every pair's bound stays at or below its true distance, while many pairs are skipped.
+    #[test]
+    fn bounded_queries_agree_with_the_plain_ones_and_bounds_hold() {
+        let r = robot();
+        let mut q = r.named_config("right_arm", "natural").unwrap().to_vec();
+        let probe = checker(CollisionWorld::default());
+        let mut ws = probe.workspace();
+        probe.set_configuration(&q, &mut ws);
+        let tool = ws.poses[r.model.link_index("right_tool_link").unwrap()]
+            .translation
+            .vector;
+        let mut world = CollisionWorld::default();
+        world.add_box(
+            "near".into(),
+            &Isometry3::translation(tool.x + 0.12, tool.y, tool.z),
+            Vector3::new(0.05, 0.3, 0.3),
+        );
+        world.add_box(
+            "table".into(),
+            &Isometry3::translation(0.7, 0.0, tool.z - 0.25),
+            Vector3::new(0.6, 1.2, 0.04),
+        );
+        let ch = checker(world);
+        let mut bounds = ch.pair_bounds();
+        let (mut plain, mut bounded, mut all) = (Vec::new(), Vec::new(), Vec::new());
+        let mut seed = 12345u64;
+        let mut uniform = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let (mut skipped, mut running_min) = (0, 1.0f64);
+        for step in 0..400 {
+            let dq: Vec<f64> = (0..7).map(|_| 0.03 * uniform()).collect();
+            if step > 0 {
+                let limits = &ch.chain.limits;
+                for k in 0..7 {
+                    q[k] = (q[k] + dq[k]).clamp(limits[k].lower, limits[k].upper);
+                }
+                // The clamped step is smaller than dq: the bound stays valid.
+                ch.advance_bounds(&mut bounds, &dq);
+            }
+            ch.set_configuration(&q, &mut ws);
+            ch.contacts(&ws, 0.12, &mut plain);
+            ch.contacts_bounded(&ws, 0.12, &mut bounds, &mut bounded);
+            skipped += bounds.skip.iter().filter(|s| **s).count();
+            let key = |v: &mut Vec<LinkContact>| {
+                let mut k: Vec<(usize, u64)> = v.iter().map(|c| (c.pair, c.distance.to_bits())).collect();
+                k.sort_unstable();
+                k
+            };
+            assert_eq!(key(&mut plain), key(&mut bounded), "step {step}");
+            ch.contacts(&ws, 100.0, &mut all);
+            for c in &all {
+                assert!(
+                    c.distance >= bounds.lower_bound(c.pair) - 1e-12,
+                    "step {step}: pair {}",
+                    c.pair
+                );
+            }
+            let exact = ch.clearance(&ws, running_min, f64::NEG_INFINITY);
+            assert_eq!(
+                ch.clearance_bounded(&ws, running_min, &mut bounds),
+                exact,
+                "step {step}"
+            );
+            running_min = running_min.min(exact).max(0.05);
+        }
+        assert!(skipped > 400 * ch.pair_count() / 4, "{skipped} skips");
     }
 
     /// The distance gradient matches finite differences of the distance.

@@ -15,5 +15,5 @@
 pub mod checker;
 pub mod world;
 
-pub use checker::{Clearances, CollisionChecker, LinkContact, Other};
+pub use checker::{Clearances, CollisionChecker, LinkContact, Other, PairBounds};
 pub use world::{Barrier, CollisionWorld, Obstacle, WorldError};

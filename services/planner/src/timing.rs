@@ -280,6 +280,19 @@ pub fn validate(
     timing: &TimingSettings,
     v: &ValidationSettings,
 ) -> Checks {
+    validate_states(checker, tr, vmax, timing, v, true)
+}
+
+/// [`validate`], with or without skipping the pairs distance bounds prove no nearer than the
+/// smallest clearance so far (`bounded`; the checks come out the same).
+fn validate_states(
+    checker: &CollisionChecker,
+    tr: &Timed,
+    vmax: &[f64],
+    timing: &TimingSettings,
+    v: &ValidationSettings,
+    bounded: bool,
+) -> Checks {
     let limits = &checker.chain.limits;
     let mut ws = checker.workspace();
     let mut checks = Checks {
@@ -305,6 +318,11 @@ pub fn validate(
         fail(&mut checks, "times are not increasing".into());
     }
     let step = v.max_step_deg.to_radians();
+    // Each state's clearance is the smallest over the pairs nearer than the smallest so far
+    // (all that can lower it); pairs the last states' distances and the step since prove
+    // farther are skipped (`PairBounds`: the answer is the same).
+    let mut bounds = checker.pair_bounds();
+    let mut last: Option<Vec<f64>> = None;
     let mut check_state = |c: &mut Checks, q: &[f64], qd: &[f64], where_: String| {
         for (k, l) in limits.iter().enumerate() {
             if q[k] < l.lower - 1e-9 || q[k] > l.upper + 1e-9 {
@@ -318,8 +336,16 @@ pub fn validate(
             }
             c.max_joint_velocity = c.max_joint_velocity.max(qd[k].abs());
         }
+        match &last {
+            Some(prev) if bounded => {
+                let dq: Vec<f64> = q.iter().zip(prev).map(|(a, b)| a - b).collect();
+                checker.advance_bounds(&mut bounds, &dq);
+            }
+            _ => bounds.forget(),
+        }
+        last = Some(q.to_vec());
         checker.set_configuration(q, &mut ws);
-        let d = checker.clearance(&ws, c.min_clearance_m, f64::NEG_INFINITY);
+        let d = checker.clearance_bounded(&ws, c.min_clearance_m, &mut bounds);
         c.min_clearance_m = c.min_clearance_m.min(d);
         if d < v.clearance_m {
             fail(
@@ -377,6 +403,74 @@ mod tests {
         let line = parameterize(&[vec![0.0], vec![1.0]], &[2.0], &ts, 256);
         let d = line.duration();
         assert!((0.81..0.9).contains(&d), "{d}");
+    }
+
+    /// The validation's pair skipping never changes its checks (validity, the first failure,
+    /// the smallest clearance, the fastest joint) against checking every pair at every state,
+    /// on random trajectories of the right arm among boxes, valid ones and invalid ones.
+    #[test]
+    fn skipping_proven_pairs_gives_the_dense_checks() {
+        use homearm_collision::CollisionWorld;
+        use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
+        use nalgebra::{Isometry3, Vector3};
+        use rand::{Rng, SeedableRng};
+
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/robot.toml");
+        let r = Robot::from_settings(&dir).unwrap();
+        let cache = std::env::temp_dir().join("homearm-planner-test-cache");
+        let acm = AllowedCollisionMatrix::load_or_compute(&r.model, &AcmOptions::default(), &cache).unwrap();
+        let chain = r.group("right_arm").unwrap();
+        let natural = r.named_config("right_arm", "natural").unwrap().to_vec();
+        let mut q_base = vec![0.0; r.model.dof()];
+        r.group("left_arm")
+            .unwrap()
+            .scatter(r.named_config("left_arm", "hang").unwrap(), &mut q_base);
+        // A table 15 cm under the hand at the natural configuration, a can 15 cm beside it.
+        let probe = CollisionChecker::new(&r.model, &acm, chain, CollisionWorld::default(), &q_base);
+        let mut ws = probe.workspace();
+        probe.set_configuration(&natural, &mut ws);
+        let ee = r.model.link_index("right_tool_link").unwrap();
+        let hand = ws.poses[ee].translation.vector;
+
+        let mut world = CollisionWorld::default();
+        world.add_box(
+            "table".into(),
+            &Isometry3::translation(hand.x, hand.y, hand.z - 0.15),
+            Vector3::new(0.4, 0.6, 0.02),
+        );
+        world.add_box(
+            "can".into(),
+            &Isometry3::translation(hand.x, hand.y - 0.15, hand.z),
+            Vector3::new(0.04, 0.04, 0.1),
+        );
+        let checker = CollisionChecker::new(&r.model, &acm, chain, world, &q_base);
+        let limits = &checker.chain.limits;
+        let vmax: Vec<f64> = limits.iter().map(|l| l.velocity).collect();
+        let (ts, v) = (TimingSettings::default(), ValidationSettings::default());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut valid, mut invalid) = (0, 0);
+        for case in 0..24 {
+            let path: Vec<Vec<f64>> = (0..4)
+                .map(|i| {
+                    let spread = 0.1 * i as f64;
+                    (0..7)
+                        .map(|k| {
+                            (natural[k] + rng.random_range(-spread..=spread))
+                                .clamp(limits[k].lower, limits[k].upper)
+                        })
+                        .collect()
+                })
+                .collect();
+            let tr = parameterize(&path, &vmax, &ts, 4096);
+            let dense = validate_states(&checker, &tr, &vmax, &ts, &v, false);
+            assert_eq!(
+                validate_states(&checker, &tr, &vmax, &ts, &v, true),
+                dense,
+                "case {case}"
+            );
+            if dense.valid { valid += 1 } else { invalid += 1 }
+        }
+        assert!(valid > 0 && invalid > 0, "{valid} valid, {invalid} invalid");
     }
 
     #[test]

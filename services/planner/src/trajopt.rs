@@ -20,7 +20,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3xX, Vector3};
 
 use homearm_collision::checker::Workspace;
-use homearm_collision::{Clearances, CollisionChecker, LinkContact};
+use homearm_collision::{Clearances, CollisionChecker, LinkContact, PairBounds};
 
 use crate::profile::Profile;
 use crate::settings::TrajOptSettings;
@@ -139,7 +139,6 @@ pub struct TrajOptResult {
 /// fraction `s`.
 #[derive(Debug, Clone)]
 struct ContactRow {
-    key: (usize, homearm_collision::Other),
     t: usize,
     s: f64,
     required: f64,
@@ -168,8 +167,14 @@ pub struct TrajOpt<'a> {
     /// Swept samples per joint step: `swept_step_rad` divided by this (doubled after a failed
     /// dense validation).
     pub swept_refinement: f64,
+    /// Skip the pairs distance bounds prove irrelevant at a swept sample (default; the rows are
+    /// the same without, only slower to find).
+    pub skip_proven_pairs: bool,
     ws: Workspace,
     contacts: Vec<LinkContact>,
+    /// Distance bounds of the pairs along a segment's samples, and each pair's row there.
+    bounds: PairBounds,
+    row_of: Vec<Option<usize>>,
     /// Swept samples per segment, fixed within a penalty round.
     samples: Vec<usize>,
     /// Time in subproblems and evaluations over every `optimize` so far.
@@ -184,8 +189,11 @@ impl<'a> TrajOpt<'a> {
             checker,
             settings,
             swept_refinement: 1.0,
+            skip_proven_pairs: true,
             ws: checker.workspace(),
             contacts: Vec::new(),
+            bounds: checker.pair_bounds(),
+            row_of: Vec::new(),
             samples: Vec::new(),
             profile: Profile::default(),
             recorded: None,
@@ -353,52 +361,10 @@ impl<'a> TrajOpt<'a> {
             &[(&p.seed[t_count - 1], end_clearance[1])],
         );
         let required_at = |t: usize| relief.required(&p.seed[t]);
-        let mut q = vec![0.0; n];
-        let mut grad = vec![0.0; n];
         for t in 0..t_count - 1 {
-            let m = self.samples[t];
-            // The worst sample of each (link, other) pair along the segment: one row per pair and
-            // segment, like a swept-volume contact.
             let first_row = rows.len();
-            // The fixed start is never sampled (the planner checked it); a free last waypoint (a
-            // position goal) is, at the end of the last segment.
-            let free_end = t == t_count - 2 && p.goal_position.is_some();
-            for j in 0..m + usize::from(free_end) {
-                if t == 0 && j == 0 {
-                    continue;
-                }
-                let f = j as f64 / m as f64;
-                for (k, qk) in q.iter_mut().enumerate() {
-                    *qk = wp(t)[k] * (1.0 - f) + wp(t + 1)[k] * f;
-                }
-                let required = required_at(t).min(required_at(t + 1));
-                ch.set_configuration(&q, &mut self.ws);
-                ch.contacts(&self.ws, horizon, &mut self.contacts);
-                for c in &self.contacts {
-                    let key = (c.link, c.other);
-                    let required = c.other.pick(required.world_m, required.self_m);
-                    let slack = c.distance - required;
-                    let existing = rows[first_row..].iter().position(|r: &ContactRow| r.key == key);
-                    if let Some(i) = existing
-                        && rows[first_row + i].distance - rows[first_row + i].required <= slack
-                    {
-                        continue;
-                    }
-                    ch.distance_gradient(&self.ws, c, &mut grad);
-                    let row = ContactRow {
-                        key,
-                        t,
-                        s: f,
-                        required,
-                        distance: c.distance,
-                        grad: grad.clone(),
-                    };
-                    match existing {
-                        Some(i) => rows[first_row + i] = row,
-                        None => rows.push(row),
-                    }
-                }
-            }
+            let required = required_at(t).min(required_at(t + 1));
+            self.segment_rows(p, x, t, required, horizon, &mut rows);
             for r in &rows[first_row..] {
                 let v = (r.required - r.distance).max(0.0);
                 violation += v;
@@ -454,6 +420,79 @@ impl<'a> TrajOpt<'a> {
             cost,
             violation,
             max_violation,
+        }
+    }
+
+    /// Segment `t`'s contact rows, appended to `rows`: per (link, other) pair within `horizon`
+    /// its worst swept sample (least slack against `required`), one row per pair like a
+    /// swept-volume contact, with the distance's gradient there. A pair that the distances at
+    /// earlier samples and the step since prove beyond the horizon or no worse than its row so
+    /// far is not checked again ([`PairBounds`]): the rows are those every sample would give.
+    fn segment_rows(
+        &mut self,
+        p: &TrajOptProblem,
+        x: &[f64],
+        t: usize,
+        required: Required,
+        horizon: f64,
+        rows: &mut Vec<ContactRow>,
+    ) {
+        let ch = self.checker;
+        let n = ch.chain.dof();
+        let m = self.samples[t];
+        let (a, b) = (&x[t * n..(t + 1) * n], &x[(t + 1) * n..(t + 2) * n]);
+        let dq: Vec<f64> = (0..n).map(|k| (b[k] - a[k]) / m as f64).collect();
+        if self.bounds.need.len() != ch.pair_count() {
+            self.bounds = ch.pair_bounds();
+        }
+        self.bounds.forget();
+        self.bounds.need.iter_mut().for_each(|v| *v = f64::INFINITY);
+        self.row_of.clear();
+        self.row_of.resize(ch.pair_count(), None);
+        let (mut q, mut grad) = (vec![0.0; n], vec![0.0; n]);
+        // The fixed start is never sampled (the planner checked it); a free last waypoint (a
+        // position goal) is, at the end of the last segment.
+        let free_end = t + 2 == x.len() / n && p.goal_position.is_some();
+        let first = usize::from(t == 0);
+        for j in first..m + usize::from(free_end) {
+            if j > first {
+                ch.advance_bounds(&mut self.bounds, &dq);
+            }
+            let f = j as f64 / m as f64;
+            for (k, qk) in q.iter_mut().enumerate() {
+                *qk = a[k] * (1.0 - f) + b[k] * f;
+            }
+            ch.set_configuration(&q, &mut self.ws);
+            if !self.skip_proven_pairs {
+                self.bounds.forget();
+            }
+            ch.contacts_bounded(&self.ws, horizon, &mut self.bounds, &mut self.contacts);
+            for c in &self.contacts {
+                let required = c.other.pick(required.world_m, required.self_m);
+                let slack = c.distance - required;
+                let existing = self.row_of[c.pair];
+                if let Some(i) = existing
+                    && rows[i].distance - rows[i].required <= slack
+                {
+                    continue;
+                }
+                ch.distance_gradient(&self.ws, c, &mut grad);
+                let row = ContactRow {
+                    t,
+                    s: f,
+                    required,
+                    distance: c.distance,
+                    grad: grad.clone(),
+                };
+                match existing {
+                    Some(i) => rows[i] = row,
+                    None => {
+                        self.row_of[c.pair] = Some(rows.len());
+                        rows.push(row);
+                    }
+                }
+                self.bounds.need[c.pair] = c.distance;
+            }
         }
     }
 

@@ -103,6 +103,56 @@ fn free_space_optimum_is_the_straight_line() {
     }
 }
 
+/// Skipping the pairs distance bounds prove irrelevant changes nothing of the optimization:
+/// the same waypoints to the bit, in the same iterations, on a problem with a panel across the
+/// path and a table under it (many contacts within the horizon).
+#[test]
+fn skipping_proven_pairs_gives_the_same_optimization() {
+    let r = robot();
+    let s = PlannerSettings::default();
+    let (a, b) = (swung(&r, -0.6), swung(&r, 0.6));
+    let (pm, pa) = (tool_at(&r, &natural(&r)), tool_at(&r, &a));
+    let mut world = CollisionWorld::default();
+    world.add_box(
+        "panel".into(),
+        &Isometry3::translation(pm.x, pm.y, pm.z),
+        Vector3::new(0.005, 0.06, 0.06),
+    );
+    world.add_box(
+        "table".into(),
+        &Isometry3::translation(pa.x, pa.y, pa.z - 0.12),
+        Vector3::new(0.5, 0.8, 0.02),
+    );
+    let p = planner(&r, world, s.clone());
+    let t_count = s.trajopt.waypoints;
+    let seed: Vec<Vec<f64>> = (0..t_count)
+        .map(|t| {
+            let f = t as f64 / (t_count - 1) as f64;
+            a.iter().zip(&b).map(|(x, y)| x + (y - x) * f).collect()
+        })
+        .collect();
+    let problem = TrajOptProblem {
+        seed,
+        nominal: natural(&r),
+        weights: p.weights.clone(),
+        cartesian: Vec::new(),
+        ee_link: p.ee_link,
+        goal_position: None,
+    };
+    let run = |skip: bool| {
+        let mut opt = TrajOpt::new(&p.checker, s.trajopt);
+        opt.skip_proven_pairs = skip;
+        opt.optimize(&problem, &Termination::after(Duration::from_secs(60)))
+    };
+    let (with, without) = (run(true), run(false));
+    assert!(with.iterations > 1, "{with:?}");
+    assert_eq!(with.waypoints, without.waypoints);
+    assert_eq!(
+        (with.iterations, with.status, with.cost),
+        (without.iterations, without.status, without.cost)
+    );
+}
+
 /// A thin panel across the hand's path, exactly between two waypoints of the straight seed: every
 /// waypoint is clear, the segment between two of them is not. The swept samples must see it;
 /// the plan that comes out is valid, checked here independently at a finer step.
