@@ -149,6 +149,9 @@ pub struct CollisionChecker {
     /// `reach[i][link]`: how far a unit step of influence `i` moves a point of `link`'s shapes
     /// at most (0 for links it does not move).
     reach: Vec<Vec<f64>>,
+    /// The joints whose child the group moves, in the model's (parent-first) order: all that
+    /// forward kinematics recomputes for a new group configuration.
+    moved_joints: Vec<usize>,
 }
 
 /// The largest distance from `joint`'s axis to a point of `link`'s shapes, for any
@@ -246,6 +249,7 @@ impl CollisionChecker {
                     .collect()
             })
             .collect();
+        let moved_joints = (0..model.joints.len()).filter(|&j| moves(model.joints[j].child)).collect();
         Self {
             model: model.clone(),
             chain,
@@ -256,6 +260,7 @@ impl CollisionChecker {
             influences,
             moved_by,
             reach,
+            moved_joints,
         }
     }
 
@@ -265,28 +270,40 @@ impl CollisionChecker {
         self.chain.set_held(&self.model, q_base);
     }
 
-    /// Scratch space for one thread.
+    /// Scratch space for one thread, its poses those of the base configuration.
     pub fn workspace(&self) -> Workspace {
         let mut shape_start = vec![0];
         for l in &self.model.links {
             shape_start.push(shape_start.last().copied().unwrap_or(0) + l.collision.len());
         }
-        Workspace {
+        let mut ws = Workspace {
             q_full: self.q_base.clone(),
             poses: vec![Pose::identity(); self.model.links.len()],
             shapes: vec![Pose::identity(); *shape_start.last().unwrap_or(&0)],
             shape_start,
+        };
+        self.model.forward_kinematics(&ws.q_full, &mut ws.poses);
+        for l in 0..self.model.links.len() {
+            self.place_shapes(l, &mut ws);
+        }
+        ws
+    }
+
+    fn place_shapes(&self, link: usize, ws: &mut Workspace) {
+        for (k, shape) in self.model.links[link].collision.iter().enumerate() {
+            ws.shapes[ws.shape_start[link] + k] = ws.poses[link] * shape.link_from_shape;
         }
     }
 
-    /// Link and collision shape poses for group configuration `q`.
+    /// Link and collision shape poses for group configuration `q`: only what the group moves
+    /// is recomputed (the rest keeps the base configuration's, from [`Self::workspace`]).
     pub fn set_configuration(&self, q: &[f64], ws: &mut Workspace) {
         self.chain.scatter(q, &mut ws.q_full);
-        self.model.forward_kinematics(&ws.q_full, &mut ws.poses);
-        for (l, link) in self.model.links.iter().enumerate() {
-            for (k, shape) in link.collision.iter().enumerate() {
-                ws.shapes[ws.shape_start[l] + k] = ws.poses[l] * shape.link_from_shape;
-            }
+        for &j in &self.moved_joints {
+            let joint = &self.model.joints[j];
+            let v = self.model.joint_value(j, &ws.q_full);
+            ws.poses[joint.child] = ws.poses[joint.parent] * joint.parent_from_joint * joint.motion(v);
+            self.place_shapes(joint.child, ws);
         }
     }
 
