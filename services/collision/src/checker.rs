@@ -249,7 +249,9 @@ impl CollisionChecker {
                     .collect()
             })
             .collect();
-        let moved_joints = (0..model.joints.len()).filter(|&j| moves(model.joints[j].child)).collect();
+        let moved_joints = (0..model.joints.len())
+            .filter(|&j| moves(model.joints[j].child))
+            .collect();
         Self {
             model: model.clone(),
             chain,
