@@ -669,6 +669,18 @@ mod tests {
         Robot::from_settings(&dir).unwrap()
     }
 
+    /// The right arm's natural configuration and where its tool is there.
+    fn natural_tool(r: &Robot) -> (Vec<f64>, Vector3<f64>) {
+        let q = r.named_config("right_arm", "natural").unwrap().to_vec();
+        let probe = checker(CollisionWorld::default());
+        let mut ws = probe.workspace();
+        probe.set_configuration(&q, &mut ws);
+        let tool = ws.poses[r.model.link_index("right_tool_link").unwrap()]
+            .translation
+            .vector;
+        (q, tool)
+    }
+
     fn checker(world: CollisionWorld) -> CollisionChecker {
         let r = robot();
         let cache = std::env::temp_dir().join("homearm-collision-test-cache");
@@ -684,13 +696,7 @@ mod tests {
     #[test]
     fn bounded_queries_agree_with_the_plain_ones_and_bounds_hold() {
         let r = robot();
-        let mut q = r.named_config("right_arm", "natural").unwrap().to_vec();
-        let probe = checker(CollisionWorld::default());
-        let mut ws = probe.workspace();
-        probe.set_configuration(&q, &mut ws);
-        let tool = ws.poses[r.model.link_index("right_tool_link").unwrap()]
-            .translation
-            .vector;
+        let (mut q, tool) = natural_tool(&r);
         let mut world = CollisionWorld::default();
         world.add_box(
             "near".into(),
@@ -703,6 +709,7 @@ mod tests {
             Vector3::new(0.6, 1.2, 0.04),
         );
         let ch = checker(world);
+        let mut ws = ch.workspace();
         let mut bounds = ch.pair_bounds();
         let (mut plain, mut bounded, mut all) = (Vec::new(), Vec::new(), Vec::new());
         let mut seed = 12345u64;
@@ -808,13 +815,8 @@ mod tests {
     #[test]
     fn clearance_signs() {
         let r = robot();
-        let q = r.named_config("right_arm", "natural").unwrap().to_vec();
-        let probe = checker(CollisionWorld::default());
-        let mut ws = probe.workspace();
-        probe.set_configuration(&q, &mut ws);
-        let tool = ws.poses[r.model.link_index("right_tool_link").unwrap()]
-            .translation
-            .vector;
+        let (q, tool) = natural_tool(&r);
+        let mut ws = checker(CollisionWorld::default()).workspace();
         let mut inside = CollisionWorld::default();
         inside.add_box(
             "b".into(),

@@ -56,6 +56,29 @@ fn tool_at(r: &Robot, q: &[f64]) -> Vector3<f64> {
     ws.poses[probe.ee_link].translation.vector
 }
 
+/// A joint-goal problem from `seed` with the natural configuration as nominal, no Cartesian
+/// terms.
+fn joint_problem(r: &Robot, p: &Planner, seed: Vec<Vec<f64>>) -> TrajOptProblem {
+    TrajOptProblem {
+        seed,
+        nominal: natural(r),
+        weights: p.weights.clone(),
+        cartesian: Vec::new(),
+        ee_link: p.ee_link,
+        goal_position: None,
+    }
+}
+
+/// `t_count` waypoints evenly along the joint-space line from `a` to `b`.
+fn line(a: &[f64], b: &[f64], t_count: usize) -> Vec<Vec<f64>> {
+    (0..t_count)
+        .map(|t| {
+            let f = t as f64 / (t_count - 1) as f64;
+            a.iter().zip(b).map(|(x, y)| x + (y - x) * f).collect()
+        })
+        .collect()
+}
+
 fn straight() -> Method {
     Method::TrajOpt {
         seed: "straight".into(),
@@ -74,26 +97,14 @@ fn free_space_optimum_is_the_straight_line() {
     let p = planner(&r, CollisionWorld::default(), s.clone());
     let (a, b) = (swung(&r, -0.3), swung(&r, 0.3));
     let t_count = s.trajopt.waypoints;
-    let line: Vec<Vec<f64>> = (0..t_count)
-        .map(|t| {
-            let f = t as f64 / (t_count - 1) as f64;
-            a.iter().zip(&b).map(|(x, y)| x + (y - x) * f).collect()
-        })
-        .collect();
+    let line = line(&a, &b, t_count);
     let mut seed = line.clone();
     for (t, w) in seed.iter_mut().enumerate().take(t_count - 1).skip(1) {
         w[3] += 0.2 * (t as f64).sin();
         w[1] -= 0.1;
     }
     let mut opt = TrajOpt::new(&p.checker, s.trajopt);
-    let problem = TrajOptProblem {
-        seed,
-        nominal: natural(&r),
-        weights: p.weights.clone(),
-        cartesian: Vec::new(),
-        ee_link: p.ee_link,
-        goal_position: None,
-    };
+    let problem = joint_problem(&r, &p, seed);
     let res = opt.optimize(&problem, &Termination::after(Duration::from_secs(60)));
     assert_eq!(res.status, TrajOptStatus::Converged);
     for (w, l) in res.waypoints.iter().zip(&line) {
@@ -124,21 +135,7 @@ fn skipping_proven_pairs_gives_the_same_optimization() {
         Vector3::new(0.5, 0.8, 0.02),
     );
     let p = planner(&r, world, s.clone());
-    let t_count = s.trajopt.waypoints;
-    let seed: Vec<Vec<f64>> = (0..t_count)
-        .map(|t| {
-            let f = t as f64 / (t_count - 1) as f64;
-            a.iter().zip(&b).map(|(x, y)| x + (y - x) * f).collect()
-        })
-        .collect();
-    let problem = TrajOptProblem {
-        seed,
-        nominal: natural(&r),
-        weights: p.weights.clone(),
-        cartesian: Vec::new(),
-        ee_link: p.ee_link,
-        goal_position: None,
-    };
+    let problem = joint_problem(&r, &p, line(&a, &b, s.trajopt.waypoints));
     let run = |skip: bool| {
         let mut opt = TrajOpt::new(&p.checker, s.trajopt);
         opt.skip_proven_pairs = skip;
@@ -195,14 +192,7 @@ fn thin_wall_between_waypoints_is_not_jumped_over() {
     let seed: Vec<Vec<f64>> = (0..t_count)
         .map(|t| lerp(t as f64 / (t_count - 1) as f64))
         .collect();
-    let problem = TrajOptProblem {
-        seed,
-        nominal: natural(&r),
-        weights: p.weights.clone(),
-        cartesian: Vec::new(),
-        ee_link: p.ee_link,
-        goal_position: None,
-    };
+    let problem = joint_problem(&r, &p, seed);
     let crosses = |w: &[Vec<f64>], ws: &mut homearm_collision::checker::Workspace| {
         w.windows(2).any(|seg| {
             (0..=200).any(|i| {
