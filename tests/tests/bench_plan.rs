@@ -86,8 +86,12 @@ fn bench_table2_quick_json() {
         ] {
             assert!(p[k].is_f64(), "profile.{k} in {r}");
         }
-        let trajopt = r["planner"] == "trajopt";
-        assert_eq!(p["qps"].as_f64().unwrap() >= 1.0, trajopt, "{p}");
+        // (A portfolio's stages are those of the member that won each race: either.)
+        match r["planner"].as_str().unwrap() {
+            "trajopt" => assert!(p["qps"].as_f64().unwrap() >= 1.0, "{p}"),
+            "birrt" => assert_eq!(p["qps"].as_f64(), Some(0.0), "{p}"),
+            _ => {}
+        }
         assert!(p["validate_ms"].as_f64().unwrap() > 0.0, "{p}");
         assert_eq!(r["n"], 40);
         let success = r["success"].as_u64().unwrap();
