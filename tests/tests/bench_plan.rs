@@ -86,6 +86,21 @@ fn bench_table2_quick_json() {
         ] {
             assert!(p[k].is_f64(), "profile.{k} in {r}");
         }
+        // Every success names the member whose plan came back.
+        let winners: u64 = r["winners"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(Some(winners), r["success"].as_u64(), "{r}");
+        if r["planner"] == "birrt" {
+            assert_eq!(
+                r["winners"].as_object().unwrap().keys().collect::<Vec<_>>(),
+                ["birrt"],
+                "{r}"
+            );
+        }
         // (A portfolio's stages are those of the member that won each race: either.)
         match r["planner"].as_str().unwrap() {
             "trajopt" => assert!(p["qps"].as_f64().unwrap() >= 1.0, "{p}"),

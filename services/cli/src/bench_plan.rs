@@ -182,6 +182,9 @@ pub struct Summary {
     pub success_rate: f64,
     /// Outcome name to count, of the failed plans.
     pub failures: BTreeMap<&'static str, usize>,
+    /// Which member's plan came back, per successful plan: seed name (or `birrt`) to count (a
+    /// portfolio's race: how often TrajOpt wins).
+    pub winners: BTreeMap<String, usize>,
     /// The paper's bins: successes per planning-time range, seconds.
     pub bins_s: BTreeMap<&'static str, usize>,
     /// Successes within so many milliseconds.
@@ -288,6 +291,10 @@ pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Summary {
     for r in rs.iter().filter(|r| r.outcome != Outcome::Success) {
         *failures.entry(r.outcome.name()).or_insert(0) += 1;
     }
+    let mut winners = BTreeMap::new();
+    for r in &ok {
+        *winners.entry(r.seed.clone()).or_insert(0) += 1;
+    }
     let bins_s = [
         ("0-1", 0.0, 1.0),
         ("1-2", 1.0, 2.0),
@@ -316,6 +323,7 @@ pub fn summarize(runs: &[Run], planner: &str, start: &str) -> Summary {
             ok.len() as f64 / rs.len() as f64
         },
         failures,
+        winners,
         bins_s: bins_s.iter().map(|&(k, lo, hi)| (k, in_s(lo, hi))).collect(),
         bins_ms: bins_ms.iter().map(|&(k, lim)| (k, at_most(lim))).collect(),
         mean_ms: (!ms.is_empty()).then(|| ms.iter().sum::<f64>() / ms.len() as f64),
@@ -381,14 +389,19 @@ impl Summary {
     /// The line `bench table2` prints.
     pub fn table2_line(&self) -> String {
         format!(
-            "{:>9} from {:<4}: {}/{} succeeded, median {}, p95 {}, max {}",
+            "{:>9} from {:<4}: {}/{} succeeded, median {}, p95 {}, max {}; plans from {}",
             self.planner,
             self.start,
             self.success,
             self.n,
             or_dash(self.median_ms, 1, " ms"),
             or_dash(self.p95_ms, 1, " ms"),
-            or_dash(self.max_ms, 1, " ms")
+            or_dash(self.max_ms, 1, " ms"),
+            self.winners
+                .iter()
+                .map(|(seed, n)| format!("{seed} {n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         )
     }
 }
