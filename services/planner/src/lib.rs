@@ -1,7 +1,8 @@
-//! The planner pool's algorithms: heuristic-seeded TrajOpt (sequential convex programming with
-//! Clarabel QPs) and BiRRT on the shared collision world, then time parameterisation and dense
-//! validation of every trajectory. No IPC here: `main.rs` wires a [`plan::Planner`] to the pool's
-//! topics, `homearm plan --in-process` calls it from threads.
+//! The planner pool's algorithms: heuristic-seeded TrajOpt (sequential convex programming, its
+//! QPs by a banded interior-point solver, Clarabel as the reference) and BiRRT on the shared
+//! collision world, then time parameterisation and dense validation of every trajectory. No IPC
+//! here: `main.rs` wires a [`plan::Planner`] to the pool's topics, `homearm plan --in-process`
+//! calls it from threads.
 
 pub mod banded;
 pub mod birrt;

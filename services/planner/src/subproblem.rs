@@ -1,12 +1,13 @@
 //! TrajOpt's convex subproblem as data: `minimise 1/2 y'Py + c'y subject to A y <= b`, solved by
-//! Clarabel; recorded (`Planner::record_subproblems`) and written in a compact binary form, so
-//! QP solvers can be timed and cross-checked on real subproblems (`homearm bench qp`).
+//! the banded solver or Clarabel; recorded (`Planner::record_subproblems`) and written in a
+//! compact binary form, so QP solvers can be timed and cross-checked on real subproblems
+//! (`homearm bench qp`).
 
 use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
 use crate::banded::{Banded, BandedFailure};
 use crate::settings::QpSolver;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
 /// Why a subproblem gave no step.
 #[derive(Debug, Clone, PartialEq)]
