@@ -76,4 +76,6 @@ fn sim_replays_its_recorded_stream() {
         "{err}"
     );
     drop((states, rt));
+    // iceoryx2's global management segment outlives the nodes: remove this test's files.
+    homearm_supervisor::cleanup::remove_residue(&IpcConfig::new(&prefix));
 }

@@ -7,8 +7,33 @@ use homearm_ipc_types::system::Ping;
 use homearm_ipc_types::{Payload, Source};
 use homearm_runtime::{Clock, Control, IpcConfig, LoopMode, Runtime, StopReason, run_loop};
 
-fn prefix(tag: &str) -> String {
-    format!("rt{tag}{}", std::process::id())
+/// A unique iceoryx2 prefix for one test; its files (iceoryx2's global management segment
+/// outlives the nodes) are removed when the test ends.
+struct TestIpc(IpcConfig);
+
+impl TestIpc {
+    fn new(tag: &str) -> Self {
+        Self(IpcConfig::new(&format!("rt{tag}{}", std::process::id())))
+    }
+}
+
+impl Drop for TestIpc {
+    fn drop(&mut self) {
+        fn remove(dir: &std::path::Path, prefix: &str) {
+            let Ok(rd) = std::fs::read_dir(dir) else { return };
+            for e in rd.flatten() {
+                let p = e.path();
+                if p.is_dir() {
+                    remove(&p, prefix);
+                } else if e.file_name().to_str().is_some_and(|n| n.starts_with(prefix)) {
+                    let _ = std::fs::remove_file(&p);
+                }
+            }
+        }
+        let prefix = self.0.file_prefix();
+        remove(std::path::Path::new("/dev/shm"), &prefix);
+        remove(&self.0.effective_root(), &prefix);
+    }
 }
 
 #[test]
@@ -25,8 +50,8 @@ fn ipc_config_validation() {
 
 #[test]
 fn publish_subscribe_stamps_headers_and_drops_invalid() {
-    let ipc = IpcConfig::new(&prefix("ps"));
-    let rt = Runtime::new(&ipc, "pubsub-test", Source::Tool, 3).unwrap();
+    let ipc = TestIpc::new("ps");
+    let rt = Runtime::new(&ipc.0, "pubsub-test", Source::Tool, 3).unwrap();
     let topic = rt.names.ping();
     let sub = rt.subscriber::<Ping>(&topic).unwrap();
     let publ = rt.publisher::<Ping>(&topic).unwrap();
@@ -58,8 +83,8 @@ fn publish_subscribe_stamps_headers_and_drops_invalid() {
 #[test]
 fn raw_receives_count_every_message_in() {
     use std::sync::atomic::Ordering;
-    let ipc = IpcConfig::new(&prefix("raw"));
-    let rt = Runtime::new(&ipc, "raw-test", Source::Tool, 0).unwrap();
+    let ipc = TestIpc::new("raw");
+    let rt = Runtime::new(&ipc.0, "raw-test", Source::Tool, 0).unwrap();
     let topic = rt.names.ping();
     let sub = rt.subscriber::<Ping>(&topic).unwrap();
     let publ = rt.publisher::<Ping>(&topic).unwrap();
@@ -74,8 +99,8 @@ fn raw_receives_count_every_message_in() {
 
 #[test]
 fn waitset_loop_wakes_on_data_and_ticks() {
-    let ipc = IpcConfig::new(&prefix("ws"));
-    let rt = Runtime::new(&ipc, "loop-test", Source::Tool, 0).unwrap();
+    let ipc = TestIpc::new("ws");
+    let rt = Runtime::new(&ipc.0, "loop-test", Source::Tool, 0).unwrap();
     let topic = rt.names.ping();
     let sub = rt.subscriber::<Ping>(&topic).unwrap();
     let publ = rt.publisher::<Ping>(&topic).unwrap();
