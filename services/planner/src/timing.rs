@@ -322,7 +322,8 @@ fn validate_states(
     // (all that can lower it); pairs the last states' distances and the step since prove
     // farther are skipped (`PairBounds`: the answer is the same).
     let mut bounds = checker.pair_bounds();
-    let mut last: Option<Vec<f64>> = None;
+    // The last checked state, and the step from it (reused buffers: a state per degree).
+    let (mut last, mut dq): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
     let mut check_state = |c: &mut Checks, q: &[f64], qd: &[f64], where_: String| {
         for (k, l) in limits.iter().enumerate() {
             if q[k] < l.lower - 1e-9 || q[k] > l.upper + 1e-9 {
@@ -336,14 +337,15 @@ fn validate_states(
             }
             c.max_joint_velocity = c.max_joint_velocity.max(qd[k].abs());
         }
-        match &last {
-            Some(prev) if bounded => {
-                let dq: Vec<f64> = q.iter().zip(prev).map(|(a, b)| a - b).collect();
-                checker.advance_bounds(&mut bounds, &dq);
-            }
-            _ => bounds.forget(),
+        if bounded && last.len() == q.len() {
+            dq.clear();
+            dq.extend(q.iter().zip(&last).map(|(a, b)| a - b));
+            checker.advance_bounds(&mut bounds, &dq);
+        } else {
+            bounds.forget();
         }
-        last = Some(q.to_vec());
+        last.clear();
+        last.extend_from_slice(q);
         checker.set_configuration(q, &mut ws);
         let d = checker.clearance_bounded(&ws, c.min_clearance_m, &mut bounds);
         c.min_clearance_m = c.min_clearance_m.min(d);
