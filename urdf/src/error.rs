@@ -7,13 +7,9 @@ use std::path::PathBuf;
 /// Every variant names the file and the element involved, so a user can find what to fix.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    /// The URDF file could not be read at all.
-    #[error("{path}: cannot read the URDF file: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The URDF file could not be read at all (missing, not a regular file, too large).
+    #[error(transparent)]
+    Input(#[from] homearm_settings::InputFileError),
     /// The URDF is not well-formed XML or does not follow the URDF schema.
     #[error("{path}: not a valid URDF document: {message}")]
     Parse { path: PathBuf, message: String },

@@ -34,10 +34,7 @@ fn all_finite(values: &[f64]) -> bool {
 impl RobotModel {
     /// Loads a URDF file, resolving its collision meshes relative to the file.
     pub fn from_urdf_file(path: &Path, options: &LoadOptions) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = homearm_settings::input::read_text(path, homearm_settings::InputKind::Urdf)?;
         Self::from_urdf_str(&text, path, options)
     }
 
@@ -464,8 +461,7 @@ pub fn read_mesh_vertices(path: &Path) -> Result<Vec<Point3<f64>>, String> {
                 single_index: false,
                 ..Default::default()
             };
-            let file = std::fs::File::open(path).map_err(|e| format!("cannot open: {e}"))?;
-            let mut reader = std::io::BufReader::new(file);
+            let mut reader = std::io::Cursor::new(read_mesh_file(path)?);
             // Materials are irrelevant to collision: ignore .mtl files, present or not.
             let (models, _) = tobj::load_obj_buf(&mut reader, &opts, |_| Ok(Default::default()))
                 .map_err(|e| format!("not a readable OBJ file: {e}"))?;
@@ -476,7 +472,7 @@ pub fn read_mesh_vertices(path: &Path) -> Result<Vec<Point3<f64>>, String> {
                 .collect())
         }
         "stl" => {
-            let mut file = std::fs::File::open(path).map_err(|e| format!("cannot open: {e}"))?;
+            let mut file = std::io::Cursor::new(read_mesh_file(path)?);
             let mesh = stl_io::read_stl(&mut file).map_err(|e| format!("not a readable STL file: {e}"))?;
             Ok(mesh
                 .vertices
@@ -488,6 +484,11 @@ pub fn read_mesh_vertices(path: &Path) -> Result<Vec<Point3<f64>>, String> {
             "unsupported mesh format '.{other}'; accepted: .obj, .stl (a .dae next to it can be converted)"
         )),
     }
+}
+
+/// A mesh file's bytes (a regular file within the mesh size limit).
+fn read_mesh_file(path: &Path) -> Result<Vec<u8>, String> {
+    homearm_settings::input::read_bytes(path, homearm_settings::InputKind::Mesh).map_err(|e| e.reason())
 }
 
 /// Whether points span three dimensions (by more than a micrometre in every direction).

@@ -64,8 +64,7 @@ impl Robot {
             field: field.to_string(),
             message,
         };
-        let text =
-            std::fs::read_to_string(path).map_err(|e| settings_err("file", format!("cannot read: {e}")))?;
+        let text = homearm_settings::read(path).map_err(|e| settings_err("file", e.message))?;
         let settings: RobotSettings = toml::from_str(&text)
             .map_err(|e| settings_err("toml", e.to_string().trim_end().replace('\n', " ")))?;
         let dir = path.parent().unwrap_or(Path::new("."));

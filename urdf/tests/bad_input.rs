@@ -42,7 +42,7 @@ fn joint(name: &str, parent: &str, child: &str) -> String {
 #[test]
 fn missing_file() {
     let e = load(Path::new("/nonexistent/robot.urdf"));
-    assert!(matches!(e, ModelError::Io { .. }));
+    assert!(matches!(e, ModelError::Input(_)));
     assert!(e.to_string().contains("/nonexistent/robot.urdf"), "{e}");
 }
 

@@ -189,6 +189,16 @@ fn race_on(
             let _ = rt.node().wait(Duration::from_millis(1));
             let mut got = Vec::new();
             reports.receive(|r| got.push(*r))?;
+            if !got.is_empty() {
+                // Every result the supervisor read before judging was published before its
+                // report: take them first, so the members answered and the winner it names
+                // are ones this client has seen.
+                let mut late = Vec::new();
+                results.receive(|r| late.push(*r))?;
+                for r in late {
+                    tally.answer(&r, began.elapsed().as_secs_f64() * 1e3);
+                }
+            }
             for r in got {
                 tally.report(&r);
             }

@@ -350,7 +350,8 @@ pub fn for_each_mcap_message(
     mut each: impl FnMut(mcap::Message<'_>) -> Result<(), String>,
 ) -> Result<(), InputError> {
     let fail = |m: String| InputError(format!("{}: {m}", path.display()));
-    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    let bytes = homearm_settings::input::read_bytes(path, homearm_settings::InputKind::Recording)
+        .map_err(|e| fail(e.reason()))?;
     let stream =
         mcap::MessageStream::new(&bytes).map_err(|e| fail(format!("not a readable MCAP file: {e}")))?;
     for (read, m) in stream.enumerate() {

@@ -29,7 +29,7 @@ pub fn with_scene(system: &System, scene: &Path) -> Result<System, InputError> {
     let fail = |m: String| InputError(format!("{}: {m}", system.path.display()));
     let scene =
         std::fs::canonicalize(scene).map_err(|e| InputError(format!("--scene {}: {e}", scene.display())))?;
-    let text = std::fs::read_to_string(&system.path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    let text = homearm_settings::read(&system.path).map_err(|e| fail(e.message))?;
     let mut doc: toml::Table = toml::from_str(&text).map_err(|e| fail(e.to_string()))?;
     if let Some(toml::Value::Array(procs)) = doc.get_mut("process") {
         for p in procs.iter_mut() {
@@ -72,7 +72,7 @@ pub fn with_scene(system: &System, scene: &Path) -> Result<System, InputError> {
 /// workspace, this builds the workspace's binaries once (`cargo build --bins`, same profile),
 /// its output on stderr so that stdout stays JSON-only.
 pub fn build_missing_binaries(system_file: &Path) -> Result<(), InputError> {
-    let Ok(text) = std::fs::read_to_string(system_file) else {
+    let Ok(text) = homearm_settings::read(system_file) else {
         return Ok(());
     };
     let Ok(doc) = toml::from_str::<toml::Table>(&text) else {

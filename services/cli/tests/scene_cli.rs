@@ -110,3 +110,51 @@ fn grasp_json_interface_and_bad_input() {
         Some(2)
     );
 }
+
+/// Inputs that are not regular files, or larger than their kind's limit, are refused before
+/// they are read: exit 2, one line naming the file and the limit (a FIFO would block a reader,
+/// `/dev/urandom` would be read until the kernel kills it).
+#[test]
+fn devices_fifos_and_oversized_files_are_refused_by_kind() {
+    let dir = std::env::temp_dir().join(format!("homearm-limits-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("fifo.mcap");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let big = dir.join("big.toml");
+    std::fs::File::create(&big).unwrap().set_len(5 << 20).unwrap();
+    let (fifo, big) = (fifo.to_str().unwrap(), big.to_str().unwrap());
+    let cases: [(&[&str], String); 6] = [
+        (
+            &["scene", "check", "/dev/urandom"],
+            "/dev/urandom: file: not a regular file (a character device); a scene file must be a regular file".into(),
+        ),
+        (
+            &["scene", "check", big],
+            format!("{big}: file: 5242880 bytes is larger than the 4 MiB accepted for a scene file"),
+        ),
+        (
+            &["status", "--system", big],
+            format!("{big}: file: 5242880 bytes is larger than the 4 MiB accepted for a settings file"),
+        ),
+        (
+            &["robot", "fk", "--urdf", "/dev/zero", "--q", "0"],
+            "/dev/zero: not a regular file (a character device); a URDF file must be a regular file".into(),
+        ),
+        (
+            &["latency", fifo],
+            format!("{fifo}: not a regular file (a FIFO); a recording file must be a regular file"),
+        ),
+        (
+            &["replay", "--service", "sim", "/dev/urandom"],
+            "/dev/urandom: not a regular file (a character device); a recording file must be a regular file".into(),
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = homearm(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end(), format!("homearm: error: {expected}"), "{args:?}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

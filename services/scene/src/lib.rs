@@ -284,11 +284,14 @@ impl Scene {
     /// Reads and validates a scene file.
     pub fn load(path: &Path) -> Result<Self, SceneError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
-            file: file.clone(),
-            field: "file".into(),
-            message: format!("cannot read: {e}"),
-        })?;
+        let text =
+            homearm_settings::input::read_text(path, homearm_settings::InputKind::Scene).map_err(|e| {
+                SceneError {
+                    file: file.clone(),
+                    field: "file".into(),
+                    message: e.reason(),
+                }
+            })?;
         Self::parse(&text, &file)
     }
 

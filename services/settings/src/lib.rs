@@ -3,6 +3,10 @@
 
 use std::path::Path;
 
+pub mod input;
+
+pub use input::{InputFileError, InputKind};
+
 use serde::de::DeserializeOwned;
 
 /// A settings file that cannot be used: the file, the field, what is wrong and what is accepted.
@@ -26,8 +30,8 @@ impl SettingsError {
 
 /// The text of the settings file at `path` (field `file` when it cannot be read).
 pub fn read(path: &Path) -> Result<String, SettingsError> {
-    std::fs::read_to_string(path)
-        .map_err(|e| SettingsError::new(&path.display().to_string(), "file", format!("cannot read: {e}")))
+    input::read_text(path, InputKind::Settings)
+        .map_err(|e| SettingsError::new(&path.display().to_string(), "file", e.reason()))
 }
 
 /// Settings text deserialized (field `toml`, the parser's message on one line, when it does not

@@ -185,7 +185,7 @@ impl System {
             field: field.to_string(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| fail("file", format!("cannot read: {e}")))?;
+        let text = homearm_settings::read(path).map_err(|e| fail("file", e.message))?;
         let config: SystemConfig =
             toml::from_str(&text).map_err(|e| fail("toml", e.to_string().trim_end().replace('\n', " ")))?;
         config.ipc.validate().map_err(|e| fail("ipc", e.to_string()))?;
