@@ -32,7 +32,11 @@ pub fn running_supervisor(system: &System) -> Option<u32> {
     homearm_supervisor::state::running_supervisor(&system.state_dir)
 }
 
+/// Refuses a second supervisor of the system, and folders others could change (the state
+/// folder and IPC root, created owner-only when missing).
 fn refuse_second(system: &System) -> Result<(), LifecycleError> {
+    homearm_supervisor::private::private_folders(system)
+        .map_err(|e| LifecycleError::Input(InputError(e.to_string())))?;
     match running_supervisor(system) {
         Some(pid) => Err(LifecycleError::Failed(format!(
             "a supervisor for prefix '{}' already runs (pid {pid}); `homearm down` first",
@@ -72,7 +76,7 @@ pub fn up_foreground(system: System) -> Result<(), LifecycleError> {
 pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleError> {
     refuse_second(system)?;
     let failed = |e: std::io::Error| LifecycleError::Failed(format!("{}: {e}", system.state_dir.display()));
-    std::fs::create_dir_all(&system.state_dir).map_err(failed)?;
+    homearm_supervisor::private::owner_only_umask();
     let log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -198,6 +202,10 @@ pub struct ServiceStatus {
 pub struct Status {
     pub running: bool,
     pub prefix: String,
+    /// The iceoryx2 root folder (node and service descriptions; segments live in /dev/shm).
+    pub ipc_root: String,
+    /// The supervisor's state folder (state file, logs).
+    pub state_dir: String,
     pub supervisor_pid: Option<u32>,
     pub state_age_ms: Option<u64>,
     pub services: Vec<ServiceStatus>,
@@ -224,6 +232,8 @@ pub fn status(system: &System) -> Status {
     Status {
         running: sup.is_some(),
         prefix: system.config.ipc.prefix.clone(),
+        ipc_root: system.config.ipc.effective_root().display().to_string(),
+        state_dir: system.state_dir.display().to_string(),
         supervisor_pid: sup,
         state_age_ms: state.as_ref().map(|s| now.saturating_sub(s.updated_unix_ms)),
         services,

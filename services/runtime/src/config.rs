@@ -69,6 +69,27 @@ impl IpcConfig {
         format!("hma_{}_", self.prefix)
     }
 
+    /// Makes this system's iceoryx2 global management segment (a node counter in `/dev/shm`,
+    /// which iceoryx2 creates world-writable) owner-only; every other file iceoryx2 creates is
+    /// owner-only already. A segment of another user is left alone (its chmod fails).
+    pub fn restrict_global_segment(&self) {
+        use std::os::unix::fs::PermissionsExt;
+        let prefix = self.file_prefix();
+        let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+            return;
+        };
+        for e in dir.flatten() {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with(&prefix)
+                && name.ends_with(".global_mgmt")
+                && e.metadata().is_ok_and(|m| m.permissions().mode() & 0o077 != 0)
+            {
+                let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600));
+            }
+        }
+    }
+
     /// The root path in force (ours or iceoryx2's default).
     pub fn effective_root(&self) -> PathBuf {
         self.root_path

@@ -114,6 +114,7 @@ impl Runtime {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(|e| RuntimeError::Node(format!("{e:?}")))?;
+        ipc.restrict_global_segment();
         let names = ServiceNames::new(&ipc.prefix);
         let counters = Arc::new(Counters::default());
         let heartbeat = Publisher::new(&node, &names.heartbeat(), source, instance, counters.clone())?;

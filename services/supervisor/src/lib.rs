@@ -6,6 +6,7 @@
 
 pub mod cleanup;
 pub mod os;
+pub mod private;
 pub mod race;
 pub mod report;
 pub mod state;

@@ -35,6 +35,12 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // Owner-only: the folders, and every file this process and its children create.
+    homearm_supervisor::private::owner_only_umask();
+    if let Err(e) = homearm_supervisor::private::private_folders(&system) {
+        eprintln!("homearm-supervisor: {e}");
+        return ExitCode::from(2);
+    }
     if let Some(pid) = running_supervisor(&system.state_dir) {
         eprintln!(
             "homearm-supervisor: a supervisor for prefix '{}' already runs (pid {pid}); `homearm down` first",
