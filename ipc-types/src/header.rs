@@ -51,7 +51,48 @@ pub struct Header {
     pub instance: u32,
     /// Process id of the publisher, so streams of one topic from several publishers separate.
     pub publisher_pid: u32,
-    pub _pad: u32,
+    /// The publisher process's start epoch (its start time in wall-clock milliseconds, modulo
+    /// 2^32, never 0): with the pid, which instance of a process sent the message, so a
+    /// consumer sees a restart from the new process's first message ([`RestartWatch`]). 0 in
+    /// recordings made before it existed (the field was padding; the layout is unchanged).
+    pub epoch: u32,
+}
+
+/// Which process instance published a message: a restarted process has another pid and
+/// another start epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PublisherId {
+    pub pid: u32,
+    pub epoch: u32,
+}
+
+impl std::fmt::Display for PublisherId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "pid {} (epoch {})", self.pid, self.epoch)
+    }
+}
+
+/// Watches who publishes one stream (one service's messages): the first message fixes the
+/// publisher; a message from another instance is a restart, and its publisher current.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RestartWatch {
+    current: Option<PublisherId>,
+}
+
+impl RestartWatch {
+    /// The publisher before, when `h` comes from a new instance (the first message: none).
+    pub fn observe(&mut self, h: &Header) -> Option<PublisherId> {
+        let now = h.publisher();
+        match self.current.replace(now) {
+            Some(before) if before != now => Some(before),
+            _ => None,
+        }
+    }
+
+    /// The publisher of the latest message observed.
+    pub fn current(&self) -> Option<PublisherId> {
+        self.current
+    }
 }
 
 impl Header {
@@ -60,6 +101,14 @@ impl Header {
             source: source as u32,
             instance,
             ..Self::default()
+        }
+    }
+
+    /// Which process instance sent the message.
+    pub fn publisher(&self) -> PublisherId {
+        PublisherId {
+            pid: self.publisher_pid,
+            epoch: self.epoch,
         }
     }
 

@@ -21,7 +21,7 @@ pub mod sim;
 pub mod system;
 pub mod wire;
 
-pub use header::{Header, Source};
+pub use header::{Header, PublisherId, RestartWatch, Source};
 pub use names::ServiceNames;
 pub use wire::{Label, Payload, Quat, ValidationError, Vec3};
 

@@ -297,7 +297,7 @@ impl ReplayService for RelayReplay {
             source: homearm_ipc_types::Source::Tool as u32,
             instance: 0,
             publisher_pid: 0,
-            _pad: 0,
+            epoch: 0,
         };
         relay_step(&ping, &mut pong);
         Ok(vec![ReplayMessage {

@@ -396,3 +396,80 @@ fn pick_prefers_a_gentle_grasp_of_another_object_to_a_steep_one() {
     let z: Vec<f64> = serde_json::from_value(v["approach_axis"].clone()).unwrap();
     assert!(z[2].abs() < 0.05, "a horizontal approach: {z:?}");
 }
+
+/// `kill -9` of the sim while it executes a pick's move: the supervisor starts a new sim, and
+/// the pick ends as HardwareRestarted (seen from the new sim's first message, not at the
+/// trajectory's timeout), back at ready on the new sim; the next pick lifts.
+#[test]
+fn a_sim_killed_mid_trajectory_ends_the_pick_as_hardware_restarted() {
+    use homearm_ipc_types::sim::{ExecutionState, TrajectoryStatus};
+    use homearm_runtime::{IpcConfig, Runtime};
+    let prefix = unique_prefix("pickrestart");
+    let dir = Scratch::new(&prefix);
+    let config = repo().join("config");
+    let sys = system(&dir.0, &prefix, &config.join("scenes/kitchen_table.toml"));
+    let cfg = config.to_str().unwrap();
+    assert!(
+        homearm(&["up", "--detach", "--system", &sys, "--config", cfg])
+            .status
+            .success()
+    );
+    let sim_pid = || {
+        let out = homearm(&["status", "--system", &sys, "--json"]);
+        let st: Value = serde_json::from_slice(&out.stdout).ok()?;
+        let s = st["services"].as_array()?.clone();
+        let all = s.len() == 5 && s.iter().all(|x| x["alive"] == true);
+        let sim = s.iter().find(|x| x["name"] == "sim")?["pid"].as_u64()?;
+        all.then_some(sim as i32)
+    };
+    let before = wait_for("the system alive", WATCHDOG, sim_pid);
+    let rt = Runtime::new(
+        &IpcConfig::new(&prefix),
+        "restart-watch",
+        homearm_ipc_types::Source::Tool,
+        0,
+    )
+    .unwrap();
+    let status = rt
+        .subscriber::<TrajectoryStatus>(&rt.names.trajectory_status())
+        .unwrap();
+    let picking = std::process::Command::new(homearm_e2e::bin_dir().join("homearm"))
+        .args(["pick", "--json", "--system", &sys, "--config", cfg])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for("a move executing", WATCHDOG, || {
+        let _ = rt.node().wait(Duration::from_millis(5));
+        let mut executing = false;
+        status
+            .receive(|s| executing |= s.state == ExecutionState::Executing as u32)
+            .unwrap();
+        executing.then_some(())
+    });
+    // SAFETY: kill(2) of the sim this test's system started.
+    assert_eq!(unsafe { libc::kill(before, libc::SIGKILL) }, 0);
+    let killed = std::time::Instant::now();
+    drop((status, rt));
+    let out = picking.wait_with_output().unwrap();
+    eprintln!(
+        "the pick ended {:.0} ms after the kill",
+        killed.elapsed().as_secs_f64() * 1e3
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (out.status.code(), v["outcome"].as_str()),
+        (Some(1), Some("HardwareRestarted")),
+        "{v}"
+    );
+    eprintln!("after the kill: {v}");
+    assert!(
+        v["detail"].as_str().unwrap().starts_with("the sim restarted"),
+        "{v}"
+    );
+    assert_eq!(v["returned_to_ready"], true, "{v}");
+    let after = wait_for("a new sim", WATCHDOG, sim_pid);
+    assert_ne!(after, before);
+    let (code, v) = pick(&["--system", &sys, "--config", cfg]);
+    assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    assert!(homearm(&["down", "--system", &sys]).status.success());
+}

@@ -116,7 +116,7 @@ pub fn header_of(bytes: &[u8]) -> Option<Header> {
         source: u32_at(24),
         instance: u32_at(28),
         publisher_pid: u32_at(32),
-        _pad: u32_at(36),
+        epoch: u32_at(36),
     })
 }
 

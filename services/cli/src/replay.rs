@@ -387,15 +387,15 @@ fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> St
     format!("{topic} message #{index}: differs {field}")
 }
 
-/// The bytes compared by replay: the payload with the header's `stamp_ns` and `publisher_pid`
-/// zeroed. When a message was sent and by which process are not part of a service's output
+/// The bytes compared by replay: the payload with the header's `stamp_ns`, `publisher_pid` and
+/// `epoch` zeroed. When a message was sent and by which process are not part of a service's output
 /// contract; its content, source stamp and sequence number are (the latter counted from the
 /// first message of the recording, see [`renumber`], since a recording may start mid-stream).
 fn comparable(bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();
-    if b.len() >= 36 {
+    if b.len() >= 40 {
         b[8..16].fill(0);
-        b[32..36].fill(0);
+        b[32..40].fill(0);
     }
     b
 }

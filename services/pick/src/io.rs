@@ -16,7 +16,7 @@ use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
 use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, PoolRace};
 use homearm_ipc_types::sim::{GroundTruth, HandRange, JointState, TrajectoryStatus};
-use homearm_ipc_types::{Header, Payload};
+use homearm_ipc_types::{Header, Payload, PublisherId, RestartWatch};
 
 /// One input of the policy: a message it received, or time passing.
 #[derive(Debug, Clone)]
@@ -65,6 +65,17 @@ impl Kind {
 }
 
 impl Input {
+    /// The header of a message of the sim (the hardware), whose restart ends a pick.
+    pub fn sim_header(&self) -> Option<&Header> {
+        match self {
+            Input::Joints(m) => Some(&m.header),
+            Input::Status(m) => Some(&m.header),
+            Input::Range(m) => Some(&m.header),
+            Input::Truth(m) => Some(&m.header),
+            _ => None,
+        }
+    }
+
     /// The message's payload type name and bytes (`None`: a tick).
     pub fn message(&self) -> Option<(&'static str, &[u8])> {
         Some(match self {
@@ -191,12 +202,24 @@ pub struct Wants {
     pub until_ns: u64,
 }
 
+/// The sim restarting under a pick: the process before and the new one, and when its first
+/// message came.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Restart {
+    pub before: PublisherId,
+    pub after: PublisherId,
+    pub at_ns: u64,
+}
+
 #[derive(Default)]
 struct Exchange {
     event: Option<Event>,
     out: Vec<Command>,
     wants: Option<Wants>,
     now_ns: u64,
+    /// Who publishes the sim's messages, and a restart not yet taken by the pick.
+    sim: RestartWatch,
+    restart: Option<Restart>,
 }
 
 /// The policy's side of the exchange.
@@ -220,11 +243,26 @@ impl Io {
         NextInput { io: self }
     }
 
-    /// The driver's side: hands over an event.
+    /// The driver's side: hands over an event. A sim message from a new process is a restart:
+    /// from then on every wait ends at once (with nothing) until the pick takes it.
     pub(crate) fn put(&self, e: Event) {
         let mut x = self.0.borrow_mut();
         x.now_ns = x.now_ns.max(e.now_ns);
+        if let Some(h) = e.input.sim_header()
+            && let Some(before) = x.sim.observe(h)
+        {
+            x.restart.get_or_insert(Restart {
+                before,
+                after: h.publisher(),
+                at_ns: e.now_ns,
+            });
+        }
         x.event = Some(e);
+    }
+
+    /// The sim's restart seen since the last call, if any (waits work again after).
+    pub(crate) fn take_restart(&self) -> Option<Restart> {
+        self.0.borrow_mut().restart.take()
     }
 
     /// The driver's side: the commands sent since the last call.
@@ -254,6 +292,10 @@ impl Future for NextInput<'_> {
         let Some(wants) = x.wants else {
             return Poll::Pending;
         };
+        if x.restart.is_some() {
+            (x.wants, x.event) = (None, None);
+            return Poll::Ready(None);
+        }
         let Some(e) = x.event.take() else {
             return Poll::Pending;
         };

@@ -14,7 +14,7 @@ mod policy;
 pub mod replay;
 mod report;
 
-pub use io::{Command, Event, Input, Kind, OUTPUT_TOPICS, Wants, input_topic};
+pub use io::{Command, Event, Input, Kind, OUTPUT_TOPICS, Restart, Wants, input_topic};
 pub use policy::{PickModel, PickPolicy, PickStart};
 pub use report::{
     BadOption, ModelError, NoTarget, PickOutcome, PickReport, STAGES, TargetChoice, arm_name, parse_arm,

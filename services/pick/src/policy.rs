@@ -245,6 +245,11 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         }
     };
     let result = run(&mut p, &mut report).await;
+    // A sim restart ends the pick whatever the step it cut short made of it.
+    let result = match p.io.take_restart() {
+        Some(r) => Err((PickOutcome::HardwareRestarted, restarted(&r))),
+        None => result,
+    };
     (report.arm, report.torso) = (p.arm, p.torso);
     if let Err((outcome, detail)) = result {
         (report.outcome, report.detail) = (outcome, detail);
@@ -252,6 +257,15 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         report.returned_to_ready = go_ready(&mut p, outcome).await.is_ok();
     }
     report
+}
+
+/// The detail of a pick the sim's restart ended (whatever step it cut short only saw its
+/// wait end).
+fn restarted(r: &crate::io::Restart) -> String {
+    format!(
+        "the sim restarted: its messages came from {} instead of {}",
+        r.after, r.before
+    )
 }
 
 impl Pick {

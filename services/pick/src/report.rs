@@ -152,6 +152,8 @@ pub enum PickOutcome {
     GraspMissed,
     /// Held, but the ground truth says the object did not rise with the hand.
     NotLifted,
+    /// The sim (the hardware) restarted during the pick: its messages came from a new process.
+    HardwareRestarted,
 }
 
 impl PickOutcome {
@@ -165,6 +167,7 @@ impl PickOutcome {
             Self::ExecutionFailed => "ExecutionFailed",
             Self::GraspMissed => "GraspMissed",
             Self::NotLifted => "NotLifted",
+            Self::HardwareRestarted => "HardwareRestarted",
         }
     }
 }

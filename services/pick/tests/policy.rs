@@ -48,6 +48,19 @@ struct World {
     arm: Arm,
     group: Group,
     grasp_z: f64,
+    /// The sim process's pid (and start epoch) in its messages' headers; the trajectory
+    /// command (counted from 1) on which the sim dies and a new one starts, and when.
+    sim_pid: u32,
+    restart_on_trajectory: Option<usize>,
+    trajectories: usize,
+    restarted_ns: Option<u64>,
+}
+
+impl World {
+    /// A message's header as the sim process of now sends it.
+    fn stamp_as_sim(&self, h: &mut homearm_ipc_types::Header) {
+        (h.publisher_pid, h.epoch) = (self.sim_pid, self.sim_pid * 10);
+    }
 }
 
 fn model() -> PickModel {
@@ -143,6 +156,10 @@ impl World {
             arm: Arm::Right,
             group: Group::RightArm,
             grasp_z: 0.0,
+            sim_pid: 100,
+            restart_on_trajectory: None,
+            trajectories: 0,
+            restarted_ns: None,
         }
     }
 
@@ -154,7 +171,20 @@ impl World {
     /// Executes, grasps and plans as each command asks.
     fn answer(&mut self, c: Command) {
         match &c {
+            Command::Trajectory(_) if self.restart_on_trajectory == Some(self.trajectories + 1) => {
+                // The sim dies as it starts the move; the new one stands at hang and reports
+                // being idle.
+                self.trajectories += 1;
+                self.sim_pid += 1;
+                self.restarted_ns = Some(self.now);
+                self.q = self.robot.default_configuration().unwrap();
+                let mut s = TrajectoryStatus::boxed_zeroed();
+                s.state = ExecutionState::Idle as u32;
+                self.stamp_as_sim(&mut s.header);
+                self.queued.push_back(Input::Status(s));
+            }
             Command::Trajectory(t) => {
+                self.trajectories += 1;
                 self.group = Group::from_code(t.group).unwrap();
                 let chain = self.robot.group(self.group.name()).unwrap();
                 let last = &t.positions[t.n_points as usize - 1];
@@ -162,6 +192,7 @@ impl World {
                 let mut s = TrajectoryStatus::boxed_zeroed();
                 s.trajectory_id = t.trajectory_id;
                 s.state = ExecutionState::Succeeded as u32;
+                self.stamp_as_sim(&mut s.header);
                 self.queued.push_back(Input::Status(s));
             }
             Command::Hand(h) if h.mode == HandMode::Open as u32 => {
@@ -236,6 +267,7 @@ impl World {
             let mut s = JointState::boxed_zeroed();
             s.len = self.q.len() as u32;
             s.position[..self.q.len()].copy_from_slice(&self.q);
+            self.stamp_as_sim(&mut s.header);
             return Input::Joints(s);
         }
         if Kind::Range.in_mask(mask) {
@@ -246,6 +278,7 @@ impl World {
             r.valid = [1, 0, 1, 0];
             // The tool point on the bottle's axis: the palm reads the distance to its surface.
             r.palm_m = [homearm_grasp_ik::grasp::PALM_TO_TOOL_M - bottle().dimensions[0]; 2];
+            self.stamp_as_sim(&mut r.header);
             return Input::Range(r);
         }
         if Kind::Scene.in_mask(mask) && self.scenes {
@@ -269,6 +302,7 @@ impl World {
             };
             g.positions[0] = [0.58, -0.2, TABLE_Z + rise];
             g.held[self.arm as usize] = if self.holding { 7 } else { 0 };
+            self.stamp_as_sim(&mut g.header);
             return Input::Truth(g);
         }
         self.now = self.now.max(until_ns);
@@ -496,4 +530,39 @@ fn grasp_ik_not_answering_is_no_reachable_grasp() {
     let r = w.pick(TargetChoice::Nearest, Some(Arm::Right));
     assert_eq!(r.outcome, PickOutcome::NoReachableGrasp);
     assert!(r.detail.contains("grasp-ik did not answer"), "{}", r.detail);
+}
+
+/// The sim restarting as it starts the planned move ends the pick at the new sim's first
+/// message (not at the trajectory's timeout) as HardwareRestarted, and the arm then goes to
+/// ready on the new sim as after any failure.
+#[test]
+fn a_sim_restart_mid_trajectory_ends_the_pick_at_once_and_returns_to_ready() {
+    let mut w = World::new();
+    // The first trajectory is the move to ready, the second the planned one.
+    w.restart_on_trajectory = Some(2);
+    let r = w.pick(TargetChoice::Nearest, None);
+    assert_eq!(r.outcome, PickOutcome::HardwareRestarted, "{}", r.detail);
+    assert!(
+        r.detail.starts_with(
+            "the sim restarted: its messages came from pid 101 (epoch 1010) instead of pid 100 (epoch 1000)"
+        ),
+        "{}",
+        r.detail
+    );
+    assert!(r.returned_to_ready, "{}", r.detail);
+    // Ended (including the move back to ready) within a few inputs of 1 ms, far from the
+    // planned move's timeout (its duration plus 3 s).
+    let after_ms = (w.now - w.restarted_ns.unwrap()) as f64 / 1e6;
+    assert!(after_ms < 100.0, "ended {after_ms} ms after the restart");
+    assert_eq!(w.trajectories, 3, "the planned move, then the move to ready");
+    assert!(!r.stages_ms.contains_key("execute"));
+}
+
+/// The same sim process all along (the same pid and epoch in every header) is no restart.
+#[test]
+fn the_same_sim_process_throughout_is_no_restart() {
+    let mut w = World::new();
+    let r = w.pick(TargetChoice::Nearest, None);
+    assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
+    assert_eq!(w.sim_pid, 100);
 }

@@ -39,6 +39,18 @@ impl Clock {
     }
 }
 
+/// This process's start epoch for message headers ([`homearm_ipc_types::Header::epoch`]): the
+/// wall-clock millisecond of its first use, modulo 2^32, never 0. Fixed for the process's life.
+pub fn process_epoch() -> u32 {
+    static EPOCH: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
+    *EPOCH.get_or_init(|| {
+        let ms = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(1, |d| d.as_millis() as u64);
+        (ms as u32).max(1)
+    })
+}
+
 /// `CLOCK_MONOTONIC` in nanoseconds.
 pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {

@@ -186,7 +186,7 @@ impl<T: Payload> Publisher<T> {
         h.source = self.source as u32;
         h.instance = self.instance;
         h.publisher_pid = std::process::id();
-        h._pad = 0;
+        h.epoch = crate::clock::process_epoch();
         fill(payload);
         // Stamped last: the moment of sending, after however long `fill` took (rendering a
         // depth frame, say).
