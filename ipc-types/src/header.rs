@@ -104,6 +104,22 @@ impl Header {
         }
     }
 
+    /// The header at the start of a payload's bytes (every payload begins with one).
+    pub fn read_from(bytes: &[u8]) -> Option<Self> {
+        let b = bytes.get(..std::mem::size_of::<Self>())?;
+        let u64_at = |o: usize| u64::from_le_bytes(b[o..o + 8].try_into().expect("8 bytes"));
+        let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().expect("4 bytes"));
+        Some(Self {
+            seq: u64_at(0),
+            stamp_ns: u64_at(8),
+            source_stamp_ns: u64_at(16),
+            source: u32_at(24),
+            instance: u32_at(28),
+            publisher_pid: u32_at(32),
+            epoch: u32_at(36),
+        })
+    }
+
     /// Which process instance sent the message.
     pub fn publisher(&self) -> PublisherId {
         PublisherId {

@@ -42,6 +42,14 @@ impl ReplayError {
     }
 }
 
+/// The rule of a service that answers every message of an input topic with an output naming it
+/// by source stamp: the message of `stamp` reached the live instance when an output answered
+/// it, or when it came after the newest answered one (work the instance may not have finished,
+/// which replay judges on its own). See [`ReplayService::received_live`].
+pub fn answered_or_after(stamp: u64, answered: &std::collections::BTreeSet<u64>) -> bool {
+    answered.contains(&stamp) || answered.last().is_none_or(|&newest| stamp > newest)
+}
+
 /// A service whose logic can be replayed.
 pub trait ReplayService {
     /// The name `homearm replay --service` takes (`sim`, `perception`, ...).
@@ -66,6 +74,14 @@ pub trait ReplayService {
     /// Whether a recorded output message is this service's (several instances may share a
     /// topic, as the planner pool's members do). Default: all are.
     fn owns(&self, _topic: &str, _data: &[u8]) -> bool {
+        true
+    }
+    /// Whether the live instance received `input`, judged from `answered`: the source stamps
+    /// of every output of the service the recording holds. A service that answers each message
+    /// of an input topic can tell one its live subscriber never got (a full buffer drops the
+    /// oldest message) from one it did; replay does not feed the former, as the live process
+    /// never saw it. Default: every input was received.
+    fn received_live(&self, _input: &ReplayMessage, _answered: &std::collections::BTreeSet<u64>) -> bool {
         true
     }
     /// Clears fields of an output that are not part of the service's output contract (a measured

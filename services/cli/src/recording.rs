@@ -104,20 +104,7 @@ impl std::fmt::Display for RecordSummary {
 
 /// The first bytes of every payload are its [`Header`].
 pub fn header_of(bytes: &[u8]) -> Option<Header> {
-    if bytes.len() < std::mem::size_of::<Header>() {
-        return None;
-    }
-    let u64_at = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
-    let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
-    Some(Header {
-        seq: u64_at(0),
-        stamp_ns: u64_at(8),
-        source_stamp_ns: u64_at(16),
-        source: u32_at(24),
-        instance: u32_at(28),
-        publisher_pid: u32_at(32),
-        epoch: u32_at(36),
-    })
+    Header::read_from(bytes)
 }
 
 /// Why a recording could not be made or written.

@@ -177,7 +177,7 @@ pub fn replay(
             service.name()
         )));
     }
-    let (produced, recorded, n_inputs) = feed(service, recording, &lives)?;
+    let (produced, recorded, n_inputs, unseen) = feed(service, recording, &lives)?;
     let mut report = ReplayReport {
         service: service.name().to_string(),
         inputs: n_inputs,
@@ -185,7 +185,10 @@ pub fn replay(
         recorded: counts(&recorded),
         differences: Vec::new(),
         lives: lives.len(),
-        excused: Vec::new(),
+        excused: unseen
+            .iter()
+            .map(|(topic, n)| format!("{topic}: {n} input(s) not fed: the live instance never received them"))
+            .collect(),
     };
     if check {
         for topic in service.outputs() {
@@ -202,14 +205,29 @@ fn counts(by: &ByLife) -> BTreeMap<String, u64> {
         .collect()
 }
 
+/// The source stamps of the service's recorded outputs (see [`ReplayService::received_live`]).
+fn answered(service: &dyn ReplayService, recording: &[Recorded]) -> std::collections::BTreeSet<u64> {
+    let outputs = service.outputs();
+    recording
+        .iter()
+        .filter(|m| {
+            let topic = strip_prefix(&m.topic);
+            outputs.contains(&topic) && service.owns(topic, &m.data)
+        })
+        .filter_map(|m| header_of(&m.data).map(|h| h.source_stamp_ns))
+        .collect()
+}
+
 /// Runs the service over the recording: what it produced and what the recording holds, by topic
-/// and life, and how many inputs it was given.
+/// and life, how many inputs it was given, and per topic how many the live service never got.
 fn feed(
     service: &mut dyn ReplayService,
     recording: &[Recorded],
     lives: &[Life],
-) -> Result<(ByLife, ByLife, u64), ReplayError> {
+) -> Result<(ByLife, ByLife, u64, BTreeMap<String, u64>), ReplayError> {
     let (inputs, outputs) = (service.inputs(), service.outputs());
+    let answered = answered(service, recording);
+    let mut unseen = BTreeMap::new();
     let mut produced = ByLife::new();
     let mut recorded = ByLife::new();
     let mut n_inputs = 0;
@@ -241,12 +259,16 @@ fn feed(
             service.restart()?;
             current = k;
         }
-        n_inputs += 1;
         let msg = ReplayMessage {
             topic: topic.to_string(),
             time_ns: m.log_time,
             data: m.data.clone(),
         };
+        if !service.received_live(&msg, &answered) {
+            *unseen.entry(msg.topic).or_insert(0) += 1;
+            continue;
+        }
+        n_inputs += 1;
         for out in service.handle(&msg)? {
             push_output(
                 &mut produced,
@@ -270,7 +292,7 @@ fn feed(
             u64::MAX,
         );
     }
-    Ok((produced, recorded, n_inputs))
+    Ok((produced, recorded, n_inputs, unseen))
 }
 
 /// Adds an output of life `k` (of `n_lives`) on `topic`, in the form compared.

@@ -317,3 +317,95 @@ fn corrupt_truncated_and_foreign_recordings_are_rejected_whole() {
     assert!(missing.contains("/no/such.mcap"));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A service with state that answers each ping it gets with how many it got so far, naming the
+/// ping by its stamp (as perception answers every depth frame).
+struct Counter(u64);
+
+impl ReplayService for Counter {
+    fn name(&self) -> &'static str {
+        "counter"
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        vec!["tool/ping"]
+    }
+    fn outputs(&self) -> Vec<&'static str> {
+        vec!["tool/pong"]
+    }
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
+        let ping =
+            Ping::from_bytes(&input.data).ok_or_else(|| ReplayError::input(&input.topic, "not a ping"))?;
+        self.0 += 1;
+        Ok(vec![ReplayMessage {
+            topic: "tool/pong".into(),
+            time_ns: input.time_ns,
+            data: counted(self.0, ping.header.stamp_ns),
+        }])
+    }
+    fn received_live(&self, input: &ReplayMessage, answered: &std::collections::BTreeSet<u64>) -> bool {
+        let stamp = homearm_ipc_types::Header::read_from(&input.data)
+            .unwrap()
+            .stamp_ns;
+        homearm_ipc_types::replay::answered_or_after(stamp, answered)
+    }
+}
+
+/// The counter's answer: the count, naming the ping of `stamp`.
+fn counted(count: u64, stamp: u64) -> Vec<u8> {
+    let mut p = Ping::boxed_zeroed();
+    p.header.seq = count;
+    p.header.source_stamp_ns = stamp;
+    p.payload[0] = count;
+    p.as_bytes().to_vec()
+}
+
+/// A ping the live subscriber never got (its buffer full) is not fed: the live state never saw
+/// it, so feeding it would shift every later answer. It is listed as excused.
+#[test]
+fn inputs_the_live_service_never_received_are_not_fed() {
+    let d = scratch("unseen");
+    let file = d.join("dropped.mcap");
+    // Pings 1-4 recorded; live got 1, 2 and 4 (3 dropped), and ping 5 came after its last
+    // answer (fed: whether it got it is for the comparison to say).
+    write_mcap(
+        &file,
+        &[
+            ("p/tool/ping", 10, ping(1, 10)),
+            ("p/tool/pong", 11, counted(1, 10)),
+            ("p/tool/ping", 20, ping(2, 20)),
+            ("p/tool/ping", 30, ping(3, 30)),
+            ("p/tool/pong", 31, counted(2, 20)),
+            ("p/tool/ping", 40, ping(4, 40)),
+            ("p/tool/pong", 41, counted(3, 40)),
+            ("p/tool/ping", 50, ping(5, 50)),
+            ("p/tool/pong", 51, counted(4, 50)),
+        ],
+    );
+    let rec = read_recording(&file).unwrap();
+    let report = replay(&mut Counter(0), &rec, true).unwrap();
+    assert_eq!(report.differences, Vec::<String>::new());
+    assert_eq!(report.inputs, 4);
+    assert_eq!(
+        report.excused,
+        vec!["tool/ping: 1 input(s) not fed: the live instance never received them".to_string()]
+    );
+    // Without the rule every answer after the dropped ping differs.
+    struct Naive(Counter);
+    impl ReplayService for Naive {
+        fn name(&self) -> &'static str {
+            "counter"
+        }
+        fn inputs(&self) -> Vec<&'static str> {
+            self.0.inputs()
+        }
+        fn outputs(&self) -> Vec<&'static str> {
+            self.0.outputs()
+        }
+        fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
+            self.0.handle(input)
+        }
+    }
+    let report = replay(&mut Naive(Counter(0)), &rec, true).unwrap();
+    assert!(!report.differences.is_empty());
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -284,6 +284,20 @@ impl ReplayService for PerceptionService {
     fn name(&self) -> &'static str {
         "perception"
     }
+    /// Every depth frame received gets an estimate naming it (its source stamp): a frame older
+    /// than the newest answered one and unanswered itself never reached the live subscriber
+    /// (two large frames fit its buffer; the oldest is dropped when a slow start lets more
+    /// wait).
+    fn received_live(&self, input: &ReplayMessage, answered: &std::collections::BTreeSet<u64>) -> bool {
+        let Some(stamp) = (input.topic == DEPTH)
+            .then(|| homearm_ipc_types::Header::read_from(&input.data))
+            .flatten()
+            .map(|h| h.source_stamp_ns)
+        else {
+            return true;
+        };
+        homearm_ipc_types::replay::answered_or_after(stamp, answered)
+    }
     fn inputs(&self) -> Vec<&'static str> {
         vec![DEPTH, DETECTIONS, JOINTS, GRASP]
     }
