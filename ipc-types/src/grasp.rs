@@ -38,7 +38,7 @@ impl GoalChoice {
 /// Ask grasp/IK for ranked goal configurations.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::GraspRequest::v3")]
+#[type_name("homearm::GraspRequest::v4")]
 pub struct GraspRequest {
     pub header: Header,
     pub request_id: u64,
@@ -57,6 +57,10 @@ pub struct GraspRequest {
     /// 1: solve for the arm with the waist (the `*_arm_with_torso` group, 8 joints: the waist
     /// first), which reaches further; 0: the arm alone.
     pub with_torso: u32,
+    /// The scene estimate to answer in: the header sequence number of the one the asker saw
+    /// (grasp/IK keeps the last few usable ones; one it no longer holds, or
+    /// [`crate::plan::LATEST_SCENE`], means the latest).
+    pub scene_seq: u64,
 }
 
 /// Capacity of the ranked goal list.
@@ -64,7 +68,7 @@ pub const MAX_IK_GOALS: usize = 16;
 /// Capacity of joints in a goal configuration.
 pub const MAX_GOAL_JOINTS: usize = 8;
 
-payload!(GraspRequest, "homearm::GraspRequest::v3", |s, c| {
+payload!(GraspRequest, "homearm::GraspRequest::v4", |s, c| {
     c.code("target_kind", s.target_kind, TargetKind::MAX)?;
     c.code("arm", s.arm, crate::sim::Arm::MAX)?;
     c.code("goal_choice", s.goal_choice, GoalChoice::MAX)?;

@@ -202,9 +202,9 @@ fn perception_payloads() {
 fn grasp_and_plan_payloads() {
     let _ = layout!(
         GraspRequest,
-        "homearm::GraspRequest::v3",
+        "homearm::GraspRequest::v4",
         8,
-        [Header, u64, Vec3, Quat, u32, u32, u32, u32, u32, u32]
+        [Header, u64, Vec3, Quat, u32, u32, u32, u32, u32, u32, u64]
     );
     let _ = layout!(
         IkGoals,

@@ -8,8 +8,9 @@
 //! Inputs go to the logic of the instance alive when they arrived; at a restart the logic takes a
 //! fresh process's state ([`ReplayService::restart`]); inputs while no instance lived are not
 //! fed. Each instance's outputs are compared with those it published. An instance that ended
-//! may have been working when it did: what replay produces from inputs after that instance's
-//! last published output is then excused, and listed as such, not counted a difference.
+//! may have been working when it did: what replay produces beyond that instance's last published
+//! output, from the input that output answered on, is then excused, and listed as such, not
+//! counted a difference.
 //! A recording without the service's heartbeats is one life that never ended: every output must
 //! match.
 
@@ -329,11 +330,15 @@ fn compare(topic: &str, lives: &[Life], produced: &ByLife, recorded: &ByLife, re
         let got = &got;
         let mut n = got.len();
         if got.len() > want.len() && life.ended {
-            // Work the instance was doing when it ended: produced from inputs after its last
-            // published output.
-            let last = want.last().map_or(life.first_ns, |o| o.time_ns);
+            // Work the instance was doing when it ended: produced from inputs from the one its
+            // last published output answered on (the replayed output in its place came from
+            // it), which it may have received while it still worked on earlier ones.
+            let last = match want.len() {
+                0 => life.first_ns,
+                n => got[n - 1].time_ns,
+            };
             let extra = &got[want.len()..];
-            if extra.iter().all(|o| o.time_ns > last) {
+            if extra.iter().all(|o| o.time_ns >= last) {
                 report.excused.push(format!(
                     "{topic}: {} replayed message(s){who} not compared: the instance ended before publishing them",
                     extra.len()

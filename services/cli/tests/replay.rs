@@ -185,6 +185,23 @@ fn lives_split_inputs_and_excuse_only_an_ended_instances_unfinished_work() {
     assert_eq!(report.excused.len(), 1, "{:?}", report.excused);
     assert!(report.excused[0].contains("pid 100"), "{:?}", report.excused);
 
+    // The next ping may come before the answer to the one before (a busy instance): still
+    // unfinished work of the killed instance.
+    let busy = d.join("busy.mcap");
+    write_mcap(
+        &busy,
+        &[
+            ("p/system/heartbeat", 5, heartbeat(100, Running)),
+            ("p/tool/ping", 10, ping(1, 10)),
+            ("p/tool/ping", 12, ping(2, 12)),
+            ("p/tool/pong", 15, pong_of(1, 10, 100)),
+            ("p/supervisor/pool_race", 25, race.as_bytes().to_vec()),
+        ],
+    );
+    let report = replay(&mut Doubler, &read_recording(&busy).unwrap(), true).unwrap();
+    assert_eq!(report.differences, Vec::<String>::new());
+    assert_eq!(report.excused.len(), 1, "{:?}", report.excused);
+
     // Without the race report (and heartbeats of 100 later on), instance 100 never ended: its
     // missing answer is a difference.
     messages.retain(|m| m.0 != "p/supervisor/pool_race");

@@ -56,10 +56,9 @@ fn run(args: Args) -> ServiceResult {
         if let Some(s) = states.latest()? {
             logic.observe(&s);
         }
-        // The objects as perception last saw them.
-        if let Some(e) = scenes.latest()? {
-            logic.observe_scene(&e);
-        }
+        // The objects as perception saw them since the last request (a request names the
+        // estimate it was made from; its subscriber buffer holds the last 64).
+        scenes.receive(|e| logic.observe_scene(e))?;
         for r in pending {
             // The header is the publisher's (sequence, source, stamp at send); the source stamp
             // is the request's.

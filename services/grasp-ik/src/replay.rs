@@ -3,21 +3,22 @@
 //! goals out.
 
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals, TargetKind};
-use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, SceneEstimate, SceneStatus};
+use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, SceneEstimate};
 use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::sim::JointState;
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
+use homearm_scene::perceived::Estimates;
 
 use crate::request::Grasper;
 
 /// The service's state between messages: the robot's last known configuration, and the scene
-/// file with perception's last usable estimate (the scene file's objects until one arrives, then
-/// perception's, under their track ids).
+/// file with perception's last usable estimates (the scene file's objects until one arrives,
+/// then those of the estimate a request names, under their track ids).
 pub struct GraspReplay {
     grasper: Grasper,
     base_scene: Scene,
-    estimate: Option<Box<SceneEstimate>>,
+    estimates: Estimates,
     q: Vec<f64>,
     seq: u64,
 }
@@ -28,7 +29,7 @@ impl GraspReplay {
         Ok(Self {
             grasper,
             base_scene: scene,
-            estimate: None,
+            estimates: Estimates::default(),
             q,
             seq: 0,
         })
@@ -45,20 +46,16 @@ impl GraspReplay {
     /// Keeps a usable scene estimate (others are ignored); its scenes are built when a request
     /// comes, not for every frame.
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        if e.status == SceneStatus::Ok as u32 {
-            let mut b = SceneEstimate::boxed_zeroed();
-            *b = *e;
-            self.estimate = Some(b);
-        }
+        self.estimates.observe(e);
     }
 
     /// The scene a request is answered in: the obstacles as the planner pool sees them (objects
     /// cut by the sensor's minimum range grown upward, so goals are free in the planner's world
     /// too), with the target (`object`) as estimated, a cut one made as tall as puts its grasp
     /// just below the top seen.
-    fn scene_for(&self, object: Option<u32>) -> Scene {
+    fn scene_for(&self, object: Option<u32>, scene_seq: u64) -> Scene {
         use homearm_scene::perceived::with_perceived_objects;
-        let Some(e) = &self.estimate else {
+        let Some(e) = self.estimates.named(scene_seq) else {
             return self.base_scene.clone();
         };
         let mut scene = with_perceived_objects(&self.base_scene, e, true).expect("kept only when usable");
@@ -85,7 +82,7 @@ impl GraspReplay {
     pub fn answer(&mut self, r: &GraspRequest, stamp_ns: u64) -> Box<IkGoals> {
         let mut out = IkGoals::boxed_zeroed();
         let target = (r.target_kind == TargetKind::Object as u32).then_some(r.object_id);
-        let scene = self.scene_for(target);
+        let scene = self.scene_for(target, r.scene_seq);
         crate::wire::answer(&self.grasper, &scene, r, &self.q, &mut out);
         self.seq += 1;
         out.header = Header::answer(Source::GraspIk, 0, self.seq, stamp_ns, r.header.stamp_ns);

@@ -532,6 +532,8 @@ impl Pick {
         r.with_torso = self.torso as u32;
         r.goal_choice = GoalChoice::Natural as u32;
         r.max_goals = MAX_IK_GOALS as u32;
+        // The estimate the object came from (the latest before one was perceived).
+        r.scene_seq = self.scene_seq;
         self.io.send(Command::Grasp(r));
         let answer = self
             .wait(Kind::Goals as u32, ANSWER_WAIT_NS, |i| match i {

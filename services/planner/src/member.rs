@@ -1,17 +1,18 @@
 //! One pool member's logic: a plan request in, its result out. The `homearm-planner` process
 //! and `homearm replay --service planner-SEED` both run it.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 use homearm_collision::CollisionWorld;
 use homearm_ipc_types::command::Group;
 use homearm_ipc_types::perception::NO_OBJECT;
-use homearm_ipc_types::perception::{SceneEstimate, SceneStatus};
-use homearm_ipc_types::plan::{LATEST_SCENE, PlanRequest, PlanResult, SCENE_FILE};
+use homearm_ipc_types::perception::SceneEstimate;
+use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
 use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
+use homearm_scene::perceived::Estimates;
 use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
 
 use crate::plan::{Method, Planner, PlannerError};
@@ -19,19 +20,15 @@ use crate::settings::PlannerSettings;
 use crate::termination::Termination;
 use crate::wire;
 
-/// Usable scene estimates a member keeps, so a request can name the one its goals came from
-/// (about a second of perception at 30 Hz).
-pub const KEPT_ESTIMATES: usize = 32;
-
 /// A pool member: its method, and a pre-loaded planner per group it has seen.
 pub struct PoolMember {
     robot: Robot,
     acm: AllowedCollisionMatrix,
     settings: PlannerSettings,
     scene: Scene,
-    /// The latest usable scene estimates, oldest first (at most [`KEPT_ESTIMATES`]); a
-    /// request's scene is built when it comes, not for every frame.
-    estimates: VecDeque<Box<SceneEstimate>>,
+    /// The latest usable scene estimates; a request's scene is built when it comes, not for
+    /// every frame.
+    estimates: Estimates,
     pub method: Method,
     /// Index of the seed in the settings (the number of seeds for BiRRT).
     pub seed_index: u32,
@@ -71,7 +68,7 @@ impl PoolMember {
             acm,
             settings,
             scene,
-            estimates: VecDeque::new(),
+            estimates: Estimates::default(),
             method,
             seed_index,
             q_default,
@@ -113,14 +110,7 @@ impl PoolMember {
 
     /// Takes the objects of a usable scene estimate (others are ignored).
     pub fn observe_scene(&mut self, e: &SceneEstimate) {
-        if e.status == SceneStatus::Ok as u32 {
-            if self.estimates.len() == KEPT_ESTIMATES {
-                self.estimates.pop_front();
-            }
-            let mut b = SceneEstimate::boxed_zeroed();
-            *b = *e;
-            self.estimates.push_back(b);
-        }
+        self.estimates.observe(e);
     }
 
     /// The estimate a request plans in: none for [`SCENE_FILE`]; the one with sequence number
@@ -128,15 +118,8 @@ impl PoolMember {
     fn estimate_for(&self, scene_seq: u64) -> Option<&SceneEstimate> {
         match scene_seq {
             SCENE_FILE => None,
-            LATEST_SCENE => self.estimates.back(),
-            seq => self
-                .estimates
-                .iter()
-                .rev()
-                .find(|e| e.header.seq == seq)
-                .or(self.estimates.back()),
+            seq => self.estimates.named(seq),
         }
-        .map(|e| &**e)
     }
 
     /// The member's result for a (validated) request, header included but for the send stamp and
@@ -284,8 +267,9 @@ impl ReplayService for PlannerReplay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use homearm_ipc_types::plan::{PlanOutcome, PlannerKind};
-    use homearm_scene::perceived::CUT_EXTRA_HEIGHT_M;
+    use homearm_ipc_types::perception::SceneStatus;
+    use homearm_ipc_types::plan::{LATEST_SCENE, PlanOutcome, PlannerKind};
+    use homearm_scene::perceived::{CUT_EXTRA_HEIGHT_M, KEPT_ESTIMATES};
     use std::path::Path;
 
     fn config(file: &str) -> std::path::PathBuf {

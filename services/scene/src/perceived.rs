@@ -5,6 +5,7 @@
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::{ObjectKind, PlacedObject, Scene};
+use homearm_ipc_types::Payload as _;
 use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, ObjectKind as WireKind, SceneEstimate, SceneStatus};
 
 /// A cut object (part of it nearer than the sensor's range) is assumed this much taller than
@@ -117,5 +118,86 @@ mod tests {
         assert_eq!(s.objects[1].dimensions, [0.1, 0.05, 0.2]);
         est.status = SceneStatus::NoTable as u32;
         assert!(with_perceived_objects(&base, &est, true).is_none());
+    }
+}
+
+/// Usable scene estimates kept, so a request can name the one it was made from (about a second
+/// of perception at 30 Hz).
+pub const KEPT_ESTIMATES: usize = 32;
+
+/// The latest usable scene estimates, oldest first (at most [`KEPT_ESTIMATES`]): a request
+/// names the one it came from by header sequence number, so a service answers in the scene its
+/// asker saw, not in whichever estimate happened to arrive last (and a replay, reading the
+/// recording in order, answers in the same one).
+#[derive(Debug, Default)]
+pub struct Estimates {
+    kept: std::collections::VecDeque<Box<SceneEstimate>>,
+}
+
+impl Estimates {
+    /// Keeps a usable estimate (others are ignored).
+    pub fn observe(&mut self, e: &SceneEstimate) {
+        if e.status == SceneStatus::Ok as u32 {
+            if self.kept.len() == KEPT_ESTIMATES {
+                self.kept.pop_front();
+            }
+            let mut b = SceneEstimate::boxed_zeroed();
+            *b = *e;
+            self.kept.push_back(b);
+        }
+    }
+
+    /// Forgets every estimate (a freshly started process has none).
+    pub fn clear(&mut self) {
+        self.kept.clear();
+    }
+
+    /// The estimate of sequence number `seq` (the newest such, should perception have
+    /// restarted); the latest for [`homearm_ipc_types::plan::LATEST_SCENE`] or one no longer
+    /// kept; none before the first.
+    pub fn named(&self, seq: u64) -> Option<&SceneEstimate> {
+        match seq {
+            homearm_ipc_types::plan::LATEST_SCENE => self.kept.back(),
+            seq => self
+                .kept
+                .iter()
+                .rev()
+                .find(|e| e.header.seq == seq)
+                .or(self.kept.back()),
+        }
+        .map(|e| &**e)
+    }
+}
+
+#[cfg(test)]
+mod estimates_tests {
+    use super::*;
+    use homearm_ipc_types::plan::LATEST_SCENE;
+
+    fn estimate(seq: u64, status: SceneStatus) -> Box<SceneEstimate> {
+        let mut e = SceneEstimate::boxed_zeroed();
+        e.header.seq = seq;
+        e.status = status as u32;
+        e
+    }
+
+    #[test]
+    fn a_named_estimate_is_found_else_the_latest_and_unusable_ones_are_skipped() {
+        let mut h = Estimates::default();
+        assert!(h.named(LATEST_SCENE).is_none());
+        for seq in 1..=KEPT_ESTIMATES as u64 + 5 {
+            h.observe(&estimate(seq, SceneStatus::Ok));
+        }
+        h.observe(&estimate(99, SceneStatus::NoTable));
+        let last = KEPT_ESTIMATES as u64 + 5;
+        assert_eq!(h.named(LATEST_SCENE).unwrap().header.seq, last);
+        assert_eq!(h.named(10).unwrap().header.seq, 10);
+        assert_eq!(h.named(3).unwrap().header.seq, last, "forgotten: the latest");
+        assert_eq!(h.named(99).unwrap().header.seq, last, "unusable: never kept");
+        // A restarted perception counts from 1 again: the newest of a number wins.
+        h.observe(&estimate(10, SceneStatus::Ok));
+        assert!(std::ptr::eq(h.named(10).unwrap(), h.named(LATEST_SCENE).unwrap()));
+        h.clear();
+        assert!(h.named(10).is_none());
     }
 }
