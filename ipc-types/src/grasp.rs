@@ -61,6 +61,13 @@ pub struct GraspRequest {
     /// (grasp/IK keeps the last few usable ones; one it no longer holds, or
     /// [`crate::plan::LATEST_SCENE`], means the latest).
     pub scene_seq: u64,
+    /// Entries of `robot` in use: the model's joint count, or 0 for the service's latest joint
+    /// state.
+    pub n_robot: u32,
+    pub _pad: u32,
+    /// The robot's configuration (model joint order) the asker saw: what the goals are solved
+    /// from and checked with (the other arm, the neck), so live and replay answer the same.
+    pub robot: [f64; crate::sim::MAX_JOINTS],
 }
 
 /// Capacity of the ranked goal list.
@@ -74,6 +81,8 @@ payload!(GraspRequest, "homearm::GraspRequest::v4", |s, c| {
     c.code("goal_choice", s.goal_choice, GoalChoice::MAX)?;
     c.code("with_torso", s.with_torso, 1)?;
     c.len("max_goals", s.max_goals, MAX_IK_GOALS)?;
+    let r = c.len("n_robot", s.n_robot, crate::sim::MAX_JOINTS)?;
+    c.finite("robot", &s.robot[..r])?;
     c.finite("target_position", &s.target_position)?;
     if s.target_kind == TargetKind::Pose as u32 {
         c.unit_quat("target_quat", &s.target_quat)?;

@@ -204,7 +204,22 @@ fn grasp_and_plan_payloads() {
         GraspRequest,
         "homearm::GraspRequest::v4",
         8,
-        [Header, u64, Vec3, Quat, u32, u32, u32, u32, u32, u32, u64]
+        [
+            Header,
+            u64,
+            Vec3,
+            Quat,
+            u32,
+            u32,
+            u32,
+            u32,
+            u32,
+            u32,
+            u64,
+            u32,
+            u32,
+            [f64; homearm_ipc_types::sim::MAX_JOINTS]
+        ]
     );
     let _ = layout!(
         IkGoals,

@@ -83,7 +83,14 @@ impl GraspReplay {
         let mut out = IkGoals::boxed_zeroed();
         let target = (r.target_kind == TargetKind::Object as u32).then_some(r.object_id);
         let scene = self.scene_for(target, r.scene_seq);
-        crate::wire::answer(&self.grasper, &scene, r, &self.q, &mut out);
+        // The robot as the request says, else as the latest joint state has it.
+        let n = r.n_robot as usize;
+        let q = if n == self.q.len() {
+            &r.robot[..n]
+        } else {
+            &self.q[..]
+        };
+        crate::wire::answer(&self.grasper, &scene, r, q, &mut out);
         self.seq += 1;
         out.header = Header::answer(Source::GraspIk, 0, self.seq, stamp_ns, r.header.stamp_ns);
         out

@@ -521,6 +521,7 @@ impl Pick {
     /// Ranked goals for an object of the latest estimate, each with its grasp pose's index (its
     /// approach angle) and how far its approach tilts below horizontal, degrees.
     async fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<GraspGoal>> {
+        let q = self.robot_q().await?;
         let id = self.fresh_id();
         let mut r = GraspRequest::boxed_zeroed();
         r.header.source_stamp_ns = self.now();
@@ -534,6 +535,9 @@ impl Pick {
         r.max_goals = MAX_IK_GOALS as u32;
         // The estimate the object came from (the latest before one was perceived).
         r.scene_seq = self.scene_seq;
+        // The robot as the pick saw it: the goals are solved from it.
+        r.n_robot = q.len() as u32;
+        r.robot[..q.len()].copy_from_slice(&q);
         self.io.send(Command::Grasp(r));
         let answer = self
             .wait(Kind::Goals as u32, ANSWER_WAIT_NS, |i| match i {
