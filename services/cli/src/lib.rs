@@ -5,6 +5,7 @@ pub mod bench_perception;
 pub mod bench_pick;
 pub mod bench_plan;
 pub mod bench_qp;
+pub mod fuzz;
 pub mod grasp_cli;
 pub mod latency;
 pub mod lifecycle;

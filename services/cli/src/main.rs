@@ -62,6 +62,9 @@ enum Command {
     Down(cmd::system::Down),
     /// The services of a running system: pid, alive, restarts, heartbeat age, invalid messages.
     Status(cmd::system::Status),
+    /// Mutation fuzzing of the loaders and decoders of outside data (exit 1 when an input
+    /// panics; such inputs are saved under --out).
+    Fuzz(cmd::fuzz::Fuzz),
 }
 
 fn run(cli: Cli) -> Result<(), Failure> {
@@ -80,6 +83,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Replay(c) => c.run(cfg),
         Command::Down(c) => c.run(cfg),
         Command::Status(c) => c.run(cfg),
+        Command::Fuzz(c) => c.run(cfg),
     }
 }
 

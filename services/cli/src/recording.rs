@@ -339,18 +339,41 @@ pub fn for_each_mcap_message(
     let fail = |m: String| InputError(format!("{}: {m}", path.display()));
     let bytes = homearm_settings::input::read_bytes(path, homearm_settings::InputKind::Recording)
         .map_err(|e| fail(e.reason()))?;
-    let stream =
-        mcap::MessageStream::new(&bytes).map_err(|e| fail(format!("not a readable MCAP file: {e}")))?;
-    for (read, m) in stream.enumerate() {
-        let m = m.map_err(|e| {
-            fail(format!(
-                "corrupt or truncated MCAP ({read} messages read before the fault): {e}"
-            ))
-        })?;
-        each(m).map_err(fail)?;
+    // The sans-io reader with a bound on every record and chunk: `mcap::MessageStream` sets
+    // none on chunk contents (mcap 0.26), so a corrupt length inside a chunk made it allocate
+    // that much (found by `homearm fuzz mcap`: an abort, or a capacity-overflow panic).
+    let limit = bytes.len().saturating_mul(MAX_CHUNK_EXPANSION).max(1 << 20);
+    let mut reader = mcap::sans_io::MessageReader::new_with_options(
+        mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit),
+    );
+    let (mut rest, mut read) = (&bytes[..], 0usize);
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(mcap::sans_io::MessageReadEvent::ReadRequest(n)) => {
+                let n = n.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            Ok(mcap::sans_io::MessageReadEvent::Message(m)) => {
+                read += 1;
+                each(m).map_err(fail)?;
+            }
+            Err(e @ mcap::McapError::BadMagic) if read == 0 => {
+                return Err(fail(format!("not a readable MCAP file: {e}")));
+            }
+            Err(e) => {
+                return Err(fail(format!(
+                    "corrupt or truncated MCAP ({read} messages read before the fault): {e}"
+                )));
+            }
+        }
     }
     Ok(())
 }
+
+/// How much larger than the whole file a chunk's records may be once decompressed.
+const MAX_CHUNK_EXPANSION: usize = 64;
 
 /// Reads a whole recording, checking it fully first: a corrupt or truncated file is an error
 /// naming the file, and nothing is returned from it.

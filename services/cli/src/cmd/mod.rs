@@ -2,6 +2,7 @@
 //! runs them on the library's functions, printing JSON with `--json` and text otherwise.
 
 pub mod bench;
+pub mod fuzz;
 pub mod grasp;
 pub mod latency;
 pub mod pick;

@@ -1,0 +1,256 @@
+//! `homearm fuzz`: mutation fuzzing of the loaders and decoders that take outside data, on the
+//! stable toolchain. Each target starts from real inputs (the shipped config, scenes and URDFs,
+//! the golden recordings, zeroed and filled payloads), mutates them (bit flips, bytes set,
+//! inserted or deleted, ranges duplicated, spliced from another seed, numbers replaced by edge
+//! values, truncation) with a seeded generator, and feeds each to the loader under
+//! `catch_unwind`: an error is the loader's answer, a panic is a finding (the input is saved).
+//! Hangs and unbounded memory are not caught here (the input limits bound what is read).
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// The targets, by name.
+pub const TARGETS: [&str; 8] = [
+    "scene",
+    "planner-settings",
+    "perception-settings",
+    "grasp-settings",
+    "system",
+    "urdf",
+    "mcap",
+    "payloads",
+];
+
+/// What one target's run found.
+#[derive(Debug, Clone, Serialize)]
+pub struct FuzzReport {
+    pub target: String,
+    pub iterations: u64,
+    pub panics: u64,
+    pub inputs_per_s: f64,
+    /// Saved inputs that panicked (at most a few), and the first panic's message.
+    pub findings: Vec<String>,
+    pub first_panic: Option<String>,
+}
+
+/// The seeds of `target` from the repository (`repo`): its real inputs.
+fn seeds(target: &str, repo: &Path) -> Vec<Vec<u8>> {
+    let read = |p: PathBuf| std::fs::read(&p).unwrap_or_default();
+    let dir_files = |d: PathBuf, ext: &str| -> Vec<Vec<u8>> {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(d)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == ext))
+            .collect();
+        files.sort();
+        files.into_iter().map(read).collect()
+    };
+    let config = repo.join("config");
+    match target {
+        "scene" => dir_files(config.join("scenes"), "toml"),
+        "planner-settings" => vec![read(config.join("planner.toml"))],
+        "perception-settings" => vec![read(config.join("perception.toml"))],
+        "grasp-settings" => vec![read(config.join("grasp.toml"))],
+        "system" => vec![read(config.join("system.toml"))],
+        "urdf" => vec![
+            read(repo.join("urdf/robots/homearm.urdf")),
+            read(repo.join("urdf/robots/third_party/panda/panda.urdf")),
+        ],
+        "mcap" => dir_files(repo.join("tests/golden"), "mcap"),
+        _ => payload_seeds(),
+    }
+    .into_iter()
+    .filter(|s| !s.is_empty())
+    .collect()
+}
+
+/// Every payload type's zeroed bytes, each tagged by its index in the first byte.
+fn payload_seeds() -> Vec<Vec<u8>> {
+    use homearm_ipc_types::Payload;
+    let mut out = Vec::new();
+    macro_rules! zeroed {
+        ($($t:ty),*) => {$(
+            let mut b = vec![out.len() as u8];
+            b.extend_from_slice(<$t>::boxed_zeroed().as_bytes());
+            out.push(b);
+        )*};
+    }
+    homearm_ipc_types::with_all_payloads!(zeroed);
+    out
+}
+
+/// Decodes and validates `input` as the payload its first byte names.
+fn decode_payload(input: &[u8]) {
+    use homearm_ipc_types::Payload;
+    let Some((&which, bytes)) = input.split_first() else {
+        return;
+    };
+    let mut k = 0u8;
+    macro_rules! check {
+        ($($t:ty),*) => {$(
+            if k == which {
+                if let Some(p) = <$t>::from_bytes(bytes) {
+                    let _ = p.validate();
+                }
+            }
+            k += 1;
+        )*};
+    }
+    homearm_ipc_types::with_all_payloads!(check);
+    let _ = k;
+}
+
+/// Feeds one input to `target`'s loader (files go through `scratch`, as users give them).
+fn feed(target: &str, input: &[u8], scratch: &Path) {
+    let text = String::from_utf8_lossy(input);
+    let file = |ext: &str| {
+        let p = scratch.join(format!("input.{ext}"));
+        std::fs::write(&p, input).map(|_| p).ok()
+    };
+    match target {
+        "scene" => {
+            let _ = homearm_scene::Scene::parse(&text, "fuzz.toml");
+        }
+        "planner-settings" => {
+            let _ = homearm_planner::settings::PlannerSettings::parse(&text, "fuzz.toml");
+        }
+        "perception-settings" => {
+            let _ = homearm_perception::settings::PerceptionSettings::parse(&text, "fuzz.toml");
+        }
+        "grasp-settings" => {
+            if let Some(p) = file("toml") {
+                let _ = homearm_grasp_ik::settings::load(&p);
+            }
+        }
+        "system" => {
+            if let Some(p) = file("toml") {
+                let _ = homearm_supervisor::System::load(&p);
+            }
+        }
+        "urdf" => {
+            let path = scratch.join("fuzz.urdf");
+            let _ = homearm_urdf::RobotModel::from_urdf_str(&text, &path, &Default::default());
+        }
+        "mcap" => {
+            if let Some(p) = file("mcap") {
+                let _ = crate::recording::read_recording(&p);
+            }
+        }
+        _ => decode_payload(input),
+    }
+}
+
+/// Numbers an edge value may replace.
+const EDGE_VALUES: [&[u8]; 10] = [
+    b"0",
+    b"-1",
+    b"1e308",
+    b"-1e308",
+    b"nan",
+    b"inf",
+    b"18446744073709551616",
+    b"1e-320",
+    b"",
+    b"\"\"",
+];
+
+/// One mutation of `seed` (`other`: another seed to splice from).
+fn mutate(rng: &mut ChaCha8Rng, seed: &[u8], other: &[u8]) -> Vec<u8> {
+    let mut b = seed.to_vec();
+    for _ in 0..rng.random_range(1..=4) {
+        let n = b.len();
+        let at = if n == 0 { 0 } else { rng.random_range(0..n) };
+        match rng.random_range(0..8) {
+            0 if n > 0 => b[at] ^= 1 << rng.random_range(0..8),
+            1 if n > 0 => b[at] = rng.random(),
+            2 => b.insert(at, rng.random()),
+            3 if n > 0 => {
+                let end = (at + rng.random_range(1..64)).min(n);
+                b.drain(at..end);
+            }
+            4 if n > 0 => {
+                let end = (at + rng.random_range(1..256)).min(n);
+                let copy = b[at..end].to_vec();
+                b.splice(at..at, copy);
+            }
+            5 if !other.is_empty() => {
+                let from = rng.random_range(0..other.len());
+                let end = (from + rng.random_range(1..512)).min(other.len());
+                b.splice(at..at, other[from..end].iter().copied());
+            }
+            6 => replace_number(rng, &mut b),
+            _ => b.truncate(at),
+        }
+    }
+    b
+}
+
+/// Replaces a run of digits by an edge value.
+fn replace_number(rng: &mut ChaCha8Rng, b: &mut Vec<u8>) {
+    let digits: Vec<usize> = (0..b.len()).filter(|&i| b[i].is_ascii_digit()).collect();
+    if digits.is_empty() {
+        return;
+    }
+    let start = digits[rng.random_range(0..digits.len())];
+    let end = (start..b.len())
+        .find(|&i| !b[i].is_ascii_digit() && b[i] != b'.')
+        .unwrap_or(b.len());
+    let v = EDGE_VALUES[rng.random_range(0..EDGE_VALUES.len())];
+    b.splice(start..end, v.iter().copied());
+}
+
+/// Runs `iterations` mutated inputs through `target`; panicking inputs are saved in `out`.
+pub fn run(target: &str, iterations: u64, seed: u64, repo: &Path, out: &Path) -> std::io::Result<FuzzReport> {
+    let seeds = seeds(target, repo);
+    if seeds.is_empty() {
+        return Err(std::io::Error::other(format!(
+            "fuzz target '{target}': no seed inputs under {}",
+            repo.display()
+        )));
+    }
+    let scratch = out.join(format!("scratch-{target}-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut report = FuzzReport {
+        target: target.to_string(),
+        iterations,
+        panics: 0,
+        inputs_per_s: 0.0,
+        findings: Vec::new(),
+        first_panic: None,
+    };
+    let message = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
+    let hook = std::panic::take_hook();
+    let m = message.clone();
+    std::panic::set_hook(Box::new(move |info| {
+        *m.lock().expect("unpoisoned") = Some(info.to_string())
+    }));
+    let t0 = Instant::now();
+    for i in 0..iterations {
+        let k = (i as usize) % seeds.len();
+        let input = mutate(&mut rng, &seeds[k], &seeds[(k + 1) % seeds.len()]);
+        if catch_unwind(AssertUnwindSafe(|| feed(target, &input, &scratch))).is_err() {
+            report.panics += 1;
+            report.first_panic = report
+                .first_panic
+                .take()
+                .or(message.lock().expect("unpoisoned").take());
+            if report.findings.len() < 5 {
+                let f = out.join(format!("{target}-{i}.bin"));
+                std::fs::write(&f, &input)?;
+                report.findings.push(f.display().to_string());
+            }
+        }
+    }
+    std::panic::set_hook(hook);
+    report.inputs_per_s = iterations as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(report)
+}
