@@ -88,11 +88,6 @@ impl RestartWatch {
             _ => None,
         }
     }
-
-    /// The publisher of the latest message observed.
-    pub fn current(&self) -> Option<PublisherId> {
-        self.current
-    }
 }
 
 impl Header {

@@ -128,7 +128,7 @@ pub fn record_sim_run(prefix: &str, file: &Path, duration_s: f64) {
             sim = Some(SimProcess(child));
         }
         if let Some((topic, bytes)) = m {
-            if let Some(h) = homearm_cli::recording::header_of(bytes)
+            if let Some(h) = homearm_ipc_types::Header::read_from(bytes)
                 && let Some((t, _)) = ends.iter().find(|(t, _)| topic.ends_with(t))
             {
                 let e = last_seq.entry(t.to_string()).or_default();

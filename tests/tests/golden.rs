@@ -87,7 +87,7 @@ fn check_goldens(dir: &Path) {
 const CUT_SLACK_NS: u64 = 10_000_000;
 
 fn source_stamp(m: &Recorded) -> u64 {
-    homearm_cli::recording::header_of(&m.data).map_or(u64::MAX, |h| h.source_stamp_ns)
+    homearm_ipc_types::Header::read_from(&m.data).map_or(u64::MAX, |h| h.source_stamp_ns)
 }
 
 /// The part of a whole recording that replays `service` up to its `keep`-th output (on its first

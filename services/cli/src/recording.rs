@@ -102,11 +102,6 @@ impl std::fmt::Display for RecordSummary {
     }
 }
 
-/// The first bytes of every payload are its [`Header`].
-pub fn header_of(bytes: &[u8]) -> Option<Header> {
-    Header::read_from(bytes)
-}
-
 /// Why a recording could not be made or written.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
@@ -187,7 +182,7 @@ pub fn record(
                 let mut err = None;
                 tp.drain(&mut |bytes, ok| {
                     let now = rt.clock.now_ns();
-                    let h = header_of(bytes).unwrap_or_default();
+                    let h = Header::read_from(bytes).unwrap_or_default();
                     if h.stamp_ns < started_ns {
                         return;
                     }
@@ -511,7 +506,7 @@ pub fn observe(
         for tp in &taps {
             tp.drain(&mut |bytes, _| {
                 let recv_ns = rt.clock.now_ns();
-                if let Some(header) = header_of(bytes) {
+                if let Some(header) = Header::read_from(bytes) {
                     out.entry(tp.topic().name.clone())
                         .or_default()
                         .push(crate::traffic::Observation { recv_ns, header });
@@ -527,7 +522,7 @@ pub fn observe(
 pub fn observations(recording: &[Recorded]) -> BTreeMap<String, Vec<crate::traffic::Observation>> {
     let mut out: BTreeMap<String, Vec<crate::traffic::Observation>> = BTreeMap::new();
     for m in recording {
-        if let Some(header) = header_of(&m.data) {
+        if let Some(header) = Header::read_from(&m.data) {
             out.entry(m.topic.clone())
                 .or_default()
                 .push(crate::traffic::Observation {

@@ -21,7 +21,7 @@ use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::system::{Heartbeat, ServiceState};
 use homearm_ipc_types::{Header, Payload};
 
-use crate::recording::{Recorded, header_of, strip_prefix};
+use crate::recording::{Recorded, strip_prefix};
 
 /// One live instance of the replayed service.
 #[derive(Debug, Clone, PartialEq)]
@@ -215,7 +215,7 @@ fn answered(service: &dyn ReplayService, recording: &[Recorded]) -> std::collect
             let topic = strip_prefix(&m.topic);
             outputs.contains(&topic) && service.owns(topic, &m.data)
         })
-        .filter_map(|m| header_of(&m.data).map(|h| h.source_stamp_ns))
+        .filter_map(|m| Header::read_from(&m.data).map(|h| h.source_stamp_ns))
         .collect()
 }
 
@@ -236,7 +236,7 @@ fn feed(
     for m in recording {
         let topic = strip_prefix(&m.topic);
         if outputs.contains(&topic) && service.owns(topic, &m.data) {
-            let pid = header_of(&m.data).map(|h| h.publisher_pid);
+            let pid = Header::read_from(&m.data).map(|h| h.publisher_pid);
             let k = lives.iter().position(|l| l.pid.is_none() || l.pid == pid);
             if let Some(k) = k {
                 push_output(
@@ -374,7 +374,7 @@ fn compare(topic: &str, lives: &[Life], produced: &ByLife, recorded: &ByLife, re
 /// a sequence number the recorded messages skip (between the first and the last recorded) was
 /// sent and not recorded. Returns the rest and how many were left out.
 fn without_recorder_gaps<'a>(got: &'a [Output], want: &[Output]) -> (Vec<&'a Output>, usize) {
-    let seq = |o: &Output| header_of(&o.bytes).map(|h| h.seq);
+    let seq = |o: &Output| Header::read_from(&o.bytes).map(|h| h.seq);
     let (Some(first_want), Some(first_got)) = (want.first().and_then(seq), got.first().and_then(seq)) else {
         return (got.iter().collect(), 0);
     };
@@ -401,7 +401,7 @@ fn describe_difference(topic: &str, index: usize, got: &[u8], want: &[u8]) -> St
         .zip(want)
         .position(|(a, b)| a != b)
         .unwrap_or(got.len().min(want.len()));
-    let (hg, hw) = (header_of(got), header_of(want));
+    let (hg, hw) = (Header::read_from(got), Header::read_from(want));
     let field = if at < std::mem::size_of::<Header>() {
         format!("in the header (replayed {hg:?}, recorded {hw:?})")
     } else {
@@ -429,7 +429,7 @@ fn comparable(bytes: &[u8]) -> Vec<u8> {
 
 /// Rewrites the sequence numbers of a topic's messages relative to the first one.
 fn renumber(messages: &mut [Vec<u8>]) {
-    let Some(first) = messages.first().and_then(|m| header_of(m)).map(|h| h.seq) else {
+    let Some(first) = messages.first().and_then(|m| Header::read_from(m)).map(|h| h.seq) else {
         return;
     };
     for m in messages.iter_mut().filter(|m| m.len() >= 8) {

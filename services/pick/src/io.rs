@@ -202,13 +202,11 @@ pub struct Wants {
     pub until_ns: u64,
 }
 
-/// The sim restarting under a pick: the process before and the new one, and when its first
-/// message came.
+/// The sim restarting under a pick: the process before and the new one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Restart {
     pub before: PublisherId,
     pub after: PublisherId,
-    pub at_ns: u64,
 }
 
 #[derive(Default)]
@@ -254,7 +252,6 @@ impl Io {
             x.restart.get_or_insert(Restart {
                 before,
                 after: h.publisher(),
-                at_ns: e.now_ns,
             });
         }
         x.event = Some(e);

@@ -15,7 +15,7 @@ mod ports;
 mod runloop;
 mod scheduling;
 
-pub use clock::{Clock, monotonic_ns, process_epoch};
+pub use clock::{Clock, monotonic_ns};
 pub use config::{
     ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, config_dir, config_file,
 };

@@ -50,41 +50,31 @@ impl InputKind {
     }
 }
 
-/// An input file that cannot be read: each names the file and says what is accepted.
+/// An input file that cannot be read: the file, and what is wrong with it.
 #[derive(Debug, thiserror::Error)]
-pub enum InputFileError {
-    #[error("{}: not a regular file ({what}); a {} file must be a regular file", path.display(), kind.name())]
-    NotRegular {
-        path: PathBuf,
-        kind: InputKind,
-        what: &'static str,
-    },
-    #[error("{}: {size} bytes is larger than the {} MiB accepted for a {} file", path.display(), kind.limit() / MIB, kind.name())]
-    TooLarge {
-        path: PathBuf,
-        kind: InputKind,
-        size: u64,
-    },
-    #[error("{}: cannot read: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{}: not UTF-8 text: {source}", path.display())]
-    NotText {
-        path: PathBuf,
-        source: std::string::FromUtf8Error,
-    },
+#[error("{}: {problem}", path.display())]
+pub struct InputFileError {
+    pub path: PathBuf,
+    pub problem: InputProblem,
+}
+
+/// What is wrong with an input file, saying what is accepted.
+#[derive(Debug, thiserror::Error)]
+pub enum InputProblem {
+    #[error("not a regular file ({what}); a {} file must be a regular file", kind.name())]
+    NotRegular { kind: InputKind, what: &'static str },
+    #[error("{size} bytes is larger than the {} MiB accepted for a {} file", kind.limit() / MIB, kind.name())]
+    TooLarge { kind: InputKind, size: u64 },
+    #[error("cannot read: {0}")]
+    Io(std::io::Error),
+    #[error("not UTF-8 text: {0}")]
+    NotText(std::string::FromUtf8Error),
 }
 
 impl InputFileError {
     /// The message without the leading file name (for errors that name the file themselves).
     pub fn reason(&self) -> String {
-        let full = self.to_string();
-        let path = match self {
-            Self::NotRegular { path, .. } | Self::TooLarge { path, .. } | Self::Io { path, .. } => path,
-            Self::NotText { path, .. } => path,
-        };
-        full.strip_prefix(&format!("{}: ", path.display()))
-            .unwrap_or(&full)
-            .to_string()
+        self.problem.to_string()
     }
 }
 
@@ -109,30 +99,25 @@ fn file_type_name(t: std::fs::FileType) -> &'static str {
 /// The bytes of the regular file at `path` (symlinks followed), at most `kind`'s limit.
 /// A file that grows past the limit while it is read is refused as well.
 pub fn read_bytes(path: &Path, kind: InputKind) -> Result<Vec<u8>, InputFileError> {
-    let io = |source| InputFileError::Io {
+    let fail = |problem| InputFileError {
         path: path.to_path_buf(),
-        source,
+        problem,
     };
     // Checked before opening: opening a FIFO for reading blocks until a writer comes.
-    let meta = std::fs::metadata(path).map_err(io)?;
+    let meta = std::fs::metadata(path).map_err(|e| fail(InputProblem::Io(e)))?;
     if !meta.file_type().is_file() {
-        return Err(InputFileError::NotRegular {
-            path: path.to_path_buf(),
-            kind,
-            what: file_type_name(meta.file_type()),
-        });
+        let what = file_type_name(meta.file_type());
+        return Err(fail(InputProblem::NotRegular { kind, what }));
     }
-    let too_large = |size| InputFileError::TooLarge {
-        path: path.to_path_buf(),
-        kind,
-        size,
-    };
+    let too_large = |size| fail(InputProblem::TooLarge { kind, size });
     if meta.len() > kind.limit() {
         return Err(too_large(meta.len()));
     }
-    let file = std::fs::File::open(path).map_err(io)?;
+    let file = std::fs::File::open(path).map_err(|e| fail(InputProblem::Io(e)))?;
     let mut bytes = Vec::with_capacity(meta.len() as usize);
-    file.take(kind.limit() + 1).read_to_end(&mut bytes).map_err(io)?;
+    file.take(kind.limit() + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| fail(InputProblem::Io(e)))?;
     if bytes.len() as u64 > kind.limit() {
         return Err(too_large(bytes.len() as u64));
     }
@@ -141,9 +126,9 @@ pub fn read_bytes(path: &Path, kind: InputKind) -> Result<Vec<u8>, InputFileErro
 
 /// The text of the regular file at `path`, at most `kind`'s limit; not UTF-8 is an error.
 pub fn read_text(path: &Path, kind: InputKind) -> Result<String, InputFileError> {
-    String::from_utf8(read_bytes(path, kind)?).map_err(|source| InputFileError::NotText {
+    String::from_utf8(read_bytes(path, kind)?).map_err(|e| InputFileError {
         path: path.to_path_buf(),
-        source,
+        problem: InputProblem::NotText(e),
     })
 }
 
