@@ -109,6 +109,52 @@ fn sim_process_streams_state_and_executes_commands() {
     let v: serde_json::Value =
         serde_json::from_slice(&homearm(&["status", "--system", system, "--json"]).stdout).unwrap();
     assert!(v["services"][0]["dropped_invalid"].as_u64().unwrap() >= 1, "{v}");
+
+    // kill -9: the supervisor's new sim resumes from the checkpoint, at wing (not back at hang).
+    let old = v["services"][0]["pid"].as_u64().unwrap() as i32;
+    // SAFETY: kill(2) of the sim this test's system started.
+    assert_eq!(unsafe { libc::kill(old, libc::SIGKILL) }, 0);
+    let first = first_state_of_a_new_sim(&states, old as u32);
+    let q = arm.gather(&first.position[..first.len as usize]);
+    assert!(
+        q.iter().zip(wing).all(|(a, b)| (a - b).abs() < 0.02),
+        "the restarted sim resumed at wing: {q:?}"
+    );
+    let log = std::fs::read_to_string(dir.0.join("state/logs/sim.log")).unwrap();
+    assert!(log.contains("resumed from the checkpoint"), "{log}");
     drop((states, status, faults, depth, commands, rt));
     assert!(homearm(&["down", "--system", system]).status.success());
+
+    // A system started anew starts from its scene and start configuration.
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    let rt = Runtime::new(&IpcConfig::new(&prefix), "sim-test", Source::Tool, 0).unwrap();
+    let states = rt.subscriber::<JointState>(&rt.names.joint_state()).unwrap();
+    let first = first_state_of_a_new_sim(&states, old as u32);
+    let q = arm.gather(&first.position[..first.len as usize]);
+    assert!(
+        q.iter().zip(hang).all(|(a, b)| (a - b).abs() < 0.01),
+        "a new system starts at hang: {q:?}"
+    );
+    drop((states, rt));
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
+
+/// The first joint state published by a sim other than `old_pid`.
+fn first_state_of_a_new_sim(
+    states: &homearm_runtime::Subscriber<JointState>,
+    old_pid: u32,
+) -> Box<JointState> {
+    wait_for("a joint state of a new sim", WATCHDOG, || {
+        let mut got = None;
+        states
+            .receive(|m| {
+                if got.is_none() && m.header.publisher_pid != old_pid {
+                    let mut b: Box<JointState> = homearm_ipc_types::Payload::boxed_zeroed();
+                    *b = *m;
+                    got = Some(b);
+                }
+            })
+            .unwrap();
+        got
+    })
 }

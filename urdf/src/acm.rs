@@ -60,8 +60,11 @@ pub struct AllowedCollisionMatrix {
     allowed: Vec<bool>,
 }
 
+/// FNV-1a's offset basis: the `h` to start a hash from.
+pub const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
 /// FNV-1a: a stable hash for cache keys (std's hasher is not stable across releases).
-fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
+pub fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
     for b in bytes {
         h ^= *b as u64;
         h = h.wrapping_mul(0x100_0000_01b3);
@@ -88,7 +91,7 @@ pub fn model_fingerprint(model: &RobotModel, options: &AcmOptions) -> u64 {
             j.name, j.parent_from_joint, j.axis, j.limits, j.mimic
         ));
     }
-    fnv1a(text.as_bytes(), 0xcbf2_9ce4_8422_2325)
+    fnv1a(text.as_bytes(), FNV_OFFSET)
 }
 
 /// The rigid body each link belongs to: links joined by fixed joints share the body of the

@@ -13,6 +13,9 @@ pub const ENV_PREFIX: &str = "HOMEARM_PREFIX";
 pub const ENV_IPC_ROOT: &str = "HOMEARM_IPC_ROOT";
 /// Environment variable through which the supervisor names each child (`planner-2`, say).
 pub const ENV_SERVICE_NAME: &str = "HOMEARM_SERVICE_NAME";
+/// Environment variable through which the supervisor passes the folder where services keep
+/// state across their restarts (the sim's checkpoint), emptied when the system starts.
+pub const ENV_CHECKPOINT_DIR: &str = "HOMEARM_CHECKPOINT_DIR";
 
 /// The `[ipc]` section of `config/system.toml`.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]

@@ -17,7 +17,8 @@ mod scheduling;
 
 pub use clock::{Clock, monotonic_ns};
 pub use config::{
-    ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, config_dir, config_file,
+    ENV_CHECKPOINT_DIR, ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, config_dir,
+    config_file,
 };
 pub use error::RuntimeError;
 pub use ports::{Publisher, Subscriber};

@@ -5,6 +5,7 @@
 //! request. No IPC and no wall clock: the service binary and the tests drive it.
 
 pub mod camera;
+pub mod checkpoint;
 pub mod joint;
 pub mod service;
 pub mod world;
@@ -147,6 +148,12 @@ pub struct Sim {
 
 const G: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
 
+/// A fingerprint of a scene's content (its file as parsed), for checkpoints.
+pub fn scene_fingerprint(scene: &Scene) -> u64 {
+    let text = serde_json::to_vec(&scene.file).unwrap_or_default();
+    homearm_urdf::acm::fnv1a(&text, homearm_urdf::acm::FNV_OFFSET)
+}
+
 /// Why a simulator could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -277,6 +284,96 @@ impl Sim {
         // Start holding: the gravity feed-forward carries the arm from the first step.
         sim.tau_cmd.clone_from(&sim.gravity);
         Ok(sim)
+    }
+
+    /// The state a restarted sim resumes from (see [`checkpoint`]).
+    pub fn snapshot(&self) -> checkpoint::SimState {
+        use checkpoint::{HandSnapshot, ObjectSnapshot, pose_array};
+        let hand = |h: &Hand| HandSnapshot {
+            target: h.target,
+            fingers: h.fingers,
+            blocked: h.blocked,
+            contact: h.contact,
+            holding: h.holding.map(|(id, p)| (id, pose_array(&p))),
+        };
+        checkpoint::SimState {
+            model_fingerprint: self.model_fingerprint,
+            scene_fingerprint: scene_fingerprint(&self.scene),
+            time_ns: self.time_ns,
+            q: self.q(),
+            qd: (0..self.joints.len())
+                .map(|v| self.joints[v].as_ref().map_or(0.0, |(_, s)| s.qd))
+                .collect(),
+            hands: [hand(&self.hands[0]), hand(&self.hands[1])],
+            objects: self
+                .objects
+                .iter()
+                .map(|o| ObjectSnapshot {
+                    id: o.id,
+                    pose: pose_array(&o.base_from_object),
+                })
+                .collect(),
+        }
+    }
+
+    /// Goes on from a snapshot of a sim of the same model and scene: joints where they were
+    /// (holding there, no trajectory running), the hands as they were (a held object stays
+    /// held), the objects where they were. Nothing changes when the state does not fit.
+    pub fn resume(&mut self, s: &checkpoint::SimState) -> Result<(), checkpoint::CheckpointError> {
+        use checkpoint::{CheckpointError::Mismatch, array_pose};
+        if s.model_fingerprint != self.model_fingerprint {
+            return Err(Mismatch("it is of another robot model".into()));
+        }
+        if s.scene_fingerprint != scene_fingerprint(&self.scene) {
+            return Err(Mismatch("it is of another scene".into()));
+        }
+        let n = self.joints.len();
+        if s.q.len() != n || s.qd.len() != n || s.q.iter().chain(&s.qd).any(|v| !v.is_finite()) {
+            return Err(Mismatch(format!(
+                "{n} finite joint positions and velocities expected"
+            )));
+        }
+        let mut poses = Vec::new();
+        for o in &self.objects {
+            let pose = s
+                .objects
+                .iter()
+                .find(|x| x.id == o.id)
+                .and_then(|x| array_pose(&x.pose))
+                .ok_or_else(|| Mismatch(format!("object {} has no valid pose", o.id)))?;
+            poses.push(pose);
+        }
+        let mut hands = self.hands.clone();
+        for (h, snap) in hands.iter_mut().zip(&s.hands) {
+            let holding = match snap.holding {
+                Some((id, p)) => Some((
+                    id,
+                    array_pose(&p).ok_or_else(|| Mismatch("a held object's pose".into()))?,
+                )),
+                None => None,
+            };
+            (h.target, h.fingers, h.blocked, h.contact, h.holding) =
+                (snap.target, snap.fingers, snap.blocked, snap.contact, holding);
+        }
+        for (o, p) in self.objects.iter_mut().zip(poses) {
+            o.base_from_object = p;
+        }
+        self.hands = hands;
+        for v in 0..n {
+            self.setpoint[v] = s.q[v];
+            if let Some((p, j)) = &mut self.joints[v] {
+                (j.q, j.qd) = (s.q[v].clamp(p.lower, p.upper), s.qd[v]);
+            }
+        }
+        self.traj = None;
+        self.integral.fill(0.0);
+        self.vel_ref.fill(0.0);
+        for h in 0..2 {
+            self.apply_fingers(h);
+        }
+        self.update_kinematics();
+        self.tau_cmd.clone_from(&self.gravity);
+        Ok(())
     }
 
     /// Sim time since start, nanoseconds.

@@ -53,6 +53,34 @@ struct Args {
     /// Configuration folder (robot.toml, scenes/).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Keep the sim's state (joints, hands, objects) in this file, written every few
+    /// milliseconds, and resume from it at start (default: `sim.checkpoint` in the folder the
+    /// supervisor names in HOMEARM_CHECKPOINT_DIR; none when run alone).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Start from the scene and the start configuration even when a checkpoint exists (it is
+    /// overwritten as the sim runs).
+    #[arg(long)]
+    fresh: bool,
+}
+
+/// A checkpoint is written every this many milliseconds of sim time.
+const CHECKPOINT_EVERY_MS: u64 = 5;
+
+/// The checkpoint file: `--checkpoint`, else one per service name in the supervisor's folder.
+fn checkpoint_path(args: &Args, name: &str) -> Option<PathBuf> {
+    args.checkpoint.clone().or_else(|| {
+        std::env::var_os(homearm_runtime::ENV_CHECKPOINT_DIR)
+            .map(|d| PathBuf::from(d).join(format!("{name}.checkpoint")))
+    })
+}
+
+/// Resumes `sim` from its checkpoint unless `fresh`, saying how it starts; returns the
+/// sequence number the checkpoint writer goes on from.
+fn resume(sim: &mut Sim, path: &std::path::Path, fresh: bool, name: &str) -> u64 {
+    let (start, seq) = homearm_sim::checkpoint::start_from(sim, path, fresh);
+    eprintln!("{name}: {start}");
+    seq
 }
 
 /// Copies detections into a loaned message, keeping its header.
@@ -182,10 +210,17 @@ fn run(args: Args) -> ServiceResult {
     let q0 = robot
         .both_arms_at(&args.start, args.neck)
         .map_err(|e| format!("--start: {e}"))?;
-    let sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
+    let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
+    let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
+    let checkpoints = match checkpoint_path(&args, &name) {
+        Some(path) => {
+            let seq = resume(&mut sim, &path, args.fresh, &name);
+            Some(homearm_sim::checkpoint::CheckpointWriter::open(&path, seq)?)
+        }
+        None => None,
+    };
 
     let ipc = IpcConfig::from_env("homearm");
-    let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
     let rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;
     let ports = Ports::open(&rt, args.realtime)?;
     // Sim time runs from the monotonic clock's reading at start. In real time messages carry the
@@ -226,6 +261,11 @@ fn run(args: Args) -> ServiceResult {
         due.clear();
         lp.sim.step(&mut due);
         lp.publish(&mut due)?;
+        if let Some(w) = &checkpoints
+            && lp.sim.ms().is_multiple_of(CHECKPOINT_EVERY_MS)
+        {
+            w.offer(lp.sim.sim.snapshot());
+        }
         rt.heartbeat_if_due()?;
         if args.realtime {
             deadline += 1_000_000;
@@ -238,6 +278,9 @@ fn run(args: Args) -> ServiceResult {
         }
     }
     let ms = lp.sim.ms();
+    if let Some(w) = checkpoints {
+        w.finish(lp.sim.sim.snapshot())?;
+    }
     drop(lp);
     if let Some(t) = camera_thread {
         t.join().map_err(|_| "camera thread panicked".to_string())??;

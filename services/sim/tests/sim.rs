@@ -8,6 +8,7 @@ use homearm_ipc_types::Payload;
 use homearm_ipc_types::command::{Group, HandMode, JointTrajectory};
 use homearm_ipc_types::sim::{Arm, ExecutionState, JointState as JointStateMsg};
 use homearm_scene::Scene;
+use homearm_sim::checkpoint::{self, CheckpointWriter, Start, start_from};
 use homearm_sim::joint::{self, JointParams, JointState};
 use homearm_sim::{Sim, SimParams, camera, fault};
 use homearm_urdf::Robot;
@@ -288,25 +289,7 @@ fn depth_camera_sees_the_table_and_the_bottle() {
 #[test]
 fn hand_closes_on_contact_and_carries_the_object() {
     let mut s = sim("hang");
-    // Put the right hand around the bottle: move the bottle into the open hand instead of
-    // planning a reach (the planner is another issue), then close.
-    let tool = s.robot.model.link_index("right_tool_link").unwrap();
-    let p = s.link_poses()[tool];
-    // The bottle's axis along the hand's x (its "up" in a side grasp), centred between the fingers.
-    let tool_rot = nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation);
-    let bottle = s.objects.iter_mut().find(|o| o.id == 1).unwrap();
-    bottle.base_from_object = nalgebra::Isometry3::from_parts(
-        p.translation,
-        tool_rot
-            * nalgebra::UnitQuaternion::from_axis_angle(
-                &nalgebra::Vector3::y_axis(),
-                std::f64::consts::FRAC_PI_2,
-            ),
-    );
-    s.command_hand(Arm::Right, HandMode::Close, 1.4);
-    for _ in 0..2000 {
-        s.step_ms();
-    }
+    grasp_bottle(&mut s);
     let (closure, holding) = s.hand_state(Arm::Right);
     assert_eq!(holding, Some(1), "fingers {:?}", s.fingers(Arm::Right));
     assert!(closure < 1.3, "fingers stopped on the bottle: {closure}");
@@ -330,6 +313,103 @@ fn hand_closes_on_contact_and_carries_the_object() {
     s.command_hand(Arm::Right, HandMode::Open, -0.5);
     s.step_ms();
     assert_eq!(s.hand_state(Arm::Right).1, None);
+}
+
+/// Closes the right hand on the bottle, moved into the open hand.
+fn grasp_bottle(s: &mut Sim) {
+    // Put the right hand around the bottle: move the bottle into the open hand instead of
+    // planning a reach (the planner is another issue), then close.
+    let tool = s.robot.model.link_index("right_tool_link").unwrap();
+    let p = s.link_poses()[tool];
+    // The bottle's axis along the hand's x (its "up" in a side grasp), centred between the fingers.
+    let tool_rot = nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation);
+    let bottle = s.objects.iter_mut().find(|o| o.id == 1).unwrap();
+    bottle.base_from_object = nalgebra::Isometry3::from_parts(
+        p.translation,
+        tool_rot
+            * nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::y_axis(),
+                std::f64::consts::FRAC_PI_2,
+            ),
+    );
+    s.command_hand(Arm::Right, HandMode::Close, 1.4);
+    for _ in 0..2000 {
+        s.step_ms();
+    }
+}
+
+/// A sim killed mid-move and resumed from its checkpoint goes on where it was: the joints there
+/// (holding, not jumping back to the start), the bottle still held and where it was; through
+/// the checkpoint file and back. A state of another scene is refused and changes nothing.
+#[test]
+fn a_resumed_sim_goes_on_where_its_checkpoint_was_taken() {
+    let mut s = sim("hang");
+    grasp_bottle(&mut s);
+    let chain = s.robot.group("right_arm").unwrap().clone();
+    let mut to = chain.gather(&s.q());
+    to[0] += 0.4;
+    let t = trajectory(&s, Group::RightArm, &to, 2.0);
+    s.command_trajectory(&t).unwrap();
+    for _ in 0..700 {
+        s.step_ms();
+    }
+    let dir = std::env::temp_dir().join(format!("homearm-sim-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sim.checkpoint");
+    let w = CheckpointWriter::open(&path, 1).unwrap();
+    w.finish(s.snapshot()).unwrap();
+    let saved = checkpoint::read(&path).unwrap().unwrap().state;
+    assert_eq!(saved, s.snapshot());
+    // --fresh: from the scene though the checkpoint is there.
+    let mut f = sim("hang");
+    let (how, seq) = start_from(&mut f, &path, true);
+    assert_eq!((how, seq), (Start::FreshAsAsked, 2));
+    assert_eq!(f.q(), sim("hang").q());
+    let (how, _) = start_from(&mut f, &path, false);
+    assert_eq!(how, Start::Resumed { time_ns: s.time_ns() });
+    assert_eq!(f.snapshot().q, saved.q);
+    // A damaged file: said, and the sim starts from the scene.
+    std::fs::write(&path, b"garbage garbage garbage garbage garbage").unwrap();
+    let mut g = sim("hang");
+    let (how, seq) = start_from(&mut g, &path, false);
+    assert!(
+        matches!(&how, Start::Refused(why) if why.contains("not a checkpoint")),
+        "{how}"
+    );
+    assert_eq!((seq, g.q()), (1, sim("hang").q()));
+    std::fs::remove_dir_all(&dir).unwrap();
+    let (how, _) = start_from(&mut g, &path, false);
+    assert_eq!(how, Start::Fresh);
+
+    let mut other = Sim::new(
+        robot(),
+        Scene::load(&repo().join("config/scenes/shelf_counter.toml")).unwrap(),
+        SimParams::default(),
+        &start(&robot(), "hang"),
+        1,
+    )
+    .unwrap();
+    let before = other.snapshot();
+    let e = other.resume(&saved).unwrap_err().to_string();
+    assert!(e.contains("another scene"), "{e}");
+    assert_eq!(other.snapshot(), before);
+
+    let mut r = sim("hang");
+    r.resume(&saved).unwrap();
+    let gap = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(gap(&r.q(), &s.q()) < 1e-12, "resumed where it was");
+    assert!(gap(&r.q(), &start(&robot(), "hang")) > 0.1, "not back at hang");
+    assert_eq!(r.hand_state(Arm::Right), s.hand_state(Arm::Right));
+    let held = r.object_pose(1).unwrap();
+    assert!((held.translation.vector - s.object_pose(1).unwrap().translation.vector).norm() < 1e-12);
+    // It holds there (no trajectory runs on), and the bottle stays in the hand.
+    let q = r.q();
+    for _ in 0..500 {
+        r.step_ms();
+    }
+    assert!(gap(&r.q(), &q) < 0.01, "holds: moved {:.4} rad", gap(&r.q(), &q));
+    assert_eq!(r.hand_state(Arm::Right).1, Some(1));
+    assert_eq!(r.execution().1, ExecutionState::Idle);
 }
 
 #[test]

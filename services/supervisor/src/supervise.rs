@@ -6,13 +6,15 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;
 use std::os::unix::process::CommandExt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use homearm_ipc_types::Source;
 use homearm_ipc_types::system::Heartbeat;
-use homearm_runtime::{ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, Runtime};
+use homearm_runtime::{
+    ENV_CHECKPOINT_DIR, ENV_CONFIG, ENV_IPC_ROOT, ENV_PREFIX, ENV_SERVICE_NAME, IpcConfig, Runtime,
+};
 
 use crate::os::{describe_exit, signal, unix_ms, write_atomic};
 use crate::race::{PoolRaceJudge, RaceWon};
@@ -55,12 +57,33 @@ struct Slot {
     done: bool,
 }
 
-fn spawn(inst: &Instance, log: &File, ipc: &IpcConfig, config_dir: &Path) -> std::io::Result<Child> {
+/// Where the children keep state across their restarts (the sim's checkpoint).
+fn checkpoint_dir(state_dir: &Path) -> PathBuf {
+    state_dir.join("checkpoints")
+}
+
+/// Creates the checkpoint folder empty: a system that starts, starts from its scene; only
+/// restarts within its run resume.
+fn fresh_checkpoint_dir(state_dir: &Path) -> std::io::Result<()> {
+    let dir = checkpoint_dir(state_dir);
+    std::fs::create_dir_all(&dir)?;
+    for e in std::fs::read_dir(&dir)? {
+        let e = e?;
+        if e.file_type()?.is_file() {
+            std::fs::remove_file(e.path())?;
+        }
+    }
+    Ok(())
+}
+
+fn spawn(inst: &Instance, log: &File, ipc: &IpcConfig, dirs: (&Path, &Path)) -> std::io::Result<Child> {
+    let (config_dir, state_dir) = dirs;
     let mut cmd = Command::new(&inst.binary);
     cmd.args(&inst.args)
         .env(ENV_PREFIX, &ipc.prefix)
         .env(ENV_SERVICE_NAME, &inst.name)
         .env(ENV_CONFIG, config_dir)
+        .env(ENV_CHECKPOINT_DIR, checkpoint_dir(state_dir))
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log.try_clone()?);
@@ -101,6 +124,8 @@ impl Supervisor {
             message: e.to_string(),
         };
         std::fs::create_dir_all(&logs).map_err(|e| file_error(&logs, e))?;
+        fresh_checkpoint_dir(&system.state_dir)
+            .map_err(|e| file_error(&checkpoint_dir(&system.state_dir), e))?;
         let mut slots = Vec::new();
         for i in &system.instances {
             let path = logs.join(format!("{}.log", i.name));
@@ -162,7 +187,12 @@ impl Supervisor {
     fn start(&mut self, k: usize) {
         let ipc = &self.system.config.ipc;
         let s = &mut self.slots[k];
-        match spawn(&s.instance, &s.log, ipc, &self.system.config_dir) {
+        match spawn(
+            &s.instance,
+            &s.log,
+            ipc,
+            (&self.system.config_dir, &self.system.state_dir),
+        ) {
             Ok(child) => {
                 s.started = Instant::now();
                 s.last_heartbeat_at = None;
