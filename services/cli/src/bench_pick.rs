@@ -150,6 +150,7 @@ pub fn bench_pick(
                 deadline: o.deadline,
                 arm: None,
                 trace: None,
+                stages: None,
             },
         );
         down(&sys, Duration::from_secs(10))?;

@@ -1,6 +1,7 @@
 //! The `homearm` CLI's logic, as plain functions; `main.rs` only parses arguments and prints.
 
 pub mod bench;
+pub mod bench_chaos;
 pub mod bench_perception;
 pub mod bench_pick;
 pub mod bench_plan;

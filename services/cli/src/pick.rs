@@ -42,6 +42,9 @@ pub struct PickOptions {
     pub arm: Option<Arm>,
     /// Where to write the pick's trace (what `homearm replay FILE --service pick` reads).
     pub trace: Option<PathBuf>,
+    /// Told each stage (one of [`STAGES`]) as the pick enters it (the chaos bench kills a
+    /// service at a stage).
+    pub stages: Option<std::sync::mpsc::Sender<&'static str>>,
 }
 
 /// The ports of one pick.
@@ -206,7 +209,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         t.push(START_TOPIC, PICK_START_TYPE, now, json);
     }
     let (mut policy, mut out) = PickPolicy::new(model, start, now);
-    let report = drive(&ports, &mut policy, &mut out, &mut trace)?;
+    let report = drive(&ports, &mut policy, &mut out, &mut trace, o.stages.as_ref())?;
     if let (Some(path), Some(t)) = (&o.trace, &trace) {
         write_recording(path, &t.messages)?;
     }
@@ -219,9 +222,17 @@ fn drive(
     policy: &mut PickPolicy,
     out: &mut Vec<Command>,
     trace: &mut Option<Trace>,
+    stages: Option<&std::sync::mpsc::Sender<&'static str>>,
 ) -> Result<PickReport, RuntimeError> {
     let mut inputs = Vec::new();
+    let mut stage = "";
     loop {
+        if let Some(tx) = stages
+            && policy.stage() != stage
+        {
+            stage = policy.stage();
+            let _ = tx.send(stage);
+        }
         let now = ports.rt.clock.now_ns();
         for c in out.drain(..) {
             ports.publish(&c)?;

@@ -207,6 +207,8 @@ pub struct Wants {
 pub struct Restart {
     pub before: PublisherId,
     pub after: PublisherId,
+    /// When the pick saw the new process's first message (its input time), ns.
+    pub seen_ns: u64,
 }
 
 #[derive(Default)]
@@ -218,6 +220,13 @@ struct Exchange {
     /// Who publishes the sim's messages, and a restart not yet taken by the pick.
     sim: RestartWatch,
     restart: Option<Restart>,
+    /// A trajectory the sim executes for the pick: a restart now cuts it short. At rest a
+    /// restarted sim (resumed from its checkpoint) is taken in stride.
+    moving: bool,
+    /// Restarts of the sim taken in stride (at rest).
+    restarts_at_rest: u32,
+    /// The stage the pick is in (one of [`crate::STAGES`]; "" before the first).
+    stage: &'static str,
 }
 
 /// The policy's side of the exchange.
@@ -241,20 +250,45 @@ impl Io {
         NextInput { io: self }
     }
 
-    /// The driver's side: hands over an event. A sim message from a new process is a restart:
-    /// from then on every wait ends at once (with nothing) until the pick takes it.
+    /// The driver's side: hands over an event. A sim message from a new process while a move
+    /// executes is a restart that cut it short: from then on every wait ends at once (with
+    /// nothing) until the pick takes it. At rest it is counted and the pick goes on.
     pub(crate) fn put(&self, e: Event) {
         let mut x = self.0.borrow_mut();
         x.now_ns = x.now_ns.max(e.now_ns);
         if let Some(h) = e.input.sim_header()
             && let Some(before) = x.sim.observe(h)
         {
-            x.restart.get_or_insert(Restart {
-                before,
-                after: h.publisher(),
-            });
+            if x.moving {
+                x.restart.get_or_insert(Restart {
+                    before,
+                    after: h.publisher(),
+                    seen_ns: e.now_ns,
+                });
+            } else {
+                x.restarts_at_rest += 1;
+            }
         }
         x.event = Some(e);
+    }
+
+    /// Whether a trajectory of the pick is executing (see [`Exchange::moving`]).
+    pub(crate) fn set_moving(&self, moving: bool) {
+        self.0.borrow_mut().moving = moving;
+    }
+
+    /// Enters a stage (see [`Exchange::stage`]).
+    pub(crate) fn set_stage(&self, stage: &'static str) {
+        self.0.borrow_mut().stage = stage;
+    }
+
+    pub(crate) fn stage(&self) -> &'static str {
+        self.0.borrow().stage
+    }
+
+    /// Restarts of the sim taken in stride so far.
+    pub(crate) fn restarts_at_rest(&self) -> u32 {
+        self.0.borrow().restarts_at_rest
     }
 
     /// The sim's restart seen since the last call, if any (waits work again after).

@@ -170,6 +170,12 @@ impl PickPolicy {
         self.report.is_none().then(|| self.io.wants()).flatten()
     }
 
+    /// The stage the pick is in (one of [`crate::STAGES`], "" before the first), for tools
+    /// that act at a stage (the chaos bench kills a service then).
+    pub fn stage(&self) -> &'static str {
+        self.io.stage()
+    }
+
     /// How the pick ended, once it has.
     pub fn report(&self) -> Option<&PickReport> {
         self.report.as_ref()
@@ -236,6 +242,8 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         lifted_m: 0.0,
         returned_to_ready: false,
         approach_axis: None,
+        sim_restarts_at_rest: 0,
+        sim_restart_seen_ns: None,
     };
     let mut p = match Pick::new(io, model, start) {
         Ok(p) => p,
@@ -245,11 +253,15 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         }
     };
     let result = run(&mut p, &mut report).await;
-    // A sim restart ends the pick whatever the step it cut short made of it.
+    // A sim restart during a move ends the pick whatever the step it cut short made of it.
     let result = match p.io.take_restart() {
-        Some(r) => Err((PickOutcome::HardwareRestarted, restarted(&r))),
+        Some(r) => {
+            report.sim_restart_seen_ns = Some(r.seen_ns);
+            Err((PickOutcome::HardwareRestarted, restarted(&r)))
+        }
         None => result,
     };
+    report.sim_restarts_at_rest = p.io.restarts_at_rest();
     (report.arm, report.torso) = (p.arm, p.torso);
     if let Err((outcome, detail)) = result {
         (report.outcome, report.detail) = (outcome, detail);
@@ -289,6 +301,12 @@ impl Pick {
 
     fn now(&self) -> u64 {
         self.io.now()
+    }
+
+    /// Enters a stage (one of [`crate::STAGES`]); its start time.
+    fn begin(&self, stage: &'static str) -> u64 {
+        self.io.set_stage(stage);
+        self.now()
     }
 
     fn fresh_id(&mut self) -> u64 {
@@ -371,6 +389,7 @@ impl Pick {
         let (n, points) = t.write_points(&mut m.time_s, &mut m.positions, &mut m.velocities);
         m.n_joints = n as u32;
         m.n_points = points as u32;
+        self.io.set_moving(true);
         self.io.send(Command::Trajectory(m));
         let limit_ns = ((t.duration() + 3.0) * 1e9) as u64;
         let state = self
@@ -381,6 +400,7 @@ impl Pick {
                 _ => None,
             })
             .await;
+        self.io.set_moving(false);
         match state {
             Some(s) if s == ExecutionState::Succeeded as u32 => Ok(()),
             Some(s) => Err((
@@ -809,12 +829,12 @@ async fn approach(p: &mut Pick, target: &ObjectEstimate) -> Step<Vector3<f64>> {
 /// left, else either with the waist bending; a steep answer (see `Pick::steep`) is kept until
 /// every candidate has been asked.
 async fn survey(p: &mut Pick, report: &mut PickReport) -> Step<(ObjectEstimate, Vec<GraspGoal>)> {
-    let t0 = p.now();
+    let t0 = p.begin("perceive");
     let survey = p.perceive().await?;
     stage(report, "perceive", t0, p.now());
     let candidates =
         select_targets(&survey, &p.start.target).map_err(|e| (PickOutcome::ObjectNotFound, e.0))?;
-    let t0 = p.now();
+    let t0 = p.begin("grasp_ik");
     let mut chosen = None;
     let mut steep = None;
     let mut tried = Vec::new();
@@ -858,12 +878,12 @@ async fn look_again(
     report: &mut PickReport,
     target: ObjectEstimate,
 ) -> Step<(Box<SceneEstimate>, ObjectEstimate, Step<Vec<GraspGoal>>)> {
-    let t0 = p.now();
+    let t0 = p.begin("perceive");
     let est = p.perceive().await?;
     stage(report, "perceive", t0, p.now());
     let target = tracked(&est, target);
     report.object = Some(target);
-    let t0 = p.now();
+    let t0 = p.begin("grasp_ik");
     let goals = p.grasp(&target).await;
     stage(report, "grasp_ik", t0, p.now());
     Ok((est, target, goals))
@@ -881,7 +901,7 @@ async fn plan_to_grasp(
     goals: Vec<GraspGoal>,
     may_ask_again: bool,
 ) -> Step<(Planned, Box<SceneEstimate>, ObjectEstimate, Vec<GraspGoal>)> {
-    let t0 = p.now();
+    let t0 = p.begin("plan");
     let qs: Vec<Vec<f64>> = goals.iter().map(|g| g.q.clone()).collect();
     match p.plan(&qs, Some(target.id)).await {
         Ok(planned) => {
@@ -928,14 +948,14 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
             report.sensor_to_plan_ms =
                 Some(planned.winner_ns.saturating_sub(est.header.source_stamp_ns) as f64 / 1e6);
         }
-        let t0 = p.now();
+        let t0 = p.begin("execute");
         p.execute(&planned.trajectory).await?;
         stage(report, "execute", t0, p.now());
-        let t0 = p.now();
+        let t0 = p.begin("approach");
         let axis = approach(p, &target).await?;
         report.approach_axis = Some(axis.into());
         stage(report, "approach", t0, p.now());
-        let t0 = p.now();
+        let t0 = p.begin("grasp");
         let before = p.truth().await?;
         let closure = p.close_hand().await?;
         stage(report, "grasp", t0, p.now());
@@ -959,7 +979,7 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
 
 /// Lifts by [`LIFT_M`] and checks with the ground truth that the held object rose with the hand.
 async fn lift(p: &mut Pick, report: &mut PickReport, before: &GroundTruth) -> Step<()> {
-    let t0 = p.now();
+    let t0 = p.begin("lift");
     p.move_tool(
         &Vector3::new(0.0, 0.0, LIFT_M),
         LIFTED_SHARE,

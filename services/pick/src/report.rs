@@ -30,6 +30,8 @@ struct ShownPick<'a> {
     sensor_to_plan_ms: Option<f64>,
     returned_to_ready: bool,
     approach_axis: Option<[f64; 3]>,
+    sim_restarts_at_rest: u32,
+    sim_restart_seen_ns: Option<u64>,
     detail: &'a str,
 }
 
@@ -68,6 +70,8 @@ impl<'a> ShownPick<'a> {
             sensor_to_plan_ms: r.sensor_to_plan_ms,
             returned_to_ready: r.returned_to_ready,
             approach_axis: r.approach_axis,
+            sim_restarts_at_rest: r.sim_restarts_at_rest,
+            sim_restart_seen_ns: r.sim_restart_seen_ns,
             detail: &r.detail,
         }
     }
@@ -202,6 +206,11 @@ pub struct PickReport {
     pub returned_to_ready: bool,
     /// The tool's axis (base frame) at the end of the last final approach, if one ended.
     pub approach_axis: Option<[f64; 3]>,
+    /// Restarts of the sim while the arm was at rest, which the pick went on through (the new
+    /// sim resumed from its checkpoint).
+    pub sim_restarts_at_rest: u32,
+    /// A restart during a move: when the pick saw the new sim's message (monotonic clock, ns).
+    pub sim_restart_seen_ns: Option<u64>,
 }
 
 /// `--arm right|left` (none: either).

@@ -54,6 +54,9 @@ struct World {
     restart_on_trajectory: Option<usize>,
     trajectories: usize,
     restarted_ns: Option<u64>,
+    /// The sim dies and a new one, resumed from its checkpoint (the arm where it was), starts
+    /// as the first grasp request goes out (the arm at rest).
+    restart_on_first_grasp: bool,
 }
 
 impl World {
@@ -160,6 +163,7 @@ impl World {
             restart_on_trajectory: None,
             trajectories: 0,
             restarted_ns: None,
+            restart_on_first_grasp: false,
         }
     }
 
@@ -218,6 +222,10 @@ impl World {
                 self.grasp_z = self.tool_z();
             }
             Command::Grasp(r) => {
+                if std::mem::take(&mut self.restart_on_first_grasp) {
+                    self.sim_pid += 1;
+                    self.restarted_ns = Some(self.now);
+                }
                 let g = (self.grasp)(r, &self.robot);
                 self.queued.push_back(Input::Goals(g));
             }
@@ -556,6 +564,18 @@ fn a_sim_restart_mid_trajectory_ends_the_pick_at_once_and_returns_to_ready() {
     assert!(after_ms < 100.0, "ended {after_ms} ms after the restart");
     assert_eq!(w.trajectories, 3, "the planned move, then the move to ready");
     assert!(!r.stages_ms.contains_key("execute"));
+}
+
+/// A sim restarting while the arm is at rest (here as grasp-ik is asked) cuts no move short:
+/// the new sim resumed from its checkpoint, the pick goes on and lifts, and counts it.
+#[test]
+fn a_sim_restart_at_rest_is_taken_in_stride() {
+    let mut w = World::new();
+    w.restart_on_first_grasp = true;
+    let r = w.pick(TargetChoice::Nearest, None);
+    assert!(w.restarted_ns.is_some() && w.sim_pid == 101);
+    assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
+    assert_eq!(r.sim_restarts_at_rest, 1);
 }
 
 /// The same sim process all along (the same pid and epoch in every header) is no restart.

@@ -62,12 +62,14 @@ fn checkpoint_dir(state_dir: &Path) -> PathBuf {
     state_dir.join("checkpoints")
 }
 
-/// Creates the checkpoint folder empty: a system that starts, starts from its scene; only
-/// restarts within its run resume.
-fn fresh_checkpoint_dir(state_dir: &Path) -> std::io::Result<()> {
-    let dir = checkpoint_dir(state_dir);
-    std::fs::create_dir_all(&dir)?;
-    for e in std::fs::read_dir(&dir)? {
+/// Empties the checkpoint folder: a system stopped cleanly starts from its scene next time;
+/// one that died (the supervisor killed) resumes where it was when a service manager starts it
+/// again.
+fn clear_checkpoints(state_dir: &Path) -> std::io::Result<()> {
+    let Ok(entries) = std::fs::read_dir(checkpoint_dir(state_dir)) else {
+        return Ok(());
+    };
+    for e in entries {
         let e = e?;
         if e.file_type()?.is_file() {
             std::fs::remove_file(e.path())?;
@@ -124,8 +126,8 @@ impl Supervisor {
             message: e.to_string(),
         };
         std::fs::create_dir_all(&logs).map_err(|e| file_error(&logs, e))?;
-        fresh_checkpoint_dir(&system.state_dir)
-            .map_err(|e| file_error(&checkpoint_dir(&system.state_dir), e))?;
+        let checkpoints = checkpoint_dir(&system.state_dir);
+        std::fs::create_dir_all(&checkpoints).map_err(|e| file_error(&checkpoints, e))?;
         let mut slots = Vec::new();
         for i in &system.instances {
             let path = logs.join(format!("{}.log", i.name));
@@ -241,8 +243,12 @@ impl Supervisor {
             self.reporter
                 .say(format!("removed {} stale iceoryx2 files", removed.len()));
         }
-        self.reporter.say("stopped");
         let dir = self.system.state_dir.clone();
+        if let Err(e) = clear_checkpoints(&dir) {
+            self.reporter
+                .say(format!("{}: {e}", checkpoint_dir(&dir).display()));
+        }
+        self.reporter.say("stopped");
         self.reporter.finish();
         let _ = std::fs::remove_file(state_path(&dir));
         let _ = std::fs::remove_file(pid_path(&dir));

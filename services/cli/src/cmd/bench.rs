@@ -24,6 +24,11 @@ pub enum BenchCommand {
     /// scenes, each on a freshly started system: success rate, failure reasons, stage latencies,
     /// and the time from a depth frame's capture to a plan ready.
     Pick(PickBench),
+    /// Picks on generated scenes, each on a freshly started system with one service (the sim,
+    /// perception, grasp-ik, a planner member or the supervisor) `kill -9`ed at a random moment
+    /// of a random stage: outcomes per victim and stage, time until the system is whole again,
+    /// hangs, orphaned processes, files left after `down`, and the next undisturbed pick.
+    Chaos(ChaosBench),
     /// Time the simulator's 640x480 depth render (one core) on a scene.
     Depth(Depth),
     /// QP solvers on recorded TrajOpt subproblems of the Table II protocol (the repository's
@@ -41,6 +46,7 @@ impl BenchCommand {
             Self::Table2(c) => c.run(cfg),
             Self::Perception(c) => c.run(cfg),
             Self::Pick(c) => c.run(cfg),
+            Self::Chaos(c) => c.run(cfg),
             Self::Depth(c) => c.run(cfg),
             Self::Qp(c) => c.run(cfg),
         }
@@ -367,6 +373,61 @@ impl PickBench {
         })?;
         bar.finish_and_clear();
         print_report(&report, json);
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct ChaosBench {
+    #[command(flatten)]
+    system: SystemArg,
+    /// Picks, each on a generated scene (seed + i) with one kill.
+    #[arg(long, default_value_t = 10)]
+    picks: usize,
+    /// Seed of the scenes and of the victims, stages and moments chosen.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The services to choose each pick's victim from.
+    #[arg(long, default_value = "sim,perception,grasp-ik,planner,supervisor")]
+    victims: String,
+    /// Objects per scene.
+    #[arg(long, default_value_t = 10)]
+    objects: usize,
+    /// Planning time allowed per pick (default: config/planner.toml's default_deadline_ms).
+    #[arg(long)]
+    deadline_ms: Option<u64>,
+    /// A pick still running this long after it started counts as a hang.
+    #[arg(long, default_value_t = 120_000)]
+    pick_limit_ms: u64,
+    #[arg(long)]
+    json: bool,
+}
+
+impl ChaosBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let dir = robot_cli::config_dir(cfg);
+        let o = homearm_cli::bench_chaos::Options {
+            picks: self.picks,
+            seed: self.seed,
+            victims: homearm_cli::bench_chaos::parse_victims(&self.victims)?,
+            objects: self.objects,
+            deadline: planning_deadline(&dir, self.deadline_ms)?,
+            pick_limit: std::time::Duration::from_millis(self.pick_limit_ms),
+        };
+        o.check()?;
+        let sys = self.system.load(cfg)?;
+        let bar = progress_bar(o.picks, "picks");
+        let report = homearm_cli::bench_chaos::bench_chaos(&sys, &dir, &o, |r| {
+            bar.set_message(format!(
+                "{} at {}: {}",
+                r.victim,
+                r.killed_stage.unwrap_or("-"),
+                r.outcome
+            ));
+            bar.inc(1)
+        })?;
+        bar.finish_and_clear();
+        print_report(&report, self.json);
         Ok(())
     }
 }

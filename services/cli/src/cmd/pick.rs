@@ -50,6 +50,7 @@ impl Pick {
             deadline,
             arm,
             trace: record,
+            stages: None,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
         print_report(&r, json);
