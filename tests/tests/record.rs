@@ -185,3 +185,67 @@ fn record_then_replay_a_service_byte_for_byte() {
     assert_eq!(report.produced["tool/pong"], expected_pongs);
     assert_eq!(report.differences, Vec::<String>::new(), "byte for byte");
 }
+
+/// Recording past the file-size limit (`prlimit --fsize`: EFBIG, as a full disk gives ENOSPC):
+/// exit 1 with one line saying so, the summary of what was recorded on stdout, and the file a
+/// complete MCAP (summary and all) of the messages that fit, which `homearm latency` reads.
+#[test]
+fn a_recording_that_runs_out_of_space_keeps_what_fit() {
+    let prefix = unique_prefix("recfull");
+    let dir = Scratch::new(&prefix);
+    let system = dir.0.join("system.toml");
+    let config = homearm_test_support::repo().join("config");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
+             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {:?}]\n",
+            config.display().to_string()
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    let file = dir.0.join("full.mcap");
+    const LIMIT: u64 = 24 << 20;
+    let out = std::process::Command::new("prlimit")
+        .arg(format!("--fsize={LIMIT}"))
+        .arg("--")
+        .arg(homearm_e2e::bin_dir().join("homearm"))
+        .args(["record", "--system", system, "--out", file.to_str().unwrap()])
+        .args([
+            "--topics",
+            "sim/depth_frame,sim/joint_state",
+            "--duration",
+            "60",
+            "--json",
+        ])
+        .output()
+        .expect("prlimit (util-linux) runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let last = err.trim().lines().last().unwrap_or("");
+    assert!(
+        last.contains("out of space") && last.contains("the file is complete"),
+        "{err}"
+    );
+    let summary: Value = serde_json::from_slice(&out.stdout).expect("the summary as JSON");
+    let recorded: u64 = summary["messages"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert!(recorded > 100, "{summary}");
+
+    let bytes = std::fs::read(&file).unwrap();
+    assert!(bytes.len() as u64 <= LIMIT, "{} bytes", bytes.len());
+    let s = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("finished with its summary");
+    assert_eq!(s.stats.unwrap().message_count, recorded);
+    assert!(!dir.0.join("full.mcap.partial").exists());
+    let out = homearm(&["latency", file.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(homearm(&["down", "--system", system]).status.success());
+}

@@ -133,6 +133,7 @@ pub struct ChaosRun {
     /// A sim killed during a move: from the new sim's first message to the pick seeing it.
     pub restart_to_outcome_ms: Option<f64>,
     pub next_pick: Option<&'static str>,
+    pub next_pick_detail: Option<String>,
     pub orphans: usize,
     pub files_left: usize,
 }
@@ -297,7 +298,8 @@ fn chaos_pick(
             .map(|f| f.1 as f64 / 1e6),
         hang: report.is_none(),
         restart_to_outcome_ms,
-        next_pick: next.map(|r| r.outcome.name()),
+        next_pick: next.as_ref().map(|r| r.outcome.name()),
+        next_pick_detail: next.map(|r| r.detail),
         orphans,
         files_left,
     })

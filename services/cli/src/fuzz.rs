@@ -4,7 +4,9 @@
 //! inserted or deleted, ranges duplicated, spliced from another seed, numbers replaced by edge
 //! values, truncation) with a seeded generator, and feeds each to the loader under
 //! `catch_unwind`: an error is the loader's answer, a panic is a finding (the input is saved).
-//! Hangs and unbounded memory are not caught here (the input limits bound what is read).
+//! A watchdog thread catches the other two kinds of finding: an input that takes longer than
+//! the time limit (a hang) or makes the process's resident memory pass the memory limit; it
+//! saves the input and ends the run (exit 1), since a loader cannot be stopped from outside.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
@@ -15,8 +17,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 /// The targets, by name.
-pub const TARGETS: [&str; 8] = [
+pub const TARGETS: [&str; 9] = [
     "scene",
+    "robot-settings",
     "planner-settings",
     "perception-settings",
     "grasp-settings",
@@ -59,6 +62,7 @@ fn seeds(target: &str, repo: &Path) -> Vec<Vec<u8>> {
         "perception-settings" => vec![read(config.join("perception.toml"))],
         "grasp-settings" => vec![read(config.join("grasp.toml"))],
         "system" => vec![read(config.join("system.toml"))],
+        "robot-settings" => vec![read(config.join("robot.toml"))],
         "urdf" => vec![
             read(repo.join("urdf/robots/homearm.urdf")),
             read(repo.join("urdf/robots/third_party/panda/panda.urdf")),
@@ -134,6 +138,13 @@ fn feed(target: &str, input: &[u8], scratch: &Path) {
                 let _ = homearm_supervisor::System::load(&p);
             }
         }
+        "robot-settings" => {
+            // Beside the URDFs it names, as in the repository (see `prepare_scratch`).
+            let p = scratch.join("config/robot.toml");
+            if std::fs::write(&p, input).is_ok() {
+                let _ = homearm_urdf::Robot::from_settings(&p);
+            }
+        }
         "urdf" => {
             let path = scratch.join("fuzz.urdf");
             let _ = homearm_urdf::RobotModel::from_urdf_str(&text, &path, &Default::default());
@@ -206,8 +217,96 @@ fn replace_number(rng: &mut ChaCha8Rng, b: &mut Vec<u8>) {
     b.splice(start..end, v.iter().copied());
 }
 
-/// Runs `iterations` mutated inputs through `target`; panicking inputs are saved in `out`.
-pub fn run(target: &str, iterations: u64, seed: u64, repo: &Path, out: &Path) -> std::io::Result<FuzzReport> {
+/// The scratch folder's layout: `config/` for robot.toml, with `urdf` beside it (a link to
+/// the repository's) so that its relative URDF path resolves.
+fn prepare_scratch(scratch: &Path, repo: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(scratch.join("config"))?;
+    let urdf = scratch.join("urdf");
+    if !urdf.exists() {
+        std::os::unix::fs::symlink(repo.join("urdf").canonicalize()?, urdf)?;
+    }
+    Ok(())
+}
+
+/// Limits per input that the watchdog enforces.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Longest time one input may take.
+    pub input_ms: u64,
+    /// Largest resident memory of the process.
+    pub rss_mb: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            input_ms: 5_000,
+            rss_mb: 4_096,
+        }
+    }
+}
+
+/// The input being fed, for the watchdog: its index, when it started, and its bytes.
+#[derive(Default)]
+struct Current {
+    index: u64,
+    started: Option<Instant>,
+    input: Vec<u8>,
+}
+
+/// The process's resident memory, MiB (0 when /proc cannot say).
+fn rss_mb() -> u64 {
+    let statm = std::fs::read_to_string("/proc/self/statm").unwrap_or_default();
+    let pages: u64 = statm
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    pages * 4096 / (1 << 20)
+}
+
+/// Watches the input being fed; past a limit it saves the input in `out` and exits (1).
+fn spawn_watchdog(
+    target: String,
+    limits: Limits,
+    out: PathBuf,
+    current: std::sync::Arc<std::sync::Mutex<Current>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            let c = current.lock().expect("unpoisoned");
+            let took = c.started.map_or(0, |t| t.elapsed().as_millis() as u64);
+            let rss = rss_mb();
+            let why = if took > limits.input_ms {
+                format!("took more than {} ms (a hang)", limits.input_ms)
+            } else if rss > limits.rss_mb {
+                format!("grew the process to {rss} MiB (limit {} MiB)", limits.rss_mb)
+            } else {
+                continue;
+            };
+            let f = out.join(format!("{target}-{}.bin", c.index));
+            let saved = std::fs::write(&f, &c.input).map_or("not saved".into(), |_| f.display().to_string());
+            eprintln!(
+                "homearm: fuzz {target}: input {} {why}; saved as {saved}",
+                c.index
+            );
+            std::process::exit(1);
+        }
+    })
+}
+
+/// Runs `iterations` mutated inputs through `target`; panicking inputs are saved in `out`, as
+/// is an input past `limits` (which ends the process).
+pub fn run(
+    target: &str,
+    iterations: u64,
+    seed: u64,
+    repo: &Path,
+    out: &Path,
+    limits: Limits,
+) -> std::io::Result<FuzzReport> {
     let seeds = seeds(target, repo);
     if seeds.is_empty() {
         return Err(std::io::Error::other(format!(
@@ -216,7 +315,7 @@ pub fn run(target: &str, iterations: u64, seed: u64, repo: &Path, out: &Path) ->
         )));
     }
     let scratch = out.join(format!("scratch-{target}-{}", std::process::id()));
-    std::fs::create_dir_all(&scratch)?;
+    prepare_scratch(&scratch, repo)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut report = FuzzReport {
         target: target.to_string(),
@@ -232,11 +331,21 @@ pub fn run(target: &str, iterations: u64, seed: u64, repo: &Path, out: &Path) ->
     std::panic::set_hook(Box::new(move |info| {
         *m.lock().expect("unpoisoned") = Some(info.to_string())
     }));
+    let current = std::sync::Arc::new(std::sync::Mutex::new(Current::default()));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let watchdog = spawn_watchdog(target.into(), limits, out.into(), current.clone(), stop.clone());
     let t0 = Instant::now();
     for i in 0..iterations {
         let k = (i as usize) % seeds.len();
         let input = mutate(&mut rng, &seeds[k], &seeds[(k + 1) % seeds.len()]);
-        if catch_unwind(AssertUnwindSafe(|| feed(target, &input, &scratch))).is_err() {
+        *current.lock().expect("unpoisoned") = Current {
+            index: i,
+            started: Some(Instant::now()),
+            input: input.clone(),
+        };
+        let fed = catch_unwind(AssertUnwindSafe(|| feed(target, &input, &scratch)));
+        current.lock().expect("unpoisoned").started = None;
+        if fed.is_err() {
             report.panics += 1;
             report.first_panic = report
                 .first_panic
@@ -249,6 +358,8 @@ pub fn run(target: &str, iterations: u64, seed: u64, repo: &Path, out: &Path) ->
             }
         }
     }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = watchdog.join();
     std::panic::set_hook(hook);
     report.inputs_per_s = iterations as f64 / t0.elapsed().as_secs_f64().max(1e-9);
     let _ = std::fs::remove_dir_all(&scratch);

@@ -17,6 +17,7 @@ pub mod plots;
 pub mod recording;
 pub mod replay;
 pub mod report;
+pub mod reserved;
 pub mod robot_cli;
 pub mod system;
 pub mod traffic;

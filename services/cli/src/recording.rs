@@ -1,9 +1,11 @@
 //! `homearm record` and `homearm replay`: MCAP recordings of a running system's traffic, and the
 //! replay engine that feeds a service's recorded inputs to its logic and checks its outputs.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use homearm_ipc_types::names::Topic;
@@ -12,6 +14,7 @@ use homearm_ipc_types::{Header, Payload, Source};
 use homearm_runtime::{IpcConfig, Runtime, RuntimeError, Subscriber};
 
 use crate::InputError;
+use crate::reserved::{Reserve, ReservedFile};
 
 /// Message encoding of every channel: the payload's `#[repr(C)]` bytes, little endian.
 pub const MESSAGE_ENCODING: &str = "homearm-repr-c";
@@ -116,6 +119,18 @@ pub enum RecordingError {
         #[source]
         source: std::io::Error,
     },
+    /// The disk filled (or the file-size limit was reached) while recording: the file holds
+    /// the messages that fit, finished as a valid MCAP.
+    #[error(
+        "{path}: out of space ({source}): recording stopped; the file is complete and holds the {} messages that fit",
+        summary.messages.values().sum::<u64>()
+    )]
+    Full {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+        summary: Box<RecordSummary>,
+    },
     #[error("{path}: writing MCAP: {source}")]
     Mcap {
         path: std::path::PathBuf,
@@ -150,11 +165,15 @@ pub fn record(
     let chosen = select_topics(rt.names.all(), topics)?;
     let taps: Vec<Box<dyn Tap>> = chosen.iter().map(|t| tap(&rt, t)).collect::<Result<_, _>>()?;
     let tmp = out.with_extension("mcap.partial");
-    let mut w = create_writer(&tmp)?;
+    // The file-size limit (`ulimit -f`) makes the kernel kill a process that writes past it
+    // (SIGXFSZ); ignored, the write fails with EFBIG, which ends the recording cleanly.
+    // SAFETY: setting a signal's disposition to SIG_IGN.
+    unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+    let mut rec = create_writer(&tmp)?;
     let mut channels = Vec::new();
     for t in &chosen {
         channels.push(
-            add_channel(&mut w, &t.name, t.type_name, &ipc.prefix).map_err(RecordingError::mcap(&tmp))?,
+            add_channel(&mut rec.w, &t.name, t.type_name, &ipc.prefix).map_err(RecordingError::mcap(&tmp))?,
         );
     }
     let mut summary = RecordSummary {
@@ -193,8 +212,13 @@ pub fn record(
                         log_time: now,
                         publish_time: h.stamp_ns,
                     };
-                    if let Err(e) = w.write_to_known_channel(&header, bytes) {
+                    if let Err(e) = rec.w.write_to_known_channel(&header, bytes) {
                         err = Some(e);
+                    }
+                    // Out of space: what is queued now is the last; the reserve takes it and
+                    // the summary.
+                    if rec.reserve.borrow().full.is_some() {
+                        done = true;
                     }
                     let name = &tp.topic().name;
                     *summary.messages.entry(name.clone()).or_default() += 1;
@@ -212,15 +236,22 @@ pub fn record(
         }
         Ok(())
     })();
-    let finished = result.and_then(|()| w.finish().map(|_| ()).map_err(RecordingError::mcap(&tmp)));
-    drop(w);
+    let full = rec.reserve.borrow_mut().full.take();
+    let finished = result.and_then(|()| rec.finish(&tmp));
     match finished {
         Ok(()) => {
-            std::fs::rename(&tmp, out).map_err(|source| RecordingError::File {
-                path: out.to_path_buf(),
+            std::fs::rename(&tmp, &summary.file).map_err(|source| RecordingError::File {
+                path: summary.file.clone(),
                 source,
             })?;
-            Ok(summary)
+            match full {
+                Some(source) => Err(RecordingError::Full {
+                    path: summary.file.clone(),
+                    source,
+                    summary: Box::new(summary),
+                }),
+                None => Ok(summary),
+            }
         }
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
@@ -229,19 +260,51 @@ pub fn record(
     }
 }
 
-type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
+type McapWriter = mcap::Writer<BufWriter<ReservedFile>>;
 
-/// A recording's writer on a new file `path` (chunked, zstd, indexed).
-fn create_writer(path: &Path) -> Result<McapWriter, RecordingError> {
-    let file = std::fs::File::create(path).map_err(|source| RecordingError::File {
+/// A recording being written: the MCAP writer, what its file says of its reserve, and the file
+/// (to cut the unused reserve off once finished).
+struct Output {
+    w: McapWriter,
+    reserve: Rc<RefCell<Reserve>>,
+    file: std::fs::File,
+}
+
+/// A recording's writer on a new file `path` (chunked, zstd, indexed), with space kept in
+/// reserve (see [`crate::reserved`]).
+fn create_writer(path: &Path) -> Result<Output, RecordingError> {
+    let file_error = |source| RecordingError::File {
         path: path.to_path_buf(),
         source,
-    })?;
-    mcap::WriteOptions::new()
+    };
+    let file = std::fs::File::create(path).map_err(file_error)?;
+    let handle = file.try_clone().map_err(file_error)?;
+    let (reserved, reserve) = ReservedFile::new(file, crate::reserved::fallocate).map_err(file_error)?;
+    let w = mcap::WriteOptions::new()
         .profile("homearm")
         .library(concat!("homearm ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))
-        .map_err(RecordingError::mcap(path))
+        .chunk_size(Some(crate::reserved::CHUNK_BYTES))
+        .create(BufWriter::new(reserved))
+        .map_err(RecordingError::mcap(path))?;
+    Ok(Output {
+        w,
+        reserve,
+        file: handle,
+    })
+}
+
+impl Output {
+    /// Finishes the MCAP (summary, footer) and cuts the file to what was written.
+    fn finish(self, path: &Path) -> Result<(), RecordingError> {
+        let Output { mut w, reserve, file } = self;
+        w.finish().map_err(RecordingError::mcap(path))?;
+        drop(w);
+        let end = reserve.borrow().end;
+        file.set_len(end).map_err(|source| RecordingError::File {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
 }
 
 /// A channel for `topic` (full name) of payload `type_name`; its id.
@@ -266,15 +329,16 @@ fn add_channel(
 pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), RecordingError> {
     let tmp = out.with_extension("mcap.partial");
     let written = (|| -> Result<(), RecordingError> {
-        let mut w = create_writer(&tmp)?;
+        let mut out = create_writer(&tmp)?;
+        let w = &mut out.w;
         let mut channels: BTreeMap<&str, u16> = BTreeMap::new();
         for (seq, m) in messages.iter().enumerate() {
             let id = match channels.get(m.topic.as_str()) {
                 Some(id) => *id,
                 None => {
                     let prefix = m.topic.split_once('/').map_or("", |x| x.0);
-                    let id = add_channel(&mut w, &m.topic, &m.type_name, prefix)
-                        .map_err(RecordingError::mcap(&tmp))?;
+                    let id =
+                        add_channel(w, &m.topic, &m.type_name, prefix).map_err(RecordingError::mcap(&tmp))?;
                     channels.insert(&m.topic, id);
                     id
                 }
@@ -288,7 +352,8 @@ pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), Recordin
             w.write_to_known_channel(&header, &m.data)
                 .map_err(RecordingError::mcap(&tmp))?;
         }
-        w.finish().map(|_| ()).map_err(RecordingError::mcap(&tmp))
+        // Written complete or not at all: a write past the reserve fails and the file goes.
+        out.finish(&tmp)
     })();
     match written {
         Ok(()) => std::fs::rename(&tmp, out).map_err(|source| RecordingError::File {

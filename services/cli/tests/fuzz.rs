@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
 
-use homearm_cli::fuzz::{TARGETS, run};
+use homearm_cli::fuzz::{Limits, TARGETS, run};
 
 fn repo() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
@@ -23,7 +23,7 @@ fn scratch(name: &str) -> std::path::PathBuf {
 fn every_target_takes_thousands_of_mutated_inputs_without_a_panic() {
     let out = scratch("all");
     for target in TARGETS {
-        let r = run(target, 2000, 7, repo(), &out).unwrap();
+        let r = run(target, 2000, 7, repo(), &out, Limits::default()).unwrap();
         assert_eq!(r.iterations, 2000);
         assert_eq!(r.panics, 0, "{target}: {:?} {:?}", r.first_panic, r.findings);
         assert!(r.inputs_per_s > 0.0);
@@ -97,4 +97,38 @@ fn fuzz_bad_arguments_exit_2() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(says), "{args:?}: {err}");
     }
+}
+
+/// The watchdog: past the memory limit (here 1 MiB, which any process passes at once) the
+/// input being fed is saved and the run ends with exit 1, naming it; the same watchdog ends an
+/// input past `--input-limit-ms` (a hang).
+#[test]
+fn an_input_past_the_memory_limit_is_saved_and_ends_the_run() {
+    let d = scratch("watchdog");
+    let out = Command::new(env!("CARGO_BIN_EXE_homearm"))
+        .args([
+            "fuzz",
+            "scene",
+            "--iterations",
+            "100000000",
+            "--rss-limit-mb",
+            "1",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("fuzz scene: input") && err.contains("(limit 1 MiB)"),
+        "{err}"
+    );
+    let saved: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("scene-"))
+        .collect();
+    assert_eq!(saved.len(), 1, "the input is saved");
+    std::fs::remove_dir_all(&d).unwrap();
 }

@@ -53,6 +53,8 @@ const MAX_CANDIDATES: usize = 5;
 const STEEP_TOL_DEG: f64 = 0.5;
 /// Time allowed for messages that should come at once (a grasp answer, a fresh estimate), ns.
 const ANSWER_WAIT_NS: u64 = 5_000_000_000;
+/// A joint state at most this old says the sim is running (it publishes at 1 kHz), ns.
+const FRESH_JOINTS_NS: u64 = 5_000_000;
 /// Time allowed for the hand to open or close, ns, and how often an open command is repeated.
 const HAND_WAIT_NS: u64 = 3_000_000_000;
 const HAND_REPEAT_NS: u64 = 500_000_000;
@@ -379,6 +381,22 @@ impl Pick {
         Ok(s.position[..s.len as usize].to_vec())
     }
 
+    /// Waits for a joint state the sim published just now (not one a sim that died since left
+    /// queued): the sim is there to take a command. A restarted sim is seen here, at rest, and
+    /// its first move goes to it.
+    async fn sim_ready(&self) -> Step<()> {
+        let since = self.now().saturating_sub(FRESH_JOINTS_NS);
+        self.wait(Kind::Joints as u32, ANSWER_WAIT_NS, |i| match i {
+            Input::Joints(s) if s.header.stamp_ns >= since => Some(()),
+            _ => None,
+        })
+        .await
+        .ok_or((
+            PickOutcome::ExecutionFailed,
+            "no fresh joint state from the sim: it is not running".to_string(),
+        ))
+    }
+
     /// Sends a timed trajectory of the picking arm and waits until the sim has executed it.
     async fn execute(&mut self, t: &Timed) -> Step<()> {
         let id = self.fresh_id();
@@ -389,6 +407,7 @@ impl Pick {
         let (n, points) = t.write_points(&mut m.time_s, &mut m.positions, &mut m.velocities);
         m.n_joints = n as u32;
         m.n_points = points as u32;
+        self.sim_ready().await?;
         self.io.set_moving(true);
         self.io.send(Command::Trajectory(m));
         let limit_ns = ((t.duration() + 3.0) * 1e9) as u64;

@@ -55,14 +55,16 @@ struct World {
     trajectories: usize,
     restarted_ns: Option<u64>,
     /// The sim dies and a new one, resumed from its checkpoint (the arm where it was), starts
-    /// as the first grasp request goes out (the arm at rest).
+    /// as the first grasp request goes out (the arm at rest), or as the first plan request
+    /// goes out (the pick reads no sim message until it moves).
     restart_on_first_grasp: bool,
+    restart_on_first_plan: bool,
 }
 
 impl World {
     /// A message's header as the sim process of now sends it.
     fn stamp_as_sim(&self, h: &mut homearm_ipc_types::Header) {
-        (h.publisher_pid, h.epoch) = (self.sim_pid, self.sim_pid * 10);
+        (h.publisher_pid, h.epoch, h.stamp_ns) = (self.sim_pid, self.sim_pid * 10, self.now);
     }
 }
 
@@ -164,6 +166,7 @@ impl World {
             trajectories: 0,
             restarted_ns: None,
             restart_on_first_grasp: false,
+            restart_on_first_plan: false,
         }
     }
 
@@ -229,7 +232,13 @@ impl World {
                 let g = (self.grasp)(r, &self.robot);
                 self.queued.push_back(Input::Goals(g));
             }
-            Command::Plan(r) => self.plan(r),
+            Command::Plan(r) => {
+                if std::mem::take(&mut self.restart_on_first_plan) {
+                    self.sim_pid += 1;
+                    self.restarted_ns = Some(self.now);
+                }
+                self.plan(r)
+            }
         }
         self.commands.push(c);
     }
@@ -574,6 +583,19 @@ fn a_sim_restart_at_rest_is_taken_in_stride() {
     w.restart_on_first_grasp = true;
     let r = w.pick(TargetChoice::Nearest, None);
     assert!(w.restarted_ns.is_some() && w.sim_pid == 101);
+    assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
+    assert_eq!(r.sim_restarts_at_rest, 1);
+}
+
+/// A sim restarting while the pick waits for its plan is seen before the planned move goes
+/// out (the pick waits for a fresh joint state first): the move goes to the new sim, the pick
+/// lifts.
+#[test]
+fn a_sim_restart_while_planning_is_seen_before_the_move() {
+    let mut w = World::new();
+    w.restart_on_first_plan = true;
+    let r = w.pick(TargetChoice::Nearest, None);
+    assert_eq!(w.sim_pid, 101);
     assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
     assert_eq!(r.sim_restarts_at_rest, 1);
 }

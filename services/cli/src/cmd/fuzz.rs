@@ -5,8 +5,8 @@ use homearm_cli::fuzz::{FuzzReport, TARGETS};
 
 #[derive(Args)]
 pub struct Fuzz {
-    /// A target (scene, planner-settings, perception-settings, grasp-settings, system, urdf,
-    /// mcap, payloads) or `all`.
+    /// A target (scene, robot-settings, planner-settings, perception-settings, grasp-settings,
+    /// system, urdf, mcap, payloads) or `all`.
     target: String,
     /// Mutated inputs per target.
     #[arg(long, default_value_t = 10_000)]
@@ -17,6 +17,12 @@ pub struct Fuzz {
     /// Where inputs that panic are saved.
     #[arg(long, default_value = "fuzz-findings")]
     out: PathBuf,
+    /// An input taking longer than this is a hang: saved, and the run ends with exit 1.
+    #[arg(long, default_value_t = homearm_cli::fuzz::Limits::default().input_ms)]
+    input_limit_ms: u64,
+    /// Resident memory past this is a finding too (saved, exit 1), MiB.
+    #[arg(long, default_value_t = homearm_cli::fuzz::Limits::default().rss_mb)]
+    rss_limit_mb: u64,
     #[arg(long)]
     json: bool,
 }
@@ -60,13 +66,20 @@ impl Fuzz {
         if self.iterations == 0 {
             return Err(InputError("--iterations must be at least 1".into()).into());
         }
+        if self.input_limit_ms == 0 || self.rss_limit_mb == 0 {
+            return Err(InputError("--input-limit-ms and --rss-limit-mb must be at least 1".into()).into());
+        }
         let config = robot_cli::config_dir(cfg);
         let repo = config.parent().unwrap_or(Path::new("."));
         std::fs::create_dir_all(&self.out)
             .map_err(|e| InputError(format!("--out {}: {e}", self.out.display())))?;
         let mut reports = Reports { targets: Vec::new() };
         for t in targets {
-            let r = homearm_cli::fuzz::run(t, self.iterations, self.seed, repo, &self.out)
+            let limits = homearm_cli::fuzz::Limits {
+                input_ms: self.input_limit_ms,
+                rss_mb: self.rss_limit_mb,
+            };
+            let r = homearm_cli::fuzz::run(t, self.iterations, self.seed, repo, &self.out, limits)
                 .map_err(|e| Failure::Failed(e.to_string()))?;
             reports.targets.push(r);
         }

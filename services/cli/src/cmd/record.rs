@@ -48,6 +48,11 @@ impl Record {
         })
         .map_err(|e| match e {
             homearm_cli::recording::RecordingError::Topics(i) => Failure::Input(i),
+            homearm_cli::recording::RecordingError::Full { ref summary, .. } => {
+                // What was recorded is in the file: said as on success, then the error.
+                print_report(summary.as_ref(), json);
+                Failure::Failed(e.to_string())
+            }
             e => Failure::Failed(e.to_string()),
         })?;
         print_report(&summary, json);
