@@ -29,6 +29,8 @@ use crate::system::System;
 /// What can be killed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Victim {
+    /// Nobody: the baseline (the pick and the next one undisturbed).
+    Nobody,
     Sim,
     Perception,
     GraspIk,
@@ -37,7 +39,8 @@ pub enum Victim {
 }
 
 impl Victim {
-    pub const ALL: [Victim; 5] = [
+    pub const ALL: [Victim; 6] = [
+        Victim::Nobody,
         Victim::Sim,
         Victim::Perception,
         Victim::GraspIk,
@@ -47,6 +50,7 @@ impl Victim {
 
     pub fn name(self) -> &'static str {
         match self {
+            Victim::Nobody => "none",
             Victim::Sim => "sim",
             Victim::Perception => "perception",
             Victim::GraspIk => "grasp-ik",
@@ -65,7 +69,7 @@ pub fn parse_victims(s: &str) -> Result<Vec<Victim>, InputError> {
             .find(|v| v.name() == part.trim())
             .ok_or_else(|| {
                 InputError(format!(
-                    "--victims: '{part}' is not a victim; accepted sim, perception, grasp-ik, planner, supervisor"
+                    "--victims: '{part}' is not a victim; accepted none (the baseline), sim, perception, grasp-ik, planner, supervisor"
                 ))
             })?;
         if out.contains(&v) {
@@ -162,7 +166,8 @@ pub struct ChaosReport {
     /// Every victim but the supervisor (whose time includes starting the system again).
     pub whole_again_ms: Spread,
     pub by_victim: BTreeMap<&'static str, VictimReport>,
-    /// Picks that succeeded, of those whose victim was not the sim during a move.
+    /// Picks that succeeded, of those where the sim did not die during a move (killed itself,
+    /// or with the supervisor, during execute or approach).
     pub success_rate_not_sim_moving: Option<f64>,
     pub restart_to_outcome_ms: Spread,
     pub runs: Vec<ChaosRun>,
@@ -216,14 +221,17 @@ fn check_options(system: &System, o: &Options) -> Result<(), LifecycleError> {
     Ok(())
 }
 
-/// One pick on a freshly started system on scene `seed`, with `victim` killed `delay` into
-/// `stage`; then the next pick undisturbed, and the system stopped.
+/// The aim of one run: the victim, the stage and how far into it.
+type Aim = (Victim, &'static str, Duration);
+
+/// One pick on a freshly started system on scene `seed`, with the victim killed as `aim` says;
+/// then the next pick undisturbed, and the system stopped (whatever happened before).
 fn chaos_pick(
     system: &System,
     config_dir: &Path,
     o: &Options,
     seed: u64,
-    (victim, stage, delay): (Victim, &'static str, Duration),
+    aim: Aim,
 ) -> Result<ChaosRun, LifecycleError> {
     let scene = homearm_scene::generate(seed, o.objects).map_err(|e| InputError(e.to_string()))?;
     let scene_file = system.state_dir.join("bench-chaos-scene.toml");
@@ -231,7 +239,32 @@ fn chaos_pick(
         .map_err(|e| LifecycleError::Failed(format!("{}: {e}", scene_file.display())))?;
     let sys = crate::system::with_scene(system, &scene_file).map_err(LifecycleError::Input)?;
     up_detached(&sys, Duration::from_secs(30))?;
-    let watch = Watch::new(&sys).map_err(|e| LifecycleError::Failed(e.to_string()))?;
+    let run = Watch::new(&sys)
+        .map_err(|e| LifecycleError::Failed(e.to_string()))
+        .and_then(|watch| disturbed_pick(&sys, config_dir, o, aim, &watch));
+    down(&sys, Duration::from_secs(10))?;
+    let (mut run, done) = run?;
+    if run.hang {
+        // A hung pick: give it the system's absence to notice, then leave its thread.
+        let _ = done.recv_timeout(Duration::from_secs(30));
+    }
+    (run.orphans, run.files_left) = leftovers(&sys);
+    run.scene_seed = seed;
+    Ok(run)
+}
+
+/// A pick's result from its thread: its report, or the error that ended it.
+type PickDone = std::sync::mpsc::Receiver<Result<crate::pick::PickReport, String>>;
+
+/// Runs the pick on a thread, kills the victim at the aimed stage, watches the system become
+/// whole again, waits for the pick (a hang past the limit), then runs the next pick.
+fn disturbed_pick(
+    sys: &System,
+    config_dir: &Path,
+    o: &Options,
+    (victim, stage, delay): Aim,
+    watch: &Watch,
+) -> Result<(ChaosRun, PickDone), LifecycleError> {
     let options = |stages| PickOptions {
         target: TargetChoice::Nearest,
         deadline: o.deadline,
@@ -246,63 +279,59 @@ fn chaos_pick(
     std::thread::spawn(move || {
         let _ = done_tx.send(pick(&sys2, &dir2, &opts).map_err(|e| e.to_string()));
     });
-    let sim_before = victim_pid(&sys, Victim::Sim, 0);
-    let before = status(&sys).services;
+    let sim_before = victim_pid(sys, Victim::Sim, 0);
+    let before = status(sys).services;
     let services_before: Vec<u32> = before.iter().filter_map(|s| s.pid).collect();
-    let killed = kill_at_stage(&sys, victim, stage, delay, &stages);
-    let killed_name = killed.and_then(|k| before.iter().find(|s| s.pid == Some(k.1)).map(|s| s.name.clone()));
+    let killed = kill_at_stage(sys, victim, stage, delay, &stages);
     let mut seen = AfterKill::default();
     if let Some((_, pid, at_ns)) = killed {
         // The processes whose heartbeats do not count: the one killed, and with the
         // supervisor every service it ran.
         let mut gone = vec![pid];
         if victim == Victim::Supervisor {
-            restart_after_supervisor(&sys, &services_before)?;
+            restart_after_supervisor(sys, &services_before)?;
             gone.extend(&services_before);
         }
-        seen = watch.after_kill(&sys, &gone, sim_before, at_ns, Duration::from_secs(10));
+        seen = watch.after_kill(sys, &gone, sim_before, at_ns, Duration::from_secs(10));
     }
-    let left = o.pick_limit.saturating_sub(started.elapsed());
-    let report = match done.recv_timeout(left) {
-        Ok(r) => Some(r.map_err(LifecycleError::Failed)?),
-        Err(_) => None,
-    };
-    let next = match &report {
-        Some(_) => {
-            Some(pick(&sys, config_dir, &options(None)).map_err(|e| LifecycleError::Failed(e.to_string()))?)
-        }
-        None => None,
-    };
-    let restart_to_outcome_ms = report
-        .as_ref()
-        .and_then(|r| Some((r.sim_restart_seen_ns?, seen.first_new_sim_ns?)))
-        .map(|(seen, first)| seen.saturating_sub(first) as f64 / 1e6);
-    drop(watch);
-    down(&sys, Duration::from_secs(10))?;
-    if report.is_none() {
-        // A hung pick: give it the system's absence to notice, then leave its thread.
-        let _ = done.recv_timeout(Duration::from_secs(30));
-    }
-    let (orphans, files_left) = leftovers(&sys);
-    Ok(ChaosRun {
-        scene_seed: seed,
+    let report = done
+        .recv_timeout(o.pick_limit.saturating_sub(started.elapsed()))
+        .ok();
+    let next = report.is_some().then(|| pick(sys, config_dir, &options(None)));
+    let killed_name = killed.and_then(|k| before.iter().find(|s| s.pid == Some(k.1)).map(|s| s.name.clone()));
+    let ok = report.as_ref().and_then(|r| r.as_ref().ok());
+    let run = ChaosRun {
+        scene_seed: 0,
         victim: victim.name(),
         aimed_stage: stage,
         killed_stage: killed.map(|k| k.0),
         killed_pid: killed.map(|k| k.1),
-        outcome: report.as_ref().map_or("Hang", |r| r.outcome.name()),
-        detail: report.as_ref().map_or(String::new(), |r| r.detail.clone()),
+        outcome: match &report {
+            None => "Hang",
+            Some(Err(_)) => "Error",
+            Some(Ok(r)) => r.outcome.name(),
+        },
+        detail: match &report {
+            None => String::new(),
+            Some(Err(e)) => e.clone(),
+            Some(Ok(r)) => r.detail.clone(),
+        },
         whole_again_ms: seen.whole_again_ms,
         restarted_uptime_ms: killed_name
             .and_then(|n| seen.fresh.get(&n))
             .map(|f| f.1 as f64 / 1e6),
         hang: report.is_none(),
-        restart_to_outcome_ms,
-        next_pick: next.as_ref().map(|r| r.outcome.name()),
-        next_pick_detail: next.map(|r| r.detail),
-        orphans,
-        files_left,
-    })
+        restart_to_outcome_ms: ok
+            .and_then(|r| Some((r.sim_restart_seen_ns?, seen.first_new_sim_ns?)))
+            .map(|(seen, first)| seen.saturating_sub(first) as f64 / 1e6),
+        next_pick: next
+            .as_ref()
+            .map(|r| r.as_ref().map_or("Error", |r| r.outcome.name())),
+        next_pick_detail: next.map(|r| r.map_or_else(|e| e.to_string(), |r| r.detail)),
+        orphans: 0,
+        files_left: 0,
+    };
+    Ok((run, done))
 }
 
 /// Waits for the pick to enter `stage`, waits `delay` more, and kills the victim: the stage it
@@ -335,8 +364,10 @@ fn kill_at_stage(
 /// The pid of the victim: the service of that name (a planner: one of the pool members, chosen
 /// by `pick`), or the supervisor.
 fn victim_pid(sys: &System, victim: Victim, pick: usize) -> Option<u32> {
-    if victim == Victim::Supervisor {
-        return running_supervisor(sys);
+    match victim {
+        Victim::Nobody => return None,
+        Victim::Supervisor => return running_supervisor(sys),
+        _ => {}
     }
     let st = status(sys);
     let names: Vec<_> = st
@@ -484,10 +515,11 @@ fn summarise(o: &Options, runs: Vec<ChaosRun>) -> ChaosReport {
         .filter(|r| r.victim != Victim::Supervisor.name())
         .filter_map(|r| r.whole_again_ms)
         .collect();
-    let counted: Vec<&ChaosRun> = runs
-        .iter()
-        .filter(|r| !(r.victim == "sim" && matches!(r.killed_stage, Some("execute" | "approach"))))
-        .collect();
+    // The sim dies in a move when it is the victim, or the supervisor is (it takes the sim).
+    let sim_moving = |r: &ChaosRun| {
+        matches!(r.victim, "sim" | "supervisor") && matches!(r.killed_stage, Some("execute" | "approach"))
+    };
+    let counted: Vec<&ChaosRun> = runs.iter().filter(|r| !sim_moving(r)).collect();
     let ok = counted
         .iter()
         .filter(|r| r.outcome == PickOutcome::Success.name())

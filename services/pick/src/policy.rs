@@ -385,9 +385,10 @@ impl Pick {
     /// queued): the sim is there to take a command. A restarted sim is seen here, at rest, and
     /// its first move goes to it.
     async fn sim_ready(&self) -> Step<()> {
-        let since = self.now().saturating_sub(FRESH_JOINTS_NS);
+        // Fresh: stamped at most FRESH_JOINTS_NS before it was received (the wait's input time).
+        let io = &self.io;
         self.wait(Kind::Joints as u32, ANSWER_WAIT_NS, |i| match i {
-            Input::Joints(s) if s.header.stamp_ns >= since => Some(()),
+            Input::Joints(s) if s.header.stamp_ns + FRESH_JOINTS_NS >= io.now() => Some(()),
             _ => None,
         })
         .await
