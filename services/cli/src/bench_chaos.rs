@@ -121,8 +121,9 @@ impl Spread {
 pub struct ChaosRun {
     pub scene_seed: u64,
     pub victim: &'static str,
-    /// The stage the kill was aimed at, and the stage the pick was in when it came (`null`: the
-    /// pick ended before the aimed stage, nothing was killed).
+    /// The stage the kill was aimed at, and the stage the pick was in when it came (one of the
+    /// pick's stages or "ready", the move to ready; `null`: the pick ended before the aimed
+    /// stage, nothing was killed).
     pub aimed_stage: &'static str,
     pub killed_stage: Option<&'static str>,
     pub killed_pid: Option<u32>,
@@ -167,7 +168,7 @@ pub struct ChaosReport {
     pub whole_again_ms: Spread,
     pub by_victim: BTreeMap<&'static str, VictimReport>,
     /// Picks that succeeded, of those where the sim did not die during a move (killed itself,
-    /// or with the supervisor, during execute or approach).
+    /// or with the supervisor, during execute, approach or the move to ready).
     pub success_rate_not_sim_moving: Option<f64>,
     pub restart_to_outcome_ms: Spread,
     pub runs: Vec<ChaosRun>,
@@ -517,7 +518,8 @@ fn summarise(o: &Options, runs: Vec<ChaosRun>) -> ChaosReport {
         .collect();
     // The sim dies in a move when it is the victim, or the supervisor is (it takes the sim).
     let sim_moving = |r: &ChaosRun| {
-        matches!(r.victim, "sim" | "supervisor") && matches!(r.killed_stage, Some("execute" | "approach"))
+        matches!(r.victim, "sim" | "supervisor")
+            && matches!(r.killed_stage, Some("execute" | "approach" | "ready"))
     };
     let counted: Vec<&ChaosRun> = runs.iter().filter(|r| !sim_moving(r)).collect();
     let ok = counted

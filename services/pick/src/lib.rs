@@ -15,7 +15,7 @@ pub mod replay;
 mod report;
 
 pub use io::{Command, Event, Input, Kind, OUTPUT_TOPICS, Restart, Wants, input_topic};
-pub use policy::{PickModel, PickPolicy, PickStart};
+pub use policy::{PickModel, PickPolicy, PickStart, READY_STAGE};
 pub use report::{
     BadOption, ModelError, NoTarget, PickOutcome, PickReport, STAGES, TargetChoice, arm_name, parse_arm,
     select_targets,

@@ -53,6 +53,8 @@ const MAX_CANDIDATES: usize = 5;
 const STEEP_TOL_DEG: f64 = 0.5;
 /// Time allowed for messages that should come at once (a grasp answer, a fresh estimate), ns.
 const ANSWER_WAIT_NS: u64 = 5_000_000_000;
+/// The stage name while the arm goes to ready (not one of [`crate::STAGES`]: not timed).
+pub const READY_STAGE: &str = "ready";
 /// A joint state at most this old says the sim is running (it publishes at 1 kHz), ns.
 const FRESH_JOINTS_NS: u64 = 5_000_000;
 /// Time allowed for the hand to open or close, ns, and how often an open command is repeated.
@@ -172,8 +174,9 @@ impl PickPolicy {
         self.report.is_none().then(|| self.io.wants()).flatten()
     }
 
-    /// The stage the pick is in (one of [`crate::STAGES`], "" before the first), for tools
-    /// that act at a stage (the chaos bench kills a service then).
+    /// The stage the pick is in (one of [`crate::STAGES`], or [`READY_STAGE`] while the arm
+    /// goes to ready; "" before the first), for tools that act at a stage (the chaos bench
+    /// kills a service then).
     pub fn stage(&self) -> &'static str {
         self.io.stage()
     }
@@ -768,6 +771,8 @@ fn arm_chain(model: &PickModel, group: Group) -> Result<(homearm_urdf::Chain, Ve
 /// around an object, which is in the planner's world) it backs off along the tool's axis as far
 /// as it can, up to 6 cm, and the pool plans the way back.
 async fn go_ready(p: &mut Pick, outcome: PickOutcome) -> Step<()> {
+    // Not a timed stage, but a move: a tool watching the stages sees it.
+    p.io.set_stage(READY_STAGE);
     let ready = p.named("wing", outcome)?;
     let hang = p.named("hang", outcome)?;
     let here = p.arm_q().await?;
