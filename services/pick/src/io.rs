@@ -225,7 +225,8 @@ struct Exchange {
     moving: bool,
     /// Restarts of the sim taken in stride (at rest).
     restarts_at_rest: u32,
-    /// The stage the pick is in (one of [`crate::STAGES`]; "" before the first).
+    /// The stage the pick is in (one of [`crate::STAGES`] or [`crate::READY_STAGE`]; "" before
+    /// the first).
     stage: &'static str,
 }
 
