@@ -281,32 +281,29 @@ fn disturbed_pick(
         let _ = done_tx.send(pick(&sys2, &dir2, &opts).map_err(|e| e.to_string()));
     });
     let sim_before = victim_pid(sys, Victim::Sim, 0);
-    let before = status(sys).services;
-    let services_before: Vec<u32> = before.iter().filter_map(|s| s.pid).collect();
     let killed = kill_at_stage(sys, victim, stage, delay, &stages);
     let mut seen = AfterKill::default();
-    if let Some((_, pid, at_ns)) = killed {
+    if let Some(k) = &killed {
         // The processes whose heartbeats do not count: the one killed, and with the
         // supervisor every service it ran.
-        let mut gone = vec![pid];
+        let mut gone = vec![k.pid];
         if victim == Victim::Supervisor {
-            restart_after_supervisor(sys, &services_before)?;
-            gone.extend(&services_before);
+            restart_after_supervisor(sys, &k.services)?;
+            gone.extend(&k.services);
         }
-        seen = watch.after_kill(sys, &gone, sim_before, at_ns, Duration::from_secs(10));
+        seen = watch.after_kill(sys, &gone, sim_before, k.at_ns, Duration::from_secs(10));
     }
     let report = done
         .recv_timeout(o.pick_limit.saturating_sub(started.elapsed()))
         .ok();
     let next = report.is_some().then(|| pick(sys, config_dir, &options(None)));
-    let killed_name = killed.and_then(|k| before.iter().find(|s| s.pid == Some(k.1)).map(|s| s.name.clone()));
     let ok = report.as_ref().and_then(|r| r.as_ref().ok());
     let run = ChaosRun {
         scene_seed: 0,
         victim: victim.name(),
         aimed_stage: stage,
-        killed_stage: killed.map(|k| k.0),
-        killed_pid: killed.map(|k| k.1),
+        killed_stage: killed.as_ref().map(|k| k.stage),
+        killed_pid: killed.as_ref().map(|k| k.pid),
         outcome: match &report {
             None => "Hang",
             Some(Err(_)) => "Error",
@@ -318,8 +315,9 @@ fn disturbed_pick(
             Some(Ok(r)) => r.detail.clone(),
         },
         whole_again_ms: seen.whole_again_ms,
-        restarted_uptime_ms: killed_name
-            .and_then(|n| seen.fresh.get(&n))
+        restarted_uptime_ms: killed
+            .as_ref()
+            .and_then(|k| seen.fresh.get(k.name.as_ref()?))
             .map(|f| f.1 as f64 / 1e6),
         hang: report.is_none(),
         restart_to_outcome_ms: ok
@@ -335,16 +333,26 @@ fn disturbed_pick(
     Ok((run, done))
 }
 
-/// Waits for the pick to enter `stage`, waits `delay` more, and kills the victim: the stage it
-/// came in, the pid killed and when (monotonic ns). `None` when the pick ended first (or the
-/// victim was not running).
+/// A kill: the stage it came in, the pid killed, its service's name (none for the
+/// supervisor), when (monotonic ns), and the pids of every service just before.
+#[derive(Debug, Clone)]
+struct Kill {
+    stage: &'static str,
+    pid: u32,
+    name: Option<String>,
+    at_ns: u64,
+    services: Vec<u32>,
+}
+
+/// Waits for the pick to enter `stage`, waits `delay` more, and kills the victim. `None` when
+/// the pick ended first (or the victim was not running).
 fn kill_at_stage(
     sys: &System,
     victim: Victim,
     stage: &'static str,
     delay: Duration,
     stages: &Receiver<&'static str>,
-) -> Option<(&'static str, u32, u64)> {
+) -> Option<Kill> {
     let mut now_in = "";
     while now_in != stage {
         match stages.recv_timeout(Duration::from_millis(50)) {
@@ -357,9 +365,20 @@ fn kill_at_stage(
     while let Ok(s) = stages.try_recv() {
         now_in = s;
     }
+    // A pool member's pid changes with every race it loses: the status of now.
+    let services = status(sys).services;
     let pid = victim_pid(sys, victim, delay.as_nanos() as usize)?;
     signal(pid, libc::SIGKILL);
-    Some((now_in, pid, monotonic_ns()))
+    Some(Kill {
+        stage: now_in,
+        pid,
+        name: services
+            .iter()
+            .find(|s| s.pid == Some(pid))
+            .map(|s| s.name.clone()),
+        at_ns: monotonic_ns(),
+        services: services.iter().filter_map(|s| s.pid).collect(),
+    })
 }
 
 /// The pid of the victim: the service of that name (a planner: one of the pool members, chosen
