@@ -142,14 +142,28 @@ fn up_kill_restart_down_leaves_no_residue() {
             "{v}"
         );
     }
+    // Every service gets a warm spare once it runs: a process of its own, waiting.
+    let v = wait_for("a warm spare of every service", WATCHDOG, || {
+        let v = status(&system);
+        // ... but the one never restarted, which needs none.
+        let all = v["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| (s["spare_pid"].is_u64() && s["spare_ready"] == true) == (s["name"] != "once"));
+        all.then_some(v)
+    });
+    let spare_pid = service(&v, "talker")["spare_pid"].as_u64().unwrap();
+    assert!(Path::new(&format!("/proc/{spare_pid}")).exists());
+    assert_ne!(spare_pid, talker_pid);
     let dropped_before = service(&v, "listener")["dropped_invalid"].as_u64().unwrap();
 
-    // kill -9 the talker: restarted with a new pid; the listener is not restarted and keeps
-    // receiving from the new talker.
+    // kill -9 the talker: its spare takes over (restarted, with the spare's pid), and a new spare
+    // follows; the listener is not restarted and keeps receiving from the new talker.
     // SAFETY: kill(2) on a pid this test started through the supervisor.
     unsafe { libc::kill(talker_pid as i32, libc::SIGKILL) };
     wait_for(
-        "the talker restarted and the listener hearing it",
+        "the talker's spare promoted and the listener hearing it",
         WATCHDOG,
         || {
             let v = status(&system);
@@ -157,13 +171,33 @@ fn up_kill_restart_down_leaves_no_residue() {
             let l = service(&v, "listener");
             (t["restarts"] == 1
                 && t["alive"] == true
-                && t["pid"].as_u64() != Some(talker_pid)
+                && t["pid"].as_u64() == Some(spare_pid)
+                && t["spare_pid"].as_u64().is_some_and(|p| p != spare_pid)
                 && l["pid"].as_u64() == Some(listener_pid)
                 && l["restarts"] == 0
                 && l["dropped_invalid"].as_u64().unwrap() > dropped_before + 2)
                 .then_some(())
         },
     );
+    // A spare that dies while waiting is replaced; the service it stands beside carries on.
+    let v = status(&system);
+    let listener_spare = service(&v, "listener")["spare_pid"].as_u64().unwrap();
+    // SAFETY: as above.
+    unsafe { libc::kill(listener_spare as i32, libc::SIGKILL) };
+    let v = wait_for("the listener's spare replaced", WATCHDOG, || {
+        let v = status(&system);
+        let l = service(&v, "listener");
+        (l["spare_pid"].as_u64().is_some_and(|p| p != listener_spare)
+            && l["pid"].as_u64() == Some(listener_pid)
+            && l["restarts"] == 0)
+            .then_some(v)
+    });
+    let spares: Vec<u64> = v["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|s| s["spare_pid"].as_u64())
+        .collect();
 
     // kill -9 the one that is never restarted: it stays dead, its node is left behind.
     let v = status(&system);
@@ -186,6 +220,13 @@ fn up_kill_restart_down_leaves_no_residue() {
     assert_eq!(down["was_running"], true);
     assert_eq!(down["residue"], serde_json::json!([]));
     assert_eq!(residue(&prefix), Vec::<String>::new());
+    // The spares went with the system (reaped by the supervisor: no process, not even a zombie).
+    for p in spares {
+        assert!(
+            !Path::new(&format!("/proc/{p}")).exists(),
+            "spare {p} outlived down"
+        );
+    }
     let v = status(&system);
     assert_eq!(v["running"], false);
     assert_eq!(v["services"], serde_json::json!([]));

@@ -15,10 +15,15 @@ fn status(system: &str) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// Whether the pool has its `n` members alive, each with its warm spare waiting (the steady
+/// state: no spare loading beside the race).
 fn all_alive(system: &str, n: usize) -> bool {
     let s = status(system);
     let services = s["services"].as_array().cloned().unwrap_or_default();
-    services.len() == n && services.iter().all(|v| v["alive"] == true)
+    services.len() == n
+        && services
+            .iter()
+            .all(|v| v["alive"] == true && v["spare_ready"] == true)
 }
 
 /// Each service's pid, by name.

@@ -239,6 +239,7 @@ fn chaos_pick(
     homearm_supervisor::os::write_atomic(&scene_file, scene.to_toml().as_bytes())
         .map_err(|e| LifecycleError::Failed(format!("{}: {e}", scene_file.display())))?;
     let sys = crate::system::with_scene(system, &scene_file).map_err(LifecycleError::Input)?;
+    // Returns in the steady state a kill meets on a system that has run a while: spares waiting.
     up_detached(&sys, Duration::from_secs(30))?;
     let run = Watch::new(&sys)
         .map_err(|e| LifecycleError::Failed(e.to_string()))

@@ -72,7 +72,8 @@ pub fn up_foreground(system: System) -> Result<(), LifecycleError> {
     )))
 }
 
-/// Starts the supervisor in the background and returns once every service is alive.
+/// Starts the supervisor in the background and returns once every service is alive and its warm
+/// spare (where it gets one) waits loaded.
 pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleError> {
     refuse_second(system)?;
     let failed = |e: std::io::Error| LifecycleError::Failed(format!("{}: {e}", system.state_dir.display()));
@@ -101,6 +102,9 @@ pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleE
             && st.supervisor_pid == pid
             && st.services.iter().all(|s| s.alive)
         {
+            // Ready as after a while: the spares loaded too, so the first pick or plan does not
+            // share the machine with their start.
+            wait_warm(system, wait.saturating_sub(t0.elapsed()))?;
             return Ok(status(system));
         }
         if !pid_alive(pid) {
@@ -112,6 +116,40 @@ pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleE
         if t0.elapsed() > wait {
             return Err(LifecycleError::Failed(format!(
                 "not every service was alive after {} ms; see `homearm status` and {}",
+                wait.as_millis(),
+                system.state_dir.join("logs").display()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Waits until every service that gets a warm spare has one loaded and waiting (the system in
+/// its steady state); at once when the system keeps none.
+pub fn wait_warm(system: &System, wait: Duration) -> Result<(), LifecycleError> {
+    use homearm_supervisor::system::RestartPolicy;
+    if !system.config.supervisor.warm_spares {
+        return Ok(());
+    }
+    let spared: Vec<&str> = system
+        .instances
+        .iter()
+        .filter(|i| i.restart != RestartPolicy::Never)
+        .map(|i| i.name.as_str())
+        .collect();
+    let t0 = Instant::now();
+    loop {
+        let warm = read_state(&system.state_dir).is_some_and(|st| {
+            st.services
+                .iter()
+                .all(|s| s.spare_ready || !spared.contains(&s.name.as_str()))
+        });
+        if warm {
+            return Ok(());
+        }
+        if t0.elapsed() > wait {
+            return Err(LifecycleError::Failed(format!(
+                "not every service had a warm spare after {} ms; see `homearm status` and {}",
                 wait.as_millis(),
                 system.state_dir.join("logs").display()
             )));
@@ -161,10 +199,11 @@ pub fn down(system: &System, timeout: Duration) -> Result<Down, LifecycleError> 
         }
     }
     // Children of a supervisor that died by SIGKILL get SIGTERM by PDEATHSIG; make sure.
-    for p in state
-        .iter()
-        .flat_map(|st| st.services.iter().filter_map(|s| s.pid))
-    {
+    for p in state.iter().flat_map(|st| {
+        st.services
+            .iter()
+            .flat_map(|s| s.pid.into_iter().chain(s.spare_pid))
+    }) {
         if pid_alive(p) {
             signal(p, libc::SIGKILL);
             killed.push(p);
@@ -195,6 +234,10 @@ pub struct ServiceStatus {
     pub last_heartbeat_ms_ago: Option<u64>,
     pub dropped_invalid: u64,
     pub last_exit: Option<String>,
+    /// The warm spare that takes over when this one dies, if one runs.
+    pub spare_pid: Option<u32>,
+    /// Whether that spare is loaded and waiting (else it is still starting).
+    pub spare_ready: bool,
 }
 
 /// `homearm status`.
@@ -227,6 +270,8 @@ pub fn status(system: &System) -> Status {
             last_heartbeat_ms_ago: s.last_heartbeat_unix_ms.map(|t| now.saturating_sub(t)),
             dropped_invalid: s.dropped_invalid,
             last_exit: s.last_exit.clone(),
+            spare_pid: s.spare_pid,
+            spare_ready: s.spare_ready,
         })
         .collect();
     Status {
@@ -246,14 +291,25 @@ impl std::fmt::Display for Status {
             return writeln!(f, "homearm (prefix \"{}\") is not running", self.prefix);
         };
         writeln!(f, "homearm (prefix \"{}\") supervisor pid {pid}", self.prefix)?;
-        let row = |f: &mut std::fmt::Formatter<'_>, cells: [&str; 6]| {
+        let row = |f: &mut std::fmt::Formatter<'_>, cells: [&str; 7]| {
             writeln!(
                 f,
-                "{:24} {:>8} {:>6} {:>9} {:>12} {:>8}",
-                cells[0], cells[1], cells[2], cells[3], cells[4], cells[5]
+                "{:24} {:>8} {:>6} {:>9} {:>12} {:>8} {:>8}",
+                cells[0], cells[1], cells[2], cells[3], cells[4], cells[5], cells[6]
             )
         };
-        row(f, ["service", "pid", "alive", "restarts", "heartbeat", "invalid"])?;
+        row(
+            f,
+            [
+                "service",
+                "pid",
+                "alive",
+                "restarts",
+                "heartbeat",
+                "invalid",
+                "spare",
+            ],
+        )?;
         for s in &self.services {
             let heartbeat = s
                 .last_heartbeat_ms_ago
@@ -269,6 +325,11 @@ impl std::fmt::Display for Status {
                     &s.restarts.to_string(),
                     &heartbeat,
                     &s.dropped_invalid.to_string(),
+                    &match (s.spare_pid, s.spare_ready) {
+                        (Some(p), true) => p.to_string(),
+                        (Some(p), false) => format!("{p}..."),
+                        (None, _) => "-".into(),
+                    },
                 ],
             )?;
         }

@@ -10,6 +10,7 @@ use homearm_ipc_types::Source;
 use homearm_ipc_types::grasp::{GraspRequest, IkGoals};
 use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::sim::JointState;
+use homearm_runtime::standby::Standby;
 use homearm_runtime::{
     Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, ServiceResult, run_loop, service_exit,
 };
@@ -41,11 +42,17 @@ fn run(args: Args) -> ServiceResult {
     let mut logic = homearm_grasp_ik::replay::GraspReplay::new(grasper, scene)?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "grasp-ik".into());
-    let rt = Runtime::new(&ipc, &name, Source::GraspIk, 0)?;
+    let mut rt = Runtime::new(&ipc, &name, Source::GraspIk, 0)?;
     let requests = rt.subscriber::<GraspRequest>(&rt.names.grasp_request())?;
     let states = rt.subscriber::<JointState>(&rt.names.joint_state())?;
     let scenes = rt.subscriber::<SceneEstimate>(&rt.names.scene_estimate())?;
     let goals = rt.publisher::<IkGoals>(&rt.names.ik_goals())?;
+    // A warm spare waits here, loaded and connected, until the supervisor needs it; it answers
+    // the requests its dead predecessor may not have.
+    match rt.await_promotion()? {
+        Standby::Dismissed => return Ok(()),
+        s => requests.skip_stamped_until(s.after_ns()),
+    }
     run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;

@@ -10,6 +10,7 @@ use homearm_ipc_types::perception::{ObstacleMesh, SceneEstimate};
 use homearm_ipc_types::sim::{DepthFrame, Detections, JointState};
 use homearm_perception::service::{CameraKinematics, Outputs, PerceptionService};
 use homearm_perception::settings::PerceptionSettings;
+use homearm_runtime::standby::Standby;
 use homearm_runtime::{
     Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Publisher, Runtime, ServiceResult, run_loop, service_exit,
 };
@@ -45,13 +46,23 @@ fn run(args: Args) -> ServiceResult {
     let mut logic = PerceptionService::new(settings, kinematics);
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "perception".into());
-    let rt = Runtime::new(&ipc, &name, Source::Perception, 0)?;
+    let mut rt = Runtime::new(&ipc, &name, Source::Perception, 0)?;
     let depth = rt.subscriber::<DepthFrame>(&rt.names.depth_frame())?;
     let detections = rt.subscriber::<Detections>(&rt.names.detections())?;
     let joints = rt.subscriber::<JointState>(&rt.names.joint_state())?;
     let grasps = rt.subscriber::<GraspRequest>(&rt.names.grasp_request())?;
     let scenes = rt.publisher::<SceneEstimate>(&rt.names.scene_estimate())?;
     let meshes = rt.publisher::<ObstacleMesh>(&rt.names.obstacle_mesh())?;
+    // A warm spare waits here, loaded and connected, until the supervisor needs it; it estimates
+    // from the frames its dead predecessor may not have seen (the joint states and grasp
+    // requests it keeps all: they are state).
+    match rt.await_promotion()? {
+        Standby::Dismissed => return Ok(()),
+        s => {
+            depth.skip_stamped_until(s.after_ns());
+            detections.skip_stamped_until(s.after_ns());
+        }
+    }
     run_loop(
         &rt,
         &[&depth, &detections, &grasps],

@@ -11,6 +11,7 @@ use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult};
 use homearm_planner::PlannerSettings;
 use homearm_planner::member::PoolMember;
+use homearm_runtime::standby::Standby;
 use homearm_runtime::{
     Control, ENV_SERVICE_NAME, IpcConfig, LoopMode, Runtime, ServiceResult, run_loop, service_exit,
 };
@@ -44,12 +45,18 @@ fn run(args: Args) -> ServiceResult {
     let mut member = PoolMember::new(robot, settings, scene, &args.seed, &homearm_urdf::cache_dir())?;
     let ipc = IpcConfig::from_env("homearm");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| format!("planner-{}", args.seed));
-    let rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index)?;
-    // The supervisor's race judge learns from this which races make this member a loser.
-    rt.announce_answers_planners(member.answers_mask())?;
+    let mut rt = Runtime::new(&ipc, &name, Source::Planner, member.seed_index)?;
     let requests = rt.subscriber::<PlanRequest>(&rt.names.plan_request())?;
     let scenes = rt.subscriber::<SceneEstimate>(&rt.names.scene_estimate())?;
     let results = rt.publisher::<PlanResult>(&rt.names.plan_result())?;
+    // A warm spare waits here, loaded and connected, until the supervisor needs it; it answers
+    // the requests its dead predecessor may not have (the scenes it keeps all).
+    match rt.await_promotion()? {
+        Standby::Dismissed => return Ok(()),
+        s => requests.skip_stamped_until(s.after_ns()),
+    }
+    // The supervisor's race judge learns from this which races make this member a loser.
+    rt.announce_answers_planners(member.answers_mask())?;
     run_loop(&rt, &[&requests], None, LoopMode::WaitSet, |_| {
         let mut pending = Vec::new();
         requests.receive(|r| pending.push(*r))?;

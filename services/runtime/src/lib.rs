@@ -14,6 +14,7 @@ mod error;
 mod ports;
 mod runloop;
 mod scheduling;
+pub mod standby;
 
 pub use clock::{Clock, monotonic_ns};
 pub use config::{
@@ -92,6 +93,7 @@ pub struct Runtime {
     pub service_name: String,
     counters: Arc<Counters>,
     heartbeat: Publisher<Heartbeat>,
+    /// When this process started to serve (its node was created, or it was promoted).
     started_ns: u64,
     last_heartbeat_ns: AtomicU64,
     answers_planners: AtomicU32,
@@ -138,6 +140,15 @@ impl Runtime {
 
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node
+    }
+
+    /// In a warm spare of the supervisor's, waits (node and ports ready, no heartbeat sent) until
+    /// promoted or dismissed (then end quietly); see [`standby`]. Returns at once in a process
+    /// started to run. The uptime in heartbeats counts from the promotion.
+    pub fn await_promotion(&mut self) -> Result<standby::Standby, RuntimeError> {
+        let s = standby::await_promotion()?;
+        self.started_ns = self.clock.now_ns();
+        Ok(s)
     }
 
     /// A publisher of `T` on `service` (a name from [`Runtime::names`]).

@@ -287,6 +287,8 @@ pub struct Subscriber<T: Payload> {
     listener: Listener<ipc::Service>,
     counters: Arc<Counters>,
     last_invalid: std::cell::RefCell<Option<homearm_ipc_types::ValidationError>>,
+    /// Messages stamped up to this are consumed unseen (see [`Subscriber::skip_stamped_until`]).
+    skip_until_ns: Cell<u64>,
 }
 
 impl<T: Payload> Subscriber<T> {
@@ -314,7 +316,30 @@ impl<T: Payload> Subscriber<T> {
             listener,
             counters,
             last_invalid: std::cell::RefCell::new(None),
+            skip_until_ns: Cell::new(0),
         })
+    }
+
+    /// From now on, messages sent (header stamp) at or before `ns` are consumed without being
+    /// handed over: a promoted warm spare leaves what its predecessor handled (see
+    /// [`crate::standby`]). 0 skips nothing.
+    pub fn skip_stamped_until(&self, ns: u64) {
+        self.skip_until_ns.set(ns);
+    }
+
+    /// The next queued sample not skipped by [`Subscriber::skip_stamped_until`].
+    fn next(&self) -> Result<Option<iceoryx2::sample::Sample<ipc::Service, T, ()>>, RuntimeError> {
+        loop {
+            let sample = self.subscriber.receive().map_err(|e| RuntimeError::Transfer {
+                service: self.service.clone(),
+                message: format!("receive failed: {e:?}"),
+            })?;
+            let Some(sample) = sample else { return Ok(None) };
+            self.counters.messages_in.fetch_add(1, Ordering::Relaxed);
+            if sample.payload().header().stamp_ns > self.skip_until_ns.get() {
+                return Ok(Some(sample));
+            }
+        }
     }
 
     pub fn service(&self) -> &str {
@@ -340,13 +365,7 @@ impl<T: Payload> Subscriber<T> {
     /// returns how many were valid. Invalid ones are counted and skipped.
     pub fn receive(&self, mut f: impl FnMut(&T)) -> Result<usize, RuntimeError> {
         let mut n = 0;
-        loop {
-            let sample = self.subscriber.receive().map_err(|e| RuntimeError::Transfer {
-                service: self.service.clone(),
-                message: format!("receive failed: {e:?}"),
-            })?;
-            let Some(sample) = sample else { break };
-            self.counters.messages_in.fetch_add(1, Ordering::Relaxed);
+        while let Some(sample) = self.next()? {
             match sample.payload().validate() {
                 Ok(()) => {
                     f(sample.payload());
@@ -366,13 +385,7 @@ impl<T: Payload> Subscriber<T> {
     /// none counts as dropped, since the caller gets each one.
     pub fn receive_raw(&self, mut f: impl FnMut(&T, bool)) -> Result<usize, RuntimeError> {
         let mut n = 0;
-        loop {
-            let sample = self.subscriber.receive().map_err(|e| RuntimeError::Transfer {
-                service: self.service.clone(),
-                message: format!("receive failed: {e:?}"),
-            })?;
-            let Some(sample) = sample else { break };
-            self.counters.messages_in.fetch_add(1, Ordering::Relaxed);
+        while let Some(sample) = self.next()? {
             let ok = sample.payload().validate().is_ok();
             f(sample.payload(), ok);
             n += 1;

@@ -151,3 +151,30 @@ fn sim_clock_only_moves_forward() {
     let a = w.now_ns();
     assert!(w.now_ns() >= a);
 }
+
+#[test]
+fn a_promoted_spare_skips_what_was_sent_before_its_predecessor_was_last_heard() {
+    let ipc = TestIpc::new("skip");
+    let clock = Clock::sim(100);
+    let rt = Runtime::new(&ipc.0, "skip-test", Source::Tool, 0).unwrap();
+    let topic = rt.names.ping();
+    let sub = rt.subscriber::<Ping>(&topic).unwrap();
+    let publ = rt.publisher::<Ping>(&topic).unwrap();
+    for (t, v) in [(100, 1), (200, 2), (300, 3)] {
+        clock.advance_to(t);
+        publ.publish(&clock, 0, |p| p.payload[0] = v).unwrap();
+    }
+    // The predecessor was last heard at 200: the messages sent up to then were its to handle.
+    sub.skip_stamped_until(200);
+    let mut got = Vec::new();
+    sub.receive(|p| got.push(p.payload[0])).unwrap();
+    assert_eq!(got, [3]);
+    clock.advance_to(400);
+    publ.publish(&clock, 0, |p| p.payload[0] = 4).unwrap();
+    sub.receive_raw(|p, _| got.push(p.payload[0])).unwrap();
+    assert_eq!(got, [3, 4]);
+    // 0 skips nothing.
+    sub.skip_stamped_until(0);
+    publ.publish(&clock, 0, |p| p.payload[0] = 5).unwrap();
+    assert_eq!(sub.latest().unwrap().unwrap().payload[0], 5);
+}

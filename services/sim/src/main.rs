@@ -13,6 +13,7 @@ use homearm_ipc_types::sim::{
 };
 use homearm_ipc_types::system::{Fault, Severity};
 use homearm_ipc_types::{Label, Source};
+use homearm_runtime::standby::Standby;
 use homearm_runtime::{
     Clock, ENV_SERVICE_NAME, IpcConfig, Publisher, Runtime, ServiceResult, Subscriber, service_exit,
 };
@@ -212,6 +213,20 @@ fn run(args: Args) -> ServiceResult {
         .map_err(|e| format!("--start: {e}"))?;
     let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
+    let ipc = IpcConfig::from_env("homearm");
+    let mut rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;
+    let ports = Ports::open(&rt, args.realtime)?;
+    // A warm spare waits here, loaded and connected, until the supervisor needs it. Commands
+    // queued meanwhile were for the sim that died: a restarted robot does not act on them.
+    match rt.await_promotion()? {
+        Standby::Dismissed => return Ok(()),
+        Standby::Promoted { .. } => {
+            ports.trajectories.receive(|_| {})?;
+            ports.hands.receive(|_| {})?;
+        }
+        Standby::Started => {}
+    }
+    // Where the dead one was, read now (not when this spare was loaded).
     let checkpoints = match checkpoint_path(&args, &name) {
         Some(path) => {
             let seq = resume(&mut sim, &path, args.fresh, &name);
@@ -219,10 +234,6 @@ fn run(args: Args) -> ServiceResult {
         }
         None => None,
     };
-
-    let ipc = IpcConfig::from_env("homearm");
-    let rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;
-    let ports = Ports::open(&rt, args.realtime)?;
     // Sim time runs from the monotonic clock's reading at start. In real time messages carry the
     // wall clock (which the sim clock follows to within the loop's jitter, so the stamps show the
     // loop's real timing); as fast as possible they carry sim time.

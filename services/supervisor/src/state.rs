@@ -16,6 +16,12 @@ pub struct ServiceRecord {
     pub dropped_invalid: u64,
     /// How the last instance ended (`exit 0`, `signal 9`), if one did.
     pub last_exit: Option<String>,
+    /// The warm spare that takes over when this one dies, if one runs.
+    #[serde(default)]
+    pub spare_pid: Option<u32>,
+    /// Whether that spare is loaded and waiting (else it is still starting).
+    #[serde(default)]
+    pub spare_ready: bool,
 }
 
 /// The supervisor's state file.
@@ -78,6 +84,8 @@ mod tests {
                     last_heartbeat_unix_ms: Some(3),
                     dropped_invalid: 0,
                     last_exit: Some("signal 9".into()),
+                    spare_pid: Some(8),
+                    spare_ready: true,
                 },
                 ServiceRecord {
                     name: "planner-wing".into(),
@@ -87,6 +95,8 @@ mod tests {
                     last_heartbeat_unix_ms: None,
                     dropped_invalid: 5,
                     last_exit: None,
+                    spare_pid: None,
+                    spare_ready: false,
                 },
             ],
         };

@@ -49,12 +49,70 @@ struct Slot {
     started: Instant,
     last_heartbeat_unix_ms: Option<u64>,
     last_heartbeat_at: Option<Instant>,
+    /// The last heartbeat's send stamp (message clock): a spare promoted after this process
+    /// dies handles the input sent after it.
+    last_heartbeat_stamp_ns: Option<u64>,
     dropped_invalid: u64,
     last_exit: Option<String>,
     /// Consecutive quick deaths, for restart backoff.
     quick_deaths: u32,
     restart_at: Option<Instant>,
     done: bool,
+    /// The warm spare: loaded, waiting to be promoted when `child` dies.
+    spare: Option<Spare>,
+    /// When a (new) spare may be started; spares that die young back off.
+    spare_at: Option<Instant>,
+    /// Consecutive spares that died before being promoted.
+    spare_deaths: u32,
+}
+
+/// A warm spare of a service (see [`homearm_runtime::standby`]): started with the read end of a
+/// pipe, it loads, connects, says so on `ready_pipe` and waits; the promotion message on
+/// `promote` makes it go live, closing `promote` ends it.
+struct Spare {
+    child: Child,
+    promote: std::io::PipeWriter,
+    /// Non-blocking; a byte arrives when the spare waits, loaded.
+    ready_pipe: std::io::PipeReader,
+    ready: bool,
+}
+
+/// The ends of a spare's two pipes it gets: promotion's read end, readiness's write end.
+type StandbyEnds<'a> = (&'a std::io::PipeReader, &'a std::io::PipeWriter);
+
+/// The wait before the next start after `deaths` consecutive quick deaths: none after one (a
+/// process killed soon after it started is not a crash loop yet), then 50 ms doubling up to
+/// [`MAX_BACKOFF`].
+fn backoff(deaths: u32) -> Duration {
+    if deaths <= 1 {
+        Duration::ZERO
+    } else {
+        (Duration::from_millis(50) * 2u32.pow(deaths.min(8) - 2)).min(MAX_BACKOFF)
+    }
+}
+
+/// Makes reads from `pipe` return at once when it is empty.
+fn set_nonblocking(pipe: &std::io::PipeReader) -> std::io::Result<()> {
+    let fd = std::os::fd::AsRawFd::as_raw_fd(pipe);
+    // SAFETY: fcntl on a descriptor this process owns; only its status flags change.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    if flags < 0 || unsafe { libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) } < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Waits up to `timeout` for `children` to exit, then SIGKILLs and reaps the rest.
+fn reap_within(mut children: Vec<Child>, timeout: Duration) {
+    let t0 = Instant::now();
+    while !children.is_empty() && t0.elapsed() < timeout {
+        children.retain_mut(|c| matches!(c.try_wait(), Ok(None)));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for mut c in children {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
 }
 
 /// Where the children keep state across their restarts (the sim's checkpoint).
@@ -78,7 +136,14 @@ fn clear_checkpoints(state_dir: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
-fn spawn(inst: &Instance, log: &File, ipc: &IpcConfig, dirs: (&Path, &Path)) -> std::io::Result<Child> {
+/// Starts `inst`; with `standby` as a warm spare that waits on those pipes.
+fn spawn(
+    inst: &Instance,
+    log: &File,
+    ipc: &IpcConfig,
+    dirs: (&Path, &Path),
+    standby: Option<StandbyEnds>,
+) -> std::io::Result<Child> {
     let (config_dir, state_dir) = dirs;
     let mut cmd = Command::new(&inst.binary);
     cmd.args(&inst.args)
@@ -92,9 +157,21 @@ fn spawn(inst: &Instance, log: &File, ipc: &IpcConfig, dirs: (&Path, &Path)) -> 
     if let Some(r) = &ipc.root_path {
         cmd.env(ENV_IPC_ROOT, r);
     }
+    use std::os::fd::AsRawFd;
+    let standby_fds = standby.map(|(promote, ready)| (promote.as_raw_fd(), ready.as_raw_fd()));
+    if let Some((promote, ready)) = standby_fds {
+        cmd.env(homearm_runtime::standby::ENV_STANDBY_FD, promote.to_string())
+            .env(homearm_runtime::standby::ENV_STANDBY_READY_FD, ready.to_string());
+    }
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
-        cmd.pre_exec(|| {
+        cmd.pre_exec(move || {
+            // The spare's ends of its pipes survive the exec (the supervisor's copies do not).
+            if let Some((promote, ready)) = standby_fds
+                && (libc::fcntl(promote, libc::F_SETFD, 0) < 0 || libc::fcntl(ready, libc::F_SETFD, 0) < 0)
+            {
+                return Err(std::io::Error::last_os_error());
+            }
             // Own process group: a terminal's Ctrl-C reaches the supervisor only, which then
             // stops the children in order. And die with the supervisor, even by SIGKILL.
             libc::setpgid(0, 0);
@@ -144,11 +221,15 @@ impl Supervisor {
                 started: Instant::now(),
                 last_heartbeat_unix_ms: None,
                 last_heartbeat_at: None,
+                last_heartbeat_stamp_ns: None,
                 dropped_invalid: 0,
                 last_exit: None,
                 quick_deaths: 0,
                 restart_at: None,
                 done: false,
+                spare: None,
+                spare_at: None,
+                spare_deaths: 0,
             });
         }
         let pid_file = pid_path(&system.state_dir);
@@ -181,12 +262,18 @@ impl Supervisor {
                     last_heartbeat_unix_ms: s.last_heartbeat_unix_ms,
                     dropped_invalid: s.dropped_invalid,
                     last_exit: s.last_exit.clone(),
+                    spare_pid: s.spare.as_ref().map(|p| p.child.id()),
+                    spare_ready: s.spare.as_ref().is_some_and(|p| p.ready),
                 })
                 .collect(),
         }
     }
 
+    /// Starts slot `k`'s process: promotes its warm spare if it has a live one, else spawns.
     fn start(&mut self, k: usize) {
+        if self.promote_spare(k) {
+            return;
+        }
         let ipc = &self.system.config.ipc;
         let s = &mut self.slots[k];
         match spawn(
@@ -194,10 +281,12 @@ impl Supervisor {
             &s.log,
             ipc,
             (&self.system.config_dir, &self.system.state_dir),
+            None,
         ) {
             Ok(child) => {
                 s.started = Instant::now();
                 s.last_heartbeat_at = None;
+                s.last_heartbeat_stamp_ns = None;
                 self.reporter
                     .say(format!("started {} (pid {})", s.instance.name, child.id()));
                 s.child = Some(child);
@@ -208,6 +297,100 @@ impl Supervisor {
                     .say(format!("cannot start {}: {e}", s.instance.name));
             }
         }
+    }
+
+    /// Tells slot `k`'s spare to go live and makes it the slot's process; false if it has none
+    /// or the spare is gone (then reaped).
+    fn promote_spare(&mut self, k: usize) -> bool {
+        let s = &mut self.slots[k];
+        let Some(mut spare) = s.spare.take() else {
+            return false;
+        };
+        let alive = matches!(spare.child.try_wait(), Ok(None));
+        let message = homearm_runtime::standby::promotion_message(s.last_heartbeat_stamp_ns.unwrap_or(0));
+        if !(alive && std::io::Write::write_all(&mut spare.promote, &message).is_ok()) {
+            let _ = spare.child.kill();
+            let _ = spare.child.wait();
+            self.reporter.say(format!(
+                "the spare of {} was gone: starting anew",
+                s.instance.name
+            ));
+            return false;
+        }
+        s.started = Instant::now();
+        s.last_heartbeat_at = None;
+        s.last_heartbeat_stamp_ns = None;
+        s.spare_deaths = 0;
+        self.reporter.say(format!(
+            "promoted the spare of {} (pid {})",
+            s.instance.name,
+            spare.child.id()
+        ));
+        // The pipe's end closes with `spare.promote` here: the process is promoted already.
+        s.child = Some(spare.child);
+        true
+    }
+
+    /// Starts a warm spare for slot `k` when the system keeps spares, its process runs and has
+    /// been heard from (so the spare's loading does not slow its start), and none waits yet.
+    fn keep_spare(&mut self, k: usize) {
+        let s = &mut self.slots[k];
+        let due = s.spare_at.is_none_or(|t| Instant::now() >= t);
+        if !self.system.config.supervisor.warm_spares
+            || s.instance.restart == RestartPolicy::Never
+            || s.done
+            || s.spare.is_some()
+            || s.child.is_none()
+            || s.last_heartbeat_at.is_none()
+            || !due
+        {
+            return;
+        }
+        let dirs = (self.system.config_dir.as_path(), self.system.state_dir.as_path());
+        let started = std::io::pipe().and_then(|(read, promote)| {
+            let (ready_pipe, ready_end) = std::io::pipe()?;
+            set_nonblocking(&ready_pipe)?;
+            let ends = Some((&read, &ready_end));
+            let child = spawn(&s.instance, &s.log, &self.system.config.ipc, dirs, ends)?;
+            Ok(Spare {
+                child,
+                promote,
+                ready_pipe,
+                ready: false,
+            })
+        });
+        match started {
+            Ok(spare) => s.spare = Some(spare),
+            Err(e) => {
+                s.spare_at = Some(Instant::now() + MAX_BACKOFF);
+                self.reporter
+                    .say(format!("cannot start a spare of {}: {e}", s.instance.name));
+            }
+        }
+    }
+
+    /// Reaps slot `k`'s spare if it died while waiting, and backs off its next one.
+    fn check_spare(&mut self, k: usize) {
+        let s = &mut self.slots[k];
+        let Some(spare) = s.spare.as_mut() else { return };
+        if !spare.ready {
+            let mut byte = [0u8; 1];
+            spare.ready = matches!(std::io::Read::read(&mut spare.ready_pipe, &mut byte), Ok(1));
+        }
+        let how = match spare.child.try_wait() {
+            Ok(None) => return,
+            Ok(Some(status)) => describe_exit(status),
+            Err(e) => format!("wait failed: {e}"),
+        };
+        s.spare = None;
+        s.spare_deaths += 1;
+        let backoff = backoff(s.spare_deaths);
+        s.spare_at = Some(Instant::now() + backoff);
+        self.reporter.say(format!(
+            "the spare of {} ended ({how}) before it was needed; another in {} ms",
+            s.instance.name,
+            backoff.as_millis()
+        ));
     }
 
     /// Runs until SIGTERM/SIGINT: starts everything, then supervises. Stops everything before
@@ -277,6 +460,8 @@ impl Supervisor {
             }
             for k in 0..self.slots.len() {
                 self.check(k, hb_timeout);
+                self.check_spare(k);
+                self.keep_spare(k);
             }
             if last_state.elapsed() >= STATE_PERIOD {
                 self.reporter.state(self.state());
@@ -298,6 +483,7 @@ impl Supervisor {
             if let Some(s) = slots.iter_mut().find(|s| s.instance.name == name) {
                 s.last_heartbeat_unix_ms = Some(now_ms);
                 s.last_heartbeat_at = Some(Instant::now());
+                s.last_heartbeat_stamp_ns = Some(h.header.stamp_ns);
                 s.dropped_invalid = h.dropped_invalid;
             }
         });
@@ -398,11 +584,7 @@ impl Supervisor {
         } else {
             s.quick_deaths = 0;
         }
-        let backoff = if s.quick_deaths == 0 {
-            Duration::ZERO
-        } else {
-            (Duration::from_millis(50) * 2u32.pow(s.quick_deaths.min(6) - 1)).min(MAX_BACKOFF)
-        };
+        let backoff = backoff(s.quick_deaths);
         let name = &s.instance.name;
         if restart {
             s.restart_at = Some(Instant::now() + backoff);
@@ -412,14 +594,37 @@ impl Supervisor {
             ));
         } else {
             s.done = true;
+            if let Some(Spare {
+                mut child, promote, ..
+            }) = s.spare.take()
+            {
+                drop(promote);
+                let _ = child.kill();
+                let _ = child.wait();
+            }
             self.reporter
                 .say(format!("{name} ended ({how}); not restarted (policy)"));
         }
         s.last_exit = Some(how);
     }
 
+    /// Ends every spare: its pipe closes (a waiting spare ends at once) and it gets SIGTERM (one
+    /// still loading ends too). Returns them, to be reaped.
+    fn dismiss_spares(&mut self) -> Vec<Child> {
+        let mut spares = Vec::new();
+        for s in &mut self.slots {
+            if let Some(Spare { child, promote, .. }) = s.spare.take() {
+                drop(promote);
+                signal(child.id(), libc::SIGTERM);
+                spares.push(child);
+            }
+        }
+        spares
+    }
+
     fn stop_all(&mut self) {
         let timeout = Duration::from_millis(self.system.config.supervisor.stop_timeout_ms);
+        let spares = self.dismiss_spares();
         for s in &self.slots {
             if let Some(c) = &s.child {
                 signal(c.id(), libc::SIGTERM);
@@ -455,11 +660,24 @@ impl Supervisor {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
+        reap_within(spares, timeout.saturating_sub(t0.elapsed()));
         for s in &mut self.slots {
             s.done = true;
             if let Some(e) = exits.remove(&s.instance.name) {
                 s.last_exit = Some(e);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_quick_death_restarts_at_once_and_a_crash_loop_backs_off() {
+        let ms = |d: u32| backoff(d).as_millis();
+        assert_eq!((ms(0), ms(1), ms(2), ms(3), ms(4)), (0, 0, 50, 100, 200));
+        assert_eq!(ms(40), MAX_BACKOFF.as_millis());
     }
 }

@@ -47,6 +47,11 @@ pub struct SupervisorSettings {
     /// The children start with ordinary scheduling either way. Default 10.
     #[serde(default = "default_realtime_priority")]
     pub realtime_priority: i32,
+    /// Keep a warm spare of every service: a second process, loaded and waiting, that takes over
+    /// the moment the running one dies (a restart then costs the node, the ports and the first
+    /// heartbeat, not a process start and a model load). Default true.
+    #[serde(default = "default_warm_spares")]
+    pub warm_spares: bool,
     /// Folder for the pid file, the state file and the children's logs; relative to the config
     /// folder. Default: `/tmp/homearm-<prefix>`.
     #[serde(default)]
@@ -69,6 +74,9 @@ fn default_stop_timeout_ms() -> u64 {
 fn default_realtime_priority() -> i32 {
     10
 }
+fn default_warm_spares() -> bool {
+    true
+}
 
 impl Default for SupervisorSettings {
     fn default() -> Self {
@@ -77,6 +85,7 @@ impl Default for SupervisorSettings {
             heartbeat_timeout_ms: default_heartbeat_timeout_ms(),
             stop_timeout_ms: default_stop_timeout_ms(),
             realtime_priority: default_realtime_priority(),
+            warm_spares: default_warm_spares(),
             state_dir: None,
             config_dir: None,
         }

@@ -21,13 +21,23 @@ fn main() -> std::process::ExitCode {
     let role = args.get(1).cloned().unwrap_or_default();
     let ipc = IpcConfig::from_env("standin");
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| format!("standin-{role}"));
-    let rt = match Runtime::new(&ipc, &name, Source::Tool, 0) {
+    let mut rt = match Runtime::new(&ipc, &name, Source::Tool, 0) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("{name}: {e}");
             return std::process::ExitCode::from(1);
         }
     };
+    // As a warm spare (the supervisor's), wait to be promoted, like every service (its ports
+    // are opened after: the stand-in's roles need no input handed over).
+    match rt.await_promotion() {
+        Ok(homearm_runtime::standby::Standby::Dismissed) => return std::process::ExitCode::SUCCESS,
+        Ok(_) => {}
+        Err(e) => {
+            eprintln!("{name}: {e}");
+            return std::process::ExitCode::from(1);
+        }
+    }
     let result = match role.as_str() {
         "talk" => {
             let every: u64 = arg(&args, "--invalid-every")
