@@ -342,6 +342,7 @@ struct Kill {
     pid: u32,
     name: Option<String>,
     at_ns: u64,
+    /// Every process of the system at the kill: the services and their spares.
     services: Vec<u32>,
 }
 
@@ -378,7 +379,11 @@ fn kill_at_stage(
             .find(|s| s.pid == Some(pid))
             .map(|s| s.name.clone()),
         at_ns: monotonic_ns(),
-        services: services.iter().filter_map(|s| s.pid).collect(),
+        // With their spares: a service manager starts a unit again once all of it is gone.
+        services: services
+            .iter()
+            .flat_map(|s| s.pid.into_iter().chain(s.spare_pid))
+            .collect(),
     })
 }
 

@@ -97,6 +97,8 @@ pub struct Runtime {
     started_ns: u64,
     last_heartbeat_ns: AtomicU64,
     answers_planners: AtomicU32,
+    /// A warm spare dismissed before it served: it ends without a word (no last heartbeat).
+    dismissed: bool,
 }
 
 impl Runtime {
@@ -135,6 +137,7 @@ impl Runtime {
             started_ns,
             last_heartbeat_ns: AtomicU64::new(0),
             answers_planners: AtomicU32::new(0),
+            dismissed: false,
         })
     }
 
@@ -148,6 +151,7 @@ impl Runtime {
     pub fn await_promotion(&mut self) -> Result<standby::Standby, RuntimeError> {
         let s = standby::await_promotion()?;
         self.started_ns = self.clock.now_ns();
+        self.dismissed = s == standby::Standby::Dismissed;
         Ok(s)
     }
 
@@ -235,8 +239,12 @@ impl Runtime {
 
 impl Drop for Runtime {
     /// A service that ends cleanly (returning, or on SIGTERM) says so in a last heartbeat, so the
-    /// supervisor and recordings see the end of this instance's life at once.
+    /// supervisor and recordings see the end of this instance's life at once. A dismissed spare,
+    /// which never served, says nothing.
     fn drop(&mut self) {
+        if self.dismissed {
+            return;
+        }
         let _ = self.send_heartbeat(ServiceState::Stopping);
     }
 }

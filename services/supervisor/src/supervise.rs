@@ -332,7 +332,7 @@ impl Supervisor {
     }
 
     /// Starts a warm spare for slot `k` when the system keeps spares, its process runs and has
-    /// been heard from (so the spare's loading does not slow its start), and none waits yet.
+    /// been heard from, and none waits yet (the loop calls it once the whole system is heard).
     fn keep_spare(&mut self, k: usize) {
         let s = &mut self.slots[k];
         let due = s.spare_at.is_none_or(|t| Instant::now() >= t);
@@ -461,7 +461,12 @@ impl Supervisor {
             for k in 0..self.slots.len() {
                 self.check(k, hb_timeout);
                 self.check_spare(k);
-                self.keep_spare(k);
+            }
+            // Spares load once the system is whole, so their start never slows a recovery.
+            if self.slots.iter().all(|s| s.done || s.last_heartbeat_at.is_some()) {
+                for k in 0..self.slots.len() {
+                    self.keep_spare(k);
+                }
             }
             if last_state.elapsed() >= STATE_PERIOD {
                 self.reporter.state(self.state());
