@@ -97,15 +97,17 @@ pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleE
         .map_err(|e| LifecycleError::Failed(format!("cannot start the supervisor: {e}")))?;
     let pid = child.id();
     let t0 = Instant::now();
+    let mut alive = false;
     loop {
         if let Some(st) = read_state(&system.state_dir)
             && st.supervisor_pid == pid
-            && st.services.iter().all(|s| s.alive)
         {
+            alive = st.services.iter().all(|s| s.alive);
             // Ready as after a while: the spares loaded too, so the first pick or plan does not
             // share the machine with their start.
-            wait_warm(system, wait.saturating_sub(t0.elapsed()))?;
-            return Ok(status(system));
+            if alive && warm(system, &st) {
+                return Ok(status(system));
+            }
         }
         if !pid_alive(pid) {
             return Err(LifecycleError::Failed(format!(
@@ -114,8 +116,9 @@ pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleE
             )));
         }
         if t0.elapsed() > wait {
+            let what = if alive { "had a warm spare" } else { "was alive" };
             return Err(LifecycleError::Failed(format!(
-                "not every service was alive after {} ms; see `homearm status` and {}",
+                "not every service {what} after {} ms; see `homearm status` and {}",
                 wait.as_millis(),
                 system.state_dir.join("logs").display()
             )));
@@ -124,38 +127,16 @@ pub fn up_detached(system: &System, wait: Duration) -> Result<Status, LifecycleE
     }
 }
 
-/// Waits until every service that gets a warm spare has one loaded and waiting (the system in
-/// its steady state); at once when the system keeps none.
-pub fn wait_warm(system: &System, wait: Duration) -> Result<(), LifecycleError> {
-    use homearm_supervisor::system::RestartPolicy;
-    if !system.config.supervisor.warm_spares {
-        return Ok(());
-    }
-    let spared: Vec<&str> = system
-        .instances
-        .iter()
-        .filter(|i| i.restart != RestartPolicy::Never)
-        .map(|i| i.name.as_str())
-        .collect();
-    let t0 = Instant::now();
-    loop {
-        let warm = read_state(&system.state_dir).is_some_and(|st| {
-            st.services
+/// Whether every service the supervisor keeps a warm spare for has one loaded and waiting (the
+/// system in its steady state), as the state file `st` says.
+fn warm(system: &System, st: &homearm_supervisor::state::StateFile) -> bool {
+    st.services.iter().all(|s| {
+        s.spare_ready
+            || !system
+                .instances
                 .iter()
-                .all(|s| s.spare_ready || !spared.contains(&s.name.as_str()))
-        });
-        if warm {
-            return Ok(());
-        }
-        if t0.elapsed() > wait {
-            return Err(LifecycleError::Failed(format!(
-                "not every service had a warm spare after {} ms; see `homearm status` and {}",
-                wait.as_millis(),
-                system.state_dir.join("logs").display()
-            )));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+                .any(|i| i.name == s.name && system.keeps_spare(i))
+    })
 }
 
 /// What `homearm down` did.

@@ -77,6 +77,15 @@ struct Spare {
     ready: bool,
 }
 
+impl Spare {
+    /// Ends the spare at once (closing its pipe, SIGKILL) and reaps it.
+    fn end(mut self) {
+        drop(self.promote);
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// The ends of a spare's two pipes it gets: promotion's read end, readiness's write end.
 type StandbyEnds<'a> = (&'a std::io::PipeReader, &'a std::io::PipeWriter);
 
@@ -309,8 +318,7 @@ impl Supervisor {
         let alive = matches!(spare.child.try_wait(), Ok(None));
         let message = homearm_runtime::standby::promotion_message(s.last_heartbeat_stamp_ns.unwrap_or(0));
         if !(alive && std::io::Write::write_all(&mut spare.promote, &message).is_ok()) {
-            let _ = spare.child.kill();
-            let _ = spare.child.wait();
+            spare.end();
             self.reporter.say(format!(
                 "the spare of {} was gone: starting anew",
                 s.instance.name
@@ -336,8 +344,7 @@ impl Supervisor {
     fn keep_spare(&mut self, k: usize) {
         let s = &mut self.slots[k];
         let due = s.spare_at.is_none_or(|t| Instant::now() >= t);
-        if !self.system.config.supervisor.warm_spares
-            || s.instance.restart == RestartPolicy::Never
+        if !self.system.keeps_spare(&s.instance)
             || s.done
             || s.spare.is_some()
             || s.child.is_none()
@@ -599,13 +606,8 @@ impl Supervisor {
             ));
         } else {
             s.done = true;
-            if let Some(Spare {
-                mut child, promote, ..
-            }) = s.spare.take()
-            {
-                drop(promote);
-                let _ = child.kill();
-                let _ = child.wait();
+            if let Some(spare) = s.spare.take() {
+                spare.end();
             }
             self.reporter
                 .say(format!("{name} ended ({how}); not restarted (policy)"));

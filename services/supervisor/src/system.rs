@@ -233,6 +233,14 @@ impl System {
     }
 }
 
+impl System {
+    /// Whether the supervisor keeps a warm spare of `inst`: when the system keeps spares and it
+    /// is restarted at all.
+    pub fn keeps_spare(&self, inst: &Instance) -> bool {
+        self.config.supervisor.warm_spares && inst.restart != RestartPolicy::Never
+    }
+}
+
 impl SupervisorSettings {
     /// The settings' ranges; an error is the field and the message.
     fn validate(&self) -> Result<(), (&'static str, String)> {
