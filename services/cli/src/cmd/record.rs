@@ -9,7 +9,7 @@ pub struct Record {
     /// The MCAP file to write (written complete or not at all).
     #[arg(long)]
     out: PathBuf,
-    /// Seconds to record (default: until Ctrl-C).
+    /// Seconds to record, counted once every topic is open (default: until Ctrl-C).
     #[arg(long)]
     duration: Option<f64>,
     /// Topics to record, by name without the prefix (default: all), e.g. sim/joint_state,heartbeat.
@@ -37,14 +37,16 @@ impl Record {
         homearm_cli::check_output("--out", Some(&out), None)?;
         let all = homearm_ipc_types::ServiceNames::new(&sys.config.ipc.prefix).all();
         homearm_cli::recording::select_topics(all, &topics)?;
-        let deadline = duration.map(|d| std::time::Instant::now() + std::time::Duration::from_secs_f64(d));
-        let mut announced = false;
+        // `--duration` counts from the moment every topic is tapped (the first call), not from
+        // the start of the command: opening the ports of a large system takes a while.
+        let mut deadline = None;
         let summary = homearm_cli::recording::record(&sys.config.ipc, &out, &topics, |m| {
-            if !announced && m.is_none() {
+            let now = std::time::Instant::now();
+            if deadline.is_none() && m.is_none() {
                 eprintln!("recording to {} (Ctrl-C ends it)", out.display());
-                announced = true;
+                deadline = Some(duration.map(|d| now + std::time::Duration::from_secs_f64(d)));
             }
-            deadline.is_some_and(|d| std::time::Instant::now() >= d)
+            deadline.flatten().is_some_and(|d| now >= d)
         })
         .map_err(|e| match e {
             homearm_cli::recording::RecordingError::Topics(i) => Failure::Input(i),
