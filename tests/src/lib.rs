@@ -116,7 +116,7 @@ pub fn record_sim_run(prefix: &str, file: &Path, duration_s: f64) {
         ("sim/trajectory_status", last_expected / 20),
     ];
     let t0 = Instant::now();
-    homearm_cli::recording::record(&IpcConfig::new(prefix), file, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(prefix), file, &topics, None, |m| {
         // The recorder listens first; then the sim starts, from its first step on record.
         if sim.is_none() {
             let child = Command::new(bin_dir().join("homearm-sim"))
@@ -194,7 +194,7 @@ pub fn record_default_pick(prefix: &str, dir: &Path) -> PathBuf {
         let ipc = homearm_runtime::IpcConfig::new(prefix);
         std::thread::spawn(move || {
             let mut told = false;
-            homearm_cli::recording::record(&ipc, &file, &[], |_| {
+            homearm_cli::recording::record(&ipc, &file, &[], None, |_| {
                 if !told {
                     told = ready_tx.send(()).is_ok();
                 }

@@ -111,7 +111,7 @@ fn grasp_service_answers_requests() {
     let mut sent = false;
     let mut answered = 0;
     let t0 = std::time::Instant::now();
-    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, None, |m| {
         if !sent {
             sent = true;
             for (id, object) in [(10u64, 1u32), (11, 2), (12, 42), (13, 4)] {

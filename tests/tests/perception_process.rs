@@ -132,7 +132,7 @@ fn perception_process_estimates_and_replays_byte_for_byte() {
     .map(String::from);
     let (mut next, mut scenes, mut meshes) = (0usize, Vec::new(), 0usize);
     let t0 = Instant::now();
-    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, None, |m| {
         // One frame at a time: the next once the last one's scene and mesh are recorded.
         if let Some((topic, bytes)) = m {
             if topic.ends_with("perception/scene") {

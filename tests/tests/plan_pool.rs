@@ -390,7 +390,7 @@ fn planner_member_replays_byte_for_byte() {
     let topics = ["planner/request".to_string(), "planner/result".to_string()];
     let (mut sent, mut answered) = (false, 0);
     let t0 = std::time::Instant::now();
-    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &file, &topics, None, |m| {
         if !sent {
             sent = true;
             for (k, (start, goals, object)) in asks.iter().enumerate() {

@@ -149,7 +149,7 @@ fn record_then_replay_a_service_byte_for_byte() {
     let mut pongs = 0;
     let t0 = std::time::Instant::now();
     let topics = ["tool/ping".to_string(), "tool/pong".to_string()];
-    let summary = homearm_cli::recording::record(&ipc, &file, &topics, |m| {
+    let summary = homearm_cli::recording::record(&ipc, &file, &topics, None, |m| {
         if talker.is_none() {
             talker = Some(
                 std::process::Command::new(homearm_e2e::bin_dir().join("homearm-standin"))

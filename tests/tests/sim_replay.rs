@@ -52,7 +52,7 @@ fn sim_replays_its_recorded_stream() {
         states.latest().unwrap().filter(|s| s.header.seq > 50).map(|_| ())
     });
     let t0 = Instant::now();
-    homearm_cli::recording::record(&IpcConfig::new(&prefix), &late, &topics, |m| {
+    homearm_cli::recording::record(&IpcConfig::new(&prefix), &late, &topics, None, |m| {
         if t0.elapsed() > WATCHDOG {
             panic!("watchdog: recording the late run");
         }

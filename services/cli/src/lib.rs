@@ -6,6 +6,7 @@ pub mod bench_perception;
 pub mod bench_pick;
 pub mod bench_plan;
 pub mod bench_qp;
+pub mod export;
 pub mod fuzz;
 pub mod grasp_cli;
 pub mod latency;
@@ -21,6 +22,7 @@ pub mod reserved;
 pub mod robot_cli;
 pub mod system;
 pub mod traffic;
+pub mod view;
 
 /// Unusable user input (a file, a field, an argument): the CLI reports it and exits with code 2.
 #[derive(Debug, Clone, PartialEq, Eq)]

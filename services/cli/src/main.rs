@@ -58,6 +58,9 @@ enum Command {
     Record(cmd::record::Record),
     /// Feed one service's recorded inputs to it and (with --check) compare its outputs.
     Replay(cmd::record::Replay),
+    /// Write a recording again with channels in Foxglove's schemas derived from it (the robot
+    /// from its URDF, depth image and points, perceived scene, grasp candidates, plans, logs).
+    Export(cmd::record::Export),
     /// Stop a running system and remove its IPC residue.
     Down(cmd::system::Down),
     /// The services of a running system: pid, alive, restarts, heartbeat age, invalid messages.
@@ -81,6 +84,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Latency(c) => c.run(cfg),
         Command::Record(c) => c.run(cfg),
         Command::Replay(c) => c.run(cfg),
+        Command::Export(c) => c.run(cfg),
         Command::Down(c) => c.run(cfg),
         Command::Status(c) => c.run(cfg),
         Command::Fuzz(c) => c.run(cfg),

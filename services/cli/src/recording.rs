@@ -91,6 +91,9 @@ pub struct RecordSummary {
     pub messages: BTreeMap<String, u64>,
     pub invalid: BTreeMap<String, u64>,
     pub file: PathBuf,
+    /// With `--view`: derived messages per view topic (see [`crate::view`]).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub views: BTreeMap<String, u64>,
 }
 
 impl std::fmt::Display for RecordSummary {
@@ -140,7 +143,7 @@ pub enum RecordingError {
 }
 
 impl RecordingError {
-    fn mcap(path: &Path) -> impl FnOnce(mcap::McapError) -> Self + '_ {
+    pub(crate) fn mcap(path: &Path) -> impl FnOnce(mcap::McapError) -> Self + '_ {
         move |source| Self::Mcap {
             path: path.to_path_buf(),
             source,
@@ -158,6 +161,7 @@ pub fn record(
     ipc: &IpcConfig,
     out: &Path,
     topics: &[String],
+    mut view: Option<&mut crate::view::Deriver>,
     mut stop: impl FnMut(Option<(&str, &[u8])>) -> bool,
 ) -> Result<RecordSummary, RecordingError> {
     homearm_runtime::log_only_iceoryx2_errors();
@@ -184,6 +188,7 @@ pub fn record(
     // a recording holds the traffic from its start on, so older samples are left out.
     let started_ns = rt.clock.now_ns();
     let mut seq = 0u32;
+    let mut views = crate::export::ViewChannels::default();
     let result: Result<(), RecordingError> = (|| {
         let mut done = false;
         let mut last_pass = false;
@@ -215,6 +220,20 @@ pub fn record(
                     if let Err(e) = rec.w.write_to_known_channel(&header, bytes) {
                         err = Some(e);
                     }
+                    if ok && let Some(d) = view.as_deref_mut() {
+                        let topic = strip_prefix(&tp.topic().name);
+                        match d.derive(topic, bytes, now) {
+                            Ok(derived) => {
+                                for v in &derived {
+                                    seq = seq.wrapping_add(1);
+                                    if let Err(e) = views.write(&mut rec.w, v, now, seq) {
+                                        err = Some(e);
+                                    }
+                                }
+                            }
+                            Err(e) => d.note(topic, &e.to_string()),
+                        }
+                    }
                     // Out of space: what is queued now is the last; the reserve takes it and
                     // the summary.
                     if rec.reserve.borrow().full.is_some() {
@@ -236,6 +255,7 @@ pub fn record(
         }
         Ok(())
     })();
+    summary.views = views.written;
     let full = rec.reserve.borrow_mut().full.take();
     let finished = result.and_then(|()| rec.finish(&tmp));
     match finished {
@@ -260,19 +280,19 @@ pub fn record(
     }
 }
 
-type McapWriter = mcap::Writer<BufWriter<ReservedFile>>;
+pub(crate) type McapWriter = mcap::Writer<BufWriter<ReservedFile>>;
 
 /// A recording being written: the MCAP writer, what its file says of its reserve, and the file
 /// (to cut the unused reserve off once finished).
-struct Output {
-    w: McapWriter,
-    reserve: Rc<RefCell<Reserve>>,
+pub(crate) struct Output {
+    pub(crate) w: McapWriter,
+    pub(crate) reserve: Rc<RefCell<Reserve>>,
     file: std::fs::File,
 }
 
 /// A recording's writer on a new file `path` (chunked, zstd, indexed), with space kept in
 /// reserve (see [`crate::reserved`]).
-fn create_writer(path: &Path) -> Result<Output, RecordingError> {
+pub(crate) fn create_writer(path: &Path) -> Result<Output, RecordingError> {
     let file_error = |source| RecordingError::File {
         path: path.to_path_buf(),
         source,
@@ -295,7 +315,7 @@ fn create_writer(path: &Path) -> Result<Output, RecordingError> {
 
 impl Output {
     /// Finishes the MCAP (summary, footer) and cuts the file to what was written.
-    fn finish(self, path: &Path) -> Result<(), RecordingError> {
+    pub(crate) fn finish(self, path: &Path) -> Result<(), RecordingError> {
         let Output { mut w, reserve, file } = self;
         w.finish().map_err(RecordingError::mcap(path))?;
         drop(w);
@@ -308,7 +328,7 @@ impl Output {
 }
 
 /// A channel for `topic` (full name) of payload `type_name`; its id.
-fn add_channel(
+pub(crate) fn add_channel(
     w: &mut McapWriter,
     topic: &str,
     type_name: &str,
@@ -327,9 +347,7 @@ fn add_channel(
 /// Writes `messages` (read from a recording, a part of one, say) as a recording at `out`: in the
 /// same format as [`record`], complete or not at all.
 pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), RecordingError> {
-    let tmp = out.with_extension("mcap.partial");
-    let written = (|| -> Result<(), RecordingError> {
-        let mut out = create_writer(&tmp)?;
+    write_complete(out, |tmp, out| {
         let w = &mut out.w;
         let mut channels: BTreeMap<&str, u16> = BTreeMap::new();
         for (seq, m) in messages.iter().enumerate() {
@@ -338,7 +356,7 @@ pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), Recordin
                 None => {
                     let prefix = m.topic.split_once('/').map_or("", |x| x.0);
                     let id =
-                        add_channel(w, &m.topic, &m.type_name, prefix).map_err(RecordingError::mcap(&tmp))?;
+                        add_channel(w, &m.topic, &m.type_name, prefix).map_err(RecordingError::mcap(tmp))?;
                     channels.insert(&m.topic, id);
                     id
                 }
@@ -350,10 +368,24 @@ pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), Recordin
                 publish_time: m.publish_time,
             };
             w.write_to_known_channel(&header, &m.data)
-                .map_err(RecordingError::mcap(&tmp))?;
+                .map_err(RecordingError::mcap(tmp))?;
         }
-        // Written complete or not at all: a write past the reserve fails and the file goes.
-        out.finish(&tmp)
+        Ok(())
+    })
+}
+
+/// Writes a recording at `out` with `write(temporary path, output)`, complete or not at all: it
+/// goes to a temporary file, finished and renamed once `write` succeeded, removed otherwise (a
+/// write past the reserve fails, and the file goes).
+pub(crate) fn write_complete(
+    out: &Path,
+    write: impl FnOnce(&Path, &mut Output) -> Result<(), RecordingError>,
+) -> Result<(), RecordingError> {
+    let tmp = out.with_extension("mcap.partial");
+    let written = (|| -> Result<(), RecordingError> {
+        let mut output = create_writer(&tmp)?;
+        write(&tmp, &mut output)?;
+        output.finish(&tmp)
     })();
     match written {
         Ok(()) => std::fs::rename(&tmp, out).map_err(|source| RecordingError::File {
@@ -438,40 +470,58 @@ const MAX_CHUNK_EXPANSION: usize = 64;
 /// Reads a whole recording, checking it fully first: a corrupt or truncated file is an error
 /// naming the file, and nothing is returned from it.
 pub fn read_recording(path: &Path) -> Result<Vec<Recorded>, InputError> {
-    let mut out = Vec::new();
+    let (mut out, mut foreign) = (Vec::new(), 0usize);
     for_each_mcap_message(path, |m| {
-        let type_name = m
-            .channel
-            .schema
-            .as_ref()
-            .map(|s| s.name.clone())
-            .unwrap_or_default();
-        let size = payload_size(&type_name);
-        let pick_trace = [PICK_START_TYPE, PICK_TICK_TYPE].contains(&type_name.as_str());
-        if size == 0 && !pick_trace {
-            return Err(format!(
-                "channel '{}' has schema '{type_name}', not a homearm payload type",
-                m.channel.topic
-            ));
+        match checked(&m, out.len() + foreign)? {
+            Some(r) => out.push(r),
+            None => foreign += 1,
         }
-        if m.data.len() != size && !pick_trace {
-            return Err(format!(
-                "message {} on '{}' has {} bytes; a {type_name} has {size}",
-                out.len(),
-                m.channel.topic,
-                m.data.len()
-            ));
-        }
-        out.push(Recorded {
-            topic: m.channel.topic.clone(),
-            type_name,
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-            data: m.data.into_owned(),
-        });
         Ok(())
     })?;
+    if out.is_empty() && foreign > 0 {
+        return Err(InputError(format!(
+            "{}: no {MESSAGE_ENCODING} channel ({foreign} messages in other encodings): not a homearm recording",
+            path.display()
+        )));
+    }
     Ok(out)
+}
+
+/// A recorded message of a `homearm-repr-c` channel, checked (its schema a homearm payload type,
+/// its size that type's); `None` for channels in other encodings (the views `homearm export`
+/// and `record --view` add). `index`: how many messages came before it, for the error.
+pub(crate) fn checked(m: &mcap::Message<'_>, index: usize) -> Result<Option<Recorded>, String> {
+    if m.channel.message_encoding != MESSAGE_ENCODING {
+        return Ok(None);
+    }
+    let type_name = m
+        .channel
+        .schema
+        .as_ref()
+        .map(|s| s.name.clone())
+        .unwrap_or_default();
+    let size = payload_size(&type_name);
+    let pick_trace = [PICK_START_TYPE, PICK_TICK_TYPE].contains(&type_name.as_str());
+    if size == 0 && !pick_trace {
+        return Err(format!(
+            "channel '{}' has schema '{type_name}', not a homearm payload type",
+            m.channel.topic
+        ));
+    }
+    if m.data.len() != size && !pick_trace {
+        return Err(format!(
+            "message {index} on '{}' has {} bytes; a {type_name} has {size}",
+            m.channel.topic,
+            m.data.len()
+        ));
+    }
+    Ok(Some(Recorded {
+        topic: m.channel.topic.clone(),
+        type_name,
+        log_time: m.log_time,
+        publish_time: m.publish_time,
+        data: m.data.to_vec(),
+    }))
 }
 
 /// The topic without its system prefix: `p/sim/joint_state` -> `sim/joint_state`.

@@ -15,6 +15,9 @@ pub struct Record {
     /// Topics to record, by name without the prefix (default: all), e.g. sim/joint_state,heartbeat.
     #[arg(long, value_delimiter = ',')]
     topics: Vec<String>,
+    /// Also write channels in Foxglove's schemas (as `homearm export` derives them), live.
+    #[arg(long)]
+    view: bool,
     #[arg(long)]
     json: bool,
 }
@@ -26,9 +29,11 @@ impl Record {
             out,
             duration,
             topics,
+            view,
             json,
         } = self;
         let sys = system.load(cfg)?;
+        let mut deriver = if view { Some(deriver(cfg)?) } else { None };
         if let Some(d) = duration
             && !(d.is_finite() && d > 0.0)
         {
@@ -40,7 +45,7 @@ impl Record {
         // `--duration` counts from the moment every topic is tapped (the first call), not from
         // the start of the command: opening the ports of a large system takes a while.
         let mut deadline = None;
-        let summary = homearm_cli::recording::record(&sys.config.ipc, &out, &topics, |m| {
+        let summary = homearm_cli::recording::record(&sys.config.ipc, &out, &topics, deriver.as_mut(), |m| {
             let now = std::time::Instant::now();
             if deadline.is_none() && m.is_none() {
                 eprintln!("recording to {} (Ctrl-C ends it)", out.display());
@@ -104,6 +109,50 @@ impl Replay {
                 report.differences.len()
             )));
         }
+        Ok(())
+    }
+}
+
+/// The view deriver for the configured robot (config/robot.toml and its URDF).
+fn deriver(cfg: Option<&Path>) -> Result<homearm_cli::view::Deriver, InputError> {
+    let settings = robot_cli::config_dir(cfg).join("robot.toml");
+    let robot = robot_cli::load_robot(&RobotSource::Settings(settings))?;
+    let urdf = &robot.model.source;
+    let text = std::fs::read_to_string(urdf).map_err(|e| InputError(format!("{}: {e}", urdf.display())))?;
+    Ok(homearm_cli::view::Deriver::new(robot, text))
+}
+
+#[derive(Args)]
+pub struct Export {
+    /// The recording (an MCAP written by `homearm record`).
+    input: PathBuf,
+    /// The MCAP to write: the recording's channels and the derived ones (complete or not at all).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+impl Export {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        homearm_cli::check_output("--out", Some(&self.out), Some("mcap"))?;
+        let same = match (self.input.canonicalize(), self.out.canonicalize()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if same {
+            return Err(InputError(format!(
+                "--out {}: is the input; give another file",
+                self.out.display()
+            ))
+            .into());
+        }
+        let mut d = deriver(cfg)?;
+        let summary = homearm_cli::export::export(&self.input, &self.out, &mut d).map_err(|e| match e {
+            homearm_cli::export::ExportError::Input(i) => Failure::Input(i),
+            e => Failure::Failed(e.to_string()),
+        })?;
+        print_report(&summary, self.json);
         Ok(())
     }
 }
