@@ -11,6 +11,7 @@ pub mod fuzz;
 pub mod grasp_cli;
 pub mod latency;
 pub mod lifecycle;
+pub mod live_view;
 pub mod pick;
 pub mod plan_cli;
 pub mod plan_pool;

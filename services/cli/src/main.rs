@@ -61,6 +61,9 @@ enum Command {
     /// Write a recording again with channels in Foxglove's schemas derived from it (the robot
     /// from its URDF, depth image and points, perceived scene, grasp candidates, plans, logs).
     Export(cmd::record::Export),
+    /// Serve the running system's view channels live over the Foxglove WebSocket protocol
+    /// (connect the Foxglove app to ws://localhost:PORT).
+    View(cmd::record::View),
     /// Stop a running system and remove its IPC residue.
     Down(cmd::system::Down),
     /// The services of a running system: pid, alive, restarts, heartbeat age, invalid messages.
@@ -85,6 +88,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Record(c) => c.run(cfg),
         Command::Replay(c) => c.run(cfg),
         Command::Export(c) => c.run(cfg),
+        Command::View(c) => c.run(cfg),
         Command::Down(c) => c.run(cfg),
         Command::Status(c) => c.run(cfg),
         Command::Fuzz(c) => c.run(cfg),

@@ -162,6 +162,8 @@ pub struct Deriver {
     service_states: BTreeMap<String, u32>,
     /// Messages of known topics left out, by topic and reason (invalid, no request, ...).
     pub skipped: BTreeMap<String, u64>,
+    /// Leave out `/camera/depth` and `/camera/points` (the camera's frame still joins `/tf`).
+    pub skip_camera: bool,
 }
 
 impl Deriver {
@@ -181,7 +183,13 @@ impl Deriver {
             scene_ids: BTreeSet::new(),
             service_states: BTreeMap::new(),
             skipped: BTreeMap::new(),
+            skip_camera: false,
         }
+    }
+
+    /// Sends `/robot_description` again with the next message (for viewers that joined late).
+    pub fn describe_again(&mut self) {
+        self.described = false;
     }
 
     fn root(&self) -> &str {
@@ -365,6 +373,9 @@ impl Deriver {
                 stamp_ns: stamp,
                 data: encode(&fm::FrameTransforms { transforms }),
             });
+        }
+        if self.skip_camera {
+            return;
         }
         let (w, h) = (f.width as usize, f.height as usize);
         let pixels = &f.depth_mm[..w * h];

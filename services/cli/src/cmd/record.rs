@@ -156,3 +156,62 @@ impl Export {
         Ok(())
     }
 }
+
+#[derive(Args)]
+pub struct View {
+    #[command(flatten)]
+    system: SystemArg,
+    /// The local port to listen on (127.0.0.1 only; 0: any free port, said on stderr).
+    #[arg(long, default_value_t = 8765)]
+    port: u16,
+    /// Seconds to serve (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl View {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let sys = self.system.load(cfg)?;
+        if let Some(d) = self.duration
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err(InputError(format!("--duration {d}: a positive number of seconds")).into());
+        }
+        let d = deriver(cfg)?;
+        let end = self
+            .duration
+            .map(|d| std::time::Instant::now() + std::time::Duration::from_secs_f64(d));
+        let ready = |port| {
+            eprintln!(
+                "serving the view on ws://127.0.0.1:{port} (in Foxglove: Open connection; Ctrl-C ends it)"
+            )
+        };
+        let stop = || end.is_some_and(|e| std::time::Instant::now() >= e);
+        let summary = homearm_cli::live_view::serve(&sys.config.ipc, d, self.port, ready, stop).map_err(
+            |e| match e {
+                homearm_cli::live_view::ServeError::Port { .. } => Failure::Input(InputError(e.to_string())),
+                e => Failure::Failed(e.to_string()),
+            },
+        )?;
+        print_report(&ViewReport(summary), self.json);
+        Ok(())
+    }
+}
+
+/// `homearm view --json`'s report.
+#[derive(serde::Serialize)]
+#[serde(transparent)]
+struct ViewReport(homearm_cli::live_view::ServeSummary);
+
+impl std::fmt::Display for ViewReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "served {} messages on port {}",
+            self.0.sent.values().sum::<u64>(),
+            self.0.port
+        )
+    }
+}
