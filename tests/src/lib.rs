@@ -209,11 +209,23 @@ pub fn record_default_pick(prefix: &str, dir: &Path) -> PathBuf {
     assert!(homearm(&["up", "--detach", "--system", &sys]).status.success());
     let trace = pick_trace(dir);
     let trace = trace.to_str().expect("utf-8 path");
+    let plot = dir.join("pick.png");
     let out = homearm(&[
-        "pick", "--system", &sys, "--config", cfg, "--json", "--record", trace,
+        "pick",
+        "--system",
+        &sys,
+        "--config",
+        cfg,
+        "--json",
+        "--record",
+        trace,
+        "--plot",
+        plot.to_str().expect("utf-8 path"),
     ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("pick prints JSON");
     assert_eq!(v["outcome"], "Success", "{v}");
+    let (w, h) = png_size(&plot);
+    assert!(w >= 1200 && h >= 600, "{w} x {h}");
     assert!(homearm(&["down", "--system", &sys]).status.success());
     stop.store(true, Ordering::Relaxed);
     recorder
@@ -351,4 +363,12 @@ pub fn smooth_trajectory(
             t.velocities[i][k] = (to[k] - from[k]) * ds;
         }
     }
+}
+
+/// Width and height of a PNG file (from its IHDR chunk).
+pub fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).expect("the PNG is written");
+    assert_eq!(&b[1..4], b"PNG", "{} is a PNG", path.display());
+    let be = |o: usize| u32::from_be_bytes(b[o..o + 4].try_into().expect("4 bytes"));
+    (be(16), be(20))
 }

@@ -232,7 +232,7 @@ fn portfolio_races_leave_out_the_seeds_the_settings_keep_out() {
 #[test]
 fn plan_rejects_bad_arguments() {
     let config = repo().join("config").display().to_string();
-    let cases: [&[&str]; 9] = [
+    let cases: [&[&str]; 11] = [
         &[
             "--start",
             "wing",
@@ -249,6 +249,15 @@ fn plan_rejects_bad_arguments() {
         &["--start", "wing"],
         &["--start", "wing", "--object", "1", "--planner", "magic"],
         &["--start", "wing", "--object", "1", "--deadline-ms", "0"],
+        &[
+            "--start",
+            "wing",
+            "--object",
+            "1",
+            "--plot",
+            "/nonexistent-homearm/plan.png",
+        ],
+        &["--start", "wing", "--object", "1", "--plot", "/tmp/plan.txt"],
     ];
     for args in cases {
         let mut a = vec!["plan", "--config", &config, "--in-process", "--json"];
@@ -289,6 +298,24 @@ fn plan_in_process_reports_outcomes() {
     };
     let (code, v) = run("wing");
     assert_eq!((code, v["outcome"].as_str()), (Some(0), Some("Success")), "{v}");
+    // --plot draws the plan (the picture's content is looked at, not tested: see the README).
+    let dir = homearm_e2e::Scratch::new(&homearm_e2e::unique_prefix("planplot"));
+    let plot = dir.0.join("plan.png");
+    let out = homearm(&[
+        "plan",
+        "--config",
+        &config,
+        "--in-process",
+        "--start",
+        "hang",
+        "--object",
+        "1",
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (w, h) = homearm_e2e::png_size(&plot);
+    assert!(w >= 1200 && h >= 600, "{w} x {h}");
     assert_eq!(v["mode"], "in-process");
     for key in [
         "planner",

@@ -13,6 +13,7 @@ pub mod latency;
 pub mod lifecycle;
 pub mod live_view;
 pub mod pick;
+pub mod picture;
 pub mod plan_cli;
 pub mod plan_pool;
 pub mod plots;

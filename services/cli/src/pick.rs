@@ -298,3 +298,125 @@ pub fn pick_with_system(
     }
     r
 }
+
+/// The scene file a system's sim runs on (its `--scene` argument, relative to the services'
+/// configuration folder), if it names one.
+pub fn system_scene(system: &System) -> Option<PathBuf> {
+    system.config.processes.iter().find_map(|p| {
+        let k = p.args.iter().position(|a| a == "--scene")?;
+        p.args.get(k + 1).map(|s| system.config_dir.join(s))
+    })
+}
+
+/// The valid messages of type `T` on `topic` (name without the prefix) in `trace`, with their
+/// index in it.
+fn on_topic<'a, T: Payload>(
+    trace: &'a [Recorded],
+    topic: &'a str,
+) -> impl Iterator<Item = (usize, Box<T>)> + 'a {
+    trace
+        .iter()
+        .enumerate()
+        .filter(move |(_, r)| crate::recording::strip_prefix(&r.topic) == topic)
+        .filter_map(|(i, r)| {
+            T::from_bytes(&r.data)
+                .filter(|m| m.validate().is_ok())
+                .map(|m| (i, m))
+        })
+}
+
+/// `homearm pick --plot`: from the pick's trace, the objects where they truly were (the sim's
+/// first ground truth, sized as in `scene`) and as perception saw them before the executed plan,
+/// the arm at that plan's start and end, its tool path and the grasp pose; the stage timeline.
+pub fn picture(
+    trace: &[Recorded],
+    robot: &homearm_urdf::Robot,
+    scene: Option<&homearm_scene::Scene>,
+    report: &PickReport,
+) -> crate::picture::Picture {
+    use crate::picture::{self, Item, isometry, solid_of};
+    let mut pic = picture::Picture {
+        title: format!(
+            "homearm pick: {}{}, lifted {:.1} cm",
+            report.outcome.name(),
+            report
+                .object
+                .map(|o| format!(", {} (track {})", o.label.as_str().unwrap_or("object"), o.id))
+                .unwrap_or_default(),
+            report.lifted_m * 100.0
+        ),
+        ..Default::default()
+    };
+    if let Some(s) = scene {
+        let (statics, mut objects) = picture::scene_items(s);
+        if let Some((_, gt)) = on_topic::<GroundTruth>(trace, "sim/ground_truth").next() {
+            for (item, o) in objects.iter_mut().zip(&s.objects) {
+                if let Some(k) = gt.ids[..gt.n_objects as usize].iter().position(|&id| id == o.id) {
+                    let pose = isometry(&gt.positions[k], &gt.quats[k]);
+                    item.solid = solid_of(o.kind == homearm_scene::ObjectKind::Cylinder, pose, &o.dimensions);
+                }
+            }
+        }
+        pic.statics = statics;
+        pic.objects = objects;
+    }
+    pic.timeline = STAGES
+        .iter()
+        .filter_map(|s| report.stages_ms.get(s).map(|ms| (s.to_string(), *ms)))
+        .collect();
+    let executed = on_topic::<PlanResult>(trace, "planner/result")
+        .filter(|(_, r)| r.outcome == 0 && r.valid == 1)
+        .last();
+    let Some((_, result)) = executed else {
+        return pic;
+    };
+    let Some((at, request)) = on_topic::<PlanRequest>(trace, "planner/request")
+        .filter(|(_, q)| q.request_id == result.request_id)
+        .last()
+    else {
+        return pic;
+    };
+    if let Some((_, est)) = on_topic::<SceneEstimate>(trace, "perception/scene")
+        .filter(|(i, _)| *i < at)
+        .last()
+    {
+        pic.perceived = est.objects[..est.n_objects as usize]
+            .iter()
+            .map(|o| Item {
+                label: String::new(),
+                solid: solid_of(o.kind == 0, isometry(&o.position, &o.quat), &o.dimensions),
+            })
+            .collect();
+    }
+    let (n, goal) = (request.n_joints as usize, result.goal_index as usize);
+    // The grasp pose of the goal reached, as grasp/IK gave it.
+    pic.grasp = on_topic::<IkGoals>(trace, "grasp_ik/goals")
+        .filter(|(i, _)| *i < at)
+        .flat_map(|(_, g)| g.goals[..g.n_goals as usize].to_vec())
+        .filter(|g| goal < request.n_goals as usize && g.q[..n] == request.goals[goal][..n])
+        .last()
+        .map(|g| {
+            let pose = isometry(&g.grasp_position, &g.grasp_quat);
+            (pose.translation.vector, pose.rotation * nalgebra::Vector3::z())
+        });
+    let chain =
+        homearm_ipc_types::command::Group::from_code(request.group).and_then(|g| robot.groups.get(g.name()));
+    if let Some(chain) = chain
+        && request.n_robot as usize == robot.model.dof()
+    {
+        let points: Vec<Vec<f64>> = result.positions[..result.n_points as usize]
+            .iter()
+            .map(|p| p[..n].to_vec())
+            .collect();
+        let q_base = &request.robot[..request.n_robot as usize];
+        picture::add_motion(
+            &mut pic,
+            &robot.model,
+            chain,
+            q_base,
+            &request.start[..n],
+            &points,
+        );
+    }
+    pic
+}

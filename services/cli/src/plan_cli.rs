@@ -458,3 +458,42 @@ pub fn plan_in_process(p: &Prepared, choice: PlannerChoice, deadline: Duration) 
     let methods = choice.methods(&p.planner.settings);
     homearm_planner::race::race(&p.planner, &methods, &p.start, &p.goals, deadline)
 }
+
+/// `homearm plan --plot`: the scene planned in, the arm at the start and at the goal (the
+/// trajectory's end, else the first IK goal) and the tool path.
+pub fn picture(
+    p: &Prepared,
+    robot: &Robot,
+    report: &PlanReport,
+    start_name: &str,
+) -> Result<crate::picture::Picture, InputError> {
+    use crate::picture;
+    let chain = robot
+        .group(&p.planner.group)
+        .map_err(|e| InputError(e.to_string()))?;
+    let (statics, mut objects) = picture::scene_items(&p.scene);
+    for (item, o) in objects.iter_mut().zip(&p.scene.objects) {
+        if p.target_object == Some(o.id) {
+            item.label.push_str(" (target)");
+        }
+    }
+    let mut points: Vec<Vec<f64>> = report
+        .trajectory
+        .as_ref()
+        .map(|t| t.points.iter().map(|pt| pt.q.clone()).collect())
+        .unwrap_or_default();
+    if points.is_empty() {
+        points.extend(p.goals.first().cloned());
+    }
+    let mut pic = picture::Picture {
+        title: format!(
+            "homearm plan: {} from {start_name}: {} in {:.1} ms",
+            report.planner, report.outcome, report.plan_ms
+        ),
+        statics,
+        objects,
+        ..Default::default()
+    };
+    picture::add_motion(&mut pic, &robot.model, chain, &p.q_base, &p.start, &points);
+    Ok(pic)
+}

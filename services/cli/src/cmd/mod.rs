@@ -93,18 +93,22 @@ pub fn robot_source(cli_config: Option<&std::path::Path>, arg: &RobotArg) -> Rob
 }
 
 /// A command's typed report: JSON on stdout with `--json`, else its text (ending in a newline).
+/// A reader that stopped reading (`| head`) is no error of the command: what it did not take is
+/// dropped, and the command ends with its own exit code.
 pub fn print_report<R: serde::Serialize + std::fmt::Display>(report: &R, json: bool) {
-    if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(report).expect("reports serialise")
-        );
+    use std::io::Write;
+    let mut text = if json {
+        serde_json::to_string_pretty(report).expect("reports serialise")
     } else {
-        let text = report.to_string();
-        print!("{text}");
-        if !text.ends_with('\n') {
-            println!();
-        }
+        report.to_string()
+    };
+    if !text.ends_with('\n') {
+        text.push('\n');
+    }
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => eprintln!("homearm: stdout: {e}"),
+        _ => {}
     }
 }
 

@@ -23,6 +23,10 @@ pub struct Pick {
     /// published): `homearm replay FILE --service pick --check` replays it.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Draw the scene (true and perceived objects), the arm at the plan's start and goal, the
+    /// tool path, the grasp pose and the stage timeline into this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -36,6 +40,7 @@ impl Pick {
             arm,
             deadline_ms,
             record,
+            plot,
             json,
         } = self;
         use homearm_cli::pick;
@@ -45,18 +50,44 @@ impl Pick {
         let deadline = planning_deadline(&dir, deadline_ms)?;
         let sys = system.load(cfg)?;
         homearm_cli::check_output("--record", record.as_deref(), Some("mcap"))?;
+        homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
+        // The picture is drawn from the pick's trace: a scratch one when none is asked for.
+        let scratch = std::env::temp_dir().join(format!("homearm-pick-trace-{}.mcap", std::process::id()));
+        let trace = record.clone().or_else(|| plot.as_ref().map(|_| scratch.clone()));
         let o = pick::PickOptions {
             target,
             deadline,
             arm,
-            trace: record,
+            trace: trace.clone(),
             stages: None,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
+        if let (Some(path), Some(trace)) = (&plot, &trace) {
+            let drawn = draw_pick(path, trace, &dir, scene.or_else(|| pick::system_scene(&sys)), &r);
+            let _ = std::fs::remove_file(&scratch);
+            drawn?;
+        }
         print_report(&r, json);
         if r.outcome != pick::PickOutcome::Success {
             return Err(Failure::Quiet);
         }
         Ok(())
     }
+}
+
+/// `homearm pick --plot`: the picture of a finished pick from its trace.
+fn draw_pick(
+    path: &Path,
+    trace: &Path,
+    config_dir: &Path,
+    scene: Option<PathBuf>,
+    report: &homearm_cli::pick::PickReport,
+) -> Result<(), Failure> {
+    let robot = robot_cli::load_robot(&RobotSource::Settings(config_dir.join("robot.toml")))?;
+    let scene = scene
+        .map(|s| homearm_scene::Scene::load(&s).map_err(|e| InputError(e.to_string())))
+        .transpose()?;
+    let messages = homearm_cli::recording::read_recording(trace)?;
+    let picture = homearm_cli::pick::picture(&messages, &robot, scene.as_ref(), report);
+    homearm_cli::picture::draw(path, &picture).map_err(|e| Failure::Failed(e.to_string()))
 }

@@ -32,6 +32,10 @@ pub struct Plan {
     /// Also write the JSON to this file (complete or not at all).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Draw the scene, the arm at the start and the goal and the tool path (top and side
+    /// views) into this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
 }
 
 impl Plan {
@@ -47,6 +51,7 @@ impl Plan {
             in_process,
             json,
             out,
+            plot,
         } = self;
         use homearm_cli::plan_cli;
         let choice = plan_cli::PlannerChoice::parse(&planner)?;
@@ -57,6 +62,7 @@ impl Plan {
         };
         let deadline = deadline_ms.map(deadline_arg).transpose()?;
         homearm_cli::check_output("--out", out.as_deref(), None)?;
+        homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
         let dir = robot_cli::config_dir(cfg);
         let scene = scene.unwrap_or_else(|| dir.join("scenes/kitchen_table.toml"));
         let prepared = plan_cli::prepare(&dir, &scene, &start, &target)?;
@@ -91,6 +97,11 @@ impl Plan {
                     .as_bytes(),
             )
             .map_err(|e| InputError(format!("--out {}: {e}", path.display())))?;
+        }
+        if let Some(path) = &plot {
+            let robot = robot_cli::load_robot(&RobotSource::Settings(dir.join("robot.toml")))?;
+            let picture = plan_cli::picture(&prepared, &robot, &report, &start)?;
+            homearm_cli::picture::draw(path, &picture).map_err(|e| Failure::Failed(e.to_string()))?;
         }
         print_report(&report, json);
         if !report.succeeded() {
