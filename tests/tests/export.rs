@@ -187,17 +187,35 @@ fn exported_perception_recording_shows_the_camera_and_the_estimated_scene() {
         assert_eq!(pc.point_stride, 12);
         assert!(!pc.data.is_empty() && pc.data.len() % 12 == 0);
     }
-    // The camera's frame joins /tf once a depth frame has been seen.
-    let first_depth = all.iter().position(|(t, _, _)| t == "/camera/depth").unwrap();
-    let with_camera = on(&all[first_depth..], "/tf").all(|(_, d)| {
-        fm::FrameTransforms::decode(d)
-            .unwrap()
-            .transforms
-            .iter()
-            .any(|t| t.child_frame_id == homearm_cli::view::CAMERA_FRAME)
-    });
-    assert!(with_camera);
     check_tf(&all, &robot());
+    // The cloud, placed by its pose (the camera's), lies where perception found the table: the
+    // frame conventions (optical: x right, y down, z forward) and the pose are right.
+    let table = on(&all, "perception/scene")
+        .map(|(_, d)| SceneEstimate::from_bytes(d).unwrap())
+        .find(|e| e.status == 0)
+        .unwrap()
+        .table;
+    let (_, first) = on(&all, "/camera/points").next().unwrap();
+    let pc = fm::PointCloud::decode(first).unwrap();
+    assert_eq!(pc.frame_id, robot().model.links[0].name);
+    let p = pc.pose.unwrap();
+    let base_from_camera = pose(&fm::FrameTransform {
+        translation: p.position,
+        rotation: p.orientation,
+        ..Default::default()
+    });
+    let f = |b: &[u8]| f32::from_le_bytes(b.try_into().unwrap()) as f64;
+    let n = nalgebra::Vector3::from(table.normal);
+    let on_table = pc
+        .data
+        .chunks(12)
+        .filter(|c| {
+            let p = base_from_camera * nalgebra::Point3::new(f(&c[0..4]), f(&c[4..8]), f(&c[8..12]));
+            (n.dot(&p.coords) - table.offset).abs() < 0.01
+        })
+        .count();
+    let share = on_table as f64 / (pc.data.len() / 12) as f64;
+    assert!(share > 0.2, "{:.1}% of the points on the table", share * 100.0);
 
     // Each estimate's objects are the update's entities, with their shapes and poses.
     let updates: Vec<(u64, fm::SceneUpdate)> = on(&all, "/perception/scene")
@@ -392,5 +410,16 @@ fn record_view_writes_the_views_live() {
     }
     let all = messages(&file);
     assert!(check_tf(&all, &robot()) > 10);
+    // Once a depth frame is in, /tf carries the camera's frame.
+    let first_depth = all.iter().position(|(t, _, _)| t == "/camera/depth").unwrap();
+    let with_camera: Vec<bool> = on(&all[first_depth..], "/tf")
+        .map(|(_, d)| {
+            let tf = fm::FrameTransforms::decode(d).unwrap();
+            tf.transforms
+                .iter()
+                .any(|t| t.child_frame_id == homearm_cli::view::CAMERA_FRAME)
+        })
+        .collect();
+    assert!(!with_camera.is_empty() && with_camera.iter().all(|c| *c));
     assert!(homearm(&["down", "--system", system]).status.success());
 }

@@ -396,7 +396,7 @@ impl Deriver {
         out.push(ViewMessage {
             view: View::Points,
             stamp_ns: stamp,
-            data: encode(&point_cloud(&f, stamp)),
+            data: encode(&point_cloud(&f, &root, &camera_pose, stamp)),
         });
     }
 
@@ -787,8 +787,10 @@ fn table_cube(s: &SceneEstimate) -> fm::CubePrimitive {
     }
 }
 
-/// Every [`POINT_STEP_PX`]-th valid pixel as a point in the camera's optical frame.
-fn point_cloud(f: &DepthFrame, stamp: u64) -> fm::PointCloud {
+/// Every [`POINT_STEP_PX`]-th valid pixel as a point in the camera's optical frame, placed in
+/// the root link's frame by the cloud's pose (the camera's at the frame's capture), so that the
+/// cloud stands where it was seen whatever `/tf` holds at that instant.
+fn point_cloud(f: &DepthFrame, root: &str, base_from_camera: &Pose, stamp: u64) -> fm::PointCloud {
     let (w, h) = (f.width as usize, f.height as usize);
     let mut data = Vec::with_capacity((w / POINT_STEP_PX + 1) * (h / POINT_STEP_PX + 1) * 12);
     for v in (0..h).step_by(POINT_STEP_PX) {
@@ -812,8 +814,8 @@ fn point_cloud(f: &DepthFrame, stamp: u64) -> fm::PointCloud {
     };
     fm::PointCloud {
         timestamp: Some(timestamp(stamp)),
-        frame_id: CAMERA_FRAME.into(),
-        pose: Some(to_fm_pose(&Pose::identity())),
+        frame_id: root.into(),
+        pose: Some(to_fm_pose(base_from_camera)),
         point_stride: 12,
         fields: vec![field("x", 0), field("y", 4), field("z", 8)],
         data: data.into(),
