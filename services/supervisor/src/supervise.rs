@@ -50,7 +50,10 @@ struct Slot {
     last_heartbeat_unix_ms: Option<u64>,
     last_heartbeat_at: Option<Instant>,
     /// The last heartbeat's send stamp (message clock): a spare promoted after this process
-    /// dies handles the input sent after it.
+    /// dies handles the input sent after it. For a race's loser, the moment it was killed:
+    /// every request sent before had been answered by the winner, so the spare plans none of
+    /// them again (heartbeats pause while a member plans, so the last one is older than the
+    /// request it lost).
     last_heartbeat_stamp_ns: Option<u64>,
     dropped_invalid: u64,
     last_exit: Option<String>,
@@ -530,6 +533,7 @@ impl Supervisor {
 
     fn kill_losers(&mut self, won: &RaceWon) {
         let kill_priority = self.system.config.supervisor.realtime_priority;
+        let decided_ns = homearm_runtime::monotonic_ns();
         for &pid in &won.losers {
             // Dying takes CPU time too (the exit's teardown): the loser gets the supervisor's
             // real-time priority for it, so ordinary work cannot delay its death.
@@ -545,6 +549,7 @@ impl Supervisor {
                 let _ = child.wait();
                 slot.child = None;
                 slot.last_exit = Some(format!("killed: lost race {}", won.request_id));
+                slot.last_heartbeat_stamp_ns = Some(decided_ns);
                 slot.restart_at = Some(Instant::now());
             }
         }
