@@ -48,6 +48,27 @@ pub fn pipeline_system(dir: &Path, prefix: &str, scene: &Path) -> String {
     path.display().to_string()
 }
 
+/// A system of the sim (on the kitchen table) and perception alone, without warm spares, under
+/// its own prefix in `dir`; its path.
+pub fn sim_and_perception_system(dir: &Path, prefix: &str) -> String {
+    let config = repo().join("config").display().to_string();
+    let scene = repo()
+        .join("config/scenes/kitchen_table.toml")
+        .display()
+        .to_string();
+    let path = dir.join("system.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\nwarm_spares = false\n\
+             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
+             [[process]]\nname = \"perception\"\nbinary = \"homearm-perception\"\nargs = [\"--config\", {config:?}]\n"
+        ),
+    )
+    .unwrap();
+    path.display().to_string()
+}
+
 /// The topics a sim replay reads and compares.
 pub const SIM_TOPICS: [&str; 7] = [
     "sim/joint_state",

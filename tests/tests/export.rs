@@ -365,21 +365,8 @@ fn record_view_writes_the_views_live() {
     let prefix = unique_prefix("recview");
     let dir = Scratch::new(&prefix);
     let config = repo().join("config").display().to_string();
-    let scene = repo()
-        .join("config/scenes/kitchen_table.toml")
-        .display()
-        .to_string();
-    let system = dir.0.join("system.toml");
-    std::fs::write(
-        &system,
-        format!(
-            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\nwarm_spares = false\n\
-             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
-             [[process]]\nname = \"perception\"\nbinary = \"homearm-perception\"\nargs = [\"--config\", {config:?}]\n"
-        ),
-    )
-    .unwrap();
-    let system = system.to_str().unwrap();
+    let system = homearm_e2e::sim_and_perception_system(&dir.0, &prefix);
+    let system = system.as_str();
     let o = homearm(&["up", "--detach", "--system", system]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let file = dir.0.join("view.mcap");

@@ -19,21 +19,8 @@ fn a_foxglove_client_sees_the_robot_and_the_camera_live() {
     let prefix = unique_prefix("liveview");
     let dir = Scratch::new(&prefix);
     let config = repo().join("config").display().to_string();
-    let scene = repo()
-        .join("config/scenes/kitchen_table.toml")
-        .display()
-        .to_string();
-    let system = dir.0.join("system.toml");
-    std::fs::write(
-        &system,
-        format!(
-            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\nwarm_spares = false\n\
-             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--config\", {config:?}, \"--scene\", {scene:?}]\n\
-             [[process]]\nname = \"perception\"\nbinary = \"homearm-perception\"\nargs = [\"--config\", {config:?}]\n"
-        ),
-    )
-    .unwrap();
-    let system = system.to_str().unwrap();
+    let system = homearm_e2e::sim_and_perception_system(&dir.0, &prefix);
+    let system = system.as_str();
     assert!(homearm(&["up", "--detach", "--system", system]).status.success());
     let mut view = Command::new(bin_dir().join("homearm"))
         .args([
