@@ -122,7 +122,7 @@ fn view_refuses_a_port_in_use_or_out_of_range() {
         let out = homearm(&["view", "--system", system, "--port", bad, "--duration", "1"]);
         assert_eq!(out.status.code(), Some(2), "{bad}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("--port"), "{bad}: {err}");
+        assert!(err.contains("--port") && err.lines().count() == 1, "{bad}: {err}");
         assert!(out.stdout.is_empty());
     }
 }
