@@ -11,6 +11,10 @@
 //! may have been working when it did: what replay produces beyond that instance's last published
 //! output, from the input that output answered on, is then excused, and listed as such, not
 //! counted a difference.
+//! The recorder may miss messages: a recorded output's sequence gap excuses the replayed one in
+//! its place, and a recorded output that answers an input the recording lacks (its source stamp
+//! is no recorded input's) is excused while the recorder demonstrably missed inputs (their
+//! publishers' sequence numbers skip), no more of them than it missed.
 //! A recording without the service's heartbeats is one life that never ended: every output must
 //! match.
 
@@ -152,6 +156,7 @@ impl std::fmt::Display for ReplayReport {
 
 /// One replayed or recorded output: its comparable bytes and the log time of the input that
 /// caused it (replayed) or of its recording (recorded).
+#[derive(Clone)]
 struct Output {
     bytes: Vec<u8>,
     time_ns: u64,
@@ -192,11 +197,63 @@ pub fn replay(
             .collect(),
     };
     if check {
+        let inputs = RecordedInputs::of(&*service, recording);
         for topic in service.outputs() {
-            compare(topic, &lives, &produced, &recorded, &mut report);
+            compare(topic, &lives, &produced, &recorded, &inputs, &mut report);
         }
     }
     Ok(report)
+}
+
+/// What the recording holds of the service's inputs: their stamps, and how many of them the
+/// recorder missed (sequence numbers a publisher's recorded messages skip).
+struct RecordedInputs {
+    stamps: std::collections::BTreeSet<u64>,
+    missed: usize,
+}
+
+impl RecordedInputs {
+    fn of(service: &dyn ReplayService, recording: &[Recorded]) -> Self {
+        let inputs = service.inputs();
+        let mut seqs: BTreeMap<(&str, u32), Vec<u64>> = BTreeMap::new();
+        let mut stamps = std::collections::BTreeSet::new();
+        for m in recording {
+            let topic = strip_prefix(&m.topic);
+            if let Some(h) = Header::read_from(&m.data).filter(|_| inputs.contains(&topic)) {
+                stamps.insert(h.stamp_ns);
+                seqs.entry((topic, h.publisher_pid)).or_default().push(h.seq);
+            }
+        }
+        let missed = seqs
+            .values_mut()
+            .map(|s| {
+                s.sort_unstable();
+                s.windows(2)
+                    .map(|w| w[1].saturating_sub(w[0]).saturating_sub(1) as usize)
+                    .sum::<usize>()
+            })
+            .sum();
+        Self { stamps, missed }
+    }
+
+    /// Recorded outputs that answer an input the recording lacks (their source stamp is no
+    /// recorded input's): replay cannot produce them. Only while the recorder did miss inputs,
+    /// and no more of them than it missed.
+    fn unanswerable(&self, want: &[Output]) -> Vec<usize> {
+        if self.missed == 0 {
+            return Vec::new();
+        }
+        let out: Vec<usize> = want
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| {
+                Header::read_from(&o.bytes)
+                    .is_some_and(|h| h.source_stamp_ns != 0 && !self.stamps.contains(&h.source_stamp_ns))
+            })
+            .map(|(i, _)| i)
+            .collect();
+        if out.len() <= self.missed { out } else { Vec::new() }
+    }
 }
 
 fn counts(by: &ByLife) -> BTreeMap<String, u64> {
@@ -314,19 +371,51 @@ fn push_output(
 }
 
 /// Compares one topic life by life into the report.
-fn compare(topic: &str, lives: &[Life], produced: &ByLife, recorded: &ByLife, report: &mut ReplayReport) {
+fn compare(
+    topic: &str,
+    lives: &[Life],
+    produced: &ByLife,
+    recorded: &ByLife,
+    inputs: &RecordedInputs,
+    report: &mut ReplayReport,
+) {
     let none: Vec<Vec<Output>> = (0..lives.len()).map(|_| Vec::new()).collect();
     let got_all = produced.get(topic).unwrap_or(&none);
     let want_all = recorded.get(topic).unwrap_or(&none);
     for (k, life) in lives.iter().enumerate() {
         let who = life.pid.map_or(String::new(), |p| format!(" of pid {p}"));
-        let want = &want_all[k];
-        let (got, missed) = without_recorder_gaps(&got_all[k], want);
+        let (got, missed) = without_recorder_gaps(&got_all[k], &want_all[k]);
         if missed > 0 {
             report.excused.push(format!(
                 "{topic}: {missed} replayed message(s){who} not compared: the recording skips their sequence numbers (the recorder missed them)"
             ));
         }
+        // After the gaps above (those are judged by the recorded outputs' own numbering).
+        let unanswerable = inputs.unanswerable(&want_all[k]);
+        if !unanswerable.is_empty() {
+            report.excused.push(format!(
+                "{topic}: {} recorded message(s){who} not compared: they answer inputs the recording lacks (the recorder missed {} input(s))",
+                unanswerable.len(),
+                inputs.missed
+            ));
+        }
+        // The live publisher numbered the unanswerable ones too: the later ones' numbers move
+        // down by as many, as if they had never been.
+        let want: Vec<Output> = want_all[k]
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !unanswerable.contains(i))
+            .map(|(i, o)| {
+                let before = unanswerable.iter().filter(|&&u| u < i).count() as u64;
+                let mut o = o.clone();
+                if let Some(seq) = o.bytes.get_mut(..8) {
+                    let n = u64::from_le_bytes(seq.try_into().expect("8 bytes")).wrapping_sub(before);
+                    seq.copy_from_slice(&n.to_le_bytes());
+                }
+                o
+            })
+            .collect();
+        let want = &want;
         let got = &got;
         let mut n = got.len();
         if got.len() > want.len() && life.ended {

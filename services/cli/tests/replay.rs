@@ -426,3 +426,83 @@ fn inputs_the_live_service_never_received_are_not_fed() {
     assert!(!report.differences.is_empty());
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// Answers each ping with a pong that names it (source stamp: the ping's), numbered one by one.
+struct Answerer {
+    seq: u64,
+}
+
+impl ReplayService for Answerer {
+    fn name(&self) -> &'static str {
+        "answerer"
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        vec!["tool/ping"]
+    }
+    fn outputs(&self) -> Vec<&'static str> {
+        vec!["tool/pong"]
+    }
+    fn handle(&mut self, input: &ReplayMessage) -> Result<Vec<ReplayMessage>, ReplayError> {
+        let p =
+            Ping::from_bytes(&input.data).ok_or_else(|| ReplayError::input(&input.topic, "not a ping"))?;
+        self.seq += 1;
+        Ok(vec![ReplayMessage {
+            topic: "tool/pong".into(),
+            time_ns: input.time_ns,
+            data: answer(self.seq, p.header.stamp_ns, p.payload[0]),
+        }])
+    }
+    fn restart(&mut self) -> Result<(), ReplayError> {
+        self.seq = 0;
+        Ok(())
+    }
+}
+
+fn answer(seq: u64, source_stamp: u64, n: u64) -> Vec<u8> {
+    let mut p = Ping::boxed_zeroed();
+    p.header.seq = seq;
+    p.header.source_stamp_ns = source_stamp;
+    p.payload[0] = n;
+    p.as_bytes().to_vec()
+}
+
+#[test]
+fn an_answer_to_an_input_the_recorder_missed_is_excused_not_a_difference() {
+    let d = scratch("missedinput");
+    // Ping 2 was sent and answered live, but the recorder missed the ping.
+    let file = d.join("missed.mcap");
+    write_mcap(
+        &file,
+        &[
+            ("p/tool/ping", 10, ping(1, 10)),
+            ("p/tool/pong", 11, answer(1, 10, 1)),
+            ("p/tool/pong", 21, answer(2, 20, 2)),
+            ("p/tool/ping", 30, ping(3, 30)),
+            ("p/tool/pong", 31, answer(3, 30, 3)),
+        ],
+    );
+    let r = replay(&mut Answerer { seq: 0 }, &read_recording(&file).unwrap(), true).unwrap();
+    assert!(r.differences.is_empty(), "{r:?}");
+    assert!(
+        r.excused
+            .iter()
+            .any(|e| e.contains("answer inputs the recording lacks")),
+        "{r:?}"
+    );
+
+    // Without a missed input, an answer to no recorded input is a difference.
+    let file = d.join("stray.mcap");
+    write_mcap(
+        &file,
+        &[
+            ("p/tool/ping", 10, ping(1, 10)),
+            ("p/tool/pong", 11, answer(1, 10, 1)),
+            ("p/tool/pong", 21, answer(2, 20, 2)),
+            ("p/tool/ping", 30, ping(2, 30)),
+            ("p/tool/pong", 31, answer(3, 30, 2)),
+        ],
+    );
+    let r = replay(&mut Answerer { seq: 0 }, &read_recording(&file).unwrap(), true).unwrap();
+    assert!(!r.differences.is_empty(), "{r:?}");
+    let _ = std::fs::remove_dir_all(&d);
+}
