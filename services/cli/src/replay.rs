@@ -238,9 +238,11 @@ impl RecordedInputs {
 
     /// Recorded outputs that answer an input the recording lacks (their source stamp is no
     /// recorded input's): replay cannot produce them. Only while the recorder did miss inputs,
-    /// and no more of them than it missed.
-    fn unanswerable(&self, want: &[Output]) -> Vec<usize> {
-        if self.missed == 0 {
+    /// and only when they are exactly what replay fell short by (`short`: recorded minus
+    /// replayed outputs) and no more than it missed; else none (a cut recording, or a service
+    /// whose source stamps name no input, is compared whole).
+    fn unanswerable(&self, want: &[Output], short: usize) -> Vec<usize> {
+        if self.missed == 0 || short == 0 {
             return Vec::new();
         }
         let out: Vec<usize> = want
@@ -252,7 +254,11 @@ impl RecordedInputs {
             })
             .map(|(i, _)| i)
             .collect();
-        if out.len() <= self.missed { out } else { Vec::new() }
+        if out.len() == short && out.len() <= self.missed {
+            out
+        } else {
+            Vec::new()
+        }
     }
 }
 
@@ -391,7 +397,7 @@ fn compare(
             ));
         }
         // After the gaps above (those are judged by the recorded outputs' own numbering).
-        let unanswerable = inputs.unanswerable(&want_all[k]);
+        let unanswerable = inputs.unanswerable(&want_all[k], want_all[k].len().saturating_sub(got.len()));
         if !unanswerable.is_empty() {
             report.excused.push(format!(
                 "{topic}: {} recorded message(s){who} not compared: they answer inputs the recording lacks (the recorder missed {} input(s))",
