@@ -98,11 +98,10 @@ pub fn export(input: &Path, out: &Path, deriver: &mut Deriver) -> Result<ExportS
         input: input.to_path_buf(),
         ..Default::default()
     };
-    let mut bad_input = None;
     let mut views = ViewChannels::default();
     let written = recording::write_complete(out, |tmp, output| {
         let w = &mut output.w;
-        let mut channels: BTreeMap<String, u16> = BTreeMap::new();
+        let mut channels = BTreeMap::new();
         let (mut seq, mut seen) = (0u32, 0usize);
         let mut write_error = None;
         let read = recording::for_each_mcap_message(input, |m| {
@@ -114,15 +113,7 @@ pub fn export(input: &Path, out: &Path, deriver: &mut Deriver) -> Result<ExportS
                 .derive(recording::strip_prefix(&rec.topic), &rec.data, rec.log_time)
                 .map_err(|e| e.to_string())?;
             let mut put = || -> Result<(), mcap::McapError> {
-                let id = match channels.get(&rec.topic) {
-                    Some(id) => *id,
-                    None => {
-                        let prefix = rec.topic.split_once('/').map_or("", |x| x.0);
-                        let id = recording::add_channel(w, &rec.topic, &rec.type_name, prefix)?;
-                        channels.insert(rec.topic.clone(), id);
-                        id
-                    }
-                };
+                let id = recording::channel_for(w, &mut channels, &rec)?;
                 seq = seq.wrapping_add(1);
                 let header = mcap::records::MessageHeader {
                     channel_id: id,
@@ -147,17 +138,14 @@ pub fn export(input: &Path, out: &Path, deriver: &mut Deriver) -> Result<ExportS
         });
         match (read, write_error) {
             (_, Some(e)) => Err(RecordingError::mcap(tmp)(e)),
-            (Err(e), None) => {
-                bad_input = Some(e);
-                Err(RecordingError::Topics(InputError(String::new())))
-            }
+            (Err(e), None) => Err(RecordingError::Input(e)),
             (Ok(()), None) => Ok(()),
         }
     });
-    if let Some(e) = bad_input {
-        return Err(e.into());
+    match written {
+        Err(RecordingError::Input(e)) => return Err(ExportError::Input(e)),
+        w => w?,
     }
-    written?;
     summary.views = views.written;
     summary.skipped = deriver.skipped.clone();
     Ok(summary)

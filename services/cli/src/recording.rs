@@ -113,9 +113,10 @@ impl std::fmt::Display for RecordSummary {
 pub enum RecordingError {
     #[error(transparent)]
     Runtime(#[from] homearm_runtime::RuntimeError),
-    /// A topic asked for that the system does not have.
+    /// Bad input: a topic asked for that the system does not have, or a recording (exported)
+    /// that cannot be read.
     #[error(transparent)]
-    Topics(#[from] InputError),
+    Input(#[from] InputError),
     #[error("{path}: {source}")]
     File {
         path: std::path::PathBuf,
@@ -328,7 +329,7 @@ impl Output {
 }
 
 /// A channel for `topic` (full name) of payload `type_name`; its id.
-pub(crate) fn add_channel(
+fn add_channel(
     w: &mut McapWriter,
     topic: &str,
     type_name: &str,
@@ -349,18 +350,9 @@ pub(crate) fn add_channel(
 pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), RecordingError> {
     write_complete(out, |tmp, out| {
         let w = &mut out.w;
-        let mut channels: BTreeMap<&str, u16> = BTreeMap::new();
+        let mut channels = BTreeMap::new();
         for (seq, m) in messages.iter().enumerate() {
-            let id = match channels.get(m.topic.as_str()) {
-                Some(id) => *id,
-                None => {
-                    let prefix = m.topic.split_once('/').map_or("", |x| x.0);
-                    let id =
-                        add_channel(w, &m.topic, &m.type_name, prefix).map_err(RecordingError::mcap(tmp))?;
-                    channels.insert(&m.topic, id);
-                    id
-                }
-            };
+            let id = channel_for(w, &mut channels, m).map_err(RecordingError::mcap(tmp))?;
             let header = mcap::records::MessageHeader {
                 channel_id: id,
                 sequence: seq as u32 + 1,
@@ -372,6 +364,21 @@ pub fn write_recording(out: &Path, messages: &[Recorded]) -> Result<(), Recordin
         }
         Ok(())
     })
+}
+
+/// The channel of `m`'s topic in `channels` (full topic name -> id), added on first use.
+pub(crate) fn channel_for(
+    w: &mut McapWriter,
+    channels: &mut BTreeMap<String, u16>,
+    m: &Recorded,
+) -> Result<u16, mcap::McapError> {
+    if let Some(id) = channels.get(&m.topic) {
+        return Ok(*id);
+    }
+    let prefix = m.topic.split_once('/').map_or("", |x| x.0);
+    let id = add_channel(w, &m.topic, &m.type_name, prefix)?;
+    channels.insert(m.topic.clone(), id);
+    Ok(id)
 }
 
 /// Writes a recording at `out` with `write(temporary path, output)`, complete or not at all: it

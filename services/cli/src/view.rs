@@ -727,8 +727,8 @@ fn kv(key: &str, value: String) -> fm::KeyValuePair {
 }
 
 fn pose_of(p: &Vec3, q: &Quat) -> Pose {
-    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
-    Pose::from_parts(Vector3::new(p[0], p[1], p[2]).into(), q.to_rotation_matrix())
+    let i = crate::picture::isometry(p, q);
+    Pose::from_parts(i.translation, i.rotation.to_rotation_matrix())
 }
 
 fn fm_quat(r: &Rotation3<f64>) -> fm::Quaternion {

@@ -54,7 +54,7 @@ impl Record {
             deadline.flatten().is_some_and(|d| now >= d)
         })
         .map_err(|e| match e {
-            homearm_cli::recording::RecordingError::Topics(i) => Failure::Input(i),
+            homearm_cli::recording::RecordingError::Input(i) => Failure::Input(i),
             homearm_cli::recording::RecordingError::Full { ref summary, .. } => {
                 // What was recorded is in the file: said as on success, then the error.
                 print_report(summary.as_ref(), json);
