@@ -159,7 +159,8 @@ pub struct Deriver {
     camera: Option<fm::FrameTransform>,
     requests: VecDeque<PlanContext>,
     scene_ids: BTreeSet<String>,
-    service_states: BTreeMap<String, u32>,
+    /// Each service's last (pid, state): a new process or state is a log line.
+    service_states: BTreeMap<String, (u32, u32)>,
     /// Messages of known topics left out, by topic and reason (invalid, no request, ...).
     pub skipped: BTreeMap<String, u64>,
     /// Leave out `/camera/depth` and `/camera/points` (the camera's frame still joins `/tf`).
@@ -657,13 +658,13 @@ impl Deriver {
         out.push(log(stamp, level, &origin, text));
     }
 
-    /// A Log line when a service is first heard or changes state.
+    /// A Log line when a service is first heard, changes state, or runs as a new process.
     fn heartbeat(&mut self, bytes: &[u8], stamp: u64, out: &mut Vec<ViewMessage>) {
         let Some(h) = self.valid::<Heartbeat>("system/heartbeat", bytes) else {
             return;
         };
         let name = h.name.as_str().unwrap_or("?").to_string();
-        if self.service_states.insert(name.clone(), h.state) == Some(h.state) {
+        if self.service_states.insert(name.clone(), (h.pid, h.state)) == Some((h.pid, h.state)) {
             return;
         }
         let state = match h.state {
