@@ -111,6 +111,17 @@ fn decode_payload(input: &[u8]) {
     let _ = k;
 }
 
+/// A view deriver for our robot (loaded once per run), for the `mcap` target's export.
+fn view_deriver() -> Option<crate::view::Deriver> {
+    static ROBOT: std::sync::OnceLock<Option<homearm_urdf::Robot>> = std::sync::OnceLock::new();
+    let robot = ROBOT
+        .get_or_init(|| {
+            homearm_urdf::Robot::from_settings(&crate::robot_cli::config_dir(None).join("robot.toml")).ok()
+        })
+        .clone()?;
+    Some(crate::view::Deriver::new(robot, String::new()))
+}
+
 /// Feeds one input to `target`'s loader (files go through `scratch`, as users give them).
 fn feed(target: &str, input: &[u8], scratch: &Path) {
     let text = String::from_utf8_lossy(input);
@@ -152,6 +163,10 @@ fn feed(target: &str, input: &[u8], scratch: &Path) {
         "mcap" => {
             if let Some(p) = file("mcap") {
                 let _ = crate::recording::read_recording(&p);
+                // `homearm export` reads the same bytes and derives the views from each payload.
+                if let Some(mut d) = view_deriver() {
+                    let _ = crate::export::export(&p, &scratch.join("export.mcap"), &mut d);
+                }
             }
         }
         _ => decode_payload(input),
