@@ -217,6 +217,57 @@ fn draw_view(area: &Area, p: &Picture, v: View) -> DrawResult {
         .label_style(("sans-serif", 13))
         .light_line_style(WHITE.mix(0.0))
         .draw()?;
+    draw_solids(&mut chart, p, v)?;
+    let lines: [(&[Vector3<f64>], RGBColor, &str); 3] = [
+        (&p.arm_start, RGBColor(90, 90, 90), "arm at start"),
+        (&p.arm_goal, RGBColor(20, 150, 60), "arm at goal"),
+        (&p.tool_path, RGBColor(220, 30, 30), "tool path"),
+    ];
+    for (pts, color, name) in lines {
+        if pts.is_empty() {
+            continue;
+        }
+        let xy: Vec<(f64, f64)> = pts.iter().map(|q| v.project(q)).collect();
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                xy.clone(),
+                color.stroke_width(3),
+            )))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3)));
+        chart.draw_series(xy.iter().map(|&c| Circle::new(c, 3, color.filled())))?;
+    }
+    if let Some((at, dir)) = p.grasp {
+        let purple = RGBColor(150, 40, 200);
+        let from = at - dir * 0.12;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![v.project(&from), v.project(&at)],
+                purple.stroke_width(3),
+            )))?
+            .label("grasp approach")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], purple.stroke_width(3)));
+        chart.draw_series(std::iter::once(Circle::new(v.project(&at), 6, purple.filled())))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    Ok(())
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The static geometry, true and perceived objects as outlines (filled but the perceived), with
+/// a legend entry per kind and, from above, their labels.
+fn draw_solids(chart: &mut Chart, p: &Picture, v: View) -> DrawResult {
     let statics = RGBColor(150, 150, 150);
     let truth = RGBColor(40, 100, 220);
     let seen = RGBColor(240, 140, 0);
@@ -262,44 +313,6 @@ fn draw_view(area: &Area, p: &Picture, v: View) -> DrawResult {
             }))?;
         }
     }
-    let lines: [(&[Vector3<f64>], RGBColor, &str); 3] = [
-        (&p.arm_start, RGBColor(90, 90, 90), "arm at start"),
-        (&p.arm_goal, RGBColor(20, 150, 60), "arm at goal"),
-        (&p.tool_path, RGBColor(220, 30, 30), "tool path"),
-    ];
-    for (pts, color, name) in lines {
-        if pts.is_empty() {
-            continue;
-        }
-        let xy: Vec<(f64, f64)> = pts.iter().map(|q| v.project(q)).collect();
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                xy.clone(),
-                color.stroke_width(3),
-            )))?
-            .label(name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3)));
-        chart.draw_series(xy.iter().map(|&c| Circle::new(c, 3, color.filled())))?;
-    }
-    if let Some((at, dir)) = p.grasp {
-        let purple = RGBColor(150, 40, 200);
-        let from = at - dir * 0.12;
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![v.project(&from), v.project(&at)],
-                purple.stroke_width(3),
-            )))?
-            .label("grasp approach")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], purple.stroke_width(3)));
-        chart.draw_series(std::iter::once(Circle::new(v.project(&at), 6, purple.filled())))?;
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()?;
     Ok(())
 }
 
