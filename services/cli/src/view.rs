@@ -565,7 +565,8 @@ impl Deriver {
         let Some(r) = self.valid::<PlanResult>("planner/result", bytes) else {
             return;
         };
-        let outcome = outcome_name(r.outcome);
+        // Valid results carry a known code (validate checked it).
+        let outcome = homearm_planner::Outcome::from_code(r.outcome).map_or("unknown outcome", |o| o.name());
         if r.outcome != PlanOutcome::Success as u32 || r.n_points == 0 {
             let text = format!(
                 "plan request {}: {outcome} (planner {}, seed {})",
@@ -678,21 +679,6 @@ impl Deriver {
 }
 
 const IDENTITY: Quat = [0.0, 0.0, 0.0, 1.0];
-
-fn outcome_name(code: u32) -> &'static str {
-    [
-        "Success",
-        "NoIkSolution",
-        "StartInCollision",
-        "GoalInCollision",
-        "Infeasible",
-        "Timeout",
-        "Cancelled",
-    ]
-    .get(code as usize)
-    .copied()
-    .unwrap_or("unknown outcome")
-}
 
 fn encode<T: Encode>(m: &T) -> Vec<u8> {
     let mut buf = Vec::with_capacity(m.encoded_len().unwrap_or(256));

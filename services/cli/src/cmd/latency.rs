@@ -52,12 +52,8 @@ impl Live {
             json,
         } = self;
         let sys = system.load(cfg)?;
-        if !(duration.is_finite() && duration > 0.0) {
-            return Err(InputError(format!("--duration {duration}: a positive number of seconds")).into());
-        }
-        let obs =
-            homearm_cli::recording::observe(&sys.config.ipc, std::time::Duration::from_secs_f64(duration))
-                .map_err(Failure::Failed)?;
+        let duration = duration_arg(duration)?;
+        let obs = homearm_cli::recording::observe(&sys.config.ipc, duration).map_err(Failure::Failed)?;
         print_report(&homearm_cli::traffic::analyze(&obs), json);
         Ok(())
     }

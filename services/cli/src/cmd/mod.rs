@@ -112,6 +112,16 @@ pub fn print_report<R: serde::Serialize + std::fmt::Display>(report: &R, json: b
     }
 }
 
+/// `--duration S`: a positive, finite number of seconds.
+pub fn duration_arg(seconds: f64) -> Result<std::time::Duration, InputError> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(InputError(format!(
+            "--duration {seconds}: a positive number of seconds"
+        )));
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
+}
+
 /// `--deadline-ms`: a planning time above 0.
 pub fn deadline_arg(ms: u64) -> Result<std::time::Duration, InputError> {
     if ms == 0 {

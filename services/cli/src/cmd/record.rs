@@ -34,11 +34,7 @@ impl Record {
         } = self;
         let sys = system.load(cfg)?;
         let mut deriver = if view { Some(deriver(cfg)?) } else { None };
-        if let Some(d) = duration
-            && !(d.is_finite() && d > 0.0)
-        {
-            return Err(InputError(format!("--duration {d}: a positive number of seconds")).into());
-        }
+        let duration = duration.map(duration_arg).transpose()?;
         homearm_cli::check_output("--out", Some(&out), None)?;
         let all = homearm_ipc_types::ServiceNames::new(&sys.config.ipc.prefix).all();
         homearm_cli::recording::select_topics(all, &topics)?;
@@ -49,7 +45,7 @@ impl Record {
             let now = std::time::Instant::now();
             if deadline.is_none() && m.is_none() {
                 eprintln!("recording to {} (Ctrl-C ends it)", out.display());
-                deadline = Some(duration.map(|d| now + std::time::Duration::from_secs_f64(d)));
+                deadline = Some(duration.map(|d| now + d));
             }
             deadline.flatten().is_some_and(|d| now >= d)
         })
@@ -174,15 +170,9 @@ pub struct View {
 impl View {
     pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
         let sys = self.system.load(cfg)?;
-        if let Some(d) = self.duration
-            && !(d.is_finite() && d > 0.0)
-        {
-            return Err(InputError(format!("--duration {d}: a positive number of seconds")).into());
-        }
+        let duration = self.duration.map(duration_arg).transpose()?;
         let d = deriver(cfg)?;
-        let end = self
-            .duration
-            .map(|d| std::time::Instant::now() + std::time::Duration::from_secs_f64(d));
+        let end = duration.map(|d| std::time::Instant::now() + d);
         let ready = |port| {
             eprintln!(
                 "serving the view on ws://127.0.0.1:{port} (in Foxglove: Open connection; Ctrl-C ends it)"
