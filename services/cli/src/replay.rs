@@ -205,60 +205,77 @@ pub fn replay(
     Ok(report)
 }
 
-/// What the recording holds of the service's inputs: their stamps, and how many of them the
-/// recorder missed (sequence numbers a publisher's recorded messages skip).
+/// What the recording holds of each of the service's input topics (per publisher): the
+/// recorded messages' (sequence number, stamp), in order of number. A number the recorded ones
+/// skip was sent and not recorded.
 struct RecordedInputs {
-    stamps: std::collections::BTreeSet<u64>,
-    missed: usize,
+    topics: Vec<Vec<(u64, u64)>>,
 }
 
 impl RecordedInputs {
     fn of(service: &dyn ReplayService, recording: &[Recorded]) -> Self {
         let inputs = service.inputs();
-        let mut seqs: BTreeMap<(&str, u32), Vec<u64>> = BTreeMap::new();
-        let mut stamps = std::collections::BTreeSet::new();
+        let mut by: BTreeMap<(&str, u32), Vec<(u64, u64)>> = BTreeMap::new();
         for m in recording {
             let topic = strip_prefix(&m.topic);
             if let Some(h) = Header::read_from(&m.data).filter(|_| inputs.contains(&topic)) {
-                stamps.insert(h.stamp_ns);
-                seqs.entry((topic, h.publisher_pid)).or_default().push(h.seq);
+                by.entry((topic, h.publisher_pid))
+                    .or_default()
+                    .push((h.seq, h.stamp_ns));
             }
         }
-        let missed = seqs
-            .values_mut()
-            .map(|s| {
-                s.sort_unstable();
-                s.windows(2)
-                    .map(|w| w[1].saturating_sub(w[0]).saturating_sub(1) as usize)
-                    .sum::<usize>()
-            })
-            .sum();
-        Self { stamps, missed }
+        let mut topics: Vec<Vec<(u64, u64)>> = by.into_values().collect();
+        topics.iter_mut().for_each(|t| t.sort_unstable());
+        Self { topics }
     }
 
-    /// Recorded outputs that answer an input the recording lacks (their source stamp is no
-    /// recorded input's): replay cannot produce them. Only while the recorder did miss inputs,
-    /// and only when they are exactly what replay fell short by (`short`: recorded minus
-    /// replayed outputs) and no more than it missed; else none (a cut recording, or a service
-    /// whose source stamps name no input, is compared whole).
+    /// Recorded outputs that answer an input the recording lacks: replay cannot produce them.
+    /// For one input topic whose recorded numbers skip some: the outputs whose source stamp is
+    /// none of that topic's recorded stamps but lies between the stamps around a skip, when they
+    /// are exactly what replay fell short by (`short`: recorded minus replayed outputs) and no
+    /// more than the topic's skipped numbers; else none (a service whose source stamps name no
+    /// input, or a shortfall of another cause, is compared whole).
     fn unanswerable(&self, want: &[Output], short: usize) -> Vec<usize> {
-        if self.missed == 0 || short == 0 {
+        if short == 0 {
             return Vec::new();
         }
-        let out: Vec<usize> = want
-            .iter()
-            .enumerate()
-            .filter(|(_, o)| {
-                Header::read_from(&o.bytes)
-                    .is_some_and(|h| h.source_stamp_ns != 0 && !self.stamps.contains(&h.source_stamp_ns))
-            })
-            .map(|(i, _)| i)
-            .collect();
-        if out.len() == short && out.len() <= self.missed {
-            out
-        } else {
-            Vec::new()
+        for t in &self.topics {
+            let gaps: Vec<(u64, u64, usize)> = t
+                .windows(2)
+                .filter(|w| w[1].0 > w[0].0 + 1)
+                .map(|w| (w[0].1, w[1].1, (w[1].0 - w[0].0 - 1) as usize))
+                .collect();
+            let missed: usize = gaps.iter().map(|g| g.2).sum();
+            if missed < short {
+                continue;
+            }
+            let out: Vec<usize> = want
+                .iter()
+                .enumerate()
+                .filter(|(_, o)| {
+                    Header::read_from(&o.bytes).is_some_and(|h| {
+                        let s = h.source_stamp_ns;
+                        !t.iter().any(|m| m.1 == s) && gaps.iter().any(|&(lo, hi, _)| lo < s && s < hi)
+                    })
+                })
+                .map(|(i, _)| i)
+                .collect();
+            if out.len() == short {
+                return out;
+            }
         }
+        Vec::new()
+    }
+
+    /// Skipped numbers over every input topic.
+    fn missed(&self) -> usize {
+        self.topics
+            .iter()
+            .flat_map(|t| {
+                t.windows(2)
+                    .map(|w| w[1].0.saturating_sub(w[0].0).saturating_sub(1) as usize)
+            })
+            .sum()
     }
 }
 
@@ -402,7 +419,7 @@ fn compare(
             report.excused.push(format!(
                 "{topic}: {} recorded message(s){who} not compared: they answer inputs the recording lacks (the recorder missed {} input(s))",
                 unanswerable.len(),
-                inputs.missed
+                inputs.missed()
             ));
         }
         // The live publisher numbered the unanswerable ones too: the later ones' numbers move
