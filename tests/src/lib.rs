@@ -270,11 +270,16 @@ impl Scratch {
 
 impl Drop for Scratch {
     /// Stops the system of the folder's `system.toml`, if one still runs (a test that failed
-    /// before its `homearm down`), then removes the folder.
+    /// before its `homearm down`), then removes the folder; a failed test's folder stays when
+    /// `HOMEARM_E2E_KEEP` is set (for looking at its recordings).
     fn drop(&mut self) {
         let system = self.0.join("system.toml");
         if system.exists() {
             let _ = homearm(&["down", "--system", &system.to_string_lossy()]);
+        }
+        if std::thread::panicking() && std::env::var_os("HOMEARM_E2E_KEEP").is_some() {
+            eprintln!("kept {}", self.0.display());
+            return;
         }
         let _ = std::fs::remove_dir_all(&self.0);
     }

@@ -42,7 +42,7 @@ impl<T: Payload> Tap for TypedTap<T> {
 
 fn typed<T: Payload>(rt: &Runtime, topic: &Topic) -> Result<Box<dyn Tap>, RuntimeError> {
     Ok(Box::new(TypedTap::<T> {
-        sub: rt.subscriber::<T>(&topic.name)?,
+        sub: rt.recording_subscriber::<T>(&topic.name)?,
         topic: topic.clone(),
     }))
 }
@@ -203,54 +203,52 @@ pub fn record(
             }
             // One more drain after the end, so nothing already delivered is lost.
             last_pass = done;
+            // Everything queued, written in the order it was sent (header stamps): the drain goes
+            // topic by topic, and after a stall of this thread a depth frame drained before the
+            // joint states sent ahead of it would replay against older joint states.
+            let mut pending: Vec<(usize, Vec<u8>, bool)> = Vec::new();
             for (k, tp) in taps.iter().enumerate() {
-                let mut err = None;
-                tp.drain(&mut |bytes, ok| {
-                    let now = rt.clock.now_ns();
-                    let h = Header::read_from(bytes).unwrap_or_default();
-                    if h.stamp_ns < started_ns {
-                        return;
-                    }
-                    seq = seq.wrapping_add(1);
-                    let header = mcap::records::MessageHeader {
-                        channel_id: channels[k],
-                        sequence: seq,
-                        log_time: now,
-                        publish_time: h.stamp_ns,
-                    };
-                    if let Err(e) = rec.w.write_to_known_channel(&header, bytes) {
-                        err = Some(e);
-                    }
-                    if ok && let Some(d) = view.as_deref_mut() {
-                        let topic = strip_prefix(&tp.topic().name);
-                        match d.derive(topic, bytes, now) {
-                            Ok(derived) => {
-                                for v in &derived {
-                                    seq = seq.wrapping_add(1);
-                                    if let Err(e) = views.write(&mut rec.w, v, now, seq) {
-                                        err = Some(e);
-                                    }
-                                }
+                tp.drain(&mut |bytes, ok| pending.push((k, bytes.to_vec(), ok)))?;
+            }
+            pending.sort_by_key(|(_, b, _)| Header::read_from(b).map_or(0, |h| h.stamp_ns));
+            for (k, bytes, ok) in pending {
+                let (name, bytes) = (&taps[k].topic().name, bytes.as_slice());
+                let h = Header::read_from(bytes).unwrap_or_default();
+                if h.stamp_ns < started_ns {
+                    continue;
+                }
+                let now = rt.clock.now_ns();
+                seq = seq.wrapping_add(1);
+                let header = mcap::records::MessageHeader {
+                    channel_id: channels[k],
+                    sequence: seq,
+                    log_time: now,
+                    publish_time: h.stamp_ns,
+                };
+                rec.w.write_to_known_channel(&header, bytes).map_err(RecordingError::mcap(&tmp))?;
+                if ok && let Some(d) = view.as_deref_mut() {
+                    let topic = strip_prefix(name);
+                    match d.derive(topic, bytes, now) {
+                        Ok(derived) => {
+                            for v in &derived {
+                                seq = seq.wrapping_add(1);
+                                views.write(&mut rec.w, v, now, seq).map_err(RecordingError::mcap(&tmp))?;
                             }
-                            Err(e) => d.note(topic, &e.to_string()),
                         }
+                        Err(e) => d.note(topic, &e.to_string()),
                     }
-                    // Out of space: what is queued now is the last; the reserve takes it and
-                    // the summary.
-                    if rec.reserve.borrow().full.is_some() {
-                        done = true;
-                    }
-                    let name = &tp.topic().name;
-                    *summary.messages.entry(name.clone()).or_default() += 1;
-                    if !ok {
-                        *summary.invalid.entry(name.clone()).or_default() += 1;
-                    }
-                    if stop(Some((name, bytes))) {
-                        done = true;
-                    }
-                })?;
-                if let Some(e) = err {
-                    return Err(RecordingError::mcap(&tmp)(e));
+                }
+                // Out of space: what is queued now is the last; the reserve takes it and the
+                // summary.
+                if rec.reserve.borrow().full.is_some() {
+                    done = true;
+                }
+                *summary.messages.entry(name.clone()).or_default() += 1;
+                if !ok {
+                    *summary.invalid.entry(name.clone()).or_default() += 1;
+                }
+                if stop(Some((name, bytes))) {
+                    done = true;
                 }
             }
         }

@@ -206,65 +206,71 @@ pub fn replay(
 }
 
 /// What the recording holds of each of the service's input topics (per publisher): the
-/// recorded messages' (sequence number, stamp), in order of number. A number the recorded ones
+/// recorded messages' (sequence number, stamp, source stamp), in order of number; an output
+/// names an input by either stamp (a sensor message's source stamp is its capture time). A number the recorded ones
 /// skip was sent and not recorded.
 struct RecordedInputs {
-    topics: Vec<Vec<(u64, u64)>>,
+    topics: Vec<Vec<(u64, u64, u64)>>,
 }
 
 impl RecordedInputs {
     fn of(service: &dyn ReplayService, recording: &[Recorded]) -> Self {
         let inputs = service.inputs();
-        let mut by: BTreeMap<(&str, u32), Vec<(u64, u64)>> = BTreeMap::new();
+        let mut by: BTreeMap<(&str, u32), Vec<(u64, u64, u64)>> = BTreeMap::new();
         for m in recording {
             let topic = strip_prefix(&m.topic);
             if let Some(h) = Header::read_from(&m.data).filter(|_| inputs.contains(&topic)) {
                 by.entry((topic, h.publisher_pid))
                     .or_default()
-                    .push((h.seq, h.stamp_ns));
+                    .push((h.seq, h.stamp_ns, h.source_stamp_ns));
             }
         }
-        let mut topics: Vec<Vec<(u64, u64)>> = by.into_values().collect();
+        let mut topics: Vec<Vec<(u64, u64, u64)>> = by.into_values().collect();
         topics.iter_mut().for_each(|t| t.sort_unstable());
         Self { topics }
     }
 
     /// Recorded outputs that answer an input the recording lacks: replay cannot produce them.
-    /// For one input topic whose recorded numbers skip some: the outputs whose source stamp is
-    /// none of that topic's recorded stamps but lies between the stamps around a skip, when they
-    /// are exactly what replay fell short by (`short`: recorded minus replayed outputs) and no
-    /// more than the topic's skipped numbers; else none (a service whose source stamps name no
-    /// input, or a shortfall of another cause, is compared whole).
-    fn unanswerable(&self, want: &[Output], short: usize) -> Vec<usize> {
-        if short == 0 {
-            return Vec::new();
-        }
+    /// For each input topic the outputs answer (most of their source stamps are its stamps)
+    /// whose recorded numbers skip some: the outputs whose source stamp is none of that topic's
+    /// recorded stamps but lies between the stamps around a skip, when they are no more than the
+    /// topic's skipped numbers (a service whose source stamps name no input is compared whole).
+    /// Judged by stamps, not by counts: a missing answer and an extra one (work a stopping
+    /// instance never published) leave the counts equal.
+    fn unanswerable(&self, want: &[Output]) -> Vec<usize> {
+        use std::collections::{BTreeSet, HashSet};
+        let stamps: Vec<Option<u64>> = want
+            .iter()
+            .map(|o| Header::read_from(&o.bytes).map(|h| h.source_stamp_ns))
+            .collect();
+        let mut out = BTreeSet::new();
         for t in &self.topics {
+            let own: HashSet<u64> = t.iter().map(|m| m.1).collect();
+            let source: HashSet<u64> = t.iter().map(|m| m.2).collect();
+            let count = |set: &HashSet<u64>| stamps.iter().flatten().filter(|s| set.contains(s)).count();
+            // The stamp the outputs name (a sensor message's: its source stamp), and only a
+            // topic the outputs answer: most of their source stamps are its stamps.
+            let (by_source, named) = (count(&source) > count(&own), count(&own).max(count(&source)));
+            if named * 2 < want.len() {
+                continue;
+            }
+            let stamp = |m: &(u64, u64, u64)| if by_source { m.2 } else { m.1 };
+            let set = if by_source { &source } else { &own };
             let gaps: Vec<(u64, u64, usize)> = t
                 .windows(2)
                 .filter(|w| w[1].0 > w[0].0 + 1)
-                .map(|w| (w[0].1, w[1].1, (w[1].0 - w[0].0 - 1) as usize))
+                .map(|w| (stamp(&w[0]), stamp(&w[1]), (w[1].0 - w[0].0 - 1) as usize))
                 .collect();
             let missed: usize = gaps.iter().map(|g| g.2).sum();
-            if missed < short {
-                continue;
-            }
-            let out: Vec<usize> = want
-                .iter()
-                .enumerate()
-                .filter(|(_, o)| {
-                    Header::read_from(&o.bytes).is_some_and(|h| {
-                        let s = h.source_stamp_ns;
-                        !t.iter().any(|m| m.1 == s) && gaps.iter().any(|&(lo, hi, _)| lo < s && s < hi)
-                    })
-                })
-                .map(|(i, _)| i)
+            let in_gap = |s: u64| !set.contains(&s) && gaps.iter().any(|&(lo, hi, _)| lo < s && s < hi);
+            let hits: Vec<usize> = (0..want.len())
+                .filter(|&i| stamps[i].is_some_and(in_gap))
                 .collect();
-            if out.len() == short {
-                return out;
+            if hits.len() <= missed {
+                out.extend(hits);
             }
         }
-        Vec::new()
+        out.into_iter().collect()
     }
 
     /// Skipped numbers over every input topic.
@@ -414,7 +420,7 @@ fn compare(
             ));
         }
         // After the gaps above (those are judged by the recorded outputs' own numbering).
-        let unanswerable = inputs.unanswerable(&want_all[k], want_all[k].len().saturating_sub(got.len()));
+        let unanswerable = inputs.unanswerable(&want_all[k]);
         if !unanswerable.is_empty() {
             report.excused.push(format!(
                 "{topic}: {} recorded message(s){who} not compared: they answer inputs the recording lacks (the recorder missed {} input(s))",

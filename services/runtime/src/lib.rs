@@ -174,7 +174,16 @@ impl Runtime {
         &self,
         service: &str,
     ) -> Result<Subscriber<T>, RuntimeError> {
-        Subscriber::new(&self.node, service, self.counters.clone())
+        Subscriber::new(&self.node, service, self.counters.clone(), false)
+    }
+
+    /// A subscriber of `T` on `service` with the longest queue the topic allows: for recorders,
+    /// which must not miss what a busy machine delays them on.
+    pub fn recording_subscriber<T: homearm_ipc_types::Payload>(
+        &self,
+        service: &str,
+    ) -> Result<Subscriber<T>, RuntimeError> {
+        Subscriber::new(&self.node, service, self.counters.clone(), true)
     }
 
     /// Messages dropped so far because they failed `validate()`.

@@ -14,7 +14,11 @@ use crate::{Clock, Counters, RuntimeError};
 
 /// Quality of service, one setting per payload size so every process opens a topic the same way.
 struct Qos {
+    /// A service's subscriber's queue: beyond it the oldest message is overwritten.
     buffer: usize,
+    /// A recorder's queue (the service's largest): it must keep up with bursts while the
+    /// machine is busy, or a replay misses what the live service saw.
+    max_buffer: usize,
     history: usize,
     max_publishers: usize,
     max_subscribers: usize,
@@ -24,11 +28,18 @@ struct Qos {
 const LARGE_PAYLOAD_BYTES: usize = 64 * 1024;
 /// Upper bound on nodes of one system (services, pool members, tools).
 const MAX_NODES: usize = 48;
+/// Bytes one subscriber's recorder queue of a small payload may hold (joint states at 1 kHz:
+/// 1024 messages, a second: a test's recorder thread was seen starved for 0.4 s while a pick
+/// loaded the pool's spares on two cores).
+const RECORDER_QUEUE_BYTES: usize = 2 * 1024 * 1024;
 
 fn qos<T>() -> Qos {
-    if std::mem::size_of::<T>() > LARGE_PAYLOAD_BYTES {
+    let size = std::mem::size_of::<T>().max(1);
+    if size > LARGE_PAYLOAD_BYTES {
         Qos {
             buffer: 2,
+            // 0.4 s of depth frames at 30 Hz.
+            max_buffer: 12,
             history: 1,
             max_publishers: 4,
             max_subscribers: 8,
@@ -36,6 +47,7 @@ fn qos<T>() -> Qos {
     } else {
         Qos {
             buffer: 64,
+            max_buffer: (RECORDER_QUEUE_BYTES / size).clamp(64, 1024),
             history: 1,
             max_publishers: 32,
             max_subscribers: 16,
@@ -75,7 +87,7 @@ fn pubsub_service<T: Payload>(
     node.service_builder(&service_name(service)?)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(q.buffer)
+        .subscriber_max_buffer_size(q.max_buffer)
         .history_size(q.history)
         .subscriber_max_borrowed_samples(2)
         .max_publishers(q.max_publishers)
@@ -292,18 +304,22 @@ pub struct Subscriber<T: Payload> {
 }
 
 impl<T: Payload> Subscriber<T> {
+    /// A subscriber with the topic's service queue, or (`deep`) a recorder's.
     pub(crate) fn new(
         node: &Node<ipc::Service>,
         service: &str,
         counters: Arc<Counters>,
+        deep: bool,
     ) -> Result<Self, RuntimeError> {
         let port_err = |port, e: String| RuntimeError::Port {
             service: service.into(),
             port,
             message: e,
         };
+        let q = qos::<T>();
         let subscriber = pubsub_service::<T>(node, service)?
             .subscriber_builder()
+            .buffer_size(if deep { q.max_buffer } else { q.buffer })
             .create()
             .map_err(|e| port_err("subscriber", format!("{e:?}")))?;
         let listener = event_service(node, service)?
