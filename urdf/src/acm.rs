@@ -21,6 +21,8 @@ pub enum AllowedReason {
     Never,
     /// In contact in every random sample (overlapping by design, e.g. a finger in its palm).
     Always,
+    /// Declared by the robot's SRDF (`disable_collisions`).
+    Declared,
 }
 
 /// Options of [`AllowedCollisionMatrix::compute`].
@@ -189,6 +191,18 @@ impl AllowedCollisionMatrix {
             allowed: reason.iter().map(Option::is_some).collect(),
             pairs,
         }
+    }
+
+    /// Exactly the given pairs (an SRDF's): nothing computed, nothing cached.
+    pub fn from_pairs(model: &RobotModel, pairs: Vec<AllowedPair>) -> Self {
+        let mut m = Self {
+            fingerprint: 0,
+            links: model.links.iter().map(|l| l.name.clone()).collect(),
+            pairs,
+            allowed: Vec::new(),
+        };
+        m.rebuild_index().expect("pairs name links of the model");
+        m
     }
 
     fn rebuild_index(&mut self) -> Result<(), ModelError> {

@@ -10,6 +10,7 @@ pub mod geometry;
 pub mod model;
 pub mod parse;
 pub mod settings;
+pub mod srdf;
 
 /// A rigid transform. Rotation stored as a matrix: composing chains is cheaper than with quaternions.
 pub type Pose = nalgebra::IsometryMatrix3<f64>;
@@ -20,6 +21,7 @@ pub use error::ModelError;
 pub use geometry::{CollisionShape, Geometry};
 pub use model::{Joint, JointKind, Limits, Link, RobotModel};
 pub use parse::LoadOptions;
+pub use srdf::Srdf;
 /// Where computed robot data is cached (allowed-collision matrices): `$XDG_CACHE_HOME/homearm`,
 /// else `~/.cache/homearm`, else `homearm-cache` in the temporary folder.
 pub fn cache_dir() -> std::path::PathBuf {

@@ -51,6 +51,8 @@ pub struct Robot {
     pub groups: BTreeMap<String, Chain>,
     /// Named configurations per group, validated against the joint limits.
     pub configs: BTreeMap<String, BTreeMap<String, Vec<f64>>>,
+    /// Groups (an SRDF's) that cannot be planned for, and why.
+    pub unplannable: BTreeMap<String, String>,
 }
 
 /// The name of the group a robot without settings gets: root to [`RobotModel::longest_chain_tip`].
@@ -123,6 +125,7 @@ impl Robot {
             settings_path: Some(path.to_path_buf()),
             groups,
             configs: settings.configs,
+            unplannable: BTreeMap::new(),
         })
     }
 
@@ -140,11 +143,28 @@ impl Robot {
             settings_path: None,
             groups,
             configs: BTreeMap::new(),
+            unplannable: BTreeMap::new(),
         })
+    }
+
+    /// Adds an SRDF's chain groups and named group states (an SRDF group replaces a group of the
+    /// same name).
+    pub fn add_srdf(&mut self, srdf: &crate::Srdf) {
+        for (name, chain) in &srdf.groups {
+            self.groups.insert(name.clone(), chain.clone());
+            self.configs.remove(name);
+        }
+        for (group, named) in &srdf.configs {
+            self.configs.entry(group.clone()).or_default().extend(named.clone());
+        }
+        self.unplannable.extend(srdf.unplannable.clone());
     }
 
     /// A group's chain, with an error listing the groups that exist.
     pub fn group(&self, name: &str) -> Result<&Chain, ModelError> {
+        if let Some(why) = self.unplannable.get(name) {
+            return Err(ModelError::lookup(format!("group '{name}' cannot be planned for: {why}")));
+        }
         self.groups.get(name).ok_or_else(|| {
             ModelError::lookup(format!(
                 "unknown group '{name}'; groups of robot '{}': {}",
