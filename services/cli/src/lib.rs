@@ -17,6 +17,7 @@ pub mod picture;
 pub mod plan_cli;
 pub mod plan_pool;
 pub mod plots;
+pub mod problems_cli;
 pub mod recording;
 pub mod replay;
 pub mod report;

@@ -43,6 +43,9 @@ enum Command {
     /// by default, threads of this process with --in-process). Exit 0 on Success, 1 on any other
     /// outcome, 2 on unusable arguments or files.
     Plan(cmd::plan::Plan),
+    /// Problem files for any robot: generate reproducible families.
+    #[command(subcommand)]
+    Problems(cmd::problems::ProblemsCommand),
     /// Pick an object through the running system (started, and stopped after, if none runs):
     /// ready pose, perception, grasp/IK, the planner pool, execution, palm-sensor approach, grasp,
     /// 10 cm lift, checked in the sim's ground truth. Exit 0 when lifted, 1 on any other outcome,
@@ -83,6 +86,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Grasp(c) => c.run(cfg),
         Command::Plan(c) => c.run(cfg),
         Command::Pick(c) => c.run(cfg),
+        Command::Problems(c) => c.run(cfg),
         Command::Ik(c) => c.run(cfg),
         Command::Latency(c) => c.run(cfg),
         Command::Record(c) => c.run(cfg),

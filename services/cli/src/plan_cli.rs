@@ -362,11 +362,24 @@ pub struct RaceRun<'a> {
 
 impl PlanReport {
     pub fn of(p: &Prepared, choice: PlannerChoice, r: &RaceResult, run: RaceRun) -> Self {
-        let plan = &r.plan;
-        let mut detail = plan.detail.clone();
+        let mut report = Self::of_race(&p.planner.joint_names, p.goals.len(), choice, r, run);
         if p.goals.is_empty() && !p.grasp_detail.is_empty() {
-            detail = p.grasp_detail.clone();
+            report.detail = p.grasp_detail.clone();
         }
+        report.grasp_ms = p.grasp_ms;
+        report.target_object = p.target_object;
+        report
+    }
+
+    /// The report of a race to `goals` goals, with no grasp stage (problem files' plans).
+    pub fn of_race(
+        joint_names: &[String],
+        goals: usize,
+        choice: PlannerChoice,
+        r: &RaceResult,
+        run: RaceRun,
+    ) -> Self {
+        let plan = &r.plan;
         Self {
             outcome: plan.outcome.name(),
             planner: plan.method.planner_name(),
@@ -378,12 +391,12 @@ impl PlanReport {
             killed_pids: run.killed_pids.to_vec(),
             iterations: plan.iterations,
             goal_index: plan.goal_index,
-            goals: p.goals.len(),
-            grasp_ms: p.grasp_ms,
-            target_object: p.target_object,
-            detail,
+            goals,
+            grasp_ms: 0.0,
+            target_object: None,
+            detail: plan.detail.clone(),
             trajectory: plan.trajectory.as_ref().map(|t| TrajectoryReport {
-                joint_names: p.planner.joint_names.clone(),
+                joint_names: joint_names.to_vec(),
                 duration_s: t.duration(),
                 points: (0..t.t.len())
                     .map(|i| TrajectoryPoint {

@@ -15,20 +15,27 @@ use homearm_urdf::{Chain, LoadOptions, Robot};
 use crate::InputError;
 use crate::report::PoseReport;
 
-/// Which robot a command is about: ours (from the settings file) or a bare URDF.
+/// Which robot a command is about: ours (from the settings file) or a URDF, with its SRDF if
+/// one is given.
 #[derive(Debug, Clone)]
 pub enum RobotSource {
     Settings(PathBuf),
-    Urdf(PathBuf),
+    Urdf(PathBuf, Option<PathBuf>),
 }
 
-/// Loads the robot a command names.
+/// Loads the robot a command names (an SRDF's groups and group states added).
 pub fn load_robot(source: &RobotSource) -> Result<Robot, InputError> {
+    let err = |e: homearm_urdf::ModelError| InputError(e.to_string());
     match source {
-        RobotSource::Settings(p) => Robot::from_settings(p),
-        RobotSource::Urdf(p) => Robot::from_urdf(p, &LoadOptions::default()),
+        RobotSource::Settings(p) => Robot::from_settings(p).map_err(err),
+        RobotSource::Urdf(p, srdf) => {
+            let mut robot = Robot::from_urdf(p, &LoadOptions::default()).map_err(err)?;
+            if let Some(s) = srdf {
+                robot.add_srdf(&homearm_urdf::Srdf::load(s, &robot.model).map_err(err)?);
+            }
+            Ok(robot)
+        }
     }
-    .map_err(|e| InputError(e.to_string()))
 }
 
 /// How a command picks its chain: a named group, or a base and a tip link.

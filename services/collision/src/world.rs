@@ -134,6 +134,17 @@ impl CollisionWorld {
         ));
     }
 
+    /// A sphere of `radius` centred at `center`.
+    pub fn add_sphere(&mut self, name: String, center: &Vector3<f64>, radius: f64) {
+        let pose = Isometry3::translation(center.x, center.y, center.z);
+        self.obstacles.push(Obstacle::new(
+            name,
+            SharedShape::new(parry3d_f64::shape::Ball::new(radius)),
+            isometry_to_parry(&pose),
+            0,
+        ));
+    }
+
     /// Virtual walls from config.
     pub fn add_barriers(&mut self, barriers: &[Barrier]) -> Result<(), WorldError> {
         for b in barriers {

@@ -35,6 +35,10 @@ pub enum BenchCommand {
     /// services/planner/data/table2_subproblems.mcap), each against Clarabel solved tightly.
     /// `--record` makes the file again from the current planner.
     Qp(QpBench),
+    /// Every problem of a problem file (`homearm problems generate`, or anyone's in that format)
+    /// planned by each planner, for any robot (--urdf, --srdf, --group or --base/--tip): per
+    /// family and planner, solved, time to a validated trajectory, path length, clearance.
+    Problems(ProblemsBench),
 }
 
 impl BenchCommand {
@@ -49,6 +53,7 @@ impl BenchCommand {
             Self::Chaos(c) => c.run(cfg),
             Self::Depth(c) => c.run(cfg),
             Self::Qp(c) => c.run(cfg),
+            Self::Problems(c) => c.run(cfg),
         }
     }
 }
@@ -519,6 +524,80 @@ impl QpBench {
         }
         let subproblems = bench_qp::read(&file)?;
         print_report(&bench_qp::bench(&subproblems, repeat), json);
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct ProblemsBench {
+    /// The problem file (JSON).
+    file: PathBuf,
+    #[command(flatten)]
+    arm: super::problems::ArmArgs,
+    /// Planners, comma-separated: birrt, trajopt, portfolio.
+    #[arg(long, default_value = "birrt,trajopt,portfolio")]
+    planners: String,
+    /// Only these families (comma-separated; default: every family of the file).
+    #[arg(long, value_delimiter = ',')]
+    family: Vec<String>,
+    /// Planning time allowed per problem.
+    #[arg(long, default_value_t = 1000)]
+    deadline_ms: u64,
+    /// Clearance every validated state keeps from the obstacles, metres (the field's: 0, no
+    /// penetration of the exact geometry).
+    #[arg(long, default_value_t = 0.0)]
+    clearance_m: f64,
+    /// Write each plan as DIR/FAMILY-INDEX-PLANNER.json (`homearm plan --json`'s shape).
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+    /// Draw the median times per family and planner into this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl ProblemsBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        use homearm_cli::problems_cli;
+        let choices = problems_cli::parse_planners(&self.planners)?;
+        let deadline = deadline_arg(self.deadline_ms)?;
+        homearm_cli::check_output("--plot", self.plot.as_deref(), Some("png"))?;
+        if let Some(d) = &self.out_dir {
+            std::fs::create_dir_all(d).map_err(|e| InputError(format!("--out-dir {}: {e}", d.display())))?;
+        }
+        let mut set = homearm_problems::ProblemSet::load(&self.file).map_err(|e| InputError(e.to_string()))?;
+        if let Some(f) = self.family.iter().find(|f| !set.families.contains_key(*f)) {
+            return Err(InputError(format!(
+                "--family '{f}': {} has the families {}",
+                self.file.display(),
+                set.families.keys().cloned().collect::<Vec<_>>().join(", ")
+            ))
+            .into());
+        }
+        if !self.family.is_empty() {
+            set.families.retain(|k, _| self.family.contains(k));
+        }
+        let arm = self.arm.load(cfg, self.clearance_m)?;
+        set.check_for(&arm.robot.model, &arm.chain)
+            .map_err(|e| InputError(e.to_string()))?;
+        let total: usize = set.families.values().map(Vec::len).sum::<usize>() * choices.len();
+        let bar = progress_bar(total, "plans");
+        let spec = problems_cli::BenchSpec {
+            set: &set,
+            choices: &choices,
+            deadline,
+            out_dir: self.out_dir.as_deref(),
+        };
+        let report = problems_cli::bench(&arm, &spec, |family, p, choice, run| {
+            bar.set_message(format!("{family} {} {}: {}", p.index, choice.name(), run.report.outcome));
+            bar.inc(1);
+        })?;
+        bar.finish_and_clear();
+        if let Some(path) = &self.plot {
+            problems_cli::plot(path, &report).map_err(|e| Failure::Failed(e.to_string()))?;
+        }
+        print_report(&report, self.json);
         Ok(())
     }
 }

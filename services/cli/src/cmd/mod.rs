@@ -7,6 +7,7 @@ pub mod grasp;
 pub mod latency;
 pub mod pick;
 pub mod plan;
+pub mod problems;
 pub mod record;
 pub mod robot;
 pub mod scene;
@@ -57,6 +58,10 @@ pub struct RobotArg {
     /// A URDF file to use instead of our robot (config/robot.toml).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// The URDF's SRDF (MoveIt): its groups, group states and disable_collisions pairs
+    /// (without one, allowed pairs are computed by sampling and cached).
+    #[arg(long, requires = "urdf")]
+    srdf: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -87,7 +92,7 @@ impl ChainArgs {
 
 pub fn robot_source(cli_config: Option<&std::path::Path>, arg: &RobotArg) -> RobotSource {
     match &arg.urdf {
-        Some(p) => RobotSource::Urdf(p.clone()),
+        Some(p) => RobotSource::Urdf(p.clone(), arg.srdf.clone()),
         None => RobotSource::Settings(robot_cli::config_dir(cli_config).join("robot.toml")),
     }
 }
