@@ -155,7 +155,10 @@ impl Robot {
             self.configs.remove(name);
         }
         for (group, named) in &srdf.configs {
-            self.configs.entry(group.clone()).or_default().extend(named.clone());
+            self.configs
+                .entry(group.clone())
+                .or_default()
+                .extend(named.clone());
         }
         self.unplannable.extend(srdf.unplannable.clone());
     }
@@ -163,7 +166,9 @@ impl Robot {
     /// A group's chain, with an error listing the groups that exist.
     pub fn group(&self, name: &str) -> Result<&Chain, ModelError> {
         if let Some(why) = self.unplannable.get(name) {
-            return Err(ModelError::lookup(format!("group '{name}' cannot be planned for: {why}")));
+            return Err(ModelError::lookup(format!(
+                "group '{name}' cannot be planned for: {why}"
+            )));
         }
         self.groups.get(name).ok_or_else(|| {
             ModelError::lookup(format!(

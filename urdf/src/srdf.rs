@@ -231,15 +231,26 @@ fn group_configs(
             values.insert(j.name.as_str(), v);
         }
         for (gname, chain) in groups {
-            let q: Option<Vec<f64>> = chain.joint_names.iter().map(|n| values.get(n.as_str()).copied()).collect();
+            let q: Option<Vec<f64>> = chain
+                .joint_names
+                .iter()
+                .map(|n| values.get(n.as_str()).copied())
+                .collect();
             let Some(q) = q else { continue };
             let inside = q
                 .iter()
                 .zip(&chain.limits)
                 .all(|(v, l)| *v >= l.lower - 1e-9 && *v <= l.upper + 1e-9);
             if inside {
-                let q = q.iter().zip(&chain.limits).map(|(v, l)| v.clamp(l.lower, l.upper)).collect();
-                configs.entry(gname.clone()).or_default().insert(s.name.clone(), q);
+                let q = q
+                    .iter()
+                    .zip(&chain.limits)
+                    .map(|(v, l)| v.clamp(l.lower, l.upper))
+                    .collect();
+                configs
+                    .entry(gname.clone())
+                    .or_default()
+                    .insert(s.name.clone(), q);
             }
         }
     }

@@ -33,7 +33,10 @@ fn the_panda_srdf_gives_its_arm_group_default_state_and_pairs() {
     // The default state is free of self-collision under the declared pairs.
     let mut qm = vec![0.0; robot.model.dof()];
     arm.scatter(q, &mut qm);
-    assert_eq!(self_collisions(&robot.model, &acm, &qm), Vec::<(String, String)>::new());
+    assert_eq!(
+        self_collisions(&robot.model, &acm, &qm),
+        Vec::<(String, String)>::new()
+    );
 }
 
 #[test]
@@ -57,7 +60,10 @@ fn bad_srdfs_are_refused_naming_the_element() {
     ];
     for (text, want) in cases {
         let e = Srdf::from_text(text, path, &robot.model).unwrap_err();
-        assert!(matches!(e, ModelError::Parse { .. } | ModelError::Structure { .. } | ModelError::Value { .. }));
+        assert!(matches!(
+            e,
+            ModelError::Parse { .. } | ModelError::Structure { .. } | ModelError::Value { .. }
+        ));
         let m = e.to_string();
         assert!(m.contains("bad.srdf") && m.contains(want), "{m}");
     }

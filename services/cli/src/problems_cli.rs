@@ -56,16 +56,24 @@ pub fn load_arm(spec: &ArmSpec) -> Result<Arm, InputError> {
         RobotSource::Urdf(_, Some(p)) => Srdf::load(p, &robot.model)
             .map_err(|e| err(&e))?
             .allowed_collisions(&robot.model),
-        _
-=> AllowedCollisionMatrix::load_or_compute(&robot.model, &AcmOptions::default(), &homearm_urdf::cache_dir())
-            .map_err(|e| err(&e))?,
+        _ => AllowedCollisionMatrix::load_or_compute(
+            &robot.model,
+            &AcmOptions::default(),
+            &homearm_urdf::cache_dir(),
+        )
+        .map_err(|e| err(&e))?,
     };
     let (group, chain) = resolve_chain(&robot, spec.chain)?;
     robot.groups.entry(group.clone()).or_insert_with(|| chain.clone());
     let mut q_base = if ours {
         robot.default_configuration().map_err(|e| err(&e))?
     } else {
-        robot.model.variable_limits().iter().map(|l| 0.0f64.clamp(l.lower, l.upper)).collect()
+        robot
+            .model
+            .variable_limits()
+            .iter()
+            .map(|l| 0.0f64.clamp(l.lower, l.upper))
+            .collect()
     };
     if let Some(h) = spec.hold {
         hold(&robot, &chain, h, &mut q_base)?;
@@ -112,7 +120,9 @@ fn hold(robot: &Robot, chain: &Chain, text: &str, q_base: &mut [f64]) -> Result<
             .ok()
             .filter(|v: &f64| v.is_finite())
             .ok_or_else(|| bad(format!("'{value}' is not a finite number")))?;
-        let j = model.joint_index(name).ok_or_else(|| bad(format!("no joint '{name}' in robot '{}'", model.name)))?;
+        let j = model
+            .joint_index(name)
+            .ok_or_else(|| bad(format!("no joint '{name}' in robot '{}'", model.name)))?;
         if chain.joints.contains(&j) {
             return Err(bad(format!("joint '{name}' is planned (in the chain), not held")));
         }
@@ -121,7 +131,10 @@ fn hold(robot: &Robot, chain: &Chain, text: &str, q_base: &mut [f64]) -> Result<
             .ok_or_else(|| bad(format!("joint '{name}' is fixed or a mimic joint")))?;
         let l = model.joints[j].limits;
         if v < l.lower || v > l.upper {
-            return Err(bad(format!("{v} is outside the joint's limits {} ..= {}", l.lower, l.upper)));
+            return Err(bad(format!(
+                "{v} is outside the joint's limits {} ..= {}",
+                l.lower, l.upper
+            )));
         }
         q_base[var] = v;
     }
@@ -131,8 +144,15 @@ fn hold(robot: &Robot, chain: &Chain, text: &str, q_base: &mut [f64]) -> Result<
 impl Arm {
     /// A planner for the arm among `world`'s obstacles.
     pub fn planner(&self, world: CollisionWorld) -> Result<Planner, InputError> {
-        Planner::new(&self.robot, &self.acm, &self.group, world, &self.q_base, self.settings.clone())
-            .map_err(|e| InputError(e.to_string()))
+        Planner::new(
+            &self.robot,
+            &self.acm,
+            &self.group,
+            world,
+            &self.q_base,
+            self.settings.clone(),
+        )
+        .map_err(|e| InputError(e.to_string()))
     }
 
     /// The goal configurations of a goal: its joint values, or the IK solutions of a tool pose
@@ -152,12 +172,13 @@ impl Arm {
         chain.set_held(model, &self.q_base);
         let root_from_base = model.link_poses(&self.q_base)[self.chain.base];
         let p = homearm_problems::pose_of(&g.position, &g.quat_xyzw);
-        let target = root_from_base.inverse() * Pose::from_parts(p.translation, p.rotation.to_rotation_matrix());
+        let target =
+            root_from_base.inverse() * Pose::from_parts(p.translation, p.rotation.to_rotation_matrix());
         let mut solver = IkSolver::new(chain, IkOptions::default());
         let checker = &planner.checker;
         let mut ws = checker.workspace();
         let clearance = self.settings.validation.clearance_m;
-        let mut goals = solver.solve_many(&target, &[planner.nominal.clone()], 8, 150, |q| {
+        let mut goals = solver.solve_many(&target, std::slice::from_ref(&planner.nominal), 8, 150, |q| {
             checker.set_configuration(q, &mut ws);
             checker.keeps(&ws, clearance, 0.0)
         });
@@ -204,7 +225,13 @@ pub fn plan_problem(
     }
     let joint_path_len = r.plan.trajectory.as_ref().map(|t| {
         t.q.windows(2)
-            .map(|w| w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt())
+            .map(|w| {
+                w[0].iter()
+                    .zip(&w[1])
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
             .sum()
     });
     Ok(ProblemRun {
@@ -283,7 +310,11 @@ impl FamilyResult {
 impl fmt::Display for BenchProblemsReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         use crate::report::or_dash;
-        writeln!(f, "{} ({}) on {}, clearance {} m:", self.robot, self.group, self.problems, self.clearance_m)?;
+        writeln!(
+            f,
+            "{} ({}) on {}, clearance {} m:",
+            self.robot, self.group, self.problems, self.clearance_m
+        )?;
         writeln!(
             f,
             "  {:<12} {:<10} {:>8} {:>10} {:>10} {:>10} {:>9} {:>12}",
@@ -347,7 +378,13 @@ pub fn bench(
     })
 }
 
-fn write_run(dir: &Path, family: &str, index: i64, choice: PlannerChoice, r: &PlanReport) -> Result<(), InputError> {
+fn write_run(
+    dir: &Path,
+    family: &str,
+    index: i64,
+    choice: PlannerChoice,
+    r: &PlanReport,
+) -> Result<(), InputError> {
     let path: PathBuf = dir.join(format!("{family}-{index}-{}.json", choice.name()));
     let text = serde_json::to_string_pretty(r).expect("reports serialise");
     homearm_supervisor::os::write_atomic(&path, text.as_bytes())
@@ -391,7 +428,10 @@ pub fn plot(path: &Path, report: &BenchProblemsReport) -> Result<(), crate::plot
                 .collect(),
         })
         .collect();
-    let title = format!("{} ({}): median ms to a validated trajectory", report.robot, report.group);
+    let title = format!(
+        "{} ({}): median ms to a validated trajectory",
+        report.robot, report.group
+    );
     crate::plots::grouped_bars_log(path, &title, "ms", &families, &series)
 }
 
@@ -400,7 +440,11 @@ fn parse_values(flag: &str, text: &str) -> Result<Vec<f64>, InputError> {
     text.split(',')
         .map(|v| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
         .collect::<Option<Vec<f64>>>()
-        .ok_or_else(|| InputError(format!("{flag} '{text}': accepted comma-separated finite numbers")))
+        .ok_or_else(|| {
+            InputError(format!(
+                "{flag} '{text}': accepted comma-separated finite numbers"
+            ))
+        })
 }
 
 /// A configuration of the arm's chain given on the command line.
@@ -433,9 +477,16 @@ impl CliProblem<'_> {
             (None, Some(p)) => {
                 let tip = &arm.robot.model.links[arm.chain.tip].name;
                 let v = parse_values("--goal-pose", p)?;
-                Goal::Pose(homearm_problems::goal_pose(tip, &v).map_err(|e| InputError(format!("--goal-pose: {e}")))?)
+                Goal::Pose(
+                    homearm_problems::goal_pose(tip, &v)
+                        .map_err(|e| InputError(format!("--goal-pose: {e}")))?,
+                )
             }
-            _ => return Err(InputError("give one of --goal q1,... and --goal-pose x,y,z,qx,qy,qz,qw".into())),
+            _ => {
+                return Err(InputError(
+                    "give one of --goal q1,... and --goal-pose x,y,z,qx,qy,qz,qw".into(),
+                ));
+            }
         };
         let obstacles = match self.obstacles {
             Some(path) => homearm_problems::load_obstacles(path).map_err(|e| InputError(e.to_string()))?,

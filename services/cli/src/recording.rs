@@ -152,6 +152,9 @@ impl RecordingError {
     }
 }
 
+/// A recorder pass later than this after the one before found the machine busy (see [`record`]).
+const STALL_NS: u64 = 5_000_000;
+
 /// Records `topics` of the system under `ipc` into `out` until `stop` says so or SIGINT /
 /// SIGTERM arrives. `stop` is called once per poll cycle with `None` (the first call comes once
 /// every topic is subscribed) and once per recorded message with its topic and bytes. Whatever is
@@ -193,6 +196,7 @@ pub fn record(
     let result: Result<(), RecordingError> = (|| {
         let mut done = false;
         let mut last_pass = false;
+        let mut last_pass_ns = rt.clock.now_ns();
         loop {
             // `node.wait` errs on SIGINT/SIGTERM: the end of the recording.
             if !done && (stop(None) || rt.node().wait(Duration::from_micros(200)).is_err()) {
@@ -203,14 +207,21 @@ pub fn record(
             }
             // One more drain after the end, so nothing already delivered is lost.
             last_pass = done;
-            // Everything queued, written in the order it was sent (header stamps): the drain goes
-            // topic by topic, and after a stall of this thread a depth frame drained before the
-            // joint states sent ahead of it would replay against older joint states.
+            // Everything queued, topic by topic: in the order it arrived, as the services saw it
+            // (a pass runs every 0.2 ms). After a stall of this thread (the machine busy) that
+            // order is lost: then it is written in the order it was sent (header stamps), or a
+            // depth frame drained before the joint states sent ahead of it would replay against
+            // older joint states.
+            let pass_ns = rt.clock.now_ns();
+            let stalled = pass_ns.saturating_sub(last_pass_ns) > STALL_NS;
+            last_pass_ns = pass_ns;
             let mut pending: Vec<(usize, Vec<u8>, bool)> = Vec::new();
             for (k, tp) in taps.iter().enumerate() {
                 tp.drain(&mut |bytes, ok| pending.push((k, bytes.to_vec(), ok)))?;
             }
-            pending.sort_by_key(|(_, b, _)| Header::read_from(b).map_or(0, |h| h.stamp_ns));
+            if stalled {
+                pending.sort_by_key(|(_, b, _)| Header::read_from(b).map_or(0, |h| h.stamp_ns));
+            }
             for (k, bytes, ok) in pending {
                 let (name, bytes) = (&taps[k].topic().name, bytes.as_slice());
                 let h = Header::read_from(bytes).unwrap_or_default();
@@ -225,14 +236,18 @@ pub fn record(
                     log_time: now,
                     publish_time: h.stamp_ns,
                 };
-                rec.w.write_to_known_channel(&header, bytes).map_err(RecordingError::mcap(&tmp))?;
+                rec.w
+                    .write_to_known_channel(&header, bytes)
+                    .map_err(RecordingError::mcap(&tmp))?;
                 if ok && let Some(d) = view.as_deref_mut() {
                     let topic = strip_prefix(name);
                     match d.derive(topic, bytes, now) {
                         Ok(derived) => {
                             for v in &derived {
                                 seq = seq.wrapping_add(1);
-                                views.write(&mut rec.w, v, now, seq).map_err(RecordingError::mcap(&tmp))?;
+                                views
+                                    .write(&mut rec.w, v, now, seq)
+                                    .map_err(RecordingError::mcap(&tmp))?;
                             }
                         }
                         Err(e) => d.note(topic, &e.to_string()),

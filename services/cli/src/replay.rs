@@ -210,13 +210,16 @@ pub fn replay(
 /// names an input by either stamp (a sensor message's source stamp is its capture time). A number the recorded ones
 /// skip was sent and not recorded.
 struct RecordedInputs {
-    topics: Vec<Vec<(u64, u64, u64)>>,
+    topics: Vec<Vec<Sent>>,
 }
+
+/// A recorded input's (sequence number, stamp, source stamp).
+type Sent = (u64, u64, u64);
 
 impl RecordedInputs {
     fn of(service: &dyn ReplayService, recording: &[Recorded]) -> Self {
         let inputs = service.inputs();
-        let mut by: BTreeMap<(&str, u32), Vec<(u64, u64, u64)>> = BTreeMap::new();
+        let mut by: BTreeMap<(&str, u32), Vec<Sent>> = BTreeMap::new();
         for m in recording {
             let topic = strip_prefix(&m.topic);
             if let Some(h) = Header::read_from(&m.data).filter(|_| inputs.contains(&topic)) {
@@ -225,7 +228,7 @@ impl RecordedInputs {
                     .push((h.seq, h.stamp_ns, h.source_stamp_ns));
             }
         }
-        let mut topics: Vec<Vec<(u64, u64, u64)>> = by.into_values().collect();
+        let mut topics: Vec<Vec<Sent>> = by.into_values().collect();
         topics.iter_mut().for_each(|t| t.sort_unstable());
         Self { topics }
     }
@@ -254,7 +257,7 @@ impl RecordedInputs {
             if named * 2 < want.len() {
                 continue;
             }
-            let stamp = |m: &(u64, u64, u64)| if by_source { m.2 } else { m.1 };
+            let stamp = |m: &Sent| if by_source { m.2 } else { m.1 };
             let set = if by_source { &source } else { &own };
             let gaps: Vec<(u64, u64, usize)> = t
                 .windows(2)

@@ -5,9 +5,9 @@
 //! and keeping one whose tip is in the goal region, so nothing but forward kinematics and the
 //! exact collision check decides them.
 
-use homearm_collision::{CollisionChecker, CollisionWorld};
-use homearm_urdf::{AllowedCollisionMatrix, Chain, RobotModel};
+use homearm_collision::{Barrier, CollisionChecker, CollisionWorld};
 use homearm_urdf::Pose;
+use homearm_urdf::{AllowedCollisionMatrix, Chain, RobotModel};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,7 +25,13 @@ pub enum Family {
 }
 
 impl Family {
-    pub const ALL: [Family; 5] = [Family::Table, Family::Shelf, Family::Cage, Family::Box, Family::Counter];
+    pub const ALL: [Family; 5] = [
+        Family::Table,
+        Family::Shelf,
+        Family::Cage,
+        Family::Box,
+        Family::Counter,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -49,6 +55,8 @@ pub enum GenerateError {
         "family '{family}': no layout of {layouts} tried had a collision-free start and goal for the arm (is the chain an arm with a reach of a few decimetres?)"
     )]
     NoLayout { family: &'static str, layouts: usize },
+    #[error(transparent)]
+    Barrier(homearm_collision::WorldError),
 }
 
 /// The arm problems are generated for: the planned chain, the rest of the robot held.
@@ -58,6 +66,8 @@ pub struct Arm<'a> {
     pub chain: &'a Chain,
     /// Model configuration the joints outside the chain are held at.
     pub q_base: &'a [f64],
+    /// Virtual walls the planner keeps out of (our robot's): starts and goals keep out too.
+    pub barriers: &'a [Barrier],
 }
 
 impl Arm<'_> {
@@ -155,7 +165,10 @@ fn clutter(rng: &mut ChaCha8Rng, n: usize, top: f64, x: (f64, f64), y: (f64, f64
         let (cx, cy) = (rng.random_range(x.0..x.1), rng.random_range(y.0..y.1));
         let h = rng.random_range(0.08..0.22) * scale;
         let w = rng.random_range(0.03..0.05) * scale;
-        if out.iter().any(|o| ((o.position[0] - cx).powi(2) + (o.position[1] - cy).powi(2)).sqrt() < 3.5 * w) {
+        if out
+            .iter()
+            .any(|o| ((o.position[0] - cx).powi(2) + (o.position[1] - cy).powi(2)).sqrt() < 3.5 * w)
+        {
             continue;
         }
         let center = Vector3::new(cx, cy, top + h / 2.0);
@@ -168,7 +181,12 @@ fn clutter(rng: &mut ChaCha8Rng, n: usize, top: f64, x: (f64, f64), y: (f64, f64
                 dims: vec![h, w],
             }
         } else {
-            cuboid(format!("box{}", out.len()), center, rng.random_range(0.0..3.0), [1.5 * w, 2.0 * w, h])
+            cuboid(
+                format!("box{}", out.len()),
+                center,
+                rng.random_range(0.0..3.0),
+                [1.5 * w, 2.0 * w, h],
+            )
         });
     }
     out
@@ -187,7 +205,14 @@ fn table(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
         [x1 - x0, 1.6 * r, t],
     )];
     let n = rng.random_range(4..8);
-    obstacles.extend(clutter(rng, n, top, (x0 + 0.05 * r, x1 - 0.05 * r), (s.y - 0.5 * r, s.y + 0.5 * r), r));
+    obstacles.extend(clutter(
+        rng,
+        n,
+        top,
+        (x0 + 0.05 * r, x1 - 0.05 * r),
+        (s.y - 0.5 * r, s.y + 0.5 * r),
+        r,
+    ));
     let above = Region {
         min: Vector3::new(x0 + 0.05 * r, s.y - 0.5 * r, top + 0.04 * r),
         max: Vector3::new(x1 - 0.05 * r, s.y + 0.5 * r, top + 0.2 * r),
@@ -214,7 +239,12 @@ fn shelf(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
     let mut goal_regions = Vec::new();
     for b in 0..boards {
         let z = z0 + (z1 - z0) * b as f64 / (boards - 1) as f64;
-        obstacles.push(cuboid(format!("board{b}"), Vector3::new(cx, s.y, z), 0.0, [depth, width, t]));
+        obstacles.push(cuboid(
+            format!("board{b}"),
+            Vector3::new(cx, s.y, z),
+            0.0,
+            [depth, width, t],
+        ));
         if b + 1 < boards {
             let zn = z0 + (z1 - z0) * (b + 1) as f64 / (boards - 1) as f64;
             goal_regions.push(Region {
@@ -228,7 +258,12 @@ fn shelf(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
     for (name, y) in [("left", s.y + width / 2.0), ("right", s.y - width / 2.0)] {
         obstacles.push(cuboid(name.into(), Vector3::new(cx, y, zc), 0.0, [depth, t, h]));
     }
-    obstacles.push(cuboid("back".into(), Vector3::new(x0 + depth, s.y, zc), 0.0, [t, width, h]));
+    obstacles.push(cuboid(
+        "back".into(),
+        Vector3::new(x0 + depth, s.y, zc),
+        0.0,
+        [t, width, h],
+    ));
     Layout {
         obstacles,
         goal_regions,
@@ -241,7 +276,11 @@ fn cage(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
     let (size, t) = (rng.random_range(0.55..0.65) * r, 0.02);
     let h = size / 2.0;
     let z = (s.z - 0.2 * r).max(h + 0.02);
-    let c = Vector3::new(s.x + rng.random_range(0.5..0.6) * r, s.y + rng.random_range(-0.2..0.2) * r, z);
+    let c = Vector3::new(
+        s.x + rng.random_range(0.5..0.6) * r,
+        s.y + rng.random_range(-0.2..0.2) * r,
+        z,
+    );
     let mut obstacles = vec![
         cuboid("floor".into(), c - Vector3::z() * h, 0.0, [size, size, t]),
         cuboid("roof".into(), c + Vector3::z() * h, 0.0, [size, size, t]),
@@ -250,7 +289,12 @@ fn cage(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
         cuboid("right".into(), c - Vector3::y() * h, 0.0, [size, t, size]),
     ];
     // The front: a bar across at mid height, the opening above and below it.
-    obstacles.push(cuboid("bar".into(), c - Vector3::x() * h, 0.0, [t, size, 0.15 * size]));
+    obstacles.push(cuboid(
+        "bar".into(),
+        c - Vector3::x() * h,
+        0.0,
+        [t, size, 0.15 * size],
+    ));
     let inner = h - 0.06 * r;
     Layout {
         obstacles,
@@ -264,9 +308,18 @@ fn cage(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
 /// An open-topped box standing on a low surface in front of the arm.
 fn open_box(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
     let (s, r) = (ws.shoulder, ws.reach);
-    let (w, d, h, t) = (rng.random_range(0.35..0.5) * r, rng.random_range(0.3..0.4) * r, 0.25 * r, 0.02);
+    let (w, d, h, t) = (
+        rng.random_range(0.35..0.5) * r,
+        rng.random_range(0.3..0.4) * r,
+        0.25 * r,
+        0.02,
+    );
     let bottom = (s.z - rng.random_range(0.45..0.6) * r).max(0.02);
-    let c = Vector3::new(s.x + rng.random_range(0.45..0.6) * r, s.y + rng.random_range(-0.25..0.25) * r, bottom + h / 2.0);
+    let c = Vector3::new(
+        s.x + rng.random_range(0.45..0.6) * r,
+        s.y + rng.random_range(-0.25..0.25) * r,
+        bottom + h / 2.0,
+    );
     let obstacles = vec![
         cuboid("bottom".into(), Vector3::new(c.x, c.y, bottom), 0.0, [d, w, t]),
         cuboid("near".into(), c - Vector3::x() * (d / 2.0), 0.0, [t, w, h]),
@@ -291,12 +344,34 @@ fn counter(ws: &Workspace, rng: &mut ChaCha8Rng) -> Layout {
     let (x0, depth, t) = (s.x + 0.3 * r, 0.6 * r, 0.03);
     let cab_z = top + rng.random_range(0.4..0.5) * r;
     let mut obstacles = vec![
-        cuboid("counter".into(), Vector3::new(x0 + depth / 2.0, s.y, top - t / 2.0), 0.0, [depth, 1.6 * r, t]),
-        cuboid("cabinet".into(), Vector3::new(x0 + 0.7 * depth, s.y, cab_z + 0.15 * r), 0.0, [0.6 * depth, 1.6 * r, 0.3 * r]),
-        cuboid("wall".into(), Vector3::new(x0 + depth + t / 2.0, s.y, top + 0.5 * r), 0.0, [t, 1.6 * r, r]),
+        cuboid(
+            "counter".into(),
+            Vector3::new(x0 + depth / 2.0, s.y, top - t / 2.0),
+            0.0,
+            [depth, 1.6 * r, t],
+        ),
+        cuboid(
+            "cabinet".into(),
+            Vector3::new(x0 + 0.7 * depth, s.y, cab_z + 0.15 * r),
+            0.0,
+            [0.6 * depth, 1.6 * r, 0.3 * r],
+        ),
+        cuboid(
+            "wall".into(),
+            Vector3::new(x0 + depth + t / 2.0, s.y, top + 0.5 * r),
+            0.0,
+            [t, 1.6 * r, r],
+        ),
     ];
     let n = rng.random_range(3..6);
-    obstacles.extend(clutter(rng, n, top, (x0 + 0.1 * r, x0 + depth - 0.1 * r), (s.y - 0.5 * r, s.y + 0.5 * r), r));
+    obstacles.extend(clutter(
+        rng,
+        n,
+        top,
+        (x0 + 0.1 * r, x0 + depth - 0.1 * r),
+        (s.y - 0.5 * r, s.y + 0.5 * r),
+        r,
+    ));
     Layout {
         obstacles,
         goal_regions: vec![Region {
@@ -353,13 +428,15 @@ pub fn generate(arm: &Arm, family: Family, n: usize, seed: u64) -> Result<Vec<Pr
             goal: Goal::Joints(Vec::new()),
             obstacles: l.obstacles,
         };
-        let world: CollisionWorld = problem.world();
+        let mut world: CollisionWorld = problem.world();
+        world.add_barriers(arm.barriers).map_err(GenerateError::Barrier)?;
         let checker = CollisionChecker::new(arm.model, arm.acm, arm.chain, world, arm.q_base);
         let region = l.goal_regions[out.len() % l.goal_regions.len()];
         let goal = sample(&checker, &root, &mut rng, |p| region.contains(p));
         let far = |p: &Vector3<f64>| {
             // The start: away from the goal region and above the clutter's goal regions.
-            l.goal_regions.iter().all(|g| !g.contains(p)) && (p - (region.min + region.max) / 2.0).norm() > 0.3 * ws.reach
+            l.goal_regions.iter().all(|g| !g.contains(p))
+                && (p - (region.min + region.max) / 2.0).norm() > 0.3 * ws.reach
         };
         let start = goal.as_ref().and_then(|_| sample(&checker, &root, &mut rng, far));
         match (start, goal) {

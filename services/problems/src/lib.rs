@@ -27,7 +27,9 @@ pub enum ProblemError {
     #[error(transparent)]
     Input(#[from] homearm_settings::InputFileError),
     /// Not JSON, or not an object of families.
-    #[error("{path}: not a problem file: {message}; accepted: {{\"FAMILY\": [{{\"index\", \"start\", \"goal\" | \"goal_pose\", \"obstacles\"}}]}}")]
+    #[error(
+        "{path}: not a problem file: {message}; accepted: {{\"FAMILY\": [{{\"index\", \"start\", \"goal\" | \"goal_pose\", \"obstacles\"}}]}}"
+    )]
     Parse { path: PathBuf, message: String },
     /// One field of one problem.
     #[error("{path}: family '{family}' index {index}: {field}: {message}")]
@@ -225,7 +227,10 @@ impl Checker<'_> {
             .map_err(|_| self.err(field, format!("{} values; accepted [x, y, z, w]", v.len())))?;
         let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
         if (n - 1.0).abs() > 1e-3 {
-            return Err(self.err(field, format!("norm {n:.6}; a unit quaternion is accepted (norm 1 within 1e-3)")));
+            return Err(self.err(
+                field,
+                format!("norm {n:.6}; a unit quaternion is accepted (norm 1 within 1e-3)"),
+            ));
         }
         Ok(q.map(|x| x / n))
     }
@@ -236,7 +241,10 @@ impl Checker<'_> {
             .ok_or_else(|| self.err(f("kind"), format!("'{}'; accepted box, cylinder, sphere", o.kind)))?;
         let (n, what) = kind.dims();
         if o.dims.len() != n {
-            return Err(self.err(f("dims"), format!("{} values; a {:?} takes {n}: {what}", o.dims.len(), kind).to_lowercase()));
+            return Err(self.err(
+                f("dims"),
+                format!("{} values; a {:?} takes {n}: {what}", o.dims.len(), kind).to_lowercase(),
+            ));
         }
         self.finite(&f("dims"), &o.dims)?;
         if let Some(i) = o.dims.iter().position(|&d| d <= 0.0) {
@@ -266,7 +274,12 @@ impl Checker<'_> {
                 quat_xyzw: self.quaternion("goal_pose.quat_xyzw", &g.quat_xyzw)?,
                 link: g.link,
             }),
-            _ => return Err(self.err("goal", "give exactly one of \"goal\" (joint values) and \"goal_pose\"")),
+            _ => {
+                return Err(self.err(
+                    "goal",
+                    "give exactly one of \"goal\" (joint values) and \"goal_pose\"",
+                ));
+            }
         };
         let obstacles = p
             .obstacles
@@ -305,7 +318,10 @@ impl ProblemSet {
         for (family, list) in raw {
             let mut problems: Vec<Problem> = Vec::new();
             for (k, v) in list.into_iter().enumerate() {
-                let index = v.get("index").and_then(serde_json::Value::as_i64).unwrap_or(k as i64);
+                let index = v
+                    .get("index")
+                    .and_then(serde_json::Value::as_i64)
+                    .unwrap_or(k as i64);
                 let c = Checker {
                     path,
                     family: Some(&family),
@@ -337,9 +353,12 @@ impl ProblemSet {
                 self.families.keys().cloned().collect::<Vec<_>>().join(", ")
             ))
         })?;
-        list.iter()
-            .find(|p| p.index == index)
-            .ok_or_else(|| missing(format!("family '{family}' has no index {index}; it has {} problems", list.len())))
+        list.iter().find(|p| p.index == index).ok_or_else(|| {
+            missing(format!(
+                "family '{family}' has no index {index}; it has {} problems",
+                list.len()
+            ))
+        })
     }
 
     /// Checks every problem against the planned chain of `model`: start and goal lengths and
@@ -357,7 +376,10 @@ impl ProblemSet {
                     Goal::Joints(q) => check_q(&c, "goal", q, chain)?,
                     Goal::Pose(g) => {
                         if model.link_index(&g.link).is_none() {
-                            return Err(c.err("goal_pose.link", format!("no link '{}' in robot '{}'", g.link, model.name)));
+                            return Err(c.err(
+                                "goal_pose.link",
+                                format!("no link '{}' in robot '{}'", g.link, model.name),
+                            ));
                         }
                     }
                 }
@@ -405,7 +427,12 @@ pub fn configuration_problem(chain: &Chain, q: &[f64]) -> Option<(Option<usize>,
     if q.len() != chain.dof() {
         return Some((
             None,
-            format!("{} values; the planned chain has {} joints ({})", q.len(), chain.dof(), chain.joint_names.join(", ")),
+            format!(
+                "{} values; the planned chain has {} joints ({})",
+                q.len(),
+                chain.dof(),
+                chain.joint_names.join(", ")
+            ),
         ));
     }
     for (i, (v, l)) in q.iter().zip(&chain.limits).enumerate() {
@@ -445,7 +472,8 @@ pub fn obstacles_from_text(text: &str, path: &Path) -> Result<Vec<Obstacle>, Pro
     raw.into_iter()
         .enumerate()
         .map(|(k, v)| {
-            let o = RawObstacle::deserialize(v).map_err(|e| c.err(format!("obstacles[{k}]"), e.to_string()))?;
+            let o =
+                RawObstacle::deserialize(v).map_err(|e| c.err(format!("obstacles[{k}]"), e.to_string()))?;
             c.obstacle(k, o)
         })
         .collect()

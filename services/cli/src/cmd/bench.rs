@@ -566,7 +566,8 @@ impl ProblemsBench {
         if let Some(d) = &self.out_dir {
             std::fs::create_dir_all(d).map_err(|e| InputError(format!("--out-dir {}: {e}", d.display())))?;
         }
-        let mut set = homearm_problems::ProblemSet::load(&self.file).map_err(|e| InputError(e.to_string()))?;
+        let mut set =
+            homearm_problems::ProblemSet::load(&self.file).map_err(|e| InputError(e.to_string()))?;
         if let Some(f) = self.family.iter().find(|f| !set.families.contains_key(*f)) {
             return Err(InputError(format!(
                 "--family '{f}': {} has the families {}",
@@ -590,7 +591,12 @@ impl ProblemsBench {
             out_dir: self.out_dir.as_deref(),
         };
         let report = problems_cli::bench(&arm, &spec, |family, p, choice, run| {
-            bar.set_message(format!("{family} {} {}: {}", p.index, choice.name(), run.report.outcome));
+            bar.set_message(format!(
+                "{family} {} {}: {}",
+                p.index,
+                choice.name(),
+                run.report.outcome
+            ));
             bar.inc(1);
         })?;
         bar.finish_and_clear();

@@ -71,7 +71,11 @@ pub struct ProblemArgs {
 impl ProblemArgs {
     /// Whether the command line describes a problem rather than a grasp target.
     fn given(&self) -> bool {
-        self.arm.foreign() || self.goal.is_some() || self.goal_pose.is_some() || self.obstacles.is_some() || self.problem.is_some()
+        self.arm.foreign()
+            || self.goal.is_some()
+            || self.goal_pose.is_some()
+            || self.obstacles.is_some()
+            || self.problem.is_some()
     }
 }
 
@@ -93,14 +97,27 @@ impl Plan {
         } = self;
         use homearm_cli::plan_cli;
         if problem.given() {
-            if scene.is_some() || target.is_some() || object.is_some() || plot.is_some() || system.path.is_some() {
+            if scene.is_some()
+                || target.is_some()
+                || object.is_some()
+                || plot.is_some()
+                || system.path.is_some()
+            {
                 return Err(InputError(
                     "--scene, --target, --object, --plot and --system plan grasps for our robot; a problem (--urdf, --goal, --goal-pose, --obstacles, --problem) takes none of them".into(),
                 )
                 .into());
             }
             let choice = plan_cli::PlannerChoice::parse(&planner)?;
-            return plan_problem(cfg, &problem, start.as_deref(), choice, deadline_ms, out.as_deref(), json);
+            return plan_problem(
+                cfg,
+                &problem,
+                start.as_deref(),
+                choice,
+                deadline_ms,
+                out.as_deref(),
+                json,
+            );
         }
         let Some(start) = start else {
             return Err(InputError("--start: give hang, wing, natural or 7 joint values".into()).into());
@@ -191,7 +208,9 @@ fn plan_problem(
     if let Some(path) = out {
         homearm_supervisor::os::write_atomic(
             path,
-            serde_json::to_string_pretty(&run.report).expect("reports serialise").as_bytes(),
+            serde_json::to_string_pretty(&run.report)
+                .expect("reports serialise")
+                .as_bytes(),
         )
         .map_err(|e| InputError(format!("--out {}: {e}", path.display())))?;
     }

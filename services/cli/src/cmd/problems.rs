@@ -97,14 +97,18 @@ impl Generate {
         use homearm_problems::generate::{self, Family};
         let t0 = std::time::Instant::now();
         if self.family.is_empty() {
-            return Err(InputError("--family: give one or more of table, shelf, cage, box, counter".into()).into());
+            return Err(
+                InputError("--family: give one or more of table, shelf, cage, box, counter".into()).into(),
+            );
         }
         let families: Vec<Family> = self
             .family
             .iter()
             .map(|f| {
                 Family::parse(f.trim()).ok_or_else(|| {
-                    InputError(format!("--family '{f}': accepted table, shelf, cage, box, counter"))
+                    InputError(format!(
+                        "--family '{f}': accepted table, shelf, cage, box, counter"
+                    ))
                 })
             })
             .collect::<Result<_, _>>()?;
@@ -118,6 +122,7 @@ impl Generate {
             acm: &arm.acm,
             chain: &arm.chain,
             q_base: &arm.q_base,
+            barriers: &arm.settings.barriers,
         };
         let mut set = homearm_problems::ProblemSet {
             path: self.out.clone(),
