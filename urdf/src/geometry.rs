@@ -89,7 +89,9 @@ impl CollisionShape {
     /// A stable description of the geometry for fingerprints (hull points summarised).
     pub fn geometry_key(&self) -> String {
         match &self.geometry {
-            Geometry::ConvexHull { points, mesh } => format!("hull({},{})", mesh.display(), points.len()),
+            Geometry::ConvexHull { points, mesh } => {
+                format!("hull({},{},max{MAX_HULL_VERTICES})", mesh.display(), points.len())
+            }
             g => format!("{g:?}"),
         }
     }
@@ -109,8 +111,9 @@ impl CollisionShape {
             ),
             Geometry::ConvexHull { points, .. } => {
                 let pts: Vec<pm::Vector> = points.iter().map(|p| pm::Vector::new(p.x, p.y, p.z)).collect();
+                let (shape, border) = bounded_hull(&pts)?;
                 let r = points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
-                (SharedShape::convex_hull(&pts)?, r)
+                (shape, r + border)
             }
         };
         // parry's cylinder is along y; ours (URDF's) along z.
@@ -130,5 +133,62 @@ impl CollisionShape {
             parry,
             bounding_radius,
         })
+    }
+}
+
+/// A mesh's hull keeps at most this many vertices: a collision query's support function scans
+/// every vertex, and the Panda's hulls have hundreds.
+pub const MAX_HULL_VERTICES: usize = 48;
+
+/// The convex hull of `points` with at most [`MAX_HULL_VERTICES`] vertices, and the border by
+/// which it is rounded: the hull of a subset of the hull's vertices (each next one the vertex
+/// farthest outside the hull of those chosen), dilated by the largest distance of any vertex
+/// outside it. It contains the exact hull, so a state free for it is free for the mesh; it is
+/// larger by at most the border (a few millimetres).
+pub fn bounded_hull(points: &[pm::Vector]) -> Option<(SharedShape, f64)> {
+    use parry3d_f64::query::PointQuery;
+    use parry3d_f64::shape::ConvexPolyhedron;
+    let full = ConvexPolyhedron::from_convex_hull(points)?;
+    let verts = full.points().to_vec();
+    if verts.len() <= MAX_HULL_VERTICES {
+        return Some((SharedShape::new(full), 0.0));
+    }
+    // Start from the extremes along the axes (a first hull with volume), then refine.
+    let mut chosen: Vec<usize> = Vec::new();
+    for axis in 0..3 {
+        for sign in [-1.0, 1.0] {
+            let best = (0..verts.len())
+                .max_by(|&a, &b| (sign * verts[a][axis]).total_cmp(&(sign * verts[b][axis])))?;
+            if !chosen.contains(&best) {
+                chosen.push(best);
+            }
+        }
+    }
+    let outside = |hull: &ConvexPolyhedron| -> (usize, f64) {
+        (0..verts.len())
+            .map(|i| (i, hull.distance_to_local_point(verts[i], true)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0))
+    };
+    let hull_of =
+        |c: &[usize]| ConvexPolyhedron::from_convex_hull(&c.iter().map(|&i| verts[i]).collect::<Vec<_>>());
+    let mut hull = hull_of(&chosen);
+    while chosen.len() < MAX_HULL_VERTICES {
+        let Some(h) = &hull else { break };
+        let (far, d) = outside(h);
+        if d <= 1e-9 {
+            break;
+        }
+        chosen.push(far);
+        hull = hull_of(&chosen);
+    }
+    match hull {
+        // A flat subset (no volume yet): the exact hull.
+        None => Some((SharedShape::new(full), 0.0)),
+        Some(h) => {
+            let border = outside(&h).1;
+            let pts: Vec<pm::Vector> = h.points().to_vec();
+            Some((SharedShape::round_convex_hull(&pts, border)?, border))
+        }
     }
 }

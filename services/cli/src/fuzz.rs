@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 /// The targets, by name.
-pub const TARGETS: [&str; 9] = [
+pub const TARGETS: [&str; 11] = [
     "scene",
     "robot-settings",
     "planner-settings",
@@ -26,6 +26,8 @@ pub const TARGETS: [&str; 9] = [
     "system",
     "urdf",
     "mcap",
+    "problems",
+    "srdf",
     "payloads",
 ];
 
@@ -68,6 +70,8 @@ fn seeds(target: &str, repo: &Path) -> Vec<Vec<u8>> {
             read(repo.join("urdf/robots/third_party/panda/panda.urdf")),
         ],
         "mcap" => dir_files(repo.join("tests/golden"), "mcap"),
+        "problems" => dir_files(repo.join("services/problems/data"), "json"),
+        "srdf" => vec![read(repo.join("urdf/robots/third_party/panda/panda.srdf"))],
         _ => payload_seeds(),
     }
     .into_iter()
@@ -169,8 +173,42 @@ fn feed(target: &str, input: &[u8], scratch: &Path) {
                 }
             }
         }
+        "problems" => {
+            let path = Path::new("fuzz.json");
+            // A problem file, checked against the Panda's arm and its worlds built, as `homearm
+            // bench problems` does; the same bytes as an obstacle list.
+            if let Ok(set) = homearm_problems::ProblemSet::from_text(&text, path)
+                && let (model, chain) = panda_arm(scratch)
+                && set.check_for(model, chain).is_ok()
+            {
+                set.families.values().flatten().for_each(|p| drop(p.world()));
+            }
+            let _ = homearm_problems::obstacles_from_text(&text, path);
+        }
+        "srdf" => {
+            let (model, _) = panda_arm(scratch);
+            if let Ok(s) = homearm_urdf::Srdf::from_text(&text, Path::new("fuzz.srdf"), model) {
+                let _ = s.allowed_collisions(model);
+            }
+        }
         _ => decode_payload(input),
     }
+}
+
+/// The Panda's model and its SRDF's arm chain (loaded once per run from the repository's
+/// `urdf/`, linked into `scratch`), for the problem and SRDF targets.
+fn panda_arm(scratch: &Path) -> &'static (homearm_urdf::RobotModel, homearm_urdf::Chain) {
+    static ARM: std::sync::OnceLock<(homearm_urdf::RobotModel, homearm_urdf::Chain)> =
+        std::sync::OnceLock::new();
+    ARM.get_or_init(|| {
+        let dir = scratch.join("urdf/robots/third_party/panda");
+        let mut robot = homearm_urdf::Robot::from_urdf(&dir.join("panda.urdf"), &Default::default())
+            .expect("the vendored Panda loads");
+        let srdf = homearm_urdf::Srdf::load(&dir.join("panda.srdf"), &robot.model).expect("its SRDF loads");
+        robot.add_srdf(&srdf);
+        let chain = robot.group("arm").expect("the SRDF's arm").clone();
+        (robot.model, chain)
+    })
 }
 
 /// Numbers an edge value may replace.

@@ -86,9 +86,17 @@ pub fn load_arm(spec: &ArmSpec) -> Result<Arm, InputError> {
         )));
     }
     settings.validation.clearance_m = spec.clearance_m;
+    // Seeds through configurations the chain does not have (named ones of another group, joint
+    // values of more joints) are left out.
+    settings.seeds.retain(|s| {
+        s.via
+            .as_ref()
+            .is_none_or(|n| robot.named_config(&group, n).is_ok())
+            && s.via_q.as_ref().is_none_or(|q| q.len() <= chain.dof())
+    });
     if !ours {
-        // Our robot's walls and via configurations are not this robot's: the straight seed
-        // races beside BiRRT.
+        // Our robot's walls and seeds are not this robot's: the straight seed races beside
+        // BiRRT.
         settings.barriers.clear();
         settings.seeds.retain(|s| s.via.is_none() && s.via_q.is_none());
         for s in &mut settings.seeds {
@@ -447,8 +455,12 @@ fn parse_values(flag: &str, text: &str) -> Result<Vec<f64>, InputError> {
         })
 }
 
-/// A configuration of the arm's chain given on the command line.
+/// A configuration of the arm's chain given on the command line: a named configuration of its
+/// group (ours: hang, wing, natural; an SRDF's group states), or its joint values.
 fn parse_configuration(arm: &Arm, flag: &str, text: &str) -> Result<Vec<f64>, InputError> {
+    if let Ok(q) = arm.robot.named_config(&arm.group, text.trim()) {
+        return Ok(q.to_vec());
+    }
     let q = parse_values(flag, text)?;
     match homearm_problems::configuration_problem(&arm.chain, &q) {
         None => Ok(q),

@@ -71,7 +71,7 @@ pub struct ProblemArgs {
 impl ProblemArgs {
     /// Whether the command line describes a problem rather than a grasp target.
     fn given(&self) -> bool {
-        self.arm.foreign()
+        self.arm.given()
             || self.goal.is_some()
             || self.goal_pose.is_some()
             || self.obstacles.is_some()
@@ -104,7 +104,7 @@ impl Plan {
                 || system.path.is_some()
             {
                 return Err(InputError(
-                    "--scene, --target, --object, --plot and --system plan grasps for our robot; a problem (--urdf, --goal, --goal-pose, --obstacles, --problem) takes none of them".into(),
+                    "--scene, --target, --object, --plot and --system plan grasps for our robot; a problem (--urdf, --group, --base/--tip, --hold, --goal, --goal-pose, --obstacles, --problem) takes none of them".into(),
                 )
                 .into());
             }

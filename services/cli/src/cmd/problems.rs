@@ -18,9 +18,9 @@ pub struct ArmArgs {
 }
 
 impl ArmArgs {
-    /// Whether a URDF was given (a robot other than ours).
-    pub fn foreign(&self) -> bool {
-        self.robot.urdf.is_some()
+    /// Whether any of the flags was given (a robot, a chain or held joints).
+    pub fn given(&self) -> bool {
+        self.robot.urdf.is_some() || self.chain.spec().is_some() || self.hold.is_some()
     }
 
     pub fn load(&self, cfg: Option<&Path>, clearance_m: f64) -> Result<Arm, InputError> {
