@@ -145,6 +145,41 @@ fn kuka_and_our_arm_plan_generated_families() {
     }
 }
 
+#[test]
+fn a_problem_set_nobody_here_generated_loads_and_plans() {
+    // MotionBenchMaker's Panda problems (services/problems/data/mbm_panda.json): their pick
+    // goals hold the gripper open.
+    let file = homearm_test_support::repo().join("services/problems/data/mbm_panda.json");
+    for (family, index) in [
+        ("box", "1"),
+        ("bookshelf_tall", "2"),
+        ("bookshelf_thin", "1"),
+        ("table_under_pick", "1"),
+    ] {
+        let mut args = panda_args();
+        args.extend(
+            [
+                "--hold",
+                "panda_finger_joint1=0.04",
+                "--problem",
+                file.to_str().unwrap(),
+                "--family",
+                family,
+                "--index",
+                index,
+                "--planner",
+                "birrt",
+                "--deadline-ms",
+                "20000",
+            ]
+            .map(String::from),
+        );
+        let (code, v) = plan_json(&args);
+        assert_eq!(code, Some(0), "{family} {index}: {v}");
+        assert_eq!(v["checks"]["valid"], true);
+    }
+}
+
 fn plan_json(args: &[String]) -> (Option<i32>, Value) {
     let mut a = vec!["plan".to_string()];
     a.extend(args.iter().cloned());

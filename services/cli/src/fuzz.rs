@@ -70,7 +70,7 @@ fn seeds(target: &str, repo: &Path) -> Vec<Vec<u8>> {
             read(repo.join("urdf/robots/third_party/panda/panda.urdf")),
         ],
         "mcap" => dir_files(repo.join("tests/golden"), "mcap"),
-        "problems" => dir_files(repo.join("services/problems/data"), "json"),
+        "problems" => vec![read(repo.join("services/problems/data/panda_examples.json"))],
         "srdf" => vec![read(repo.join("urdf/robots/third_party/panda/panda.srdf"))],
         _ => payload_seeds(),
     }
