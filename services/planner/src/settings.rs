@@ -141,7 +141,7 @@ impl Default for BiRrtSettings {
             shortcut_iterations: 100,
             max_nodes: 50_000,
             seed: 1,
-            clearance_m: 0.015,
+            clearance_m: 0.005,
         }
     }
 }
