@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -148,12 +148,7 @@ impl AllowedCollisionMatrix {
         let mut poses = vec![Pose::identity(); n];
         for _ in 0..options.samples {
             for (v, l) in q.iter_mut().zip(&limits) {
-                let (lo, hi) = if l.lower.is_finite() {
-                    (l.lower, l.upper)
-                } else {
-                    (-std::f64::consts::PI, std::f64::consts::PI)
-                };
-                *v = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+                *v = l.sample(&mut rng);
             }
             model.forward_kinematics(&q, &mut poses);
             for (k, &(a, b)) in candidates.iter().enumerate() {

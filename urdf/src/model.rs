@@ -45,6 +45,24 @@ pub struct Limits {
     pub effort: f64,
 }
 
+impl Limits {
+    /// The range configurations are sampled from: the limits, or one turn (-pi ..= pi) for a
+    /// joint without (continuous).
+    pub fn sampling_range(&self) -> (f64, f64) {
+        if self.lower.is_finite() {
+            (self.lower, self.upper)
+        } else {
+            (-std::f64::consts::PI, std::f64::consts::PI)
+        }
+    }
+
+    /// A value drawn uniformly from [`Limits::sampling_range`] (its lower end when it is empty).
+    pub fn sample(&self, rng: &mut impl rand::Rng) -> f64 {
+        let (lo, hi) = self.sampling_range();
+        if hi > lo { rng.random_range(lo..=hi) } else { lo }
+    }
+}
+
 /// A joint that copies another: `value = multiplier * leader + offset`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mimic {

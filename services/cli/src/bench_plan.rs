@@ -97,7 +97,6 @@ pub struct Quality {
 /// Joint and end-effector path lengths, the largest weighted distance to the natural
 /// configuration, summed squared joint accelerations (times dt), the validated clearance.
 pub fn quality(planner: &Planner, t: &Timed, min_clearance_m: f64) -> Quality {
-    let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
     let mut ws = planner.checker.workspace();
     let ee: Vec<nalgebra::Vector3<f64>> =
         t.q.iter()
@@ -119,7 +118,7 @@ pub fn quality(planner: &Planner, t: &Timed, min_clearance_m: f64) -> Quality {
             * dt;
     }
     Quality {
-        joint_path_len: t.q.windows(2).map(|w| dist(&w[0], &w[1])).sum(),
+        joint_path_len: t.joint_path_len(),
         ee_path_ratio: if straight > 1e-6 { ee_len / straight } else { 1.0 },
         max_natural_dev: t
             .q

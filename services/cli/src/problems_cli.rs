@@ -231,17 +231,7 @@ pub fn plan_problem(
     if goals.is_empty() && matches!(problem.goal, Goal::Pose(_)) {
         report.detail = "no collision-free IK solution for the goal pose".into();
     }
-    let joint_path_len = r.plan.trajectory.as_ref().map(|t| {
-        t.q.windows(2)
-            .map(|w| {
-                w[0].iter()
-                    .zip(&w[1])
-                    .map(|(a, b)| (a - b).powi(2))
-                    .sum::<f64>()
-                    .sqrt()
-            })
-            .sum()
-    });
+    let joint_path_len = r.plan.trajectory.as_ref().map(|t| t.joint_path_len());
     Ok(ProblemRun {
         report,
         wall_ms,

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use nalgebra::Vector3;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
@@ -268,20 +268,7 @@ impl fmt::Display for FkReport {
 pub fn random_configs(chain: &Chain, n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
-        .map(|_| {
-            chain
-                .limits
-                .iter()
-                .map(|l| {
-                    let (lo, hi) = if l.lower.is_finite() {
-                        (l.lower, l.upper)
-                    } else {
-                        (-std::f64::consts::PI, std::f64::consts::PI)
-                    };
-                    if hi > lo { rng.random_range(lo..=hi) } else { lo }
-                })
-                .collect()
-        })
+        .map(|_| chain.limits.iter().map(|l| l.sample(&mut rng)).collect())
         .collect()
 }
 

@@ -67,17 +67,7 @@ pub struct IkSolver {
 
 impl IkSolver {
     pub fn new(chain: Chain, options: IkOptions) -> Self {
-        let (lower, upper) = chain
-            .limits
-            .iter()
-            .map(|l| {
-                if l.lower.is_finite() {
-                    (l.lower, l.upper)
-                } else {
-                    (-std::f64::consts::PI, std::f64::consts::PI)
-                }
-            })
-            .unzip();
+        let (lower, upper) = chain.limits.iter().map(|l| l.sampling_range()).unzip();
         Self {
             state: chain.state(),
             rng: ChaCha8Rng::seed_from_u64(options.seed),

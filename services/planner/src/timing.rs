@@ -47,6 +47,20 @@ impl Timed {
         *self.t.last().unwrap_or(&0.0)
     }
 
+    /// Length of the path in joint space: the summed Euclidean steps between points, rad.
+    pub fn joint_path_len(&self) -> f64 {
+        self.q
+            .windows(2)
+            .map(|w| {
+                w[0].iter()
+                    .zip(&w[1])
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .sum()
+    }
+
     /// Position and velocity at time `time`, by the executor's cubic Hermite interpolation.
     pub fn sample(&self, time: f64) -> (Vec<f64>, Vec<f64>) {
         let n = self.t.len();

@@ -91,18 +91,7 @@ struct Workspace {
 }
 
 fn random_q(chain: &Chain, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    chain
-        .limits
-        .iter()
-        .map(|l| {
-            let (lo, hi) = if l.lower.is_finite() && l.upper.is_finite() {
-                (l.lower, l.upper)
-            } else {
-                (-std::f64::consts::PI, std::f64::consts::PI)
-            };
-            if hi > lo { rng.random_range(lo..=hi) } else { lo }
-        })
-        .collect()
+    chain.limits.iter().map(|l| l.sample(rng)).collect()
 }
 
 fn workspace(arm: &Arm, rng: &mut ChaCha8Rng) -> Workspace {
