@@ -4,10 +4,10 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use homearm_ipc_types::Source;
 use homearm_ipc_types::grasp::GraspRequest;
 use homearm_ipc_types::perception::{ObstacleMesh, SceneEstimate};
 use homearm_ipc_types::sim::{DepthFrame, Detections, JointState};
+use homearm_ipc_types::{Payload, Source};
 use homearm_perception::service::{CameraKinematics, Outputs, PerceptionService};
 use homearm_perception::settings::PerceptionSettings;
 use homearm_runtime::standby::Standby;
@@ -69,11 +69,23 @@ fn run(args: Args) -> ServiceResult {
         None,
         LoopMode::WaitSet,
         |_| {
+            // The frames first, then the joint states and grasp requests, then the frames
+            // processed: a request (or joint state) sent before a frame's capture applies to it
+            // however long this process was preempted between the drains, as a replay of the
+            // recorded traffic has it.
+            let mut frames: Vec<(Box<DepthFrame>, bool)> = Vec::new();
+            depth.receive_raw(|f, valid| {
+                let mut copy = DepthFrame::boxed_zeroed();
+                *copy = *f;
+                frames.push((copy, valid));
+            })?;
             joints.receive(|s| logic.on_joint_state(s))?;
             grasps.receive(|r| logic.on_grasp_request(r))?;
             let mut out = Vec::new();
             // Invalid frames are handed over too: the estimate says why they give nothing.
-            depth.receive_raw(|f, valid| out.extend(logic.on_depth(f, valid, rt.clock.now_ns())))?;
+            for (f, valid) in &frames {
+                out.extend(logic.on_depth(f, *valid, rt.clock.now_ns()));
+            }
             detections.receive(|d| out.extend(logic.on_detections(d, rt.clock.now_ns())))?;
             for o in &out {
                 send(&rt, &scenes, &meshes, o)?;
