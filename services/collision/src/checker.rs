@@ -3,6 +3,8 @@
 use nalgebra::Vector3;
 use parry3d_f64::query::contact;
 
+use crate::core::{Core, convex_contact};
+
 use homearm_urdf::geometry::to_parry_pose;
 use homearm_urdf::{AllowedCollisionMatrix, Chain, JointKind, Pose, RobotModel};
 
@@ -152,6 +154,9 @@ pub struct CollisionChecker {
     /// The joints whose child the group moves, in the model's (parent-first) order: all that
     /// forward kinematics recomputes for a new group configuration.
     moved_joints: Vec<usize>,
+    /// `cores[link][k]`: the core of the link's k-th shape, if it is a swept one
+    /// ([`crate::core`]).
+    cores: Vec<Vec<Option<Core>>>,
 }
 
 /// The largest distance from `joint`'s axis to a point of `link`'s shapes, for any
@@ -252,6 +257,11 @@ impl CollisionChecker {
         let moved_joints = (0..model.joints.len())
             .filter(|&j| moves(model.joints[j].child))
             .collect();
+        let cores = model
+            .links
+            .iter()
+            .map(|l| l.collision.iter().map(|s| Core::of(s.parry.as_ref())).collect())
+            .collect();
         Self {
             model: model.clone(),
             chain,
@@ -263,6 +273,7 @@ impl CollisionChecker {
             moved_by,
             reach,
             moved_joints,
+            cores,
         }
     }
 
@@ -479,10 +490,17 @@ impl CollisionChecker {
                         if o.shape.as_composite_shape().is_some() {
                             mesh_contact(a, oi, &pp, sa.parry.as_ref(), o, horizon)
                         } else {
-                            contact(&pp, sa.parry.as_ref(), &o.pose, o.shape.as_ref(), horizon)
-                                .ok()
-                                .flatten()
-                                .map(|c| to_contact(a, Other::Obstacle(oi), &c))
+                            let core = self.cores[a][ka].as_ref();
+                            convex_contact(
+                                &pp,
+                                sa.parry.as_ref(),
+                                core,
+                                &o.pose,
+                                o.shape.as_ref(),
+                                None,
+                                horizon,
+                            )
+                            .map(|c| to_contact(a, Other::Obstacle(oi), &c))
                         }
                     };
                     if let Some(b) = bounds.as_mut() {
@@ -515,15 +533,15 @@ impl CollisionChecker {
                     let found = if reach < 0.0 || apart > reach * reach {
                         None
                     } else {
-                        contact(
+                        convex_contact(
                             &to_parry_pose(pa),
                             sa.parry.as_ref(),
+                            self.cores[a][ka].as_ref(),
                             &to_parry_pose(pb),
                             sb.parry.as_ref(),
+                            self.cores[b][kb].as_ref(),
                             horizon,
                         )
-                        .ok()
-                        .flatten()
                     };
                     if let Some(bd) = bounds.as_mut() {
                         // Beyond the horizon: at least the bounding spheres' gap.

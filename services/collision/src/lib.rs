@@ -13,6 +13,7 @@
 //! not seen as overlapping: meshes are surfaces.
 
 pub mod checker;
+pub mod core;
 pub mod world;
 
 pub use checker::{Clearances, CollisionChecker, LinkContact, Other, PairBounds};
