@@ -70,7 +70,7 @@ impl Default for TrajOptSettings {
             max_iterations: 20,
             safety_margin_m: 0.02,
             self_margin_m: 0.005,
-            penalty_zone_m: 0.1,
+            penalty_zone_m: 0.05,
             velocity_cost: 1.0,
             nominal_cost: 0.02,
             penalty: 10.0,

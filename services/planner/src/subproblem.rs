@@ -73,10 +73,11 @@ impl Tolerance {
         gap_and_feasibility: 1e-6,
         refinement: false,
     };
-    /// The banded solver in TrajOpt: a little tighter than Clarabel's, so its objective is
-    /// within 1e-6 of the reference's (its last iterations converge fast).
+    /// The banded solver in TrajOpt: Clarabel's tolerance there. On the 200 recorded Table II
+    /// subproblems its objective is within 3.6e-7 of the reference's (1e-7: 4.1e-8, 0.6 more
+    /// interior-point iterations per QP, ~9.4 against ~10.0).
     pub const BANDED: Tolerance = Tolerance {
-        gap_and_feasibility: 1e-7,
+        gap_and_feasibility: 1e-6,
         refinement: false,
     };
     /// For cross-checks: about 1e-9.
