@@ -23,6 +23,7 @@ pub mod replay;
 pub mod report;
 pub mod reserved;
 pub mod robot_cli;
+pub mod seeds_cli;
 pub mod system;
 pub mod traffic;
 pub mod view;

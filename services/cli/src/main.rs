@@ -46,6 +46,9 @@ enum Command {
     /// Problem files for any robot: generate reproducible families.
     #[command(subcommand)]
     Problems(cmd::problems::ProblemsCommand),
+    /// TrajOpt seeds learned from generated cluttered scenes.
+    #[command(subcommand)]
+    Seeds(cmd::seeds::SeedsCommand),
     /// Pick an object through the running system (started, and stopped after, if none runs):
     /// ready pose, perception, grasp/IK, the planner pool, execution, palm-sensor approach, grasp,
     /// 10 cm lift, checked in the sim's ground truth. Exit 0 when lifted, 1 on any other outcome,
@@ -87,6 +90,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Plan(c) => c.run(cfg),
         Command::Pick(c) => c.run(cfg),
         Command::Problems(c) => c.run(cfg),
+        Command::Seeds(c) => c.run(cfg),
         Command::Ik(c) => c.run(cfg),
         Command::Latency(c) => c.run(cfg),
         Command::Record(c) => c.run(cfg),

@@ -6,6 +6,7 @@
 
 pub mod banded;
 pub mod birrt;
+pub mod learn;
 pub mod member;
 pub mod plan;
 pub mod pool;

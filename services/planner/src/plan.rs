@@ -459,7 +459,20 @@ impl Planner {
     }
 
     fn seed_path(&self, seed: &str, start: &[f64], goal: &[f64]) -> Result<Vec<Vec<f64>>, String> {
-        let via = self
+        let via = self.seed_via(seed)?;
+        Ok(self.via_path(start, via.as_deref(), goal))
+    }
+
+    /// Adds (or replaces) a seed through `via` (None: straight) beside the settings' ones, for
+    /// `Method::TrajOpt { seed: name }` (`homearm seeds learn` tries candidates so).
+    pub fn add_seed(&mut self, name: &str, via: Option<Vec<f64>>) {
+        self.seeds.retain(|(n, _)| n != name);
+        self.seeds.push((name.to_string(), via));
+    }
+
+    /// The waypoint a seed of the settings passes through (None: the straight seed).
+    pub fn seed_via(&self, seed: &str) -> Result<Option<Vec<f64>>, String> {
+        Ok(self
             .seeds
             .iter()
             .find(|(n, _)| n == seed)
@@ -470,12 +483,17 @@ impl Planner {
                 )
             })?
             .1
-            .clone();
+            .clone())
+    }
+
+    /// TrajOpt's seed trajectory from `start` to `goal`: the straight line in joint space
+    /// (`via` None), or through `via` at the middle waypoint; `[trajopt] waypoints` of them.
+    pub fn via_path(&self, start: &[f64], via: Option<&[f64]>, goal: &[f64]) -> Vec<Vec<f64>> {
         let t_count = self.settings.trajopt.waypoints;
         let lerp = |a: &[f64], b: &[f64], f: f64| -> Vec<f64> {
             a.iter().zip(b).map(|(x, y)| x + (y - x) * f).collect()
         };
-        Ok(match via {
+        match via {
             None => (0..t_count)
                 .map(|t| lerp(start, goal, t as f64 / (t_count - 1) as f64))
                 .collect(),
@@ -484,14 +502,14 @@ impl Planner {
                 (0..t_count)
                     .map(|t| {
                         if t <= mid {
-                            lerp(start, &w, t as f64 / mid as f64)
+                            lerp(start, w, t as f64 / mid as f64)
                         } else {
-                            lerp(&w, goal, (t - mid) as f64 / (t_count - 1 - mid) as f64)
+                            lerp(w, goal, (t - mid) as f64 / (t_count - 1 - mid) as f64)
                         }
                     })
                     .collect()
             }
-        })
+        }
     }
 
     /// From now on keeps every TrajOpt subproblem formulated (`on`), or stops (and drops them).

@@ -35,6 +35,11 @@ pub enum BenchCommand {
     /// services/planner/data/table2_subproblems.mcap), each against Clarabel solved tightly.
     /// `--record` makes the file again from the current planner.
     Qp(QpBench),
+    /// TrajOpt's race from hang on generated cluttered scenes with and without learned seeds
+    /// (`homearm seeds learn`): the settings' racing seeds, those plus each learned seed, each
+    /// learned seed in place of each racing one, the learned seeds alone; success, planning
+    /// time, whose plan came back.
+    Seeds(SeedsBench),
     /// Every problem of a problem file (`homearm problems generate`, or anyone's in that format)
     /// planned by each planner, for any robot (--urdf, --srdf, --group or --base/--tip): per
     /// family and planner, solved, time to a validated trajectory, path length, clearance.
@@ -53,6 +58,7 @@ impl BenchCommand {
             Self::Chaos(c) => c.run(cfg),
             Self::Depth(c) => c.run(cfg),
             Self::Qp(c) => c.run(cfg),
+            Self::Seeds(c) => c.run(cfg),
             Self::Problems(c) => c.run(cfg),
         }
     }
@@ -604,6 +610,53 @@ impl ProblemsBench {
             problems_cli::plot(path, &report).map_err(|e| Failure::Failed(e.to_string()))?;
         }
         print_report(&report, self.json);
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct SeedsBench {
+    /// The learned seeds (a `homearm seeds learn --out` file, or [[seed]] entries alike).
+    #[arg(long)]
+    seeds: PathBuf,
+    /// Generated scenes (seeds seed .. seed + scenes): use others than the seeds were learned on.
+    #[arg(long, default_value_t = 40)]
+    scenes: u64,
+    #[arg(long, default_value_t = 1001)]
+    seed: u64,
+    /// Targets per scene: the objects nearest the robot with an IK goal.
+    #[arg(long, default_value_t = 3)]
+    targets: usize,
+    #[arg(long, default_value_t = 2000)]
+    deadline_ms: u64,
+    #[arg(long)]
+    json: bool,
+}
+
+impl SeedsBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            seeds,
+            scenes,
+            seed,
+            targets,
+            deadline_ms,
+            json,
+        } = self;
+        if scenes == 0 || targets == 0 {
+            return Err(InputError("--scenes and --targets must be at least 1".into()).into());
+        }
+        let deadline = deadline_arg(deadline_ms)?;
+        let mut loaded = homearm_cli::plan_cli::Loaded::new(&robot_cli::config_dir(cfg))?;
+        let learned = homearm_cli::seeds_cli::load_seed_file(&seeds, &loaded)?;
+        let bar = progress_bar(0, "problems");
+        let report =
+            homearm_cli::seeds_cli::bench(&mut loaded, learned, scenes, seed, targets, deadline, |i, n| {
+                bar.set_length(n as u64);
+                bar.set_position(i as u64);
+            })?;
+        bar.finish_and_clear();
+        print_report(&report, json);
         Ok(())
     }
 }

@@ -11,6 +11,7 @@ pub mod problems;
 pub mod record;
 pub mod robot;
 pub mod scene;
+pub mod seeds;
 pub mod system;
 
 pub(crate) use std::path::{Path, PathBuf};
