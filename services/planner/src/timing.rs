@@ -88,6 +88,23 @@ fn hermite(tr: &Timed, i: usize, s: f64) -> (Vec<f64>, Vec<f64>) {
         .unzip()
 }
 
+/// States checked on segment `i` of `tr` (besides its start, the previous segment's end), at
+/// `s = j / m`, so that every state the executor's Hermite curve passes is within `step` of a
+/// checked one in every joint. Per joint the curve is `p0 + s D + h10(s) (h v0 - D) + h11(s)
+/// (h v1 - D)` (D = p1 - p0, h the duration, h10 = s (1 - s)^2, h11 = -s^2 (1 - s), whose
+/// derivatives stay within [-1/3, 1]), so its speed in `s` is at most `|D| + |h v0 - D| + |h v1 -
+/// D|`, and every `s` lies within `1 / (2m)` of a sample.
+pub fn segment_samples(tr: &Timed, i: usize, step: f64) -> usize {
+    let h = tr.t[i + 1] - tr.t[i];
+    let speed = (0..tr.q[i].len())
+        .map(|k| {
+            let d = tr.q[i + 1][k] - tr.q[i][k];
+            d.abs() + (h * tr.qd[i][k] - d).abs() + (h * tr.qd[i + 1][k] - d).abs()
+        })
+        .fold(0.0, f64::max);
+    ((speed / (2.0 * step)).ceil() as usize).max(1)
+}
+
 fn max_step(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
@@ -284,9 +301,10 @@ pub struct Checks {
     pub failure: Option<String>,
 }
 
-/// Checks `tr` densely, as executed: states at most `max_step_deg` apart in every joint, each
-/// within the joint limits and clear of collision by `clearance_m`; velocities and accelerations
-/// within the limits.
+/// Checks `tr` densely, as executed: every state the executor passes within `max_step_deg` (in
+/// every joint) of a checked state ([`segment_samples`]), each checked one within the joint
+/// limits and clear of collision by `clearance_m`; velocities and accelerations within the
+/// limits.
 pub fn validate(
     checker: &CollisionChecker,
     tr: &Timed,
@@ -372,9 +390,7 @@ fn validate_states(
     };
     check_state(&mut checks, &tr.q[0], &tr.qd[0], "t = 0".into());
     for i in 0..tr.t.len() - 1 {
-        let m = ((max_step(&tr.q[i], &tr.q[i + 1]) / step).ceil() as usize).max(1);
-        // Hermite curves may bulge: check the bulge's step size too.
-        let m = m.max(2);
+        let m = segment_samples(tr, i, step);
         for j in 1..=m {
             let (q, qd) = hermite(tr, i, j as f64 / m as f64);
             check_state(
@@ -487,6 +503,57 @@ mod tests {
             if dense.valid { valid += 1 } else { invalid += 1 }
         }
         assert!(valid > 0 && invalid > 0, "{valid} valid, {invalid} invalid");
+    }
+
+    /// Every state the executor passes (the Hermite curves sampled 200 times per segment) lies
+    /// within the step of a state the validation checks, on random timed paths and on
+    /// segments whose velocities make the curve bulge.
+    #[test]
+    fn every_executed_state_is_within_a_step_of_a_checked_one() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let step = 1f64.to_radians();
+        let ts = TimingSettings::default();
+        let mut trs = Vec::new();
+        for _ in 0..20 {
+            let path: Vec<Vec<f64>> = (0..5)
+                .map(|_| (0..3).map(|_| rng.random_range(-2.0..2.0)).collect())
+                .collect();
+            trs.push(parameterize(&path, &[2.0; 3], &ts, 256));
+        }
+        // Short segments with large, opposed velocities (as no timing law makes them).
+        for _ in 0..50 {
+            let q = vec![vec![0.0, 0.0], vec![rng.random_range(-0.02..0.02), 0.01]];
+            let qd = vec![
+                vec![rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)],
+                vec![rng.random_range(-3.0..3.0), 0.0],
+            ];
+            trs.push(Timed {
+                t: vec![0.0, rng.random_range(0.005..0.05)],
+                q,
+                qd,
+            });
+        }
+        let mut bulging = 0;
+        for tr in &trs {
+            for i in 0..tr.t.len() - 1 {
+                let m = segment_samples(tr, i, step);
+                bulging += usize::from(m > 2);
+                let checked: Vec<Vec<f64>> = (0..=m).map(|j| hermite(tr, i, j as f64 / m as f64).0).collect();
+                for f in 0..=200 {
+                    let q = hermite(tr, i, f as f64 / 200.0).0;
+                    let near = checked
+                        .iter()
+                        .map(|c| max_step(c, &q))
+                        .fold(f64::INFINITY, f64::min);
+                    assert!(
+                        near <= step + 1e-12,
+                        "segment {i}: {near} rad from every checked state"
+                    );
+                }
+            }
+        }
+        assert!(bulging > 10, "{bulging} segments needed more than two states");
     }
 
     #[test]
