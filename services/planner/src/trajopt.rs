@@ -477,18 +477,21 @@ impl<'a> TrajOpt<'a> {
                     continue;
                 }
                 ch.distance_gradient(&self.ws, c, &mut grad);
-                let row = ContactRow {
-                    t,
-                    s: f,
-                    required,
-                    distance: c.distance,
-                    grad: grad.clone(),
-                };
                 match existing {
-                    Some(i) => rows[i] = row,
+                    Some(i) => {
+                        let r = &mut rows[i];
+                        (r.s, r.required, r.distance) = (f, required, c.distance);
+                        r.grad.copy_from_slice(&grad);
+                    }
                     None => {
                         self.row_of[c.pair] = Some(rows.len());
-                        rows.push(row);
+                        rows.push(ContactRow {
+                            t,
+                            s: f,
+                            required,
+                            distance: c.distance,
+                            grad: grad.clone(),
+                        });
                     }
                 }
                 self.bounds.need[c.pair] = c.distance;
@@ -669,7 +672,12 @@ impl<'a> TrajOpt<'a> {
         let n = layout.n;
         let t_count = x.len() / n;
         let var = |t, k| layout.var(t, k);
-        let mut rows = Rows::default();
+        // Bounds, then contact and end-effector rows of up to two waypoints and a slack each.
+        let entries = 2 * layout.n_waypoint_vars() + (ev.rows.len() + 6 * t_count) * (2 * n + 1);
+        let mut rows = Rows::with_capacity(
+            2 * layout.n_waypoint_vars() + ev.rows.len() + 9 * t_count,
+            entries,
+        );
         let limits = &self.checker.chain.limits;
         for t in 1..layout.vars_end {
             for k in 0..n {
@@ -729,29 +737,35 @@ impl<'a> TrajOpt<'a> {
                 .collect(),
             None => Vec::new(),
         };
-        // Terms (variable, coefficient, current value) of waypoint t's joints scaled by f(k).
-        let terms = |t: usize, f: &dyn Fn(usize) -> f64| -> Vec<(usize, f64, f64)> {
-            (0..n)
-                .filter_map(|k| var(t, k).map(|v| (v, f(k), x[t * n + k])))
-                .filter(|&(_, g, _)| g != 0.0)
-                .collect()
+        // Appends the terms (variable, coefficient, current value) of waypoint t's joints scaled
+        // by f(k) to `tm` (one buffer for every row).
+        let terms = |tm: &mut Vec<(usize, f64, f64)>, t: usize, f: &dyn Fn(usize) -> f64| {
+            tm.extend(
+                (0..n)
+                    .filter_map(|k| var(t, k).map(|v| (v, f(k), x[t * n + k])))
+                    .filter(|&(_, g, _)| g != 0.0),
+            );
         };
+        let mut tm = Vec::with_capacity(2 * n);
         for (r, slack) in active.iter().zip(&contact_slacks) {
             // d + (1-s) g.dx_t + s g.dx_{t+1} + slack >= required
-            let mut tm = terms(r.t, &|k| (1.0 - r.s) * r.grad[k]);
-            tm.extend(terms(r.t + 1, &|k| r.s * r.grad[k]));
+            tm.clear();
+            terms(&mut tm, r.t, &|k| (1.0 - r.s) * r.grad[k]);
+            terms(&mut tm, r.t + 1, &|k| r.s * r.grad[k]);
             rows.push_at_least(r.distance, &tm, r.required, *slack);
         }
         for (&(t, a), slack) in vel_active.iter().zip(&vel_slacks) {
             // |ee_{t+1} + J dx_{t+1} - ee_t - J dx_t| <= max + slack
-            let mut tm = terms(t + 1, &|k| ev.ee_jac[t + 1][(a, k)]);
-            tm.extend(terms(t, &|k| -ev.ee_jac[t][(a, k)]));
+            tm.clear();
+            terms(&mut tm, t + 1, &|k| ev.ee_jac[t + 1][(a, k)]);
+            terms(&mut tm, t, &|k| -ev.ee_jac[t][(a, k)]);
             rows.push_abs(ev.ee[t + 1][a] - ev.ee[t][a], &tm, s.max_ee_step_m, *slack);
         }
         if let Some(g) = &p.goal_position {
             // |ee + J dx - target| <= tolerance (+ slack), per axis.
             for (a, slack) in goal_slacks.iter().enumerate() {
-                let tm = terms(last, &|k| ev.ee_jac[last][(a, k)]);
+                tm.clear();
+                terms(&mut tm, last, &|k| ev.ee_jac[last][(a, k)]);
                 rows.push_abs(ev.ee[last][a] - g.target[a], &tm, g.tolerance_m, *slack);
             }
         }
@@ -806,6 +820,15 @@ struct Rows {
 }
 
 impl Rows {
+    fn with_capacity(rows: usize, entries: usize) -> Self {
+        Self {
+            i: Vec::with_capacity(entries),
+            j: Vec::with_capacity(entries),
+            v: Vec::with_capacity(entries),
+            b: Vec::with_capacity(rows),
+        }
+    }
+
     /// `sum coeffs . y - slack <= rhs`, coefficients as (variable, value).
     fn push(&mut self, coeffs: impl IntoIterator<Item = (usize, f64)>, slack: Option<usize>, rhs: f64) {
         let r = self.b.len();
