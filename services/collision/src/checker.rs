@@ -368,18 +368,20 @@ impl CollisionChecker {
         }
     }
 
-    /// [`CollisionChecker::contacts`], skipping the pairs `bounds` prove farther than
-    /// `max_distance` or their `need`, and tightening the bounds of the others.
+    /// [`CollisionChecker::contacts`] (pairs of the robot's own links within `self_max`, at most
+    /// `max_distance`), skipping the pairs `bounds` prove farther than `max_distance` or their
+    /// `need`, and tightening the bounds of the others.
     pub fn contacts_bounded(
         &self,
         ws: &Workspace,
         max_distance: f64,
+        self_max: f64,
         bounds: &mut PairBounds,
         out: &mut Vec<LinkContact>,
     ) {
         out.clear();
         bounds.plan(max_distance);
-        self.visit(ws, max_distance, f64::INFINITY, Some(bounds), |c| {
+        self.visit(ws, max_distance, self_max, Some(bounds), |c| {
             out.push(c);
             max_distance
         });
@@ -750,7 +752,7 @@ mod tests {
             }
             ch.set_configuration(&q, &mut ws);
             ch.contacts(&ws, 0.12, &mut plain);
-            ch.contacts_bounded(&ws, 0.12, &mut bounds, &mut bounded);
+            ch.contacts_bounded(&ws, 0.12, f64::INFINITY, &mut bounds, &mut bounded);
             skipped += bounds.skip.iter().filter(|s| **s).count();
             let key = |v: &mut Vec<LinkContact>| {
                 let mut k: Vec<(usize, u64)> = v.iter().map(|c| (c.pair, c.distance.to_bits())).collect();

@@ -334,7 +334,11 @@ impl<'a> TrajOpt<'a> {
         let mut rows = Vec::new();
         let mut violation = 0.0;
         let mut max_violation: f64 = 0.0;
-        let horizon = s.safety_margin_m + s.penalty_zone_m;
+        // Contacts enter within the penalty zone beyond each kind's margin.
+        let horizon = Required {
+            world_m: s.safety_margin_m + s.penalty_zone_m,
+            self_m: s.self_margin_m + s.penalty_zone_m,
+        };
         // The fixed ends may sit closer than the margin (a grasp goal near the table, approached
         // parallel to it): a segment's samples keep the smaller requirement of its two ends.
         let margin = Required {
@@ -434,7 +438,7 @@ impl<'a> TrajOpt<'a> {
         x: &[f64],
         t: usize,
         required: Required,
-        horizon: f64,
+        horizon: Required,
         rows: &mut Vec<ContactRow>,
     ) {
         let ch = self.checker;
@@ -466,7 +470,13 @@ impl<'a> TrajOpt<'a> {
             if !self.skip_proven_pairs {
                 self.bounds.forget();
             }
-            ch.contacts_bounded(&self.ws, horizon, &mut self.bounds, &mut self.contacts);
+            ch.contacts_bounded(
+                &self.ws,
+                horizon.world_m.max(horizon.self_m),
+                horizon.self_m,
+                &mut self.bounds,
+                &mut self.contacts,
+            );
             for c in &self.contacts {
                 let required = c.other.pick(required.world_m, required.self_m);
                 let slack = c.distance - required;
