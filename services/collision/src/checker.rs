@@ -66,6 +66,8 @@ pub struct PairBounds {
     /// Per pair, the distance below which the caller wants to hear of it (default: any).
     pub need: Vec<f64>,
     link_step: Vec<f64>,
+    /// Per pair, GJK's last direction ([`crate::core::convex_contact`]'s warm start).
+    warm: Vec<Option<parry3d_f64::math::Vector>>,
 }
 
 impl PairBounds {
@@ -339,6 +341,7 @@ impl CollisionChecker {
             skip: vec![false; n],
             need: vec![f64::INFINITY; n],
             link_step: vec![0.0; self.model.links.len()],
+            warm: vec![None; n],
         }
     }
 
@@ -493,6 +496,8 @@ impl CollisionChecker {
                             mesh_contact(a, oi, &pp, sa.parry.as_ref(), o, horizon)
                         } else {
                             let core = self.cores[a][ka].as_ref();
+                            let mut cold = None;
+                            let warm = bounds.as_mut().map_or(&mut cold, |b| &mut b.warm[pair]);
                             convex_contact(
                                 &pp,
                                 sa.parry.as_ref(),
@@ -501,6 +506,7 @@ impl CollisionChecker {
                                 o.shape.as_ref(),
                                 None,
                                 horizon,
+                                warm,
                             )
                             .map(|c| to_contact(a, Other::Obstacle(oi), &c))
                         }
@@ -535,6 +541,8 @@ impl CollisionChecker {
                     let found = if reach < 0.0 || apart > reach * reach {
                         None
                     } else {
+                        let mut cold = None;
+                        let warm = bounds.as_mut().map_or(&mut cold, |b| &mut b.warm[pair]);
                         convex_contact(
                             &to_parry_pose(pa),
                             sa.parry.as_ref(),
@@ -543,6 +551,7 @@ impl CollisionChecker {
                             sb.parry.as_ref(),
                             self.cores[b][kb].as_ref(),
                             horizon,
+                            warm,
                         )
                     };
                     if let Some(bd) = bounds.as_mut() {
@@ -754,8 +763,13 @@ mod tests {
             ch.contacts(&ws, 0.12, &mut plain);
             ch.contacts_bounded(&ws, 0.12, f64::INFINITY, &mut bounds, &mut bounded);
             skipped += bounds.skip.iter().filter(|s| **s).count();
+            // The same pairs and distances; GJK warm-started from the pair's last direction
+            // (bounded queries) ends a rounding error apart from a cold start.
             let key = |v: &mut Vec<LinkContact>| {
-                let mut k: Vec<(usize, u64)> = v.iter().map(|c| (c.pair, c.distance.to_bits())).collect();
+                let mut k: Vec<(usize, i64)> = v
+                    .iter()
+                    .map(|c| (c.pair, (c.distance * 1e11).round() as i64))
+                    .collect();
                 k.sort_unstable();
                 k
             };
@@ -769,11 +783,8 @@ mod tests {
                 );
             }
             let exact = ch.clearance(&ws, running_min, f64::NEG_INFINITY);
-            assert_eq!(
-                ch.clearance_bounded(&ws, running_min, &mut bounds),
-                exact,
-                "step {step}"
-            );
+            let found = ch.clearance_bounded(&ws, running_min, &mut bounds);
+            assert!((found - exact).abs() < 1e-11, "step {step}: {found} vs {exact}");
             running_min = running_min.min(exact).max(0.05);
         }
         assert!(skipped > 400 * ch.pair_count() / 4, "{skipped} skips");

@@ -6,8 +6,10 @@
 //! within parry's own tolerance of 5e-6 m). Cores that touch fall back to the whole shapes
 //! (penetration depth by EPA).
 
-use parry3d_f64::math::Pose;
-use parry3d_f64::query::{Contact, contact};
+use parry3d_f64::math::{Pose, Vector};
+use parry3d_f64::query::contact::contact_support_map_support_map_with_params;
+use parry3d_f64::query::gjk::{GJKResult, VoronoiSimplex};
+use parry3d_f64::query::{Contact, Unsupported, contact};
 use parry3d_f64::shape::{Shape, SharedShape};
 
 /// Cores closer than this are taken as touching: the normal between them would be ill-defined.
@@ -44,7 +46,9 @@ impl Core {
 }
 
 /// parry's `contact` of two convex shapes within `horizon` (world frame), through their cores
-/// where they have one: the same signed distance, closest points and normal.
+/// where they have one: the same signed distance, closest points and normal. `warm` carries
+/// GJK's last direction between calls on one pair of shapes (in the first shape's frame; start
+/// with None): nearby configurations' queries then take a step or two.
 pub fn convex_contact(
     p1: &Pose,
     s1: &dyn Shape,
@@ -53,12 +57,13 @@ pub fn convex_contact(
     s2: &dyn Shape,
     c2: Option<&Core>,
     horizon: f64,
+    warm: &mut Option<Vector>,
 ) -> Option<Contact> {
     let (r1, r2) = (c1.map_or(0.0, |c| c.radius), c2.map_or(0.0, |c| c.radius));
     if r1 + r2 > 0.0 {
         let i1 = c1.map_or(s1, |c| c.inner.as_ref());
         let i2 = c2.map_or(s2, |c| c.inner.as_ref());
-        match contact(p1, i1, p2, i2, horizon + r1 + r2) {
+        match warm_contact(p1, i1, p2, i2, horizon + r1 + r2, warm) {
             Ok(None) => return None,
             Ok(Some(mut c)) if c.dist > CORE_APART_M => {
                 c.dist -= r1 + r2;
@@ -72,10 +77,46 @@ pub fn convex_contact(
     contact(p1, s1, p2, s2, horizon).ok().flatten()
 }
 
+/// parry's `contact` of two shapes, by GJK from `warm`'s direction when both are support maps
+/// other than balls (parry answers those by point projection), updating `warm`.
+fn warm_contact(
+    p1: &Pose,
+    s1: &dyn Shape,
+    p2: &Pose,
+    s2: &dyn Shape,
+    prediction: f64,
+    warm: &mut Option<Vector>,
+) -> Result<Option<Contact>, Unsupported> {
+    let (Some(g1), Some(g2)) = (s1.as_support_map(), s2.as_support_map()) else {
+        return contact(p1, s1, p2, s2, prediction);
+    };
+    if s1.as_ball().is_some() || s2.as_ball().is_some() {
+        return contact(p1, s1, p2, s2, prediction);
+    }
+    let pos12 = p1.inv_mul(p2);
+    let mut simplex = VoronoiSimplex::new();
+    match contact_support_map_support_map_with_params(&pos12, g1, g2, prediction, &mut simplex, *warm) {
+        GJKResult::ClosestPoints(point1, point2_1, normal1) => {
+            *warm = Some(normal1);
+            let dist = (point2_1 - point1).dot(normal1);
+            let point2 = pos12.inverse_transform_point(point2_1);
+            let normal2 = pos12.rotation.inverse() * -normal1;
+            let mut c = Contact::new(point1, point2, normal1, normal2, dist);
+            c.transform_by_mut(p1, p2);
+            Ok(Some(c))
+        }
+        GJKResult::NoIntersection(dir) => {
+            *warm = Some(dir);
+            Ok(None)
+        }
+        GJKResult::Intersection | GJKResult::Proximity(_) => contact(p1, s1, p2, s2, prediction),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parry3d_f64::math::{Rotation, Vector};
+    use parry3d_f64::math::Rotation;
 
     /// A xorshift stream in [0, 1).
     struct Rng(u64);
@@ -129,15 +170,14 @@ mod tests {
             );
             let (pa, pb) = (rng.pose(0.5), rng.pose(0.5));
             let (ca, cb) = (Core::of(a.as_ref()), Core::of(b.as_ref()));
-            let fast = convex_contact(
-                &pa,
-                a.as_ref(),
-                ca.as_ref(),
-                &pb,
-                b.as_ref(),
-                cb.as_ref(),
-                horizon,
-            );
+            // Warm from a nearby placement's query (as along a trajectory), or cold.
+            let mut warm = None;
+            let (sa, sb) = (a.as_ref(), b.as_ref());
+            if rng.next() < 0.5 {
+                let nudged = Pose::from_translation(Vector::new(0.01, -0.02, 0.01)) * pa;
+                convex_contact(&nudged, sa, ca.as_ref(), &pb, sb, cb.as_ref(), horizon, &mut warm);
+            }
+            let fast = convex_contact(&pa, sa, ca.as_ref(), &pb, sb, cb.as_ref(), horizon, &mut warm);
             let whole = contact(&pa, a.as_ref(), &pb, b.as_ref(), horizon).unwrap();
             match (fast, whole) {
                 (Some(f), Some(w)) => {
