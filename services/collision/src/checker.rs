@@ -3,7 +3,7 @@
 use nalgebra::Vector3;
 use parry3d_f64::query::contact;
 
-use crate::core::{Core, convex_contact};
+use crate::core::{Core, Placed, convex_contact};
 
 use homearm_urdf::geometry::to_parry_pose;
 use homearm_urdf::{AllowedCollisionMatrix, Chain, JointKind, Pose, RobotModel};
@@ -498,17 +498,18 @@ impl CollisionChecker {
                             let core = self.cores[a][ka].as_ref();
                             let mut cold = None;
                             let warm = bounds.as_mut().map_or(&mut cold, |b| &mut b.warm[pair]);
-                            convex_contact(
-                                &pp,
-                                sa.parry.as_ref(),
+                            let link = Placed {
+                                pose: &pp,
+                                shape: sa.parry.as_ref(),
                                 core,
-                                &o.pose,
-                                o.shape.as_ref(),
-                                None,
-                                horizon,
-                                warm,
-                            )
-                            .map(|c| to_contact(a, Other::Obstacle(oi), &c))
+                            };
+                            let obstacle = Placed {
+                                pose: &o.pose,
+                                shape: o.shape.as_ref(),
+                                core: None,
+                            };
+                            convex_contact(link, obstacle, horizon, warm)
+                                .map(|c| to_contact(a, Other::Obstacle(oi), &c))
                         }
                     };
                     if let Some(b) = bounds.as_mut() {
@@ -543,16 +544,18 @@ impl CollisionChecker {
                     } else {
                         let mut cold = None;
                         let warm = bounds.as_mut().map_or(&mut cold, |b| &mut b.warm[pair]);
-                        convex_contact(
-                            &to_parry_pose(pa),
-                            sa.parry.as_ref(),
-                            self.cores[a][ka].as_ref(),
-                            &to_parry_pose(pb),
-                            sb.parry.as_ref(),
-                            self.cores[b][kb].as_ref(),
-                            horizon,
-                            warm,
-                        )
+                        let (ppa, ppb) = (to_parry_pose(pa), to_parry_pose(pb));
+                        let one = Placed {
+                            pose: &ppa,
+                            shape: sa.parry.as_ref(),
+                            core: self.cores[a][ka].as_ref(),
+                        };
+                        let other = Placed {
+                            pose: &ppb,
+                            shape: sb.parry.as_ref(),
+                            core: self.cores[b][kb].as_ref(),
+                        };
+                        convex_contact(one, other, horizon, warm)
                     };
                     if let Some(bd) = bounds.as_mut() {
                         // Beyond the horizon: at least the bounding spheres' gap.

@@ -45,20 +45,20 @@ impl Core {
     }
 }
 
+/// A shape where it is (world frame), with its core if it is a swept one.
+#[derive(Clone, Copy)]
+pub struct Placed<'a> {
+    pub pose: &'a Pose,
+    pub shape: &'a dyn Shape,
+    pub core: Option<&'a Core>,
+}
+
 /// parry's `contact` of two convex shapes within `horizon` (world frame), through their cores
 /// where they have one: the same signed distance, closest points and normal. `warm` carries
 /// GJK's last direction between calls on one pair of shapes (in the first shape's frame; start
 /// with None): nearby configurations' queries then take a step or two.
-pub fn convex_contact(
-    p1: &Pose,
-    s1: &dyn Shape,
-    c1: Option<&Core>,
-    p2: &Pose,
-    s2: &dyn Shape,
-    c2: Option<&Core>,
-    horizon: f64,
-    warm: &mut Option<Vector>,
-) -> Option<Contact> {
+pub fn convex_contact(a: Placed, b: Placed, horizon: f64, warm: &mut Option<Vector>) -> Option<Contact> {
+    let (p1, s1, c1, p2, s2, c2) = (a.pose, a.shape, a.core, b.pose, b.shape, b.core);
     let (r1, r2) = (c1.map_or(0.0, |c| c.radius), c2.map_or(0.0, |c| c.radius));
     if r1 + r2 > 0.0 {
         let i1 = c1.map_or(s1, |c| c.inner.as_ref());
@@ -173,11 +173,26 @@ mod tests {
             // Warm from a nearby placement's query (as along a trajectory), or cold.
             let mut warm = None;
             let (sa, sb) = (a.as_ref(), b.as_ref());
+            let on_b = Placed {
+                pose: &pb,
+                shape: sb,
+                core: cb.as_ref(),
+            };
             if rng.next() < 0.5 {
                 let nudged = Pose::from_translation(Vector::new(0.01, -0.02, 0.01)) * pa;
-                convex_contact(&nudged, sa, ca.as_ref(), &pb, sb, cb.as_ref(), horizon, &mut warm);
+                let at = |pose| Placed {
+                    pose,
+                    shape: sa,
+                    core: ca.as_ref(),
+                };
+                convex_contact(at(&nudged), on_b, horizon, &mut warm);
             }
-            let fast = convex_contact(&pa, sa, ca.as_ref(), &pb, sb, cb.as_ref(), horizon, &mut warm);
+            let on_a = Placed {
+                pose: &pa,
+                shape: sa,
+                core: ca.as_ref(),
+            };
+            let fast = convex_contact(on_a, on_b, horizon, &mut warm);
             let whole = contact(&pa, a.as_ref(), &pb, b.as_ref(), horizon).unwrap();
             match (fast, whole) {
                 (Some(f), Some(w)) => {
