@@ -47,6 +47,26 @@ fn robot() -> Robot {
     Robot::from_settings(&repo().join("config/robot.toml")).unwrap()
 }
 
+/// The planner member's golden recording there is (the members that answered the recorded
+/// pick's race: straight, wing or both).
+fn planner_golden() -> String {
+    let mut names: Vec<String> = std::fs::read_dir(repo().join("tests/golden"))
+        .unwrap()
+        .filter_map(|e| {
+            e.ok()?
+                .path()
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+        })
+        .filter(|n| n.starts_with("planner-"))
+        .collect();
+    names.sort();
+    names
+        .into_iter()
+        .next()
+        .expect("a planner member's golden recording")
+}
+
 fn export(golden: &str, dir: &Path) -> PathBuf {
     let out = dir.join(format!("{golden}-view.mcap"));
     let input = repo().join(format!("tests/golden/{golden}.mcap"));
@@ -277,7 +297,7 @@ fn exported_plans_and_grasps_show_one_point_per_sample_and_one_arrow_per_goal() 
     let prefix = unique_prefix("expplan");
     let dir = Scratch::new(&prefix);
     let robot = robot();
-    let all = messages(&export("planner-straight", &dir.0));
+    let all = messages(&export(&planner_golden(), &dir.0));
     let req = PlanRequest::from_bytes(on(&all, "planner/request").next().unwrap().1).unwrap();
     let (stamp, data) = on(&all, "planner/result").next().unwrap();
     let res = PlanResult::from_bytes(data).unwrap();
