@@ -3,6 +3,7 @@
 
 use std::time::Instant;
 
+use homearm_collision::checker::Workspace;
 use homearm_collision::{CollisionChecker, CollisionWorld};
 use homearm_ipc_types::plan::PlanOutcome;
 use homearm_scene::Scene;
@@ -356,7 +357,7 @@ impl Planner {
         self.seeds.iter().map(|(n, _)| n.clone()).collect()
     }
 
-    fn state_problem(&self, q: &[f64], what: &str) -> Option<String> {
+    fn state_problem(&self, q: &[f64], what: &str, ws: &mut Workspace) -> Option<String> {
         let c = &self.checker.chain;
         if q.len() != c.dof() {
             return Some(format!(
@@ -376,11 +377,10 @@ impl Planner {
                 ));
             }
         }
-        let mut ws = self.checker.workspace();
-        self.checker.set_configuration(q, &mut ws);
+        self.checker.set_configuration(q, ws);
         let d = self
             .checker
-            .clearance(&ws, 0.1, self.settings.validation.clearance_m);
+            .clearance(ws, 0.1, self.settings.validation.clearance_m);
         (d < self.settings.validation.clearance_m)
             .then(|| format!("{what} is in collision (clearance {d:.4} m)"))
     }
@@ -395,7 +395,8 @@ impl Planner {
             p.plan_ms = t0.elapsed().as_secs_f64() * 1e3;
             p
         };
-        if let Some(why) = self.state_problem(start, "the start") {
+        let mut ws = self.checker.workspace();
+        if let Some(why) = self.state_problem(start, "the start", &mut ws) {
             return done(plan, Outcome::StartInCollision, why);
         }
         if goals.is_empty() {
@@ -404,7 +405,7 @@ impl Planner {
         let mut valid_goals = Vec::new();
         let mut goal_problems = Vec::new();
         for (i, g) in goals.iter().enumerate() {
-            match self.state_problem(g, &format!("goal {i}")) {
+            match self.state_problem(g, &format!("goal {i}"), &mut ws) {
                 None => valid_goals.push((i, g.clone())),
                 Some(why) => goal_problems.push(why),
             }
@@ -632,7 +633,8 @@ impl Planner {
         let t0 = Instant::now();
         let mut plan = Plan::empty(method);
         let outcome = (|| -> Result<(), (Outcome, String)> {
-            if let Some(why) = self.state_problem(start, "the start") {
+            let mut ws = self.checker.workspace();
+            if let Some(why) = self.state_problem(start, "the start", &mut ws) {
                 return Err((Outcome::StartInCollision, why));
             }
             let Method::TrajOpt { seed } = method else {
