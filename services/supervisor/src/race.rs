@@ -37,11 +37,13 @@ struct Answer {
     success: bool,
 }
 
-/// One open request: its planner code and the pids that answered it.
+/// One open request: its planner code, the pids that answered it, and when its deadline ends
+/// (monotonic clock: read time plus the request's deadline).
 #[derive(Debug)]
 struct Open {
     planner: u32,
     answered: Vec<u32>,
+    until_ns: u64,
 }
 
 /// What the judge knows, apart from its ports: the open requests and the announced members.
@@ -75,6 +77,14 @@ impl PoolRaceJudge {
         &self.results
     }
 
+    /// Until when member `pid` may be planning (monotonic ns): the latest deadline of the open
+    /// requests it answers and has not answered yet. A member plans in its loop's thread and
+    /// sends no heartbeat meanwhile, so the supervisor gives it that long before it calls it
+    /// hung.
+    pub fn busy_until(&self, pid: u32) -> Option<u64> {
+        self.races.busy_until(pid)
+    }
+
     /// A heartbeat of `pid` announcing `answers_planners` (0: not a pool member).
     pub fn heard(&mut self, pid: u32, answers_planners: u32) {
         let members = &mut self.races.members;
@@ -89,7 +99,9 @@ impl PoolRaceJudge {
     /// losers among the `live` pids.
     pub fn poll(&mut self, live: &[u32]) -> Result<Vec<RaceWon>, RuntimeError> {
         let races = &mut self.races;
-        self.requests.receive(|r| races.opened(r.request_id, r.planner))?;
+        let now = homearm_runtime::monotonic_ns();
+        self.requests
+            .receive(|r| races.opened(r.request_id, r.planner, now.saturating_add(r.deadline_ns)))?;
         let mut results = Vec::new();
         self.results.receive(|r| {
             results.push(Answer {
@@ -120,18 +132,29 @@ impl PoolRaceJudge {
 }
 
 impl Races {
-    /// A request for planner code `planner` (the oldest forgotten beyond [`OPEN_REQUESTS`]).
-    fn opened(&mut self, request_id: u64, planner: u32) {
+    /// A request for planner code `planner` whose deadline ends at `until_ns` (the oldest
+    /// forgotten beyond [`OPEN_REQUESTS`]).
+    fn opened(&mut self, request_id: u64, planner: u32, until_ns: u64) {
         self.open.insert(
             request_id,
             Open {
                 planner,
                 answered: Vec::new(),
+                until_ns,
             },
         );
         while self.open.len() > OPEN_REQUESTS {
             self.open.pop_first();
         }
+    }
+
+    fn busy_until(&self, pid: u32) -> Option<u64> {
+        let bits = *self.members.get(&pid)?;
+        self.open
+            .values()
+            .filter(|o| bits & planner_bit(o.planner) != 0 && !o.answered.contains(&pid))
+            .map(|o| o.until_ns)
+            .max()
     }
 
     /// Judges a batch of answers read at `read_ns`: every answer counts as given before any
@@ -219,7 +242,7 @@ mod tests {
             members: BTreeMap::from([(10, trajopt), (11, trajopt), (12, trajopt)]),
             ..Races::default()
         };
-        r.opened(7, PlannerKind::TrajOpt as u32);
+        r.opened(7, PlannerKind::TrajOpt as u32, 1_000);
         let answer = |pid: u32, success| Answer {
             request_id: 7,
             pid,
@@ -236,7 +259,7 @@ mod tests {
             "the race is over"
         );
         // A failure answers without winning.
-        r.opened(8, PlannerKind::TrajOpt as u32);
+        r.opened(8, PlannerKind::TrajOpt as u32, 2_000);
         let fail = Answer {
             request_id: 8,
             ..answer(11, false)
@@ -248,5 +271,36 @@ mod tests {
         };
         let won = r.judge(&[success], &[10, 11, 12], 400);
         assert_eq!(won[0].losers, vec![12], "11 answered (a failure) before");
+    }
+
+    /// A member is busy until the latest deadline of the open requests it answers and has not
+    /// answered; answering, or the race being won, ends that.
+    #[test]
+    fn members_are_busy_until_the_deadlines_of_their_open_requests() {
+        let (trajopt, birrt) = (PlannerKind::TrajOpt as u32, PlannerKind::BiRrt as u32);
+        let mut r = Races {
+            members: BTreeMap::from([(10, planner_bit(trajopt)), (12, planner_bit(birrt))]),
+            ..Races::default()
+        };
+        assert_eq!(r.busy_until(10), None);
+        r.opened(1, trajopt, 5_000);
+        r.opened(2, trajopt, 9_000);
+        r.opened(3, birrt, 7_000);
+        assert_eq!(
+            (r.busy_until(10), r.busy_until(12), r.busy_until(99)),
+            (Some(9_000), Some(7_000), None)
+        );
+        let answer = |request_id, pid, success| Answer {
+            request_id,
+            pid,
+            seed: 0,
+            stamp_ns: 0,
+            success,
+        };
+        r.judge(&[answer(2, 10, false)], &[10, 12], 100);
+        assert_eq!(r.busy_until(10), Some(5_000), "request 2 answered");
+        r.judge(&[answer(1, 10, true)], &[10, 12], 200);
+        assert_eq!(r.busy_until(10), None, "request 1 won");
+        assert_eq!(r.busy_until(12), Some(7_000));
     }
 }

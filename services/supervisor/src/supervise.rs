@@ -469,7 +469,11 @@ impl Supervisor {
                 self.reporter.say(format!("pool race: {e}"));
             }
             for k in 0..self.slots.len() {
-                self.check(k, hb_timeout);
+                let busy = self.slots[k]
+                    .child
+                    .as_ref()
+                    .and_then(|c| judge.busy_until(c.id()));
+                self.check(k, hb_timeout, busy);
                 self.check_spare(k);
             }
             // Spares load once the system is whole, so their start never slows a recovery.
@@ -555,7 +559,10 @@ impl Supervisor {
         }
     }
 
-    fn check(&mut self, k: usize, hb_timeout: Duration) {
+    /// Slot `k`: restarts it when due; kills it when hung, silent past `hb_timeout` (a pool
+    /// member planning a request, `busy_until` (monotonic ns), past that deadline plus the
+    /// timeout).
+    fn check(&mut self, k: usize, hb_timeout: Duration, busy_until: Option<u64>) {
         let exited = match self.slots[k].child.as_mut().map(|c| c.try_wait()) {
             Some(Ok(Some(status))) => Some(describe_exit(status)),
             Some(Err(e)) => Some(format!("wait failed: {e}")),
@@ -574,7 +581,9 @@ impl Supervisor {
         // Hung: alive but silent past the timeout (measured from the start if it never spoke).
         if let Some(child) = &s.child {
             let since = s.last_heartbeat_at.unwrap_or(s.started);
-            if since.elapsed() > hb_timeout {
+            let grace = busy_until.map(|t| t.saturating_add(hb_timeout.as_nanos() as u64));
+            let planning = grace.is_some_and(|t| homearm_runtime::monotonic_ns() < t);
+            if since.elapsed() > hb_timeout && !planning {
                 let (name, pid) = (&s.instance.name, child.id());
                 signal(pid, libc::SIGKILL);
                 self.reporter.say(format!(
