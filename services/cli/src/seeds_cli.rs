@@ -162,13 +162,7 @@ pub fn learn(
         .unwrap_or_default();
     let shortlist =
         learn::shortlist(&training(&problems), &named, opts).map_err(|e| InputError(e.to_string()))?;
-    let existing: Vec<String> = loaded
-        .settings
-        .seeds
-        .iter()
-        .filter(|s| s.race)
-        .map(|s| s.name.clone())
-        .collect();
+    let existing = loaded.settings.racing_seeds();
     let mut names = existing.clone();
     for (k, c) in shortlist.iter().enumerate() {
         let name = format!("candidate{}", k + 1);
@@ -379,13 +373,7 @@ pub struct SeedsBench {
 /// The pools compared: the settings' racing seeds; those plus each learned seed; each learned
 /// seed in place of each racing one (as many members as before); the learned seeds alone.
 pub fn pools(loaded: &Loaded, learned: &[SeedSettings]) -> Vec<(String, Vec<String>)> {
-    let default: Vec<String> = loaded
-        .settings
-        .seeds
-        .iter()
-        .filter(|s| s.race)
-        .map(|s| s.name.clone())
-        .collect();
+    let default = loaded.settings.racing_seeds();
     let mut pools = vec![default.clone()];
     for l in learned {
         pools.push(default.iter().chain([&l.name]).cloned().collect());
