@@ -255,7 +255,11 @@ pub use homearm_settings::SettingsError;
 impl PlannerSettings {
     /// The seeds `homearm plan --in-process` and the benches race (`race = true`), in order.
     pub fn racing_seeds(&self) -> Vec<String> {
-        self.seeds.iter().filter(|s| s.race).map(|s| s.name.clone()).collect()
+        self.seeds
+            .iter()
+            .filter(|s| s.race)
+            .map(|s| s.name.clone())
+            .collect()
     }
 
     /// Reads and validates `config/planner.toml`.
