@@ -459,3 +459,83 @@ fn planner_member_replays_byte_for_byte() {
     drop((requests, rt));
     assert!(homearm(&["down", "--system", system]).status.success());
 }
+
+/// Copies a folder tree.
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
+/// A member plans in its loop's thread and sends no heartbeat meanwhile: one planning for
+/// longer than the supervisor's heartbeat timeout is not taken for hung (its request's deadline
+/// covers it), answers, and keeps its pid.
+#[test]
+fn a_member_planning_past_the_heartbeat_timeout_is_not_killed() {
+    let prefix = unique_prefix("busy");
+    let dir = Scratch::new(&prefix);
+    // BiRRT checking its edges every 0.0001 rad: about half a second per plan on this machine.
+    let config = dir.0.join("config");
+    copy_tree(&repo().join("config"), &config);
+    // robot.toml names the URDF beside the config folder.
+    std::os::unix::fs::symlink(repo().join("urdf"), dir.0.join("urdf")).unwrap();
+    let planner = config.join("planner.toml");
+    let text = std::fs::read_to_string(&planner).unwrap();
+    let slow = text.replace("edge_resolution_rad = 0.0175", "edge_resolution_rad = 0.0001");
+    assert_ne!(slow, text, "config/planner.toml's BiRRT edge resolution moved");
+    std::fs::write(&planner, slow).unwrap();
+    let config = config.display().to_string();
+    let system = dir.0.join("system.toml");
+    std::fs::write(
+        &system,
+        format!(
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\nheartbeat_timeout_ms = 150\n\
+             [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}]\n\
+             seeds = [\"birrt\"]\n"
+        ),
+    )
+    .unwrap();
+    let system = system.to_str().unwrap();
+    assert!(homearm(&["up", "--detach", "--system", system]).status.success());
+    wait_for("the pool alive", WATCHDOG, || all_alive(system, 1).then_some(()));
+    let before = member_pids(system)["planner-birrt"];
+    let o = homearm(&[
+        "plan",
+        "--system",
+        system,
+        "--config",
+        &config,
+        "--start",
+        "hang",
+        "--object",
+        "1",
+        "--planner",
+        "birrt",
+        "--deadline-ms",
+        "30000",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+    assert_eq!(v["outcome"], "Success", "{v}");
+    let member_ms = v["members"][0]["plan_ms"].as_f64().unwrap();
+    assert!(
+        member_ms > 150.0,
+        "the plan took {member_ms} ms: shorter than the timeout, this proves nothing"
+    );
+    let s = status(system);
+    let birrt = &s["services"].as_array().unwrap()[0];
+    assert_eq!(
+        (birrt["pid"].as_u64().unwrap(), &birrt["restarts"]),
+        (before, &Value::from(0)),
+        "{s}"
+    );
+    assert!(homearm(&["down", "--system", system]).status.success());
+}
