@@ -42,9 +42,17 @@ fn member_pids(system: &str) -> std::collections::BTreeMap<String, u64> {
 }
 
 fn plan(system: &str, config: &str) -> Value {
-    let out = homearm(&[
-        "plan", "--system", system, "--config", config, "--start", "wing", "--object", "1", "--json",
-    ]);
+    plan_with(system, config, &["--start", "wing"])
+}
+
+/// `homearm plan --system S --config C --object 1 ARGS --json` through the pool: its JSON, the
+/// exit code checked against the outcome.
+fn plan_with(system: &str, config: &str, args: &[&str]) -> Value {
+    let mut all = vec![
+        "plan", "--system", system, "--config", config, "--object", "1", "--json",
+    ];
+    all.extend(args);
+    let out = homearm(&all);
     let v: Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
     assert_eq!(
@@ -197,22 +205,7 @@ fn portfolio_races_leave_out_the_seeds_the_settings_keep_out() {
     };
     let kept_out = pids();
     for round in 0..2 {
-        let o = homearm(&[
-            "plan",
-            "--system",
-            system,
-            "--config",
-            &config,
-            "--start",
-            "hang",
-            "--object",
-            "1",
-            "--planner",
-            "portfolio",
-            "--json",
-        ]);
-        let v: Value = serde_json::from_slice(&o.stdout)
-            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+        let v = plan_with(system, &config, &["--start", "hang", "--planner", "portfolio"]);
         assert_eq!(v["outcome"], "Success", "round {round}: {v}");
         assert_eq!(v["requested_planner"], "portfolio");
         assert_eq!(v["seed"], "birrt", "round {round}: {v}");
@@ -481,14 +474,16 @@ fn copy_tree(from: &Path, to: &Path) {
 fn a_member_planning_past_the_heartbeat_timeout_is_not_killed() {
     let prefix = unique_prefix("busy");
     let dir = Scratch::new(&prefix);
-    // BiRRT checking its edges every 0.0001 rad: about half a second per plan on this machine.
+    // BiRRT checking its edges every 0.00005 rad: about a second per plan on this machine, three
+    // times the heartbeat timeout (300 ms: idle heartbeats, every 20 ms, keep well inside it
+    // even on a loaded machine).
     let config = dir.0.join("config");
     copy_tree(&repo().join("config"), &config);
     // robot.toml names the URDF beside the config folder.
     std::os::unix::fs::symlink(repo().join("urdf"), dir.0.join("urdf")).unwrap();
     let planner = config.join("planner.toml");
     let text = std::fs::read_to_string(&planner).unwrap();
-    let slow = text.replace("edge_resolution_rad = 0.0175", "edge_resolution_rad = 0.0001");
+    let slow = text.replace("edge_resolution_rad = 0.0175", "edge_resolution_rad = 0.00005");
     assert_ne!(slow, text, "config/planner.toml's BiRRT edge resolution moved");
     std::fs::write(&planner, slow).unwrap();
     let config = config.display().to_string();
@@ -496,7 +491,7 @@ fn a_member_planning_past_the_heartbeat_timeout_is_not_killed() {
     std::fs::write(
         &system,
         format!(
-            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\nheartbeat_timeout_ms = 150\n\
+            "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\nheartbeat_timeout_ms = 300\n\
              [[process]]\nname = \"planner\"\nbinary = \"homearm-planner\"\nargs = [\"--config\", {config:?}]\n\
              seeds = [\"birrt\"]\n"
         ),
@@ -506,28 +501,12 @@ fn a_member_planning_past_the_heartbeat_timeout_is_not_killed() {
     assert!(homearm(&["up", "--detach", "--system", system]).status.success());
     wait_for("the pool alive", WATCHDOG, || all_alive(system, 1).then_some(()));
     let before = member_pids(system)["planner-birrt"];
-    let o = homearm(&[
-        "plan",
-        "--system",
-        system,
-        "--config",
-        &config,
-        "--start",
-        "hang",
-        "--object",
-        "1",
-        "--planner",
-        "birrt",
-        "--deadline-ms",
-        "30000",
-        "--json",
-    ]);
-    let v: Value = serde_json::from_slice(&o.stdout)
-        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+    let args = ["--start", "hang", "--planner", "birrt", "--deadline-ms", "30000"];
+    let v = plan_with(system, &config, &args);
     assert_eq!(v["outcome"], "Success", "{v}");
     let member_ms = v["members"][0]["plan_ms"].as_f64().unwrap();
     assert!(
-        member_ms > 150.0,
+        member_ms > 300.0,
         "the plan took {member_ms} ms: shorter than the timeout, this proves nothing"
     );
     let s = status(system);

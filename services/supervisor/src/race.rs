@@ -10,6 +10,8 @@ use homearm_runtime::{Publisher, Runtime, RuntimeError, Subscriber};
 
 /// Requests remembered at most (oldest forgotten first).
 const OPEN_REQUESTS: usize = 64;
+/// Answers older than this are forgotten, ns.
+const FORGET_ANSWERS_NS: u64 = 60_000_000_000;
 
 /// A request one member won: whom to kill.
 #[derive(Debug, Clone, PartialEq)]
@@ -52,6 +54,8 @@ struct Races {
     open: BTreeMap<u64, Open>,
     /// Each announcing process's planner bits, by pid.
     members: BTreeMap<u32, u32>,
+    /// When each member's last answer was read (monotonic ns): a sign of life like a heartbeat.
+    answered_at: BTreeMap<u32, u64>,
 }
 
 /// The judge's ports and what it knows.
@@ -77,10 +81,12 @@ impl PoolRaceJudge {
         &self.results
     }
 
-    /// Until when member `pid` may be planning (monotonic ns): the latest deadline of the open
-    /// requests it answers and has not answered yet. A member plans in its loop's thread and
-    /// sends no heartbeat meanwhile, so the supervisor gives it that long before it calls it
-    /// hung.
+    /// Until when member `pid` is excused from heartbeats (monotonic ns): the latest deadline
+    /// of the open requests it answers and has not answered yet, or its last answer's read
+    /// time. A member plans in its loop's thread and sends no heartbeat meanwhile, so the
+    /// supervisor gives it that long (plus the heartbeat timeout) before it calls it hung; its
+    /// answer is a sign of life (the heartbeat after it may come later than the supervisor
+    /// reads the answer).
     pub fn busy_until(&self, pid: u32) -> Option<u64> {
         self.races.busy_until(pid)
     }
@@ -154,6 +160,7 @@ impl Races {
             .values()
             .filter(|o| bits & planner_bit(o.planner) != 0 && !o.answered.contains(&pid))
             .map(|o| o.until_ns)
+            .chain(self.answered_at.get(&pid).copied())
             .max()
     }
 
@@ -165,7 +172,11 @@ impl Races {
             if let Some(open) = self.open.get_mut(&a.request_id) {
                 open.answered.push(a.pid);
             }
+            self.answered_at.insert(a.pid, read_ns);
         }
+        // Long past answers excuse nothing (and dead members' pids go).
+        self.answered_at
+            .retain(|_, t| read_ns.saturating_sub(*t) < FORGET_ANSWERS_NS);
         let mut won = Vec::new();
         for a in answers.iter().filter(|a| a.success) {
             let Some(open) = self.open.remove(&a.request_id) else {
@@ -300,7 +311,11 @@ mod tests {
         r.judge(&[answer(2, 10, false)], &[10, 12], 100);
         assert_eq!(r.busy_until(10), Some(5_000), "request 2 answered");
         r.judge(&[answer(1, 10, true)], &[10, 12], 200);
-        assert_eq!(r.busy_until(10), None, "request 1 won");
+        assert_eq!(
+            r.busy_until(10),
+            Some(200),
+            "request 1 won: excused from its answer on"
+        );
         assert_eq!(r.busy_until(12), Some(7_000));
     }
 }
