@@ -101,14 +101,6 @@ pub struct EmulatedPool {
     pub median_ms: Option<f64>,
 }
 
-/// Per problem, the pool's least cost (problems it fails left out).
-fn cheapest(costs: &[Vec<Option<f64>>], pool: &[usize]) -> Vec<f64> {
-    let problems = costs.first().map_or(0, |t| t.len());
-    (0..problems)
-        .filter_map(|p| pool.iter().filter_map(|&s| costs[s][p]).min_by(f64::total_cmp))
-        .collect()
-}
-
 /// `homearm seeds learn --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct LearnReport {
@@ -184,8 +176,8 @@ pub fn learn(
     let emulated = |pool: &[usize]| EmulatedPool {
         seeds: pool.iter().map(|&s| names[s].clone()).collect(),
         failures: learn::emulate(&qps, pool, penalty).0,
-        median_qps: quantile(&sorted(cheapest(&qps, pool)), 0.5),
-        median_ms: quantile(&sorted(cheapest(&times, pool)), 0.5),
+        median_qps: quantile(&sorted(learn::cheapest(&qps, pool).flatten().collect()), 0.5),
+        median_ms: quantile(&sorted(learn::cheapest(&times, pool).flatten().collect()), 0.5),
     };
     let existing_pool: Vec<usize> = (0..existing.len()).collect();
     let planner = &problems[0].prepared.planner;

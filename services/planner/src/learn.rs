@@ -24,6 +24,8 @@ use std::time::Duration;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use homearm_collision::checker::Workspace;
+
 use crate::plan::{Method, Outcome, Planner};
 use crate::termination::Termination;
 
@@ -93,23 +95,43 @@ pub enum LearnError {
     MixedGroups,
 }
 
-/// How far the seed path through `via` (or straight, `None`) falls short of the planners'
-/// margins in `p`: the summed shortfall of its states between the fixed ends (the ends' own
-/// clearances relieve the margins, as the planners' ramps do near them).
-pub fn obstruction(p: &Problem, via: Option<&[f64]>, step_rad: f64) -> f64 {
-    let pl = p.planner;
-    let ch = &pl.checker;
-    let s = &pl.settings.trajopt;
-    let mut ws = ch.workspace();
-    let mut clear_at = |q: &[f64]| {
-        ch.set_configuration(q, &mut ws);
-        ch.clearances(&ws, s.safety_margin_m)
-    };
-    let goal = &p.goals[0];
-    let (a, b) = (clear_at(&p.start), clear_at(goal));
-    let world = s.safety_margin_m.min(a.world_m).min(b.world_m);
-    let own = s.self_margin_m.min(a.self_m).min(b.self_m);
-    let path = pl.via_path(&p.start, via, goal);
+/// What a problem's seed paths are held to: the planners' margins of each kind, relieved by
+/// the ends' own clearances (as the planners' ramps do near them). The same for every
+/// candidate: computed once per problem.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Margins {
+    pub world_m: f64,
+    pub self_m: f64,
+}
+
+impl Margins {
+    pub fn of(p: &Problem, ws: &mut Workspace) -> Margins {
+        let (ch, s) = (&p.planner.checker, &p.planner.settings.trajopt);
+        let mut clear_at = |q: &[f64]| {
+            ch.set_configuration(q, ws);
+            ch.clearances(ws, s.safety_margin_m)
+        };
+        let (a, b) = (clear_at(&p.start), clear_at(&p.goals[0]));
+        Margins {
+            world_m: s.safety_margin_m.min(a.world_m).min(b.world_m),
+            self_m: s.self_margin_m.min(a.self_m).min(b.self_m),
+        }
+    }
+}
+
+/// How far the seed path through `via` (or straight, `None`) falls short of `margins` in `p`:
+/// the summed shortfall of its states between the fixed ends (`ws`: a workspace of `p`'s
+/// checker).
+pub fn obstruction(
+    p: &Problem,
+    margins: Margins,
+    ws: &mut Workspace,
+    via: Option<&[f64]>,
+    step_rad: f64,
+) -> f64 {
+    let ch = &p.planner.checker;
+    let cap = p.planner.settings.trajopt.safety_margin_m;
+    let path = p.planner.via_path(&p.start, via, &p.goals[0]);
     let mut short = 0.0;
     for (i, w) in path.windows(2).enumerate() {
         let step = w[0]
@@ -122,8 +144,9 @@ pub fn obstruction(p: &Problem, via: Option<&[f64]>, step_rad: f64) -> f64 {
         for j in usize::from(i == 0)..m + usize::from(i + 2 == path.len()) {
             let f = j as f64 / m as f64;
             let q: Vec<f64> = w[0].iter().zip(&w[1]).map(|(x, y)| x + (y - x) * f).collect();
-            let c = clear_at(&q);
-            short += (world - c.world_m).max(0.0) + (own - c.self_m).max(0.0);
+            ch.set_configuration(&q, ws);
+            let c = ch.clearances(ws, cap);
+            short += (margins.world_m - c.world_m).max(0.0) + (margins.self_m - c.self_m).max(0.0);
         }
     }
     short
@@ -172,12 +195,20 @@ pub fn shortlist(
         };
         vias.push(q);
     }
+    let mut workspaces: Vec<Workspace> = problems.iter().map(|p| p.planner.checker.workspace()).collect();
+    let margins: Vec<Margins> = problems
+        .iter()
+        .zip(&mut workspaces)
+        .map(|(p, ws)| Margins::of(p, ws))
+        .collect();
     let mut out: Vec<Candidate> = vias
         .into_iter()
         .map(|via| {
             let o: Vec<f64> = problems
                 .iter()
-                .map(|p| obstruction(p, Some(&via), opts.step_rad))
+                .zip(&margins)
+                .zip(&mut workspaces)
+                .map(|((p, m), ws)| obstruction(p, *m, ws, Some(&via), opts.step_rad))
                 .collect();
             let detour = problems
                 .iter()
@@ -229,13 +260,19 @@ pub fn measure(problems: &[Problem], seeds: &[String], deadline: Duration) -> Ve
 /// A pool's race emulated on measured costs `[seed][problem]` (each problem: its cheapest
 /// member): failures, and the summed cost (a failure counts `penalty`).
 pub fn emulate(costs: &[Vec<Option<f64>>], pool: &[usize], penalty: f64) -> (usize, f64) {
-    let problems = costs.first().map_or(0, |t| t.len());
-    (0..problems).fold((0, 0.0), |(fails, sum), p| {
-        match pool.iter().filter_map(|&s| costs[s][p]).min_by(f64::total_cmp) {
-            Some(t) => (fails, sum + t),
-            None => (fails + 1, sum + penalty),
-        }
+    cheapest(costs, pool).fold((0, 0.0), |(fails, sum), c| match c {
+        Some(t) => (fails, sum + t),
+        None => (fails + 1, sum + penalty),
     })
+}
+
+/// Per problem, the least cost of `pool`'s members (None where every member failed).
+pub fn cheapest<'a>(
+    costs: &'a [Vec<Option<f64>>],
+    pool: &'a [usize],
+) -> impl Iterator<Item = Option<f64>> + 'a {
+    let problems = costs.first().map_or(0, |t| t.len());
+    (0..problems).map(move |p| pool.iter().filter_map(|&s| costs[s][p]).min_by(f64::total_cmp))
 }
 
 /// The pool of `size` seeds (indices into `costs`) chosen greedily: each added seed makes the
