@@ -1,6 +1,7 @@
 //! TrajOpt-style trajectory optimization (Schulman et al. 2014, as the seed paper uses it):
 //! sequential convex programming with a trust region and l1 penalties, each convex subproblem a
-//! QP solved by Clarabel.
+//! QP solved by the banded interior-point solver (Clarabel as the reference, `[trajopt]
+//! qp_solver`).
 //!
 //! Formulate: T waypoints, start and goal fixed, the interior ones the variables. Cost (eq. 1):
 //! `velocity_cost * sum_t |q_{t+1} - q_t|_W^2 + nominal_cost * sum_t |q_t - q_nominal|_W^2 +
