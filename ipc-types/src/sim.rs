@@ -190,10 +190,12 @@ pub struct TrajectoryStatus {
     pub tracking_error_rad: f64,
     /// An [`ExecutionState`] code.
     pub state: u32,
-    pub _pad: u32,
+    /// Collision faults the sim raised since it started (a robot link in fixed geometry or in
+    /// its own body, physics on).
+    pub collision_faults: u32,
 }
 
-payload!(TrajectoryStatus, "homearm::TrajectoryStatus::v2", |s, c| {
+payload!(TrajectoryStatus, "homearm::TrajectoryStatus::v3", |s, c| {
     c.finite("progress", &[s.progress, s.tracking_error_rad])?;
     c.code("state", s.state, ExecutionState::MAX)
 });

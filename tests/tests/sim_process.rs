@@ -13,25 +13,34 @@ use homearm_runtime::{IpcConfig, Runtime};
 
 const WATCHDOG: Duration = Duration::from_secs(30);
 
-#[test]
-fn sim_process_streams_state_and_executes_commands() {
-    let prefix = unique_prefix("sim");
-    let dir = Scratch::new(&prefix);
+/// A system of one sim in the kitchen scene, with `extra` arguments, started; its system file.
+fn start_sim(prefix: &str, dir: &Scratch, extra: &str) -> String {
     let system = dir.0.join("system.toml");
     let scene = repo().join("config/scenes/kitchen_table.toml");
     std::fs::write(
         &system,
         format!(
             "[ipc]\nprefix = \"{prefix}\"\n[supervisor]\nstate_dir = \"state\"\n\
-             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--scene\", {:?}, \"--config\", {:?}]\n",
+             [[process]]\nname = \"sim\"\nbinary = \"homearm-sim\"\nargs = [\"--scene\", {:?}, \"--config\", {:?}{extra}]\n",
             scene.display().to_string(),
             repo().join("config").display().to_string()
         ),
     )
     .unwrap();
-    let system = system.to_str().unwrap();
-    let out = homearm(&["up", "--detach", "--system", system]);
+    let system = system.to_str().unwrap().to_string();
+    let out = homearm(&["up", "--detach", "--system", &system]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    system
+}
+
+#[test]
+fn sim_process_streams_state_and_executes_commands() {
+    let prefix = unique_prefix("sim");
+    let dir = Scratch::new(&prefix);
+    // Kinematic objects: straight from hang to wing the open fingers sweep the table's edge,
+    // which with physics (the next test) is a collision.
+    let system = start_sim(&prefix, &dir, ", \"--physics\", \"false\"");
+    let system = system.as_str();
 
     let robot = homearm_urdf::Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
     let arm = robot.group("right_arm").unwrap();
@@ -157,4 +166,59 @@ fn first_state_of_a_new_sim(
             .unwrap();
         got
     })
+}
+
+/// With physics (the default) the same straight move from hang to wing runs the fingers into
+/// the kitchen table: a collision fault naming the link and the table, the trajectory aborted,
+/// the fault counted in the status.
+#[test]
+fn sim_process_with_physics_faults_a_move_into_the_table() {
+    let prefix = unique_prefix("simphys");
+    let dir = Scratch::new(&prefix);
+    let system = start_sim(&prefix, &dir, "");
+    let robot = homearm_urdf::Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
+    let arm = robot.group("right_arm").unwrap();
+    let rt = Runtime::new(&IpcConfig::new(&prefix), "sim-test", Source::Tool, 0).unwrap();
+    let states = rt.subscriber::<JointState>(&rt.names.joint_state()).unwrap();
+    let status = rt
+        .subscriber::<TrajectoryStatus>(&rt.names.trajectory_status())
+        .unwrap();
+    let faults = rt.subscriber::<Fault>(&rt.names.fault()).unwrap();
+    let commands = rt
+        .publisher::<JointTrajectory>(&rt.names.joint_trajectory())
+        .unwrap();
+    let state = wait_for("a joint state", WATCHDOG, || states.latest().unwrap());
+    let here = arm.gather(&state.position[..state.len as usize]);
+    let wing = robot.named_config("right_arm", "wing").unwrap();
+    commands
+        .publish(&rt.clock, 0, |t| smooth_trajectory(3, &here, wing, 2.0, t))
+        .unwrap();
+    let f = wait_for("a collision fault", WATCHDOG, || {
+        let mut got = None;
+        faults
+            .receive(|f| got = got.take().or(Some(f.text().to_string())))
+            .unwrap();
+        got
+    });
+    assert!(
+        f.starts_with("collision: right_") && f.contains("with table"),
+        "{f}"
+    );
+    assert!(f.contains("trajectory 3 aborted"), "{f}");
+    wait_for("the abort and the count in the status", WATCHDOG, || {
+        let mut done = None;
+        status
+            .receive(|s| {
+                if s.trajectory_id == 3
+                    && s.state == ExecutionState::Aborted as u32
+                    && s.collision_faults >= 1
+                {
+                    done = Some(());
+                }
+            })
+            .unwrap();
+        done
+    });
+    drop((states, status, faults, commands, rt));
+    assert!(homearm(&["down", "--system", &system]).status.success());
 }

@@ -145,7 +145,14 @@ pub fn analyze(by_topic: &BTreeMap<String, Vec<Observation>>) -> TrafficReport {
             ));
         }
         if !derived.is_empty() {
-            hops.push(hop("sensor data".into(), format!("{topic} publish"), &derived));
+            // A real-time sim's joint states derive from the step that started at their source
+            // stamp: this hop is the sim step's cost (joints, hands, physics, sensors).
+            let from = if topic.ends_with("sim/joint_state") {
+                "sim step start"
+            } else {
+                "sensor data"
+            };
+            hops.push(hop(from.into(), format!("{topic} publish"), &derived));
         }
     }
     TrafficReport { topics, hops }

@@ -440,21 +440,6 @@ impl Pick {
         }
     }
 
-    /// A slow straight joint-space move from the current configuration to `to`.
-    async fn move_to(&mut self, to: &[f64]) -> Step<()> {
-        let from = self.arm_q().await?;
-        if from.iter().zip(to).all(|(a, b)| (a - b).abs() < 1e-3) {
-            return Ok(());
-        }
-        let t = parameterize(
-            &[from, to.to_vec()],
-            &self.vmax,
-            &self.model.settings.timing,
-            MAX_TRAJ_POINTS,
-        );
-        self.execute(&t).await
-    }
-
     /// Moves the tool by `delta` (base frame) in a straight line keeping its orientation (see
     /// [`tool_path`]), and executes the move.
     async fn move_tool(
@@ -766,10 +751,11 @@ fn arm_chain(model: &PickModel, group: Group) -> Result<(homearm_urdf::Chain, Ve
     Ok((chain, vmax))
 }
 
-/// Takes the picking arm to ready: nothing when it is there; straight from hang (the start
-/// pose, clear of the table); from anywhere else (a grasp or a lift, the hand perhaps still
-/// around an object, which is in the planner's world) it backs off along the tool's axis as far
-/// as it can, up to 6 cm, and the pool plans the way back.
+/// Takes the picking arm to ready: nothing when it is there; from hang the pool plans the way
+/// (straight from hang to ready the open fingers sweep through a kitchen table's near edge: with
+/// physics that is a collision fault); from anywhere else (a grasp or a lift, the hand perhaps
+/// still around an object, which is in the planner's world) it backs off along the tool's axis as
+/// far as it can, up to 6 cm, and the pool plans the way back.
 async fn go_ready(p: &mut Pick, outcome: PickOutcome) -> Step<()> {
     // Not a timed stage, but a move: a tool watching the stages sees it.
     p.io.set_stage(READY_STAGE);
@@ -780,11 +766,10 @@ async fn go_ready(p: &mut Pick, outcome: PickOutcome) -> Step<()> {
     if near(&ready, READY_TOL_RAD) {
         return Ok(());
     }
-    if near(&hang, HANG_TOL_RAD) {
-        return p.move_to(&ready).await;
+    if !near(&hang, HANG_TOL_RAD) {
+        let axis = p.chain.fk(&here).rotation * Vector3::z();
+        let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome, false).await;
     }
-    let axis = p.chain.fk(&here).rotation * Vector3::z();
-    let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome, false).await;
     let planned = p.plan(std::slice::from_ref(&ready), None).await?;
     p.execute(&planned.trajectory).await
 }

@@ -244,8 +244,13 @@ impl World {
     }
 
     fn plan(&mut self, r: &PlanRequest) {
-        self.plan_scenes.push((r.scene_seq, self.scenes_given));
-        let outcome = self.plans.pop_front().unwrap_or(Outcome::Success);
+        // Plans to ready (no target object) always succeed; `plans` scripts the others.
+        let outcome = if r.target_object_id == u32::MAX {
+            Outcome::Success
+        } else {
+            self.plan_scenes.push((r.scene_seq, self.scenes_given));
+            self.plans.pop_front().unwrap_or(Outcome::Success)
+        };
         let mut res = PlanResult::boxed_zeroed();
         res.header.publisher_pid = PLANNER_PID;
         res.request_id = r.request_id;
@@ -373,6 +378,14 @@ impl World {
             .collect()
     }
 
+    /// The plan requests to a grasp of an object (not to ready).
+    fn grasp_plans(&self) -> Vec<&PlanRequest> {
+        self.plan_requests()
+            .into_iter()
+            .filter(|r| r.target_object_id != u32::MAX)
+            .collect()
+    }
+
     /// Where the first plan request comes among the commands, and how many trajectories came
     /// before it.
     fn trajectories_before_first_plan(&self) -> usize {
@@ -385,16 +398,18 @@ impl World {
 }
 
 #[test]
-fn a_pick_as_planned_goes_to_ready_straight_from_hang_and_lifts() {
+fn a_pick_as_planned_plans_the_way_from_hang_to_ready_and_lifts() {
     let mut w = World::new();
     let r = w.pick(TargetChoice::Nearest, None);
     assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
     assert!((r.lifted_m - 0.1).abs() < 0.02, "lifted {}", r.lifted_m);
     assert_eq!(r.object.map(|o| o.id), Some(2));
-    // From hang the arm goes to ready by one straight move, no plan.
-    assert_eq!(w.trajectories_before_first_plan(), 1);
-    assert_eq!((w.grasp_requests().len(), w.plan_requests().len()), (2, 1));
-    assert_eq!(w.plan_requests()[0].target_object_id, 2);
+    // From hang the pool plans the way to ready (straight, the fingers may sweep the table).
+    assert_eq!(w.trajectories_before_first_plan(), 0);
+    assert_eq!((w.grasp_requests().len(), w.plan_requests().len()), (2, 2));
+    let ready = w.plan_requests()[0];
+    assert_eq!((ready.target_object_id, ready.n_goals), (u32::MAX, 1));
+    assert_eq!(w.plan_requests()[1].target_object_id, 2);
 }
 
 #[test]
@@ -419,7 +434,7 @@ fn a_goal_in_collision_is_planned_again_once_from_fresh_goals() {
     let r = w.pick(TargetChoice::Nearest, None);
     assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
     // The survey's, the one from ready, and the fresh one after the collision.
-    assert_eq!((w.grasp_requests().len(), w.plan_requests().len()), (3, 2));
+    assert_eq!((w.grasp_requests().len(), w.grasp_plans().len()), (3, 2));
     // Each plan names the estimate pick perceived last (its goals came from there), not
     // whichever the members happen to hold latest: the second a fresher one than the first.
     assert_eq!(w.plan_scenes.len(), 2);
@@ -435,10 +450,11 @@ fn a_goal_in_collision_is_planned_again_once_from_fresh_goals() {
     assert_eq!(r.outcome, PickOutcome::PlanningFailed);
     assert!(r.detail.starts_with("GoalInCollision"), "{}", r.detail);
     assert_eq!(
-        w.plan_requests().len(),
+        w.grasp_plans().len(),
         2,
         "asked again only once; at ready already, no plan back"
     );
+    assert_eq!(w.plan_requests().len(), 3, "and the one from hang to ready");
     assert!(r.returned_to_ready);
 }
 
@@ -449,7 +465,7 @@ fn a_missed_grasp_backs_off_and_plans_to_another_approach_angle() {
     w.holds = VecDeque::from([false]);
     let r = w.pick(TargetChoice::Nearest, None);
     assert_eq!(r.outcome, PickOutcome::Success, "{}", r.detail);
-    let plans = w.plan_requests();
+    let plans = w.grasp_plans();
     assert_eq!(plans.len(), 2);
     assert_eq!(
         (plans[0].n_goals, plans[1].n_goals),
@@ -465,8 +481,8 @@ fn a_missed_grasp_backs_off_and_plans_to_another_approach_angle() {
     assert!(r.detail.contains("fully closed"), "{}", r.detail);
     // Away from ready and hang, the way back is planned: to ready, the one goal.
     let plans = w.plan_requests();
-    assert_eq!(plans.len(), 3);
-    assert_eq!((plans[2].n_goals, plans[2].target_object_id), (1, u32::MAX));
+    assert_eq!(plans.len(), 4, "to ready from hang, two grasps, back to ready");
+    assert_eq!((plans[3].n_goals, plans[3].target_object_id), (1, u32::MAX));
     assert!(r.returned_to_ready);
 }
 
@@ -515,7 +531,8 @@ fn the_left_arm_picks_when_the_right_reaches_no_grasp() {
         "{}",
         r.detail
     );
-    assert_eq!(w.plan_requests()[0].group, Group::LeftArm as u32);
+    assert_eq!(w.plan_requests()[0].group, Group::LeftArm as u32, "to ready");
+    assert_eq!(w.grasp_plans()[0].group, Group::LeftArm as u32);
     // Asked: right, left in the survey; the left again from ready.
     let arms: Vec<u32> = w.grasp_requests().iter().map(|r| r.arm).collect();
     assert_eq!(arms, [Arm::Right as u32, Arm::Left as u32, Arm::Left as u32]);
@@ -528,7 +545,7 @@ fn no_estimate_is_perception_failed_and_an_unknown_label_object_not_found() {
     let r = w.pick(TargetChoice::Nearest, None);
     assert_eq!(r.outcome, PickOutcome::PerceptionFailed);
     assert_eq!(r.detail, "no scene estimate from perception");
-    assert!(w.plan_requests().is_empty());
+    assert!(w.grasp_plans().is_empty());
 
     let mut w = World::new();
     let r = w.pick(TargetChoice::Label("jar".into()), None);

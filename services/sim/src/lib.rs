@@ -6,8 +6,11 @@
 
 pub mod camera;
 pub mod checkpoint;
+mod contact;
 pub mod joint;
+pub mod physics;
 pub mod service;
+pub mod settings;
 pub mod world;
 
 use nalgebra::{Isometry3, Vector3};
@@ -83,6 +86,10 @@ pub mod fault {
     pub const TRACKING: u32 = 3;
     pub const CLUTCH: u32 = 4;
     pub const INVALID_MESSAGE: u32 = 5;
+    /// A robot link ran into fixed geometry or its own body (physics on): the arm holds.
+    pub const COLLISION: u32 = 6;
+    /// A held object slipped out of the hand (physics on).
+    pub const SLIPPED: u32 = 7;
 }
 
 struct ActiveTrajectory {
@@ -144,6 +151,14 @@ pub struct Sim {
     rng: rand_chacha::ChaCha8Rng,
     /// The robot model's fingerprint, published in joint states.
     pub model_fingerprint: u64,
+    /// Rigid-body physics of the objects (`None`: kinematic objects).
+    physics: Option<physics::Physics>,
+    /// The robot links' contacts of the last step (reused buffer).
+    contacts: Vec<physics::LinkContact>,
+    /// Link contacts that faulted and persist: link, other body, depth when it faulted.
+    touching: Vec<(usize, physics::Body, f64)>,
+    collision_faults: u64,
+    grip_motion: [contact::GripMotion; 2],
 }
 
 const G: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
@@ -276,11 +291,17 @@ impl Sim {
             scene,
             params,
             robot,
+            physics: None,
+            contacts: Vec::new(),
+            touching: Vec::new(),
+            collision_faults: 0,
+            grip_motion: Default::default(),
         };
         for h in 0..2 {
             sim.apply_fingers(h);
         }
         sim.update_kinematics();
+        sim.set_physics(Some(physics::PhysicsParams::default()), None);
         // Start holding: the gravity feed-forward carries the arm from the first step.
         sim.tau_cmd.clone_from(&sim.gravity);
         Ok(sim)
@@ -373,6 +394,11 @@ impl Sim {
         }
         self.update_kinematics();
         self.tau_cmd.clone_from(&self.gravity);
+        // The physics world again, its objects at rest where they were.
+        if let Some(ph) = self.physics.take() {
+            let (params, acm) = ph.into_parts();
+            self.set_physics(Some(params), acm);
+        }
         Ok(())
     }
 
@@ -559,8 +585,12 @@ impl Sim {
                 h.target = closure_rad.clamp(FINGER_OPEN, FINGER_CLOSED).min(0.0);
                 h.blocked = [false; 3];
                 h.contact = [None; 3];
-                if h.holding.take().is_some() {
-                    self.drop_objects();
+                if let Some((id, _)) = h.holding.take() {
+                    if self.physics.is_some() {
+                        self.release_held(arm as usize, id);
+                    } else {
+                        self.drop_objects();
+                    }
                 }
             }
             HandMode::Close => h.target = closure_rad.clamp(FINGER_OPEN, FINGER_CLOSED),
@@ -695,12 +725,7 @@ impl Sim {
                 && hand.holding.is_none()
                 && (hand.contact[0] == thumb || hand.contact[1] == thumb)
             {
-                let p = self.poses[hand.hand_link];
-                let base_from_hand = to_isometry(&p);
-                if let Some(o) = self.objects.iter().find(|o| o.id == id) {
-                    let hand_from_object = base_from_hand.inverse() * o.base_from_object;
-                    self.hands[h].holding = Some((id, hand_from_object));
-                }
+                self.try_grip(h, id);
             }
         }
     }
@@ -839,6 +864,7 @@ impl Sim {
         for h in 0..2 {
             self.apply_fingers(h);
         }
+        self.step_physics();
     }
 
     /// Fills a joint-state message (positions, velocities, efforts of every variable).

@@ -63,6 +63,10 @@ struct Args {
     /// overwritten as the sim runs).
     #[arg(long)]
     fresh: bool,
+    /// Rigid-body physics for the objects, collision faults for the robot (default: `physics`
+    /// of config/sim.toml, itself on by default); `--physics false`: kinematic objects.
+    #[arg(long, action = clap::ArgAction::Set)]
+    physics: Option<bool>,
 }
 
 /// A checkpoint is written every this many milliseconds of sim time.
@@ -211,7 +215,19 @@ fn run(args: Args) -> ServiceResult {
     let q0 = robot
         .both_arms_at(&args.start, args.neck)
         .map_err(|e| format!("--start: {e}"))?;
+    let settings = homearm_sim::settings::SimSettings::load(&dir.join("sim.toml"))?;
+    let physics = settings.physics(args.physics);
+    let acm = match &physics {
+        Some(_) => Some(homearm_urdf::AllowedCollisionMatrix::load_or_compute(
+            &robot.model,
+            &homearm_urdf::AcmOptions::default(),
+            &homearm_urdf::cache_dir(),
+        )?),
+        None => None,
+    };
     let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
+    let physics_on = physics.is_some();
+    sim.set_physics(physics, acm);
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
     let ipc = IpcConfig::from_env("homearm");
     let mut rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;
@@ -262,15 +278,22 @@ fn run(args: Args) -> ServiceResult {
         detector,
         seed: args.seed,
         camera_jobs: tx,
+        step_start_ns: 0,
     };
     let mut deadline = homearm_runtime::monotonic_ns();
     let limit_ms = args.duration.map(|d| (d * 1000.0) as u64);
     let mut due = Vec::new();
     let mut lateness = Lateness::default();
+    let mut costs = StepCosts::default();
     while !(rt.termination_requested() || limit_ms.is_some_and(|l| lp.sim.ms() >= l)) {
         lp.take_commands(&rt)?;
         due.clear();
+        let start = homearm_runtime::monotonic_ns();
         lp.sim.step(&mut due);
+        costs.record(homearm_runtime::monotonic_ns() - start);
+        // In real time a joint state's source stamp is its step's start: `homearm latency live`
+        // shows the step's cost as the hop to its publish.
+        lp.step_start_ns = if args.realtime { start } else { 0 };
         lp.publish(&mut due)?;
         if let Some(w) = &checkpoints
             && lp.sim.ms().is_multiple_of(CHECKPOINT_EVERY_MS)
@@ -297,6 +320,13 @@ fn run(args: Args) -> ServiceResult {
         t.join().map_err(|_| "camera thread panicked".to_string())??;
     }
     eprintln!(
+        "{name}: step cost (joints, hands, {}sensors) p50 {} us, p99 {} us, max {} us",
+        if physics_on { "physics, " } else { "" },
+        costs.quantile_us(0.5),
+        costs.quantile_us(0.99),
+        costs.max_ns / 1000
+    );
+    eprintln!(
         "{name}: stopped after {ms} ms of sim time; periods woken more than {} us late: {}, stalls over {} us while spinning: {}",
         STALL_NS / 1000,
         lateness.woke_late,
@@ -321,6 +351,41 @@ struct Loop {
     detector: DetectorParams,
     seed: u64,
     camera_jobs: std::sync::mpsc::SyncSender<camera::RenderJob>,
+    /// When the last step started (monotonic clock, real time only; 0 as fast as possible).
+    step_start_ns: u64,
+}
+
+/// The steps' cost (wall time of `SimLoop::step`) as counts per microsecond.
+#[derive(Default)]
+struct StepCosts {
+    counts: Vec<u64>,
+    n: u64,
+    max_ns: u64,
+}
+
+impl StepCosts {
+    fn record(&mut self, ns: u64) {
+        let us = (ns / 1000).min(100_000) as usize;
+        if self.counts.len() <= us {
+            self.counts.resize(us + 1, 0);
+        }
+        self.counts[us] += 1;
+        self.n += 1;
+        self.max_ns = self.max_ns.max(ns);
+    }
+
+    /// The step cost at quantile `q`, us (rounded down to the microsecond).
+    fn quantile_us(&self, q: f64) -> usize {
+        let want = (q * self.n as f64).ceil() as u64;
+        let mut seen = 0;
+        for (us, c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= want.max(1) {
+                return us;
+            }
+        }
+        0
+    }
 }
 
 impl Loop {
@@ -380,7 +445,9 @@ impl Loop {
         for o in due.drain(..) {
             match o {
                 Output::Fault(f) => publish_fault(&p.faults, clock, f.code, &f.text)?,
-                Output::JointState => p.joint_state.publish(clock, 0, |m| sim.sim.fill_joint_state(m))?,
+                Output::JointState => p
+                    .joint_state
+                    .publish(clock, self.step_start_ns, |m| sim.sim.fill_joint_state(m))?,
                 Output::HandRange(r) => p.hand_range.publish(clock, 0, |m| r.fill(m))?,
                 Output::GroundTruth => p.truth.publish(clock, 0, |m| sim.sim.fill_ground_truth(m))?,
                 Output::Status(s) => p.status.publish(clock, 0, |m| s.fill(m))?,

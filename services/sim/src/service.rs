@@ -66,6 +66,7 @@ pub struct Execution {
     pub state: u32,
     pub progress: f64,
     pub tracking_error_rad: f64,
+    pub collision_faults: u32,
 }
 
 impl Execution {
@@ -75,6 +76,7 @@ impl Execution {
         s.state = self.state;
         s.progress = self.progress;
         s.tracking_error_rad = self.tracking_error_rad;
+        s.collision_faults = self.collision_faults;
     }
 }
 
@@ -162,6 +164,7 @@ impl SimLoop {
                 state: state as u32,
                 progress,
                 tracking_error_rad: err,
+                collision_faults: self.sim.collision_faults().min(u32::MAX as u64) as u32,
             }));
         }
         if self.sim.time_ns() >= self.next_camera_ns {

@@ -24,11 +24,15 @@ fn start(robot: &Robot, config: &str) -> Vec<f64> {
         .unwrap()
 }
 
+/// A sim with kinematic objects (physics off, as `--physics false`): these tests put objects
+/// into the hand by hand and sweep the arm through the table; tests/physics.rs has the physics.
 fn sim(config: &str) -> Sim {
     let r = robot();
     let q = start(&r, config);
     let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
-    Sim::new(r, scene, SimParams::default(), &q, 1).unwrap()
+    let mut s = Sim::new(r, scene, SimParams::default(), &q, 1).unwrap();
+    s.set_physics(None, None);
+    s
 }
 
 const DT: f64 = 25e-6;
