@@ -64,6 +64,14 @@ pub struct PickBenchReport {
     pub failures: BTreeMap<&'static str, usize>,
     pub sensor_to_plan_ms: Percentiles,
     pub stages_ms: BTreeMap<&'static str, Percentiles>,
+    /// Collision faults over all picks, and the successful picks with any.
+    pub collision_faults: u32,
+    pub successes_with_collision_faults: usize,
+    /// Successful picks that tipped some object over (each run lists them).
+    pub successes_with_tipped_objects: usize,
+    /// The sim's step cost with the system running, the largest p99 (and max) of the picks, us.
+    pub sim_step_p99_us: Option<f64>,
+    pub sim_step_max_us: Option<f64>,
     pub runs: Vec<PickRun>,
 }
 
@@ -80,7 +88,7 @@ impl fmt::Display for PickBenchReport {
         let failures: Vec<String> = self.failures.iter().map(|(k, n)| format!("{k} {n}")).collect();
         writeln!(
             f,
-            "{} scenes: {} picks, {} skipped (no such object); success {}, failures {{{}}}; sensor to plan p50 {}, p95 {}",
+            "{} scenes: {} picks, {} skipped (no such object); success {}, failures {{{}}}; sensor to plan p50 {}, p95 {}; successes with collision faults {}, with tipped objects {}; sim step p99 {} (worst pick)",
             self.scenes,
             self.picks,
             self.skipped_seeds.len(),
@@ -88,7 +96,10 @@ impl fmt::Display for PickBenchReport {
                 .map_or("-".to_string(), |r| format!("{:.0}%", r * 100.0)),
             failures.join(", "),
             or_dash(self.sensor_to_plan_ms.p50, 1, " ms"),
-            or_dash(self.sensor_to_plan_ms.p95, 1, " ms")
+            or_dash(self.sensor_to_plan_ms.p95, 1, " ms"),
+            self.successes_with_collision_faults,
+            self.successes_with_tipped_objects,
+            or_dash(self.sim_step_p99_us, 0, " us")
         )
     }
 }
@@ -187,6 +198,25 @@ pub fn bench_pick(
         failures,
         sensor_to_plan_ms: Percentiles::of(sensor_to_plan),
         stages_ms,
+        collision_faults: runs.iter().map(|r| r.report.collision_faults).sum(),
+        successes_with_collision_faults: count_successes(&runs, |r| r.collision_faults > 0),
+        successes_with_tipped_objects: count_successes(&runs, |r| !r.tipped_objects.is_empty()),
+        sim_step_p99_us: worst(&runs, |c| c.p99),
+        sim_step_max_us: worst(&runs, |c| c.max),
         runs,
     })
+}
+
+/// Successful runs for which `f` holds.
+fn count_successes(runs: &[PickRun], f: impl Fn(&PickReport) -> bool) -> usize {
+    runs.iter()
+        .filter(|r| r.report.outcome == PickOutcome::Success && f(&r.report))
+        .count()
+}
+
+/// The largest of a step-cost figure over the runs that measured it.
+fn worst(runs: &[PickRun], f: impl Fn(&homearm_pick::StepCost) -> f64) -> Option<f64> {
+    runs.iter()
+        .filter_map(|r| r.report.sim_step_us.as_ref().map(&f))
+        .reduce(f64::max)
 }

@@ -62,6 +62,9 @@ struct Ports {
     goals: Subscriber<IkGoals>,
     results: Subscriber<PlanResult>,
     races: Subscriber<PoolRace>,
+    /// The sim's step costs seen in its joint states' stamps (a real-time sim stamps each with
+    /// its step's start as the source), ns.
+    step_ns: std::cell::RefCell<Vec<u64>>,
 }
 
 impl Ports {
@@ -86,6 +89,7 @@ impl Ports {
             goals: rt.subscriber(&n.ik_goals())?,
             results: rt.subscriber(&n.plan_result())?,
             races: rt.subscriber(&n.pool_race())?,
+            step_ns: Default::default(),
             rt,
         })
     }
@@ -118,7 +122,19 @@ impl Ports {
             })
             .map(|_| ())
         }
-        take(&self.joints, Kind::Joints.in_mask(mask), out, Input::Joints)?;
+        let keep = Kind::Joints.in_mask(mask);
+        let mut steps = self.step_ns.borrow_mut();
+        self.joints
+            .receive(|m| {
+                let h = m.header;
+                if h.source_stamp_ns != 0 && h.source_stamp_ns < h.stamp_ns {
+                    steps.push(h.stamp_ns - h.source_stamp_ns);
+                }
+                if keep {
+                    out.push(Input::Joints(Box::new(*m)));
+                }
+            })
+            .map(|_| ())?;
         take(&self.status, Kind::Status.in_mask(mask), out, Input::Status)?;
         take(&self.range, Kind::Range.in_mask(mask), out, Input::Range)?;
         take(&self.truth, Kind::Truth.in_mask(mask), out, Input::Truth)?;
@@ -209,7 +225,8 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         t.push(START_TOPIC, PICK_START_TYPE, now, json);
     }
     let (mut policy, mut out) = PickPolicy::new(model, start, now);
-    let report = drive(&ports, &mut policy, &mut out, &mut trace, o.stages.as_ref())?;
+    let mut report = drive(&ports, &mut policy, &mut out, &mut trace, o.stages.as_ref())?;
+    report.sim_step_us = homearm_pick::StepCost::of(&ports.step_ns.borrow());
     if let (Some(path), Some(t)) = (&o.trace, &trace) {
         write_recording(path, &t.messages)?;
     }

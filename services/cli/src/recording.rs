@@ -575,13 +575,14 @@ pub fn registry(config_dir: &Path) -> Result<Vec<Box<dyn ReplayService>>, InputE
     let q0 = pool_robot
         .default_configuration()
         .map_err(|e| InputError(e.to_string()))?;
-    let sim = homearm_sim::Sim::new(
+    let mut sim = homearm_sim::Sim::new(
         pool_robot.clone(),
         scene.clone(),
         homearm_sim::SimParams::default(),
         &q0,
         1,
     )?;
+    homearm_sim::settings::configure(&mut sim, config_dir, None).map_err(|e| InputError(e.to_string()))?;
     let sim = homearm_sim::service::SimReplay::new(homearm_sim::service::SimLoop::new(sim, 1000.0));
     let pick = homearm_pick::PickModel::load(config_dir).map_err(|e| InputError(e.to_string()))?;
     let pick = homearm_pick::replay::PickReplay::new(pick);

@@ -85,7 +85,9 @@ fn grasp_json_interface_and_bad_input() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["theta_best_deg"].is_f64());
     let grasps = v["grasps"].as_array().unwrap();
-    assert_eq!(grasps.len(), 19);
+    // The heuristic's 19 angles, then angles whose open hand would touch the target at the
+    // standoff tried again backed off.
+    assert!(grasps.len() >= 19, "{}", grasps.len());
     for g in grasps {
         assert!(
             g["theta_deg"].is_f64()

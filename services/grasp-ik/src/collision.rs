@@ -2,7 +2,7 @@
 //! matrix applied) and against the scene's surfaces and objects: intersection tests on the
 //! planner's collision world (the same obstacles, built once by `homearm-collision`).
 
-use parry3d_f64::query::intersection_test;
+use parry3d_f64::query::{distance, intersection_test};
 
 use homearm_collision::CollisionWorld;
 use homearm_scene::Scene;
@@ -22,6 +22,28 @@ impl SceneCollider {
         Self {
             world: CollisionWorld::from_scene(scene, exclude),
         }
+    }
+
+    /// Object `id` of the scene alone, as an obstacle (none when the scene has no such object).
+    pub fn object_only(scene: &Scene, id: u32) -> Self {
+        let mut world = CollisionWorld::from_scene(scene, None);
+        let name = format!("object {id} (");
+        world.obstacles.retain(|o| o.name.starts_with(&name));
+        Self { world }
+    }
+
+    /// Whether all of `links` (at `poses`) are at least `clearance` m from every obstacle.
+    pub fn clear_of(&self, model: &RobotModel, poses: &[Pose], links: &[usize], clearance: f64) -> bool {
+        links.iter().all(|&l| {
+            model.links[l].collision.iter().all(|c| {
+                let p = poses[l] * c.link_from_shape;
+                self.world.obstacles.iter().all(|o| {
+                    o.aabb_distance(&p.translation.vector) > c.bounding_radius + clearance
+                        || distance(&to_parry_pose(&p), c.parry.as_ref(), &o.pose, o.shape.as_ref())
+                            .is_ok_and(|d| d.distance >= clearance)
+                })
+            })
+        })
     }
 
     /// Whether any of `links` (at `poses`) touches an obstacle.

@@ -171,6 +171,35 @@ const APPROACH_STEP_M: f64 = 0.02;
 /// at the very edge of the arm's reach fails there.
 const APPROACH_MARGIN_M: f64 = 0.02;
 
+/// How much further back along its approach a grasp pose is tried again when the open hand
+/// does not keep clear of the target at the standoff, m.
+const BACK_OFF_M: [f64; 2] = [0.015, 0.03];
+
+/// The grasp poses (each with its index) and how far each is backed off: all at the standoff
+/// first, then (with a target to keep clear of) each backed off by [`BACK_OFF_M`], tried only
+/// for poses without a goal yet.
+fn backed_off(grasps: Vec<GraspPose>, target: bool) -> Vec<(usize, GraspPose, f64)> {
+    let backs = if target { &BACK_OFF_M[..] } else { &[] };
+    let mut out: Vec<(usize, GraspPose, f64)> = grasps
+        .iter()
+        .enumerate()
+        .map(|(i, g)| (i, g.clone(), 0.0))
+        .collect();
+    for &b in backs {
+        out.extend(grasps.iter().enumerate().map(|(i, g)| {
+            let mut g = g.clone();
+            let axis = g.base_from_tool.rotation * Vector3::z();
+            g.base_from_tool.translation.vector -= axis * b;
+            (i, g, b)
+        }));
+    }
+    out
+}
+
+/// A goal's open hand keeps this clear of the target, m: the planners plan with the target in
+/// their world, and a finger that ends in it would push it before the grasp.
+pub const TARGET_CLEARANCE_M: f64 = 0.003;
+
 impl Grasper {
     /// Loads the allowed-collision matrix from `cache_dir` (computing it once if needed).
     pub fn new(robot: Robot, options: RequestOptions, cache_dir: &Path) -> Result<Self, ModelError> {
@@ -382,12 +411,14 @@ impl Grasper {
             .to_vec();
         let weights = homearm_urdf::joint_weights(m, &chain);
         let collider = SceneCollider::new(scene, exclude);
+        // The target itself: the open hand at a goal keeps clear of it (the plan ends there; the
+        // servoed approach and the close go on from it).
+        let target = exclude.map(|id| SceneCollider::object_only(scene, id));
         let links = self.moving_links(&chain);
         let mut solver = IkSolver::new(chain.clone(), self.options.ik);
         // The final approach (the standoff, along the tool's z) must be reachable from a goal in
         // small local steps, or the servoed approach that follows the plan cannot finish.
         let mut approach = IkSolver::new(chain.clone(), self.options.ik);
-        let approach_steps = (approach_m / APPROACH_STEP_M).ceil() as usize;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(match choice {
             GoalChoice::Random(s) => s,
             GoalChoice::Natural => 0,
@@ -395,8 +426,15 @@ impl Grasper {
         let mut q = q_full.to_vec();
         let mut poses = vec![Pose::identity(); m.links.len()];
         let mut candidates = Vec::new();
-        for g in grasps {
+        let mut found = vec![false; grasps.len()];
+        for (i, g, back) in backed_off(grasps, target.is_some()) {
+            if back > 0.0 && found[i] {
+                continue;
+            }
             let axis = g.base_from_tool.rotation * Vector3::z();
+            // A goal backed off further from the target has that much further to approach.
+            let approach_m = if approach_m > 0.0 { approach_m + back } else { 0.0 };
+            let approach_steps = (approach_m / APPROACH_STEP_M).ceil() as usize;
             let sols = solver.solve_many(
                 &g.base_from_tool,
                 &[natural.clone(), wing.clone()],
@@ -405,7 +443,12 @@ impl Grasper {
                 |qa| {
                     chain.scatter(qa, &mut q);
                     m.forward_kinematics(&q, &mut poses);
-                    if collider.hits_scene(m, &poses, &links) || hits_self(m, &self.acm, &poses, &links) {
+                    if collider.hits_scene(m, &poses, &links)
+                        || hits_self(m, &self.acm, &poses, &links)
+                        || target
+                            .as_ref()
+                            .is_some_and(|t| !t.clear_of(m, &poses, &links, TARGET_CLEARANCE_M))
+                    {
                         return false;
                     }
                     let mut here = qa.to_vec();
@@ -435,7 +478,10 @@ impl Grasper {
                 }
                 GoalChoice::Random(_) => goals.shuffle(&mut rng),
             }
-            candidates.push(Candidate { grasp: g, goals });
+            found[i] |= !goals.is_empty();
+            if back == 0.0 || !goals.is_empty() {
+                candidates.push(Candidate { grasp: g, goals });
+            }
         }
         if candidates.iter().all(|c| c.goals.is_empty()) {
             return Err(GraspFailure::NoIkSolution);

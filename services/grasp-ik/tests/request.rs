@@ -451,3 +451,41 @@ fn a_second_tilted_try_goes_steeper() {
         }
     }
 }
+
+/// The open hand at every goal keeps clear of the target (the planners plan with it in their
+/// world): every link the arm moves, fingers included, at least `TARGET_CLEARANCE_M` from it, on
+/// generated scenes whose goals at the plain standoff did not always.
+#[test]
+fn every_goal_keeps_the_open_hand_clear_of_the_target() {
+    use homearm_grasp_ik::collision::SceneCollider;
+    use homearm_grasp_ik::request::TARGET_CLEARANCE_M;
+    let (mut g, q) = setup();
+    g.options.require_approach = true;
+    let mut checked = 0;
+    for seed in [101, 102, 103] {
+        let scene = homearm_scene::generate(seed, 10).unwrap();
+        for o in &scene.objects {
+            let Ok(a) = g.request(&scene, o.id, Side::Right, GoalChoice::Natural, &q) else {
+                continue;
+            };
+            let target = SceneCollider::object_only(&scene, o.id);
+            let chain = g.robot.group("right_arm").unwrap();
+            let m = &g.robot.model;
+            let links: Vec<usize> = (0..m.links.len())
+                .filter(|&l| chain.joints.iter().any(|&j| m.path_to_root(l).contains(&j)))
+                .collect();
+            for goal in a.candidates.iter().flat_map(|c| &c.goals) {
+                let mut full = q.clone();
+                chain.scatter(&goal.q, &mut full);
+                let poses = m.link_poses(&full);
+                assert!(
+                    target.clear_of(m, &poses, &links, TARGET_CLEARANCE_M - 1e-9),
+                    "scene {seed} object {}: a goal's hand within {TARGET_CLEARANCE_M} m of it",
+                    o.id
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 20, "{checked} goals checked");
+}

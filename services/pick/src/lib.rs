@@ -9,6 +9,7 @@
 //! (messages to publish); it never sees a port. The `homearm` CLI's adapter does the IPC, and
 //! [`replay::PickReplay`] feeds it a recorded trace.
 
+pub mod disturb;
 mod io;
 mod policy;
 pub mod replay;
@@ -17,6 +18,6 @@ mod report;
 pub use io::{Command, Event, Input, Kind, OUTPUT_TOPICS, Restart, Wants, input_topic};
 pub use policy::{PickModel, PickPolicy, PickStart, READY_STAGE};
 pub use report::{
-    BadOption, ModelError, NoTarget, PickOutcome, PickReport, STAGES, TargetChoice, arm_name, parse_arm,
-    select_targets,
+    BadOption, ModelError, NoTarget, PickOutcome, PickReport, STAGES, StepCost, TargetChoice, arm_name,
+    parse_arm, select_targets,
 };

@@ -67,6 +67,9 @@ const READY_TOL_RAD: f64 = 0.02;
 /// The arm counts as hanging (and goes to ready straight) within this per joint, rad: the
 /// straight move from that close to hang passes where the one from hang does.
 const HANG_TOL_RAD: f64 = 0.1;
+/// How long the pick waits for a ground truth it can do without (at its start and end; the
+/// sim publishes one every 100 ms), ns.
+const TRUTH_WAIT_NS: u64 = 300_000_000;
 
 /// The models a pick plans and moves with (loaded once, shared by every pick).
 #[derive(Debug, Clone)]
@@ -233,6 +236,13 @@ struct Pick {
     /// before one): plan requests name it, so the members plan among the objects pick saw.
     scene_seq: u64,
     next_id: u64,
+    /// The ground truth when the pick began (`None`: the sim published none in time).
+    initial_truth: Option<Box<GroundTruth>>,
+    /// The target's id in the ground truth (the true object nearest to the perceived one).
+    target_truth_id: Option<u32>,
+    /// The sim's collision-fault count in the first trajectory status the pick saw, and in the
+    /// latest.
+    collision_count: std::cell::Cell<Option<(u32, u32)>>,
 }
 
 async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
@@ -249,6 +259,10 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         approach_axis: None,
         sim_restarts_at_rest: 0,
         sim_restart_seen_ns: None,
+        collision_faults: 0,
+        tipped_objects: Vec::new(),
+        disturbed_objects: Vec::new(),
+        sim_step_us: None,
     };
     let mut p = match Pick::new(io, model, start) {
         Ok(p) => p,
@@ -257,6 +271,7 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
             return report;
         }
     };
+    p.initial_truth = p.truth_within(TRUTH_WAIT_NS).await;
     let result = run(&mut p, &mut report).await;
     // A sim restart during a move ends the pick whatever the step it cut short made of it.
     let result = match p.io.take_restart() {
@@ -268,10 +283,32 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
     };
     report.sim_restarts_at_rest = p.io.restarts_at_rest();
     (report.arm, report.torso) = (p.arm, p.torso);
+    // A collision fault in any stage fails the pick, whatever the stage made of it.
+    let result = match result {
+        Ok(()) if p.collisions() > 0 => Err((
+            PickOutcome::Collision,
+            format!(
+                "{} collision fault(s) during the pick: see the sim's faults",
+                p.collisions()
+            ),
+        )),
+        r => r,
+    };
     if let Err((outcome, detail)) = result {
         (report.outcome, report.detail) = (outcome, detail);
         p.hand(HandMode::Open, OPEN_RAD);
         report.returned_to_ready = go_ready(&mut p, outcome).await.is_ok();
+    }
+    report.collision_faults = p.collisions();
+    if let (Some(before), Some(after)) = (&p.initial_truth, p.truth_within(TRUTH_WAIT_NS).await) {
+        let held = after.held[p.arm as usize];
+        let except: Vec<u32> = [held, p.target_truth_id.unwrap_or(0)]
+            .into_iter()
+            .filter(|&i| i != 0)
+            .collect();
+        (report.disturbed_objects, report.tipped_objects) =
+            crate::disturb::disturbed(before, &after, &[held]);
+        report.disturbed_objects.retain(|d| !except.contains(&d.id));
     }
     report
 }
@@ -301,7 +338,38 @@ impl Pick {
             vmax,
             plan_outcome: None,
             scene_seq: LATEST_SCENE,
+            initial_truth: None,
+            target_truth_id: None,
+            collision_count: std::cell::Cell::new(None),
         })
+    }
+
+    /// Collision faults the sim raised since the first trajectory status the pick saw.
+    fn collisions(&self) -> u32 {
+        self.collision_count
+            .get()
+            .map_or(0, |(first, last)| last.saturating_sub(first))
+    }
+
+    /// The next ground truth within `limit_ns`, if the sim publishes one.
+    async fn truth_within(&self, limit_ns: u64) -> Option<Box<GroundTruth>> {
+        self.wait(Kind::Truth as u32, limit_ns, |i| match i {
+            Input::Truth(t) => Some(t.clone()),
+            _ => None,
+        })
+        .await
+    }
+
+    /// Fails the pick when the ground truth `now` has the target moved or tipped since the pick
+    /// began (the pick must not push it before the grasp holds it).
+    fn check_target(&self, now: &GroundTruth) -> Step<()> {
+        let (Some(before), Some(id)) = (&self.initial_truth, self.target_truth_id) else {
+            return Ok(());
+        };
+        match crate::disturb::target_disturbed(before, now, id) {
+            Some(why) => Err((PickOutcome::TargetDisturbed, why)),
+            None => Ok(()),
+        }
     }
 
     fn now(&self) -> u64 {
@@ -348,6 +416,10 @@ impl Pick {
         let until = self.now().saturating_add(limit_ns);
         loop {
             let input = self.io.next(mask, until).await?;
+            if let Input::Status(s) = &input {
+                let first = self.collision_count.get().map_or(s.collision_faults, |c| c.0);
+                self.collision_count.set(Some((first, s.collision_faults)));
+            }
             if let Some(v) = f(&input) {
                 return Some(v);
             }
@@ -426,6 +498,13 @@ impl Pick {
         self.io.set_moving(false);
         match state {
             Some(s) if s == ExecutionState::Succeeded as u32 => Ok(()),
+            Some(_) if self.collisions() > 0 => Err((
+                PickOutcome::Collision,
+                format!(
+                    "trajectory {id} aborted ({} stage) by a collision fault: see the sim's faults",
+                    self.io.stage()
+                ),
+            )),
             Some(s) => Err((
                 PickOutcome::ExecutionFailed,
                 format!("trajectory {id} ended in state {s} (rejected or aborted; see the sim's faults)"),
@@ -941,6 +1020,10 @@ fn missed(closure: f64) -> String {
 
 async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
     let (target, survey_goals) = survey(p, report).await?;
+    p.target_truth_id = p
+        .initial_truth
+        .as_ref()
+        .and_then(|g| crate::disturb::true_target(g, target.position));
     // To ready, then a fresh estimate and goals from there: the plan starts from this frame.
     p.open_hand().await?;
     go_ready(p, PickOutcome::ExecutionFailed).await?;
@@ -967,9 +1050,14 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
         stage(report, "approach", t0, p.now());
         let t0 = p.begin("grasp");
         let before = p.truth().await?;
+        p.check_target(&before)?;
         let closure = p.close_hand().await?;
         stage(report, "grasp", t0, p.now());
         let Some(closure) = closure else {
+            // Held: as the close left it (not pushed away first).
+            if let Some(now) = p.truth_within(TRUTH_WAIT_NS).await {
+                p.check_target(&now)?;
+            }
             break before;
         };
         let why = missed(closure);

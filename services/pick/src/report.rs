@@ -32,6 +32,10 @@ struct ShownPick<'a> {
     approach_axis: Option<[f64; 3]>,
     sim_restarts_at_rest: u32,
     sim_restart_seen_ns: Option<u64>,
+    collision_faults: u32,
+    tipped_objects: &'a [u32],
+    disturbed_objects: &'a [crate::disturb::Disturbed],
+    sim_step_us: Option<StepCost>,
     detail: &'a str,
 }
 
@@ -72,6 +76,10 @@ impl<'a> ShownPick<'a> {
             approach_axis: r.approach_axis,
             sim_restarts_at_rest: r.sim_restarts_at_rest,
             sim_restart_seen_ns: r.sim_restart_seen_ns,
+            collision_faults: r.collision_faults,
+            tipped_objects: &r.tipped_objects,
+            disturbed_objects: &r.disturbed_objects,
+            sim_step_us: r.sim_step_us,
             detail: &r.detail,
         }
     }
@@ -154,8 +162,13 @@ pub enum PickOutcome {
     ExecutionFailed,
     /// The fingers closed on nothing.
     GraspMissed,
-    /// Held, but the ground truth says the object did not rise with the hand.
+    /// Held, but the ground truth says the object did not rise with the hand (it slipped).
     NotLifted,
+    /// The sim raised a collision fault (a robot link in a table, shelf, wall or its own body)
+    /// during some stage.
+    Collision,
+    /// The ground truth says the target moved or tipped before the grasp held it.
+    TargetDisturbed,
     /// The sim (the hardware) restarted during the pick: its messages came from a new process.
     HardwareRestarted,
 }
@@ -171,6 +184,8 @@ impl PickOutcome {
             Self::ExecutionFailed => "ExecutionFailed",
             Self::GraspMissed => "GraspMissed",
             Self::NotLifted => "NotLifted",
+            Self::Collision => "Collision",
+            Self::TargetDisturbed => "TargetDisturbed",
             Self::HardwareRestarted => "HardwareRestarted",
         }
     }
@@ -211,6 +226,39 @@ pub struct PickReport {
     pub sim_restarts_at_rest: u32,
     /// A restart during a move: when the pick saw the new sim's message (monotonic clock, ns).
     pub sim_restart_seen_ns: Option<u64>,
+    /// Collision faults the sim raised during the pick.
+    pub collision_faults: u32,
+    /// Objects (any but the one held) tipped during the pick, by the ground truth's ids.
+    pub tipped_objects: Vec<u32>,
+    /// Objects other than the target that moved more than 5 mm or tipped during the pick.
+    pub disturbed_objects: Vec<crate::disturb::Disturbed>,
+    /// The sim's step cost during the pick, as its joint states' stamps show it (filled by the
+    /// adapter that received them; `None` when not measured: a sim not in real time).
+    pub sim_step_us: Option<StepCost>,
+}
+
+/// Percentiles of the sim's step cost (joints, hands, physics, sensors), us.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepCost {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub steps: usize,
+}
+
+impl StepCost {
+    /// Of step costs in ns (`None` for none).
+    pub fn of(ns: &[u64]) -> Option<Self> {
+        let mut v = ns.to_vec();
+        v.sort_unstable();
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] as f64 / 1e3;
+        (!v.is_empty()).then(|| Self {
+            p50: q(0.5),
+            p99: q(0.99),
+            max: q(1.0),
+            steps: v.len(),
+        })
+    }
 }
 
 /// `--arm right|left` (none: either).

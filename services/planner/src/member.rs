@@ -6,7 +6,6 @@ use std::time::Duration;
 
 use homearm_collision::CollisionWorld;
 use homearm_ipc_types::command::Group;
-use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::perception::SceneEstimate;
 use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
 use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
@@ -161,8 +160,9 @@ impl PoolMember {
             Some((grown, seen)) => p.ungrow_around(&start, &grown, &seen),
             None => file_scene,
         };
-        let exclude = (r.target_object_id != NO_OBJECT).then_some(r.target_object_id);
-        p.set_world(CollisionWorld::from_scene(&scene, exclude))?;
+        // The target is in the world too: the open hand must not touch it before the grasp
+        // (grasp-ik's goals keep clear of it).
+        p.set_world(CollisionWorld::from_scene(&scene, None))?;
         let plan = p.plan(&start, &goals, &method, &term);
         let mut out = PlanResult::boxed_zeroed();
         wire::fill_result(&plan, r.request_id, self.seed_index, &mut out);
@@ -287,7 +287,7 @@ mod tests {
         r.scene_seq = SCENE_FILE;
         r.group = Group::RightArm as u32;
         r.planner = PlannerKind::TrajOpt as u32;
-        r.target_object_id = NO_OBJECT;
+        r.target_object_id = homearm_ipc_types::perception::NO_OBJECT;
         r.n_joints = chain.dof() as u32;
         r.start[..7].copy_from_slice(m.robot.named_config("right_arm", "hang").unwrap());
         r.n_goals = 1;

@@ -2,15 +2,15 @@
 //! objects held only by opposed finger contacts and slipping when friction cannot hold them,
 //! and collision faults when a robot link runs into fixed geometry or into itself.
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Vector3;
 use parry3d_f64::query::contact;
 
 use homearm_ipc_types::sim::ExecutionState;
 use homearm_urdf::AllowedCollisionMatrix;
-use homearm_urdf::geometry::{isometry_to_parry, to_isometry, to_parry_pose};
+use homearm_urdf::geometry::{to_isometry, to_parry_pose};
 
 use crate::physics::{Body, LinkContact, Physics, PhysicsParams};
-use crate::world::{self, WorldShape};
+use crate::world;
 use crate::{G, Sim, SimFault, fault};
 
 /// A held object's recent motion, for the slip test.
@@ -203,16 +203,7 @@ impl Sim {
     /// The object's outward surface normal where finger `f` of hand `h` touches object `i`
     /// (at its nearest point), if within reach.
     fn touch_normal(&self, h: usize, f: usize, i: usize) -> Option<Vector3<f64>> {
-        let o = &self.objects[i];
-        let shape = WorldShape::object(o.id, o.kind, o.dimensions, o.base_from_object);
-        let (pose, s): (Isometry3<f64>, Box<dyn parry3d_f64::shape::Shape>) = match shape.primitive {
-            world::Primitive::Cuboid(c) => (shape.base_from_shape, Box::new(c)),
-            world::Primitive::Cylinder(c) => (
-                shape.base_from_shape * Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
-                Box::new(c),
-            ),
-        };
-        let op = isometry_to_parry(&pose);
+        let (op, s) = world::object_parry(&self.objects[i]);
         let poses = self.finger_poses(h, f);
         let mut best: Option<(f64, Vector3<f64>)> = None;
         for (k, &l) in self.hands[h].finger_links[f].iter().enumerate() {

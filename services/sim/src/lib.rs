@@ -19,7 +19,7 @@ use parry3d_f64::query::intersection_test;
 use homearm_ipc_types::command::{Group, HandMode, JointTrajectory, MAX_TRAJ_JOINTS};
 use homearm_ipc_types::sim::{Arm, ExecutionState, JointState as JointStateMsg, MAX_JOINTS};
 use homearm_scene::{PlacedObject, Scene};
-use homearm_urdf::geometry::{isometry_to_parry, to_isometry, to_parry_pose};
+use homearm_urdf::geometry::{to_isometry, to_parry_pose};
 use homearm_urdf::{Chain, Pose, Robot};
 
 use joint::{JointParams, JointState};
@@ -120,6 +120,9 @@ struct Hand {
     hand_link: usize,
     closure_vars: [usize; 3],
 }
+
+/// With physics a finger touches an object this close to it, m.
+pub const FINGER_TOUCH_M: f64 = 0.001;
 
 /// Finger closure when open (splayed) and fully closed, rad.
 pub const FINGER_OPEN: f64 = -0.5;
@@ -653,31 +656,24 @@ impl Sim {
         [prox, dist]
     }
 
-    /// Whether finger `f` of hand `h` touches object `o` at the current link poses.
+    /// Whether finger `f` of hand `h` touches object `o` at the current link poses: overlaps it
+    /// (kinematic objects), or comes within [`FINGER_TOUCH_M`] of it (physics: the solver keeps
+    /// the finger from entering it).
     fn finger_touches(&self, h: usize, f: usize, o: &PlacedObject) -> bool {
-        let shape = WorldShape::object(o.id, o.kind, o.dimensions, o.base_from_object);
-        let (pose, parry_shape): (Isometry3<f64>, Box<dyn parry3d_f64::shape::Shape>) = match shape.primitive
-        {
-            world::Primitive::Cuboid(c) => (shape.base_from_shape, Box::new(c)),
-            world::Primitive::Cylinder(c) => (
-                shape.base_from_shape * Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
-                Box::new(c),
-            ),
-        };
-        let op = isometry_to_parry(&pose);
+        let (op, shape) = world::object_parry(o);
         let poses = self.finger_poses(h, f);
-        for (k, &l) in self.hands[h].finger_links[f].iter().enumerate() {
-            for c in &self.robot.model.links[l].collision {
+        let physics = self.physics.is_some();
+        self.hands[h].finger_links[f].iter().enumerate().any(|(k, &l)| {
+            self.robot.model.links[l].collision.iter().any(|c| {
                 let p = to_parry_pose(&(poses[k] * c.link_from_shape));
-                if intersection_test(&p, c.parry.as_ref(), &op, parry_shape.as_ref())
-                    .map(|r| r.intersecting)
-                    .unwrap_or(false)
-                {
-                    return true;
+                if physics {
+                    parry3d_f64::query::distance(&p, c.parry.as_ref(), &op, shape.as_ref())
+                        .is_ok_and(|d| d.distance <= FINGER_TOUCH_M)
+                } else {
+                    intersection_test(&p, c.parry.as_ref(), &op, shape.as_ref()).is_ok_and(|r| r.intersecting)
                 }
-            }
-        }
-        false
+            })
+        })
     }
 
     fn step_hands(&mut self, dt: f64) {
@@ -693,13 +689,15 @@ impl Sim {
                     continue;
                 }
                 if step > 0.0 {
-                    // A finger that already overlaps an object before this step (the hand has no
-                    // collision, so it can be placed with a splayed finger inside a neighbour)
-                    // passes through it: only surfaces it moves into stop it.
+                    // Kinematic objects: a finger that already overlaps an object before this
+                    // step (nothing stops the hand entering one) passes through it: only
+                    // surfaces it moves into stop it. With physics no finger is ever inside an
+                    // object, and one it touches stops it (closing on, it would squeeze the
+                    // object against the others and the solver would shoot it away).
                     let before: Vec<u32> = self
                         .objects
                         .iter()
-                        .filter(|o| self.finger_touches(h, f, o))
+                        .filter(|o| self.physics.is_none() && self.finger_touches(h, f, o))
                         .map(|o| o.id)
                         .collect();
                     self.hands[h].fingers[f] = cur + step;

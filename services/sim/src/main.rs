@@ -215,19 +215,8 @@ fn run(args: Args) -> ServiceResult {
     let q0 = robot
         .both_arms_at(&args.start, args.neck)
         .map_err(|e| format!("--start: {e}"))?;
-    let settings = homearm_sim::settings::SimSettings::load(&dir.join("sim.toml"))?;
-    let physics = settings.physics(args.physics);
-    let acm = match &physics {
-        Some(_) => Some(homearm_urdf::AllowedCollisionMatrix::load_or_compute(
-            &robot.model,
-            &homearm_urdf::AcmOptions::default(),
-            &homearm_urdf::cache_dir(),
-        )?),
-        None => None,
-    };
     let mut sim = Sim::new(robot, scene, SimParams::default(), &q0, args.seed)?;
-    let physics_on = physics.is_some();
-    sim.set_physics(physics, acm);
+    let physics_on = homearm_sim::settings::configure(&mut sim, &dir, args.physics)?;
     let name = std::env::var(ENV_SERVICE_NAME).unwrap_or_else(|_| "sim".into());
     let ipc = IpcConfig::from_env("homearm");
     let mut rt = Runtime::new(&ipc, &name, Source::Sim, 0)?;

@@ -29,8 +29,10 @@ pub struct PhysicsParams {
     pub restitution: f64,
     /// Normal force each of the thumb and the opposing finger press a held object with, N.
     pub grip_force_n: f64,
-    /// A robot link this deep in fixed geometry (or in its own body) raises a collision fault, m.
+    /// A robot link this deep in fixed geometry raises a collision fault, m.
     pub fault_depth_m: f64,
+    /// A robot link this deep in another of its own links raises a collision fault, m.
+    pub self_fault_depth_m: f64,
 }
 
 impl Default for PhysicsParams {
@@ -51,6 +53,7 @@ impl Default for PhysicsParams {
             restitution: 0.1,
             grip_force_n: 15.0,
             fault_depth_m: 0.001,
+            self_fault_depth_m: 0.003,
         }
     }
 }
@@ -123,15 +126,22 @@ struct Hooks {
     hand_of: Vec<Option<usize>>,
 }
 
+impl Hooks {
+    /// Whether links `x` and `y` may touch: the matrix says so, or both are of one hand (the
+    /// fingers fold into the palm as the hand closes on nothing; the matrix is sampled over
+    /// the arms, the fingers open).
+    fn allowed(&self, x: usize, y: usize) -> bool {
+        let same_hand = self.hand_of[x].is_some() && self.hand_of[x] == self.hand_of[y];
+        same_hand || self.acm.as_ref().is_none_or(|acm| acm.is_allowed(x, y))
+    }
+}
+
 impl PhysicsHooks for Hooks {
     fn filter_contact_pair(&self, c: &PairFilterContext) -> Option<SolverFlags> {
         let a = Body::decode(c.colliders[c.collider1].user_data)?;
         let b = Body::decode(c.colliders[c.collider2].user_data)?;
         match (a, b) {
-            (Body::Link(x), Body::Link(y)) => match &self.acm {
-                Some(acm) if !acm.is_allowed(x, y) => Some(SolverFlags::empty()),
-                _ => None,
-            },
+            (Body::Link(x), Body::Link(y)) => (!self.allowed(x, y)).then_some(SolverFlags::empty()),
             (Body::Link(l), Body::Object(o)) | (Body::Object(o), Body::Link(l)) => {
                 let held = self.held_by.get(o).copied().flatten();
                 match held {
@@ -157,6 +167,12 @@ pub struct Physics {
     link_mass: Vec<f64>,
     hooks: Hooks,
 }
+
+/// Half the floor slab's thickness (it is 20 times as wide), m.
+const FLOOR_HALF_M: f64 = 0.5;
+
+/// The speed at which the solver pushes penetrating bodies apart, at most, m/s.
+const MAX_CORRECTIVE_M_S: f64 = 0.5;
 
 /// Gravity in the base frame (z up).
 const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
@@ -215,6 +231,9 @@ impl Physics {
         let mut world = PhysicsWorld::new();
         world.gravity = vec(&GRAVITY);
         world.integration_parameters.dt = 1e-3;
+        // Penetration is pushed out at most this fast, m/s (rapier's default, 3 m/s, shoots an
+        // object squeezed between a finger and the table across the room).
+        world.integration_parameters.normalized_max_corrective_velocity = MAX_CORRECTIVE_M_S;
         let fixed = |b: Body, shape: SharedShape| {
             ColliderBuilder::new(shape)
                 .user_data(b.encode())
@@ -227,12 +246,12 @@ impl Physics {
                 .position(isometry_to_parry(&b.base_from_box));
             world.colliders.insert(c);
         }
-        // The floor: the scene frame's z = 0.
-        let base_from_world = scene.world_from_base.inverse();
-        let up = base_from_world.rotation * Vector3::z();
-        let floor = fixed(Body::Floor, SharedShape::halfspace(vec(&up))).position(isometry_to_parry(
-            &Isometry3::from_parts(base_from_world.translation, UnitQuaternion::identity()),
-        ));
+        // The floor: the scene frame's z = 0, as a slab (a cylinder on a halfspace never comes to
+        // rest in rapier: it wobbles on a one-point manifold).
+        let floor_pose = scene.world_from_base.inverse() * Isometry3::translation(0.0, 0.0, -FLOOR_HALF_M);
+        let wide = FLOOR_HALF_M * 20.0;
+        let floor = fixed(Body::Floor, SharedShape::cuboid(wide, wide, FLOOR_HALF_M))
+            .position(isometry_to_parry(&floor_pose));
         world.colliders.insert(floor);
         let mut objects_h = Vec::new();
         for (i, o) in objects.iter().enumerate() {
@@ -311,7 +330,7 @@ impl Physics {
     /// Moves the robot's links to `poses` over the next step (kinematic targets).
     pub fn drive_links(&mut self, poses: &[LinkPose]) {
         for &(l, h) in &self.links {
-            self.world.bodies[h].set_next_kinematic_position(to_parry_pose(&poses[l]));
+            drive(&mut self.world.bodies[h], to_parry_pose(&poses[l]));
         }
     }
 
@@ -333,7 +352,10 @@ impl Physics {
 
     /// The next pose of a held object.
     pub fn carry(&mut self, object: usize, pose: &Isometry3<f64>) {
-        self.world.bodies[self.objects[object]].set_next_kinematic_position(isometry_to_parry(pose));
+        drive(
+            &mut self.world.bodies[self.objects[object]],
+            isometry_to_parry(pose),
+        );
     }
 
     /// The settings and the allowed-collision matrix it was built with.
@@ -372,7 +394,7 @@ impl Physics {
                 _ => continue,
             };
             if let Body::Link(o) = other
-                && self.hooks.acm.as_ref().is_none_or(|acm| acm.is_allowed(link, o))
+                && self.hooks.allowed(link, o)
             {
                 continue;
             }
@@ -380,7 +402,11 @@ impl Physics {
                 continue;
             };
             let depth = -deepest.dist;
-            if depth < self.params.fault_depth_m {
+            let limit = match other {
+                Body::Link(_) => self.params.self_fault_depth_m,
+                _ => self.params.fault_depth_m,
+            };
+            if depth < limit {
                 continue;
             }
             let n = if flip {
@@ -407,6 +433,17 @@ impl Physics {
         contacts.sort_by_key(|c| (c.link, c.other));
         contacts.dedup_by(|x, y| (x.link, x.other) == (y.link, y.other));
     }
+}
+
+/// Sets a kinematic body's next pose, its quaternion on the same side of the double cover as
+/// the current one: rapier takes the body's angular velocity from the quaternion difference,
+/// and a sign flip (the same rotation; nalgebra's conversion from a rotation matrix flips it at
+/// times) reads as a half-turn in one millisecond, which shot objects across the room.
+fn drive(b: &mut RigidBody, mut next: rapier3d_f64::math::Pose) {
+    if b.position().rotation.dot(next.rotation) < 0.0 {
+        next.rotation = -next.rotation;
+    }
+    b.set_next_kinematic_position(next);
 }
 
 /// Links whose pose depends on some joint variable (the others are fixed to the base).

@@ -22,6 +22,7 @@ struct Section {
     restitution: Option<f64>,
     grip_force_n: Option<f64>,
     fault_depth_m: Option<f64>,
+    self_fault_depth_m: Option<f64>,
     default_density_kg_m3: Option<f64>,
     #[serde(default)]
     density_kg_m3: BTreeMap<String, f64>,
@@ -64,6 +65,7 @@ impl SimSettings {
             restitution: s.restitution.unwrap_or(d.restitution),
             grip_force_n: s.grip_force_n.unwrap_or(d.grip_force_n),
             fault_depth_m: s.fault_depth_m.unwrap_or(d.fault_depth_m),
+            self_fault_depth_m: s.self_fault_depth_m.unwrap_or(d.self_fault_depth_m),
             default_density_kg_m3: s.default_density_kg_m3.unwrap_or(d.default_density_kg_m3),
             density_kg_m3: d.density_kg_m3.into_iter().chain(s.density_kg_m3).collect(),
         };
@@ -71,6 +73,7 @@ impl SimSettings {
         r.within("sim.restitution", p.restitution, 0.0, 1.0)?;
         r.positive("sim.grip_force_n", p.grip_force_n, 500.0)?;
         r.positive("sim.fault_depth_m", p.fault_depth_m, 0.05)?;
+        r.positive("sim.self_fault_depth_m", p.self_fault_depth_m, 0.05)?;
         r.within(
             "sim.default_density_kg_m3",
             p.default_density_kg_m3,
@@ -121,6 +124,7 @@ mod tests {
             ("[sim]\nrestitution = 2.0\n", "sim.restitution"),
             ("[sim]\ngrip_force_n = 0.0\n", "sim.grip_force_n"),
             ("[sim]\nfault_depth_m = 1.0\n", "sim.fault_depth_m"),
+            ("[sim]\nself_fault_depth_m = -0.001\n", "sim.self_fault_depth_m"),
             ("[sim]\n[sim.density_kg_m3]\ncan = 0.0\n", "sim.density_kg_m3.can"),
             ("[sim]\nphysic = true\n", "toml"),
             ("[sim]\nphysics = 1\n", "toml"),
@@ -133,4 +137,31 @@ mod tests {
             );
         }
     }
+}
+
+/// Why the sim's physics could not be set up from a configuration folder.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    #[error(transparent)]
+    Model(#[from] homearm_urdf::ModelError),
+}
+
+/// Sets `sim`'s physics as `homearm-sim` runs it from `config_dir`: sim.toml's settings unless
+/// `flag` (`--physics`) says otherwise, and with physics the robot's allowed-collision matrix
+/// (cached in `homearm_urdf::cache_dir()`). Returns whether physics is on.
+pub fn configure(sim: &mut crate::Sim, config_dir: &Path, flag: Option<bool>) -> Result<bool, SetupError> {
+    let physics = SimSettings::load(&config_dir.join("sim.toml"))?.physics(flag);
+    let acm = match &physics {
+        Some(_) => Some(homearm_urdf::AllowedCollisionMatrix::load_or_compute(
+            &sim.robot.model,
+            &homearm_urdf::AcmOptions::default(),
+            &homearm_urdf::cache_dir(),
+        )?),
+        None => None,
+    };
+    let on = physics.is_some();
+    sim.set_physics(physics, acm);
+    Ok(on)
 }

@@ -8,6 +8,20 @@ use parry3d_f64::shape::{Cuboid, Cylinder};
 
 use homearm_scene::{ObjectKind, Scene};
 
+/// An object's shape for parry's queries and its pose (a cylinder along the object's z: parry's
+/// cylinders are along y).
+pub fn object_parry(o: &homearm_scene::PlacedObject) -> (pm::Pose, Box<dyn parry3d_f64::shape::Shape>) {
+    let shape = WorldShape::object(o.id, o.kind, o.dimensions, o.base_from_object);
+    let (pose, s): (Isometry3<f64>, Box<dyn parry3d_f64::shape::Shape>) = match shape.primitive {
+        Primitive::Cuboid(c) => (shape.base_from_shape, Box::new(c)),
+        Primitive::Cylinder(c) => (
+            shape.base_from_shape * Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
+            Box::new(c),
+        ),
+    };
+    (homearm_urdf::geometry::isometry_to_parry(&pose), s)
+}
+
 /// The primitive of a world shape.
 #[derive(Debug, Clone, Copy)]
 pub enum Primitive {

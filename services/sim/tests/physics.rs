@@ -26,11 +26,16 @@ fn sim_in(scene: Scene, config: &str) -> Sim {
 /// A scene of one block (a counter) of `size` whose top is at `top`, centred under `xy`, with
 /// one object standing on it there.
 fn pedestal(xy: [f64; 2], size: f64, top: f64, object: &str) -> Scene {
+    stand(xy, size, top, object, "counter")
+}
+
+/// [`pedestal`] of another kind of surface (a table: a top on legs).
+fn stand(xy: [f64; 2], size: f64, top: f64, object: &str, kind: &str) -> Scene {
     let text = format!(
         r#"name = "pedestal"
 [[surface]]
 name = "block"
-kind = "counter"
+kind = "{kind}"
 center = [{x}, {y}]
 size = [{size}, {size}]
 height = {top}
@@ -83,6 +88,12 @@ fn tool_at(r: &Robot, q: &[f64]) -> Vector3<f64> {
     r.model.link_poses(q)[l].translation.vector
 }
 
+/// The right tool's x axis (along a can held in a side grasp).
+fn tool_up(r: &Robot, q: &[f64]) -> Vector3<f64> {
+    let l = r.model.link_index("right_tool_link").unwrap();
+    r.model.link_poses(q)[l].rotation * Vector3::x()
+}
+
 /// The right arm's configuration `dq` rad from the wing along the joint that lifts the tool the
 /// most (for a lift) or moves it the most sideways (for a sweep), and the model configuration.
 fn wing_moved(r: &Robot, lift: bool, dq: f64) -> (Vec<f64>, Vec<f64>) {
@@ -94,10 +105,19 @@ fn wing_moved(r: &Robot, lift: bool, dq: f64) -> (Vec<f64>, Vec<f64>) {
         for sign in [1.0, -1.0] {
             let mut a = chain.gather(&q0);
             a[k] += sign * dq;
+            if a[k] < chain.limits[k].lower || a[k] > chain.limits[k].upper {
+                continue;
+            }
             let mut q = q0.clone();
             chain.scatter(&a, &mut q);
             let d = tool_at(r, &q) - p0;
-            let score = if lift { d.z } else { d.xy().norm() - d.z.abs() };
+            // A lift that turns the hand least (a can tilted in hand falls over when let go).
+            let turned = tool_up(r, &q).dot(&tool_up(r, &q0)).clamp(-1.0, 1.0).acos();
+            let score = if lift {
+                d.z - 0.5 * turned
+            } else {
+                d.xy().norm() - d.z.abs()
+            };
             if score > best.0 {
                 best = (score, a, q);
             }
@@ -218,7 +238,7 @@ fn a_closed_grasp_lifts_a_can_and_an_open_hand_drops_it_where_it_settles() {
     let mut s = can_in_hand(PhysicsParams::default());
     assert_eq!(truth(&s).held[0], 1, "held: fingers {:?}", s.fingers(Arm::Right));
     let z0 = truth(&s).positions[0][2];
-    let (to, _) = wing_moved(&s.robot, true, 0.3);
+    let (to, _) = wing_moved(&s.robot, true, 0.6);
     let t = trajectory(&s, Group::RightArm, &to, 1.5);
     s.command_trajectory(&t).unwrap();
     run(&mut s, 2000);
@@ -230,7 +250,11 @@ fn a_closed_grasp_lifts_a_can_and_an_open_hand_drops_it_where_it_settles() {
         z0,
         g.positions[0][2]
     );
-    // Open: it falls onto the block and comes to rest there.
+    // Back down to where it was taken, and open: it settles on the block, upright.
+    let down = s.robot.named_config("right_arm", "wing").unwrap().to_vec();
+    let t = trajectory(&s, Group::RightArm, &down, 1.5);
+    s.command_trajectory(&t).unwrap();
+    run(&mut s, 2000);
     s.command_hand(Arm::Right, HandMode::Open, -0.5);
     run(&mut s, 2000);
     let a = truth(&s);
@@ -245,6 +269,7 @@ fn a_closed_grasp_lifts_a_can_and_an_open_hand_drops_it_where_it_settles() {
         "on the block: {:?}",
         b.positions[0]
     );
+    assert!(tilt(&b, 0) < 0.1, "upright: tilt {}", tilt(&b, 0));
     assert_eq!(s.collision_faults(), 0, "{:?}", s.take_faults());
 }
 
