@@ -33,6 +33,28 @@ fn start_sim(prefix: &str, dir: &Scratch, extra: &str) -> String {
     system
 }
 
+/// The test's ports on a sim system (the runtime last, so it is dropped after them).
+struct Ports {
+    states: homearm_runtime::Subscriber<JointState>,
+    status: homearm_runtime::Subscriber<TrajectoryStatus>,
+    faults: homearm_runtime::Subscriber<Fault>,
+    commands: homearm_runtime::Publisher<JointTrajectory>,
+    rt: Runtime,
+}
+
+impl Ports {
+    fn open(prefix: &str) -> Self {
+        let rt = Runtime::new(&IpcConfig::new(prefix), "sim-test", Source::Tool, 0).unwrap();
+        Self {
+            states: rt.subscriber(&rt.names.joint_state()).unwrap(),
+            status: rt.subscriber(&rt.names.trajectory_status()).unwrap(),
+            faults: rt.subscriber(&rt.names.fault()).unwrap(),
+            commands: rt.publisher(&rt.names.joint_trajectory()).unwrap(),
+            rt,
+        }
+    }
+}
+
 #[test]
 fn sim_process_streams_state_and_executes_commands() {
     let prefix = unique_prefix("sim");
@@ -44,16 +66,14 @@ fn sim_process_streams_state_and_executes_commands() {
 
     let robot = homearm_urdf::Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
     let arm = robot.group("right_arm").unwrap();
-    let rt = Runtime::new(&IpcConfig::new(&prefix), "sim-test", Source::Tool, 0).unwrap();
-    let states = rt.subscriber::<JointState>(&rt.names.joint_state()).unwrap();
-    let status = rt
-        .subscriber::<TrajectoryStatus>(&rt.names.trajectory_status())
-        .unwrap();
-    let faults = rt.subscriber::<Fault>(&rt.names.fault()).unwrap();
+    let Ports {
+        states,
+        status,
+        faults,
+        commands,
+        rt,
+    } = Ports::open(&prefix);
     let depth = rt.subscriber::<DepthFrame>(&rt.names.depth_frame()).unwrap();
-    let commands = rt
-        .publisher::<JointTrajectory>(&rt.names.joint_trajectory())
-        .unwrap();
 
     let state = wait_for("a joint state", WATCHDOG, || states.latest().unwrap());
     assert_eq!(state.len as usize, robot.model.dof());
@@ -178,15 +198,13 @@ fn sim_process_with_physics_faults_a_move_into_the_table() {
     let system = start_sim(&prefix, &dir, "");
     let robot = homearm_urdf::Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
     let arm = robot.group("right_arm").unwrap();
-    let rt = Runtime::new(&IpcConfig::new(&prefix), "sim-test", Source::Tool, 0).unwrap();
-    let states = rt.subscriber::<JointState>(&rt.names.joint_state()).unwrap();
-    let status = rt
-        .subscriber::<TrajectoryStatus>(&rt.names.trajectory_status())
-        .unwrap();
-    let faults = rt.subscriber::<Fault>(&rt.names.fault()).unwrap();
-    let commands = rt
-        .publisher::<JointTrajectory>(&rt.names.joint_trajectory())
-        .unwrap();
+    let Ports {
+        states,
+        status,
+        faults,
+        commands,
+        rt,
+    } = Ports::open(&prefix);
     let state = wait_for("a joint state", WATCHDOG, || states.latest().unwrap());
     let here = arm.gather(&state.position[..state.len as usize]);
     let wing = robot.named_config("right_arm", "wing").unwrap();
