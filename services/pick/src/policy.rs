@@ -590,12 +590,9 @@ impl Pick {
 
     /// The next ground-truth message.
     async fn truth(&self) -> Step<Box<GroundTruth>> {
-        self.wait(Kind::Truth as u32, ANSWER_WAIT_NS, |i| match i {
-            Input::Truth(t) => Some(t.clone()),
-            _ => None,
-        })
-        .await
-        .ok_or((PickOutcome::NotLifted, "no ground truth from the sim".to_string()))
+        self.truth_within(ANSWER_WAIT_NS)
+            .await
+            .ok_or((PickOutcome::NotLifted, "no ground truth from the sim".to_string()))
     }
 
     /// The first usable scene estimate captured after now.

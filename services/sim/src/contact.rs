@@ -83,17 +83,6 @@ impl Sim {
         self.grip_motion = [GripMotion::default(); 2];
     }
 
-    /// Whether objects are simulated rigid bodies.
-    pub fn physics_on(&self) -> bool {
-        self.physics.is_some()
-    }
-
-    /// An object's mass under physics, kg (`None` without physics or for an unknown id).
-    pub fn object_mass(&self, id: u32) -> Option<f64> {
-        let i = self.objects.iter().position(|o| o.id == id)?;
-        self.physics.as_ref().map(|p| p.mass(i))
-    }
-
     /// Collision faults raised since start.
     pub fn collision_faults(&self) -> u64 {
         self.collision_faults

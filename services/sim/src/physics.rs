@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d_f64::prelude::*;
 
-use homearm_scene::{ObjectKind, PlacedObject, Scene};
+use homearm_scene::{PlacedObject, Scene};
 use homearm_urdf::geometry::{isometry_to_parry, to_parry_pose};
 use homearm_urdf::{AllowedCollisionMatrix, Pose as LinkPose, RobotModel};
 
@@ -189,32 +189,6 @@ fn vec(v: &Vector3<f64>) -> Vector {
     Vector::new(v.x, v.y, v.z)
 }
 
-/// An object's collider: a cylinder along its frame's z (parry's are along y), or a box.
-fn object_shape(o: &PlacedObject) -> (SharedShape, rapier3d_f64::math::Pose) {
-    match o.kind {
-        ObjectKind::Cylinder => (
-            SharedShape::cylinder(o.dimensions[1] / 2.0, o.dimensions[0]),
-            isometry_to_parry(&Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2)),
-        ),
-        ObjectKind::Box => (
-            SharedShape::cuboid(
-                o.dimensions[0] / 2.0,
-                o.dimensions[1] / 2.0,
-                o.dimensions[2] / 2.0,
-            ),
-            isometry_to_parry(&Isometry3::identity()),
-        ),
-    }
-}
-
-/// An object's volume, m^3.
-pub fn volume(o: &PlacedObject) -> f64 {
-    match o.kind {
-        ObjectKind::Cylinder => std::f64::consts::PI * o.dimensions[0].powi(2) * o.dimensions[1],
-        ObjectKind::Box => o.dimensions.iter().product(),
-    }
-}
-
 impl Physics {
     /// The world of `scene` with its objects at `objects`' poses and the robot's links at
     /// `poses`. `acm` (when given) says which of the robot's own link pairs may touch; without
@@ -255,13 +229,13 @@ impl Physics {
         world.colliders.insert(floor);
         let mut objects_h = Vec::new();
         for (i, o) in objects.iter().enumerate() {
-            let (shape, local) = object_shape(o);
+            let (shape, local) = crate::world::object_collider(o);
             let density = params.density(&o.label);
             let body = RigidBodyBuilder::dynamic()
                 .pose(isometry_to_parry(&o.base_from_object))
                 .can_sleep(true);
             let c = ColliderBuilder::new(shape)
-                .position(local)
+                .position(isometry_to_parry(&local))
                 .density(density)
                 .friction(params.friction)
                 .restitution(params.restitution)

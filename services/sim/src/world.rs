@@ -8,18 +8,30 @@ use parry3d_f64::shape::{Cuboid, Cylinder};
 
 use homearm_scene::{ObjectKind, Scene};
 
-/// An object's shape for parry's queries and its pose (a cylinder along the object's z: parry's
-/// cylinders are along y).
-pub fn object_parry(o: &homearm_scene::PlacedObject) -> (pm::Pose, Box<dyn parry3d_f64::shape::Shape>) {
-    let shape = WorldShape::object(o.id, o.kind, o.dimensions, o.base_from_object);
-    let (pose, s): (Isometry3<f64>, Box<dyn parry3d_f64::shape::Shape>) = match shape.primitive {
-        Primitive::Cuboid(c) => (shape.base_from_shape, Box::new(c)),
-        Primitive::Cylinder(c) => (
-            shape.base_from_shape * Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
-            Box::new(c),
+/// An object's shape for parry (and rapier) and its pose in the object's frame: a cylinder along
+/// the object's z (parry's cylinders are along y), or a box.
+pub fn object_collider(o: &homearm_scene::PlacedObject) -> (parry3d_f64::shape::SharedShape, Isometry3<f64>) {
+    use parry3d_f64::shape::SharedShape;
+    let d = o.dimensions;
+    match o.kind {
+        ObjectKind::Cylinder => (
+            SharedShape::cylinder(d[1] / 2.0, d[0]),
+            Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
         ),
-    };
-    (homearm_urdf::geometry::isometry_to_parry(&pose), s)
+        ObjectKind::Box => (
+            SharedShape::cuboid(d[0] / 2.0, d[1] / 2.0, d[2] / 2.0),
+            Isometry3::identity(),
+        ),
+    }
+}
+
+/// An object's shape for parry's queries and its pose in the base frame.
+pub fn object_parry(o: &homearm_scene::PlacedObject) -> (pm::Pose, parry3d_f64::shape::SharedShape) {
+    let (shape, local) = object_collider(o);
+    (
+        homearm_urdf::geometry::isometry_to_parry(&(o.base_from_object * local)),
+        shape,
+    )
 }
 
 /// The primitive of a world shape.
