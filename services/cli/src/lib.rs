@@ -6,6 +6,7 @@ pub mod bench_perception;
 pub mod bench_pick;
 pub mod bench_plan;
 pub mod bench_qp;
+pub mod bench_sim;
 pub mod export;
 pub mod fuzz;
 pub mod grasp_cli;

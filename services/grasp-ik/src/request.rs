@@ -164,8 +164,8 @@ pub struct Grasper {
     pub options: RequestOptions,
 }
 
-/// Step of the approach reachability check, metres.
-const APPROACH_STEP_M: f64 = 0.02;
+/// Step of the approach check, metres (the pick's Cartesian moves step 1 cm too).
+const APPROACH_STEP_M: f64 = 0.01;
 /// The approach a goal must allow beyond the standoff: the palm-servoed approach may go further
 /// (the estimate is a little off), and the arm tracks its plan within a few millimetres; a goal
 /// at the very edge of the arm's reach fails there.
@@ -451,17 +451,24 @@ impl Grasper {
                     {
                         return false;
                     }
+                    // Each step of the approach the pick makes (the margin beyond it is for
+                    // reach only) keeps the arm off its own body and off the scene but the
+                    // target (the close goes on from its end).
                     let mut here = qa.to_vec();
                     (1..=approach_steps).all(|k| {
+                        let advance = approach_m * k as f64 / approach_steps as f64;
                         let mut target = g.base_from_tool;
-                        target.translation.vector += axis * (approach_m * k as f64 / approach_steps as f64);
-                        match approach.descend(&target, here.clone()) {
-                            Some(next) => {
-                                here = next;
-                                true
-                            }
-                            None => false,
+                        target.translation.vector += axis * advance;
+                        let Some(next) = approach.descend(&target, here.clone()) else {
+                            return false;
+                        };
+                        here = next;
+                        if advance > approach_m - APPROACH_MARGIN_M + 1e-9 {
+                            return true;
                         }
+                        chain.scatter(&here, &mut q);
+                        m.forward_kinematics(&q, &mut poses);
+                        !collider.hits_scene(m, &poses, &links) && !hits_self(m, &self.acm, &poses, &links)
                     })
                 },
             );

@@ -393,18 +393,20 @@ fn box_grasp_depth_fits_the_open_fingers() {
     }
 }
 
-/// A cup 0.78 m out and 11 cm tall (generated scene 213) has no reachable grasp with the
-/// heuristic's horizontal approach, even with the waist; with the service's tilted second try it
-/// has, every grasp pose approaching tilted down by that much.
+/// A cup 0.78 m out (generated scene 37) has no reachable grasp with the heuristic's horizontal
+/// approach, even with the waist; with the service's tilted second try it has, every grasp pose
+/// approaching tilted down by that much. (Scene 213's far cup, this test's first, has none now
+/// that each approach step is checked: bending the waist further along it brings the hanging
+/// left hand's fingers into the base.)
 #[test]
 fn a_far_low_cup_is_reached_with_the_approach_tilted() {
     let (mut g, q) = setup();
-    let scene = homearm_scene::generate(213, 10).unwrap();
+    let scene = homearm_scene::generate(37, 10).unwrap();
     let cup = scene
         .objects
         .iter()
         .find(|o| o.label == "cup" && o.base_from_object.translation.vector.x > 0.75)
-        .expect("scene 213 has its far cup")
+        .expect("scene 37 has its far cup")
         .id;
     g.options.require_approach = true;
     let mut with_tilt = |tilt: f64| {
@@ -420,21 +422,21 @@ fn a_far_low_cup_is_reached_with_the_approach_tilted() {
     }
 }
 
-/// The service's tilted tries go steeper one by one: the tea box 0.8 m out in generated scene 6
-/// has no goal with the approach tilted 20 degrees (either arm, with the waist), but has with the
-/// second try's 40, every grasp pose approaching that steeply.
+/// The service's tilted tries go steeper one by one: the tea box 0.76 m out in generated scene
+/// 63 has no goal with the approach tilted 20 degrees (either arm, with the waist), but has with
+/// the second try's 40, every grasp pose approaching that steeply.
 #[test]
 fn a_second_tilted_try_goes_steeper() {
     let (mut g, q) = setup();
-    let scene = homearm_scene::generate(6, 10).unwrap();
-    let tea = scene.object(7).expect("scene 6 has object 7");
+    let scene = homearm_scene::generate(63, 10).unwrap();
+    let tea = scene.object(9).expect("scene 63 has object 9");
     assert_eq!(tea.label, "tea_box");
-    assert!(tea.base_from_object.translation.vector.x > 0.78);
+    assert!(tea.base_from_object.translation.vector.x > 0.75);
     g.options.require_approach = true;
     g.options.tilted_approach_deg = 20.0;
     let mut tries = |n: u32| {
         g.options.tilted_approach_tries = n;
-        [Side::Right, Side::Left].map(|side| g.request_with(&scene, 7, side, true, GoalChoice::Natural, &q))
+        [Side::Right, Side::Left].map(|side| g.request_with(&scene, 9, side, true, GoalChoice::Natural, &q))
     };
     assert!(tries(1).iter().all(|a| a == &Err(GraspFailure::NoIkSolution)));
     let answers: Vec<_> = tries(2).into_iter().filter_map(Result::ok).collect();
@@ -488,4 +490,62 @@ fn every_goal_keeps_the_open_hand_clear_of_the_target() {
         }
     }
     assert!(checked > 20, "{checked} goals checked");
+}
+
+/// Every goal's final approach (the tool advanced by the standoff along its axis in 1 cm IK
+/// steps, as the pick's palm-servoed approach moves) keeps the arm off its own body (the
+/// allowed-collision matrix applied) and off the scene but the target, on generated scenes
+/// where picks faulted in the approach before each step was checked (the right shoulder link
+/// into the upper arm's roll link).
+#[test]
+fn every_goal_approach_keeps_the_arm_off_itself_and_the_scene() {
+    use homearm_grasp_ik::collision::{SceneCollider, hits_self};
+    use homearm_grasp_ik::ik::{IkOptions, IkSolver};
+    let (mut g, q) = setup();
+    g.options.require_approach = true;
+    let chain = g.robot.group("right_arm").unwrap().clone();
+    let m = &g.robot.model;
+    let links: Vec<usize> = (0..m.links.len())
+        .filter(|&l| chain.joints.iter().any(|&j| m.path_to_root(l).contains(&j)))
+        .collect();
+    let standoff = g.options.grasp.standoff_m;
+    let (mut checked, mut stepped) = (0, 0);
+    for seed in [101, 102, 103, 115, 127, 137, 150] {
+        let scene = homearm_scene::generate(seed, 10).unwrap();
+        for o in &scene.objects {
+            let Ok(a) = g.request(&scene, o.id, Side::Right, GoalChoice::Natural, &q) else {
+                continue;
+            };
+            let others = SceneCollider::new(&scene, Some(o.id));
+            for goal in a.candidates.iter().flat_map(|c| &c.goals) {
+                let start = chain.fk(&goal.q);
+                let axis = start.rotation * nalgebra::Vector3::z();
+                let mut ik = IkSolver::new(chain.clone(), IkOptions::default());
+                let mut here = goal.q.clone();
+                for k in 1..=6 {
+                    let mut target = start;
+                    target.translation.vector += axis * (standoff * k as f64 / 6.0);
+                    let Some(next) = ik.descend(&target, here.clone()) else {
+                        break;
+                    };
+                    here = next;
+                    let mut full = q.clone();
+                    chain.scatter(&here, &mut full);
+                    let poses = m.link_poses(&full);
+                    assert!(
+                        !hits_self(m, &g.acm, &poses, &links) && !others.hits_scene(m, &poses, &links),
+                        "scene {seed} object {}: the approach hits the robot or the scene {:.3} m in",
+                        o.id,
+                        standoff * k as f64 / 6.0
+                    );
+                    stepped += 1;
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(
+        checked > 20 && stepped > 5 * checked,
+        "{checked} goals, {stepped} steps checked"
+    );
 }

@@ -448,6 +448,37 @@ impl Sim {
         }
     }
 
+    /// A smooth move of `group` from where the sim is to `to` (the group's joint values) in
+    /// `duration` s: 50 points of a smoothstep, at rest at both ends (scripted commands of
+    /// tests and `homearm bench sim`). `None` when the robot has no such group.
+    pub fn smooth_move(
+        &self,
+        group: Group,
+        to: &[f64],
+        duration: f64,
+        id: u64,
+    ) -> Option<Box<JointTrajectory>> {
+        use homearm_ipc_types::Payload;
+        let chain = self.robot.group(group.name()).ok()?;
+        let from = chain.gather(&self.q());
+        let mut t = JointTrajectory::boxed_zeroed();
+        t.group = group as u32;
+        t.trajectory_id = id;
+        t.n_joints = chain.dof() as u32;
+        let n = 50;
+        t.n_points = n as u32;
+        for i in 0..n {
+            let u = i as f64 / (n - 1) as f64;
+            let (p, dp) = (3.0 * u * u - 2.0 * u * u * u, (6.0 * u - 6.0 * u * u) / duration);
+            t.time_s[i] = u * duration;
+            for k in 0..chain.dof().min(to.len()) {
+                t.positions[i][k] = from[k] + (to[k] - from[k]) * p;
+                t.velocities[i][k] = (to[k] - from[k]) * dp;
+            }
+        }
+        Some(t)
+    }
+
     /// Checks a trajectory command against the group, limits, timing and the current state;
     /// on success it starts executing (replacing any running one), else the robot holds and a
     /// fault says why.

@@ -174,6 +174,10 @@ const FLOOR_HALF_M: f64 = 0.5;
 /// The speed at which the solver pushes penetrating bodies apart, at most, m/s.
 const MAX_CORRECTIVE_M_S: f64 = 0.5;
 
+/// How far apart two colliders get contacts before they touch, m (rapier's default, 2 cm, is
+/// set for 60 Hz steps: at 1 kHz nothing here moves 2 mm in a step).
+const PREDICTION_M: f64 = 0.002;
+
 /// Gravity in the base frame (z up).
 const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
 
@@ -208,6 +212,7 @@ impl Physics {
         // Penetration is pushed out at most this fast, m/s (rapier's default, 3 m/s, shoots an
         // object squeezed between a finger and the table across the room).
         world.integration_parameters.normalized_max_corrective_velocity = MAX_CORRECTIVE_M_S;
+        world.integration_parameters.normalized_prediction_distance = PREDICTION_M;
         let fixed = |b: Body, shape: SharedShape| {
             ColliderBuilder::new(shape)
                 .user_data(b.encode())

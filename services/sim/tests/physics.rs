@@ -55,26 +55,8 @@ position = [{x}, {y}]
 const BOTTLE: &str = "label = \"bottle\"\nkind = \"cylinder\"\nradius = 0.035\nheight = 0.25";
 const CAN: &str = "label = \"can\"\nkind = \"cylinder\"\nradius = 0.033\nheight = 0.12";
 
-/// A smooth trajectory of `group` from where the sim is to `to` over `duration` s.
 fn trajectory(s: &Sim, group: Group, to: &[f64], duration: f64) -> Box<JointTrajectory> {
-    let chain = s.robot.group(group.name()).unwrap();
-    let from = chain.gather(&s.q());
-    let mut t = JointTrajectory::boxed_zeroed();
-    t.trajectory_id = 7;
-    t.group = group as u32;
-    t.n_joints = chain.dof() as u32;
-    let n = 40;
-    t.n_points = n as u32;
-    for i in 0..n {
-        let u = i as f64 / (n - 1) as f64;
-        let (p, dp) = (3.0 * u * u - 2.0 * u * u * u, (6.0 * u - 6.0 * u * u) / duration);
-        t.time_s[i] = u * duration;
-        for k in 0..chain.dof() {
-            t.positions[i][k] = from[k] + (to[k] - from[k]) * p;
-            t.velocities[i][k] = (to[k] - from[k]) * dp;
-        }
-    }
-    t
+    s.smooth_move(group, to, duration, 7).unwrap()
 }
 
 fn run(s: &mut Sim, ms: usize) {

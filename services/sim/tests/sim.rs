@@ -144,26 +144,7 @@ fn holds_position_against_gravity() {
 }
 
 fn trajectory(s: &Sim, group: Group, to: &[f64], duration: f64) -> Box<JointTrajectory> {
-    let chain = s.robot.group(group.name()).unwrap();
-    let from = chain.gather(&s.q());
-    let mut t = JointTrajectory::boxed_zeroed();
-    t.group = group as u32;
-    t.trajectory_id = 7;
-    t.n_joints = chain.dof() as u32;
-    let n = 50;
-    t.n_points = n as u32;
-    for i in 0..n {
-        let u = i as f64 / (n - 1) as f64;
-        // Smoothstep: zero velocity at both ends.
-        let s_ = 3.0 * u * u - 2.0 * u * u * u;
-        let ds = (6.0 * u - 6.0 * u * u) / duration;
-        t.time_s[i] = u * duration;
-        for k in 0..chain.dof() {
-            t.positions[i][k] = from[k] + (to[k] - from[k]) * s_;
-            t.velocities[i][k] = (to[k] - from[k]) * ds;
-        }
-    }
-    t
+    s.smooth_move(group, to, duration, 7).unwrap()
 }
 
 #[test]

@@ -31,6 +31,10 @@ pub enum BenchCommand {
     Chaos(ChaosBench),
     /// Time the simulator's 640x480 depth render (one core) on a scene.
     Depth(Depth),
+    /// The simulator's step cost in this process (no IPC, no other load), physics on and off:
+    /// on each generated scene the right arm picks the nearest object grasp-ik has a goal for
+    /// (hang, wing, goal, approach, close, carry back to the wing, open).
+    Sim(SimBench),
     /// QP solvers on recorded TrajOpt subproblems of the Table II protocol (the repository's
     /// services/planner/data/table2_subproblems.mcap), each against Clarabel solved tightly.
     /// `--record` makes the file again from the current planner.
@@ -57,6 +61,7 @@ impl BenchCommand {
             Self::Pick(c) => c.run(cfg),
             Self::Chaos(c) => c.run(cfg),
             Self::Depth(c) => c.run(cfg),
+            Self::Sim(c) => c.run(cfg),
             Self::Qp(c) => c.run(cfg),
             Self::Seeds(c) => c.run(cfg),
             Self::Problems(c) => c.run(cfg),
@@ -466,6 +471,33 @@ impl Depth {
             &homearm_cli::bench::depth(&dir.join("robot.toml"), &scene, frames)?,
             json,
         );
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct SimBench {
+    /// Generated scenes.
+    #[arg(long, default_value_t = 10)]
+    scenes: usize,
+    /// Seed of the first scene (scene i uses seed + i).
+    #[arg(long, default_value_t = 101)]
+    seed: u64,
+    /// Objects per generated scene.
+    #[arg(long, default_value_t = 10)]
+    objects: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+impl SimBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        if self.scenes == 0 || self.objects == 0 {
+            return Err(InputError("--scenes and --objects must be at least 1".into()).into());
+        }
+        let dir = robot_cli::config_dir(cfg);
+        let report = homearm_cli::bench_sim::sim_steps(&dir, self.scenes, self.seed, self.objects)?;
+        print_report(&report, self.json);
         Ok(())
     }
 }
