@@ -200,6 +200,70 @@ fn backed_off(grasps: Vec<GraspPose>, target: bool) -> Vec<(usize, GraspPose, f6
 /// their world, and a finger that ends in it would push it before the grasp.
 pub const TARGET_CLEARANCE_M: f64 = 0.003;
 
+/// The checks an IK solution of a grasp pose passes to be a goal, with their scratch state.
+struct GoalChecks<'a> {
+    model: &'a homearm_urdf::RobotModel,
+    acm: &'a AllowedCollisionMatrix,
+    chain: &'a Chain,
+    /// The scene but the target.
+    collider: SceneCollider,
+    /// The target alone, when there is one.
+    target: Option<SceneCollider>,
+    /// The links the chain moves.
+    links: Vec<usize>,
+    approach: IkSolver,
+    q: Vec<f64>,
+    poses: Vec<Pose>,
+}
+
+impl GoalChecks<'_> {
+    /// Forward kinematics of the chain at `qa` (the rest of the robot as held).
+    fn place(&mut self, qa: &[f64]) {
+        self.chain.scatter(qa, &mut self.q);
+        self.model.forward_kinematics(&self.q, &mut self.poses);
+    }
+
+    /// Off the scene but the target, and off the robot's own body.
+    fn clear(&self) -> bool {
+        !self.collider.hits_scene(self.model, &self.poses, &self.links)
+            && !hits_self(self.model, self.acm, &self.poses, &self.links)
+    }
+
+    /// The arm at `qa` is clear, and the open hand keeps [`TARGET_CLEARANCE_M`] from the target.
+    fn goal_clear(&mut self, qa: &[f64]) -> bool {
+        self.place(qa);
+        self.clear()
+            && self
+                .target
+                .as_ref()
+                .is_none_or(|t| t.clear_of(self.model, &self.poses, &self.links, TARGET_CLEARANCE_M))
+    }
+
+    /// The tool can advance `approach_m` along its z from `tool` (at `qa`) in IK steps of
+    /// [`APPROACH_STEP_M`], and each step of the approach the pick makes (the last
+    /// [`APPROACH_MARGIN_M`] is for reach only) is clear but for the target (the close goes on
+    /// from its end).
+    fn approach_clear(&mut self, tool: &Pose, qa: &[f64], approach_m: f64) -> bool {
+        let axis = tool.rotation * Vector3::z();
+        let steps = (approach_m / APPROACH_STEP_M).ceil() as usize;
+        let mut here = qa.to_vec();
+        (1..=steps).all(|k| {
+            let advance = approach_m * k as f64 / steps as f64;
+            let mut target = *tool;
+            target.translation.vector += axis * advance;
+            let Some(next) = self.approach.descend(&target, here.clone()) else {
+                return false;
+            };
+            here = next;
+            if advance > approach_m - APPROACH_MARGIN_M + 1e-9 {
+                return true;
+            }
+            self.place(&here);
+            self.clear()
+        })
+    }
+}
+
 impl Grasper {
     /// Loads the allowed-collision matrix from `cache_dir` (computing it once if needed).
     pub fn new(robot: Robot, options: RequestOptions, cache_dir: &Path) -> Result<Self, ModelError> {
@@ -410,67 +474,41 @@ impl Grasper {
             .map_err(|e| GraspFailure::InvalidTarget(e.to_string()))?
             .to_vec();
         let weights = homearm_urdf::joint_weights(m, &chain);
-        let collider = SceneCollider::new(scene, exclude);
-        // The target itself: the open hand at a goal keeps clear of it (the plan ends there; the
-        // servoed approach and the close go on from it).
-        let target = exclude.map(|id| SceneCollider::object_only(scene, id));
-        let links = self.moving_links(&chain);
+        let mut checks = GoalChecks {
+            model: m,
+            acm: &self.acm,
+            chain: &chain,
+            collider: SceneCollider::new(scene, exclude),
+            // The target itself: the open hand at a goal keeps clear of it (the plan ends
+            // there; the servoed approach and the close go on from it).
+            target: exclude.map(|id| SceneCollider::object_only(scene, id)),
+            links: self.moving_links(&chain),
+            // The final approach (the standoff, along the tool's z) must be reachable from a
+            // goal in small local steps, or the servoed approach that follows the plan cannot
+            // finish.
+            approach: IkSolver::new(chain.clone(), self.options.ik),
+            q: q_full.to_vec(),
+            poses: vec![Pose::identity(); m.links.len()],
+        };
         let mut solver = IkSolver::new(chain.clone(), self.options.ik);
-        // The final approach (the standoff, along the tool's z) must be reachable from a goal in
-        // small local steps, or the servoed approach that follows the plan cannot finish.
-        let mut approach = IkSolver::new(chain.clone(), self.options.ik);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(match choice {
             GoalChoice::Random(s) => s,
             GoalChoice::Natural => 0,
         });
-        let mut q = q_full.to_vec();
-        let mut poses = vec![Pose::identity(); m.links.len()];
         let mut candidates = Vec::new();
         let mut found = vec![false; grasps.len()];
-        for (i, g, back) in backed_off(grasps, target.is_some()) {
+        for (i, g, back) in backed_off(grasps, checks.target.is_some()) {
             if back > 0.0 && found[i] {
                 continue;
             }
-            let axis = g.base_from_tool.rotation * Vector3::z();
             // A goal backed off further from the target has that much further to approach.
             let approach_m = if approach_m > 0.0 { approach_m + back } else { 0.0 };
-            let approach_steps = (approach_m / APPROACH_STEP_M).ceil() as usize;
             let sols = solver.solve_many(
                 &g.base_from_tool,
                 &[natural.clone(), wing.clone()],
                 self.options.solutions_per_grasp,
                 self.options.attempts_per_grasp,
-                |qa| {
-                    chain.scatter(qa, &mut q);
-                    m.forward_kinematics(&q, &mut poses);
-                    if collider.hits_scene(m, &poses, &links)
-                        || hits_self(m, &self.acm, &poses, &links)
-                        || target
-                            .as_ref()
-                            .is_some_and(|t| !t.clear_of(m, &poses, &links, TARGET_CLEARANCE_M))
-                    {
-                        return false;
-                    }
-                    // Each step of the approach the pick makes (the margin beyond it is for
-                    // reach only) keeps the arm off its own body and off the scene but the
-                    // target (the close goes on from its end).
-                    let mut here = qa.to_vec();
-                    (1..=approach_steps).all(|k| {
-                        let advance = approach_m * k as f64 / approach_steps as f64;
-                        let mut target = g.base_from_tool;
-                        target.translation.vector += axis * advance;
-                        let Some(next) = approach.descend(&target, here.clone()) else {
-                            return false;
-                        };
-                        here = next;
-                        if advance > approach_m - APPROACH_MARGIN_M + 1e-9 {
-                            return true;
-                        }
-                        chain.scatter(&here, &mut q);
-                        m.forward_kinematics(&q, &mut poses);
-                        !collider.hits_scene(m, &poses, &links) && !hits_self(m, &self.acm, &poses, &links)
-                    })
-                },
+                |qa| checks.goal_clear(qa) && checks.approach_clear(&g.base_from_tool, qa, approach_m),
             );
             let mut goals: Vec<Goal> = sols
                 .into_iter()

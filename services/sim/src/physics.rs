@@ -175,7 +175,8 @@ const FLOOR_HALF_M: f64 = 0.5;
 const MAX_CORRECTIVE_M_S: f64 = 0.5;
 
 /// How far apart two colliders get contacts before they touch, m (rapier's default, 2 cm, is
-/// set for 60 Hz steps: at 1 kHz nothing here moves 2 mm in a step).
+/// set for 60 Hz steps: at 1 kHz a body moves 2 mm in a step only at 2 m/s). A third off the
+/// step's cost (`homearm bench sim`).
 const PREDICTION_M: f64 = 0.002;
 
 /// Gravity in the base frame (z up).

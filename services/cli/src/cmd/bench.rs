@@ -33,7 +33,7 @@ pub enum BenchCommand {
     Depth(Depth),
     /// The simulator's step cost in this process (no IPC, no other load), physics on and off:
     /// on each generated scene the right arm picks the nearest object grasp-ik has a goal for
-    /// (hang, wing, goal, approach, close, carry back to the wing, open).
+    /// (from the wing straight to the goal, approach, close, carry back to the wing, open).
     Sim(SimBench),
     /// QP solvers on recorded TrajOpt subproblems of the Table II protocol (the repository's
     /// services/planner/data/table2_subproblems.mcap), each against Clarabel solved tightly.
