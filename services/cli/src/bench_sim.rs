@@ -83,8 +83,8 @@ struct Script {
     reach: Option<(Vec<f64>, Vec<f64>)>,
 }
 
-/// The nearest object (from the right shoulder's side of the base) with a grasp goal, its best
-/// goal and where the approach along the tool's axis by the standoff ends.
+/// The object nearest the base (horizontally) with a right-arm grasp goal: its best goal and
+/// where the approach along the tool's axis by the standoff ends.
 fn script(robot: &Robot, grasper: &Grasper, scene: &Scene) -> Result<Script, InputError> {
     let err = |e: homearm_urdf::ModelError| InputError(e.to_string());
     let wing = robot.named_config("right_arm", "wing").map_err(err)?.to_vec();
@@ -177,7 +177,6 @@ pub fn sim_steps(
         .both_arms_at("wing", homearm_urdf::DEFAULT_NECK_RAD)
         .map_err(|e| InputError(e.to_string()))?;
     let mut modes = Vec::new();
-    let mut without_goal = 0;
     let scripts: Vec<(Scene, Script)> = (0..scenes as u64)
         .map(|i| {
             let scene = homearm_scene::generate(seed + i, objects).map_err(|e| InputError(e.to_string()))?;
@@ -185,16 +184,15 @@ pub fn sim_steps(
             Ok((scene, s))
         })
         .collect::<Result<_, InputError>>()?;
+    let without_goal = scripts.iter().filter(|(_, s)| s.reach.is_none()).count();
     for physics in [true, false] {
         let (mut all, mut worst, mut held, mut faults) = (Vec::new(), 0.0f64, 0, 0);
-        without_goal = 0;
         for (scene, s) in &scripts {
             let mut sim = Sim::new(robot.clone(), scene.clone(), SimParams::default(), &start, 1)?;
             homearm_sim::settings::configure(&mut sim, config_dir, Some(physics))
                 .map_err(|e| InputError(e.to_string()))?;
             let mut costs = Vec::new();
             let (h, f) = scripted_pick(sim, s, &mut costs);
-            without_goal += usize::from(s.reach.is_none());
             held += usize::from(h);
             faults += f;
             costs.sort_by(f64::total_cmp);
