@@ -8,6 +8,13 @@ use homearm_grasp_ik::request::{GoalChoice, GraspFailure, Grasper, RequestOption
 use homearm_scene::Scene;
 use homearm_urdf::Robot;
 
+/// The links `chain`'s joints move.
+fn moved_links(m: &homearm_urdf::RobotModel, chain: &homearm_urdf::Chain) -> Vec<usize> {
+    (0..m.links.len())
+        .filter(|&l| chain.joints.iter().any(|&j| m.path_to_root(l).contains(&j)))
+        .collect()
+}
+
 fn setup() -> (Grasper, Vec<f64>) {
     let robot = Robot::from_settings(&repo().join("config/robot.toml")).unwrap();
     let mut q = vec![0.0; robot.model.dof()];
@@ -473,9 +480,7 @@ fn every_goal_keeps_the_open_hand_clear_of_the_target() {
             let target = SceneCollider::object_only(&scene, o.id);
             let chain = g.robot.group("right_arm").unwrap();
             let m = &g.robot.model;
-            let links: Vec<usize> = (0..m.links.len())
-                .filter(|&l| chain.joints.iter().any(|&j| m.path_to_root(l).contains(&j)))
-                .collect();
+            let links = moved_links(m, chain);
             for goal in a.candidates.iter().flat_map(|c| &c.goals) {
                 let mut full = q.clone();
                 chain.scatter(&goal.q, &mut full);
@@ -505,9 +510,7 @@ fn every_goal_approach_keeps_the_arm_off_itself_and_the_scene() {
     g.options.require_approach = true;
     let chain = g.robot.group("right_arm").unwrap().clone();
     let m = &g.robot.model;
-    let links: Vec<usize> = (0..m.links.len())
-        .filter(|&l| chain.joints.iter().any(|&j| m.path_to_root(l).contains(&j)))
-        .collect();
+    let links = moved_links(m, &chain);
     let standoff = g.options.grasp.standoff_m;
     let (mut checked, mut stepped) = (0, 0);
     for seed in [101, 102, 103, 115, 127, 137, 150] {
