@@ -94,10 +94,30 @@ pub struct Track {
     pub stamps_ns: [u64; MAX_TRACK_HISTORY],
 }
 
+/// Where the frame was seen from and what the sensor covers: the camera pose, its pinhole
+/// intrinsics and the depth range perception uses. Planners treat table regions outside it as
+/// unknown (perhaps occupied). `width == 0`: not known (nothing is assumed unseen).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("homearm::CameraView::v1")]
+pub struct CameraView {
+    pub base_from_camera_position: Vec3,
+    pub base_from_camera_quat: Quat,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// Depth (along the optical axis) seen: from the sensor's minimum to perception's maximum.
+    pub min_depth_m: f64,
+    pub max_depth_m: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
 /// What perception knows of the scene after one depth frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::SceneEstimate::v3")]
+#[type_name("homearm::SceneEstimate::v4")]
 pub struct SceneEstimate {
     pub header: Header,
     /// Sequence number of the depth frame this estimate comes from.
@@ -108,11 +128,12 @@ pub struct SceneEstimate {
     pub n_tracks: u32,
     pub _pad: u32,
     pub table: TablePlane,
+    pub view: CameraView,
     pub objects: [ObjectEstimate; MAX_OBJECTS],
     pub tracks: [Track; MAX_OBJECTS],
 }
 
-payload!(SceneEstimate, "homearm::SceneEstimate::v3", |s, c| {
+payload!(SceneEstimate, "homearm::SceneEstimate::v4", |s, c| {
     c.code("status", s.status, SceneStatus::MAX)?;
     let n = c.len("n_objects", s.n_objects, MAX_OBJECTS)?;
     let nt = c.len("n_tracks", s.n_tracks, MAX_OBJECTS)?;
@@ -128,6 +149,18 @@ payload!(SceneEstimate, "homearm::SceneEstimate::v3", |s, c| {
         ],
     )?;
     c.finite("table.normal", &t.normal)?;
+    let v = &s.view;
+    if v.width > 0 {
+        c.finite("view.base_from_camera_position", &v.base_from_camera_position)?;
+        c.unit_quat("view.base_from_camera_quat", &v.base_from_camera_quat)?;
+        c.finite("view", &[v.fx, v.fy, v.cx, v.cy, v.min_depth_m, v.max_depth_m])?;
+        if v.fx <= 0.0 || v.fy <= 0.0 || v.height == 0 {
+            return Err(c.err("view", "focal lengths and image size must be positive"));
+        }
+        if !(0.0 <= v.min_depth_m && v.min_depth_m < v.max_depth_m) {
+            return Err(c.err("view.min_depth_m", "0 <= min_depth_m < max_depth_m"));
+        }
+    }
     for (i, o) in s.objects[..n].iter().enumerate() {
         let f = format!("objects[{i}]");
         c.code(&format!("{f}.kind"), o.kind, ObjectKind::MAX)?;

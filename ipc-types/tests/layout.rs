@@ -166,7 +166,7 @@ fn command_payloads() {
 fn perception_payloads() {
     let _ = layout!(
         SceneEstimate,
-        "homearm::SceneEstimate::v3",
+        "homearm::SceneEstimate::v4",
         8,
         [
             Header,
@@ -176,6 +176,7 @@ fn perception_payloads() {
             u32,
             u32,
             TablePlane,
+            CameraView,
             [ObjectEstimate; MAX_OBJECTS],
             [Track; MAX_OBJECTS]
         ]
@@ -194,6 +195,12 @@ fn perception_payloads() {
             [[f32; 3]; MAX_MESH_VERTICES],
             [[u32; 3]; MAX_MESH_TRIANGLES]
         ]
+    );
+    let _ = layout!(
+        CameraView,
+        "homearm::CameraView::v1",
+        8,
+        [Vec3, Quat, f64, f64, f64, f64, f64, f64, u32, u32]
     );
     type_name_matches::<SceneEstimate>();
 }

@@ -93,6 +93,24 @@ fn success_needs_a_valid_trajectory() {
     let mut s = SceneEstimate::boxed_zeroed();
     s.n_objects = 1;
     assert_eq!(field_of(&*s), "objects[0].quat");
+    let mut s = SceneEstimate::boxed_zeroed();
+    s.view.width = 640;
+    assert_eq!(field_of(&*s), "view.base_from_camera_quat");
+    s.view.base_from_camera_quat = [0.0, 0.0, 0.0, 1.0];
+    assert_eq!(field_of(&*s), "view", "no focal length");
+    s.view = CameraView {
+        base_from_camera_quat: [0.0, 0.0, 0.0, 1.0],
+        fx: 500.0,
+        fy: 500.0,
+        height: 480,
+        width: 640,
+        min_depth_m: 0.5,
+        max_depth_m: 0.4,
+        ..Default::default()
+    };
+    assert_eq!(field_of(&*s), "view.min_depth_m");
+    s.view.max_depth_m = 2.5;
+    assert!(s.validate().is_ok());
     let mut hc = HandCommand::boxed_zeroed();
     hc.mode = 3;
     assert_eq!(field_of(&*hc), "mode");

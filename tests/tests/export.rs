@@ -17,7 +17,8 @@ use prost::Message as _;
 use serde_json::Value;
 
 /// Every message of a recording: (topic, stamp, bytes), in order; the stamp of a repr-c message
-/// is its header's, of a view message its publish time (which is the source's header stamp).
+/// is its header's, of a view message its publish time (which is the source's header stamp),
+/// of a pick trace's tick (empty: nothing came while the policy waited) its log time.
 fn messages(file: &Path) -> Vec<(String, u64, Vec<u8>)> {
     let bytes = std::fs::read(file).unwrap();
     mcap::MessageStream::new(&bytes)
@@ -26,8 +27,15 @@ fn messages(file: &Path) -> Vec<(String, u64, Vec<u8>)> {
             let m = m.unwrap();
             let stamp = if m.channel.topic.starts_with('/') {
                 m.publish_time
+            } else if homearm_cli::recording::strip_prefix(&m.channel.topic)
+                == homearm_pick::replay::TICK_TOPIC
+            {
+                assert!(m.data.is_empty(), "a tick is empty");
+                m.log_time
             } else {
-                homearm_ipc_types::Header::read_from(&m.data).unwrap().stamp_ns
+                homearm_ipc_types::Header::read_from(&m.data)
+                    .unwrap_or_else(|| panic!("{}: {} bytes, no header", m.channel.topic, m.data.len()))
+                    .stamp_ns
             };
             (m.channel.topic.clone(), stamp, m.data.into_owned())
         })

@@ -94,6 +94,9 @@ impl CollisionWorld {
         for (i, (name, b)) in scene.boxes.iter().enumerate() {
             w.add_box(format!("{name}#{i}"), &b.base_from_box, b.half_extents);
         }
+        for (name, b) in &scene.unseen {
+            w.add_box(format!("unseen {name}"), &b.base_from_box, b.half_extents);
+        }
         for o in scene.objects.iter().filter(|o| Some(o.id) != exclude) {
             let name = format!("object {} ({})", o.id, o.label);
             match o.kind {

@@ -260,6 +260,9 @@ impl PerceptionService {
         let source_stamp = f.header.source_stamp_ns;
         let mut scene: Box<SceneEstimate> = SceneEstimate::boxed_zeroed();
         wire::fill_scene(&est, &self.perception.tracker, f.header.seq, &mut scene);
+        if let (Some(pose), Some(frame), true) = (&pose, &frame, valid) {
+            wire::fill_view(pose, frame, &self.perception.settings.cloud, &mut scene.view);
+        }
         scene.header = Header::answer(Source::Perception, 0, self.seq, now_ns, source_stamp);
         let mut out_mesh: Box<ObstacleMesh> = ObstacleMesh::boxed_zeroed();
         wire::fill_mesh(&mesh, self.seq, exclude, &mut out_mesh);

@@ -2,14 +2,17 @@
 
 use homearm_ipc_types::Label;
 use homearm_ipc_types::perception::{
-    MAX_MESH_TRIANGLES, MAX_MESH_VERTICES, MAX_OBJECTS, MAX_TRACK_HISTORY, NO_OBJECT, ObjectKind,
+    CameraView, MAX_MESH_TRIANGLES, MAX_MESH_VERTICES, MAX_OBJECTS, MAX_TRACK_HISTORY, NO_OBJECT, ObjectKind,
     ObstacleMesh, SceneEstimate, SceneStatus,
 };
 use homearm_ipc_types::sim::{DEPTH_HEIGHT, DEPTH_WIDTH, DepthFrame, Detections, MAX_DETECTIONS};
 
+use nalgebra::Isometry3;
+
 use crate::cloud::Frame;
 use crate::fit::Shape;
 use crate::mesh::Mesh;
+use crate::settings::CloudSettings;
 use crate::track::Tracker;
 use crate::{Detection2d, Estimate, Status};
 
@@ -105,6 +108,24 @@ pub fn fill_scene(est: &Estimate, tracker: &Tracker, depth_frame_seq: u64, out: 
         slot.positions = [[0.0; 3]; MAX_TRACK_HISTORY];
         slot.stamps_ns = [0; MAX_TRACK_HISTORY];
     }
+}
+
+/// The view a frame was seen from: `pose`, the frame's intrinsics and size, and the depth range
+/// the cloud keeps (the sensor's minimum to the cloud's maximum).
+pub fn fill_view(pose: &Isometry3<f64>, frame: &Frame, s: &CloudSettings, out: &mut CameraView) {
+    let q = pose.rotation;
+    *out = CameraView {
+        base_from_camera_position: pose.translation.vector.into(),
+        base_from_camera_quat: [q.i, q.j, q.k, q.w],
+        fx: frame.fx,
+        fy: frame.fy,
+        cx: frame.cx,
+        cy: frame.cy,
+        min_depth_m: s.sensor_min_depth_m,
+        max_depth_m: s.max_depth_m,
+        width: frame.width as u32,
+        height: frame.height as u32,
+    };
 }
 
 /// Fills everything of a mesh message but its header; triangles past the capacities are cut.

@@ -245,6 +245,10 @@ fn service_answers_invalid_frames_with_their_status() {
         assert_eq!(out[0].scene.status, want as u32);
         assert_eq!(out[0].scene.n_objects, 0);
         assert_eq!(out[0].mesh.n_triangles, 0);
+        assert_eq!(
+            out[0].scene.view.width, 0,
+            "an invalid frame says nothing of the view"
+        );
     }
     // Frames whose detections never come: the oldest is processed, without detections, once
     // FRAME_SLACK later frames wait.
@@ -258,6 +262,15 @@ fn service_answers_invalid_frames_with_their_status() {
     assert_eq!(out.len(), 1, "the first frame, without detections");
     assert_eq!(out[0].scene.status, SceneStatus::Ok as u32);
     assert_eq!(out[0].scene.n_objects, 4);
+    // The estimate says where it was seen from: the frame's camera and the cloud's depth range.
+    let v = out[0].scene.view;
+    assert_eq!((v.width, v.height), (f.width, f.height));
+    assert_eq!([v.fx, v.fy, v.cx, v.cy], [f.fx, f.fy, f.cx, f.cy]);
+    let pose = pose_of(&f).unwrap();
+    let at = nalgebra::Vector3::from(v.base_from_camera_position);
+    assert!((at - pose.translation.vector).norm() < 1e-9);
+    assert_eq!([v.min_depth_m, v.max_depth_m], [0.5, 2.5]);
+    assert!(homearm_ipc_types::Payload::validate(&*out[0].scene).is_ok());
 }
 
 /// The outputs do not depend on how the depth and detection topics interleave on arrival (the

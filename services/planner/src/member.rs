@@ -99,9 +99,12 @@ impl PoolMember {
 
     /// The state of a freshly started member: nothing answered yet, and of the estimates only
     /// `latest` (the one its subscriber's history hands a new process), if usable.
+    /// Planners are made anew: what they carry from one plan to the next (distance bounds, GJK's
+    /// warm directions) starts empty in a new process.
     pub fn restart(&mut self, latest: Option<&SceneEstimate>) {
         self.seq = 0;
         self.estimates.clear();
+        self.planners.clear();
         if let Some(e) = latest {
             self.observe_scene(e);
         }
@@ -157,7 +160,7 @@ impl PoolMember {
         }
         p.set_base(&q_base);
         let scene = match perceived {
-            Some((grown, seen)) => p.ungrow_around(&start, &grown, &seen),
+            Some((grown, seen)) => p.ungrow_around(&start, &goals, &grown, &seen),
             None => file_scene,
         };
         // The target is in the world too: the open hand must not touch it before the grasp
@@ -373,6 +376,90 @@ mod tests {
         e.objects[0].flags = 0;
         m.observe_scene(&e);
         assert_eq!(outcome(&mut m), PlanOutcome::StartInCollision as u32);
+        let _ = std::fs::remove_dir_all(cache);
+    }
+
+    /// The view of our robot's camera at its default configuration (waist upright, neck at its
+    /// default tilt), as perception reports it.
+    fn robot_view(robot: &Robot) -> homearm_ipc_types::perception::CameraView {
+        let q = robot.default_configuration().unwrap();
+        let mut poses = vec![homearm_urdf::Pose::identity(); robot.model.links.len()];
+        robot.model.forward_kinematics(&q, &mut poses);
+        let camera = robot.model.require_link("camera_optical_frame").unwrap();
+        let pose = homearm_urdf::geometry::to_isometry(&poses[camera]);
+        let r = pose.rotation;
+        let f = |px: f64, deg: f64| (px / 2.0) / (deg.to_radians() / 2.0).tan();
+        homearm_ipc_types::perception::CameraView {
+            base_from_camera_position: pose.translation.vector.into(),
+            base_from_camera_quat: [r.i, r.j, r.k, r.w],
+            fx: f(640.0, 59.0),
+            fy: f(480.0, 46.0),
+            cx: 319.5,
+            cy: 239.5,
+            min_depth_m: 0.5,
+            max_depth_m: 2.5,
+            width: 640,
+            height: 480,
+        }
+    }
+
+    /// The camera does not see the table's right side, over which the hand stands at wing: the
+    /// column assumed there is lowered under the hand where the arm starts or must end (hang to
+    /// wing plans), and kept at full height where the arm neither starts nor ends.
+    #[test]
+    fn unseen_columns_are_lowered_where_the_arm_starts_or_ends() {
+        use homearm_scene::perceived::{UNSEEN_HEIGHT_M, with_perceived_objects};
+        let robot = Robot::from_settings(&config("robot.toml")).unwrap();
+        let settings = PlannerSettings::load(&config("planner.toml")).unwrap();
+        let scene = Scene::load(&config("scenes/kitchen_table.toml")).unwrap();
+        let cache = std::env::temp_dir().join(format!("homearm-member-unseen-{}", std::process::id()));
+        let mut m = PoolMember::new(robot.clone(), settings, scene.clone(), "straight", &cache).unwrap();
+        let mut e = SceneEstimate::boxed_zeroed();
+        e.status = SceneStatus::Ok as u32;
+        e.view = robot_view(&robot);
+        let hang = robot.named_config("right_arm", "hang").unwrap().to_vec();
+        let wing = robot.named_config("right_arm", "wing").unwrap().to_vec();
+        let grown = with_perceived_objects(&scene, &e, true).unwrap();
+        let seen = with_perceived_objects(&scene, &e, false).unwrap();
+        let p = m.planner(Group::RightArm).unwrap();
+        let full = Scene {
+            boxes: Vec::new(),
+            ..grown.clone()
+        };
+        assert!(
+            !p.touched(&wing, &full).is_empty(),
+            "at wing the hand is over an unseen side"
+        );
+        assert!(p.touched(&hang, &full).is_empty());
+        let from_hang = p.ungrow_around(&hang, &[], &grown, &seen);
+        assert_eq!(from_hang.unseen, grown.unseen, "nothing where the arm hangs");
+        let to_wing = p.ungrow_around(&hang, std::slice::from_ref(&wing), &grown, &seen);
+        let lowered = Scene {
+            boxes: Vec::new(),
+            ..to_wing.clone()
+        };
+        assert!(p.touched(&wing, &lowered).is_empty());
+        let low: Vec<_> = to_wing
+            .unseen
+            .iter()
+            .filter(|(_, b)| b.half_extents.z < UNSEEN_HEIGHT_M / 2.0)
+            .collect();
+        assert!(
+            !low.is_empty() && low.len() < to_wing.unseen.len(),
+            "only those under the hand"
+        );
+        for (_, b) in &to_wing.unseen {
+            let bottom = b.base_from_box.translation.z - b.half_extents.z;
+            assert!(
+                (bottom - 0.74).abs() < 1e-9,
+                "lowered columns still stand on the table"
+            );
+        }
+        let mut r = request(&m, None);
+        r.scene_seq = 7;
+        m.observe_scene(&e);
+        let out = m.answer(&r, 0).unwrap().expect("answers");
+        assert_eq!(out.outcome, PlanOutcome::Success as u32);
         let _ = std::fs::remove_dir_all(cache);
     }
 

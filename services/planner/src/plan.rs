@@ -1,13 +1,15 @@
 //! One planning request end to end: check the start and goals, run the chosen planner over the
 //! ranked goals while time remains, time-parameterise, validate densely. Outcomes are values.
 
+use std::collections::BTreeSet;
 use std::time::Instant;
 
 use homearm_collision::checker::Workspace;
 use homearm_collision::{CollisionChecker, CollisionWorld};
 use homearm_ipc_types::plan::PlanOutcome;
-use homearm_scene::Scene;
+use homearm_scene::{BoxShape, PlacedObject, Scene};
 use homearm_urdf::{AllowedCollisionMatrix, Robot};
+use nalgebra::Vector3;
 
 use crate::birrt::{self, BiRrtOutcome, Validity};
 use crate::profile::{Profile, timed};
@@ -17,6 +19,10 @@ use crate::termination::{Stop, Termination};
 use crate::timing::{self, Checks, Timed};
 use crate::trajopt::{CartesianTerm, TrajOpt, TrajOptProblem, TrajOptStatus};
 use crate::validity::Required;
+
+/// An unseen column the arm stands in is halved until clear; one lower than twice this is
+/// dropped.
+const MIN_UNSEEN_HALF_HEIGHT_M: f64 = 0.01;
 
 /// What a planning attempt ended with (the wire's `PlanOutcome`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -314,17 +320,24 @@ impl Planner {
         self.checker.set_base(q_base);
     }
 
-    /// `grown` (a perceived scene whose cut objects were assumed taller than `seen` shows them)
-    /// with each grown object that the group at `start` lies in taken at its seen size: where the
-    /// arm is, the assumed unseen top is not. Uses the rest of the robot as last set.
-    pub fn ungrow_around(&mut self, start: &[f64], grown: &Scene, seen: &Scene) -> Scene {
+    /// `grown` (a perceived scene whose cut objects were assumed taller than `seen` shows them,
+    /// and the tables' unseen parts occupied) as far as the group at `start` and at each of
+    /// `goals` leaves it: each grown object the arm lies in taken at its seen size, each unseen
+    /// column it lies in lowered until it is clear (dropped when even a low one is not): where
+    /// the arm is, or must go, the assumed unseen top is not. Uses the rest of the robot as last
+    /// set.
+    pub fn ungrow_around(&mut self, start: &[f64], goals: &[Vec<f64>], grown: &Scene, seen: &Scene) -> Scene {
         let mut out = grown.clone();
-        if start.len() != self.checker.chain.dof() {
+        let dof = self.checker.chain.dof();
+        if start.len() != dof {
             return out;
         }
-        let mut ws = self.checker.workspace();
-        self.checker.set_configuration(start, &mut ws);
-        let mut contacts = Vec::new();
+        let alone = |objects: Vec<PlacedObject>, unseen: Vec<(String, BoxShape)>| Scene {
+            boxes: Vec::new(),
+            objects,
+            unseen,
+            ..grown.clone()
+        };
         for o in out.objects.iter_mut() {
             let Some(small) = seen
                 .objects
@@ -333,23 +346,53 @@ impl Planner {
             else {
                 continue;
             };
-            let alone = Scene {
-                boxes: Vec::new(),
-                objects: vec![o.clone()],
-                ..grown.clone()
-            };
-            let world = std::mem::replace(&mut self.checker.world, CollisionWorld::from_scene(&alone, None));
-            self.checker
-                .contacts(&ws, self.settings.validation.clearance_m, &mut contacts);
-            self.checker.world = world;
-            if contacts
-                .iter()
-                .any(|c| matches!(c.other, homearm_collision::Other::Obstacle(_)))
+            if !self
+                .touched(start, &alone(vec![o.clone()], Vec::new()))
+                .is_empty()
             {
                 *o = small.clone();
             }
         }
-        out
+        let states: Vec<&[f64]> = std::iter::once(start)
+            .chain(goals.iter().map(|g| g.as_slice()).filter(|g| g.len() == dof))
+            .collect();
+        // Each round lowers a column at least once; a column is lowered at most a few times
+        // before it is dropped.
+        loop {
+            let columns = alone(Vec::new(), std::mem::take(&mut out.unseen));
+            let hit: BTreeSet<usize> = states.iter().flat_map(|q| self.touched(q, &columns)).collect();
+            out.unseen = columns.unseen;
+            if hit.is_empty() {
+                return out;
+            }
+            for &i in &hit {
+                let b = &mut out.unseen[i].1;
+                b.half_extents.z /= 2.0;
+                b.base_from_box.translation.vector -=
+                    b.base_from_box.rotation * Vector3::z() * b.half_extents.z;
+            }
+            out.unseen
+                .retain(|(_, b)| b.half_extents.z >= MIN_UNSEEN_HALF_HEIGHT_M);
+        }
+    }
+
+    /// The obstacles of `scene` (by index in its collision world) that the group at `q` touches
+    /// at the validation clearance. Uses the rest of the robot as last set.
+    pub(crate) fn touched(&mut self, q: &[f64], scene: &Scene) -> BTreeSet<usize> {
+        let mut ws = self.checker.workspace();
+        self.checker.set_configuration(q, &mut ws);
+        let world = std::mem::replace(&mut self.checker.world, CollisionWorld::from_scene(scene, None));
+        let mut contacts = Vec::new();
+        self.checker
+            .contacts(&ws, self.settings.validation.clearance_m, &mut contacts);
+        self.checker.world = world;
+        contacts
+            .iter()
+            .filter_map(|c| match c.other {
+                homearm_collision::Other::Obstacle(i) => Some(i),
+                homearm_collision::Other::Link(_) => None,
+            })
+            .collect()
     }
 
     /// Names of the seeds, in settings order.

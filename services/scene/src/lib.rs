@@ -165,6 +165,9 @@ pub struct Scene {
     /// Static geometry (slabs, legs, panels, walls) as boxes, base frame, with the surface name.
     pub boxes: Vec<(String, BoxShape)>,
     pub objects: Vec<PlacedObject>,
+    /// Regions of surfaces the camera did not see, as columns assumed occupied (named by their
+    /// surface; empty for a scene file, see [`perceived::unseen_columns`]).
+    pub unseen: Vec<(String, BoxShape)>,
 }
 
 /// Plausible ranges, so that millimetres or centimetres given by mistake are caught.

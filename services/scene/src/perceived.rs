@@ -1,21 +1,32 @@
 //! The scene as perception sees it, for the services that plan in it (grasp/IK, the planner
 //! pool): the static geometry of a scene file (table slabs, walls) with its objects replaced by
-//! the estimate's, under their track ids.
+//! the estimate's, under their track ids; for collision worlds, the parts of the tables the
+//! camera did not see are assumed occupied.
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::{ObjectKind, PlacedObject, Scene};
+use crate::{BoxShape, ObjectKind, PlacedObject, Scene, SurfaceKind, yaw};
 use homearm_ipc_types::Payload as _;
-use homearm_ipc_types::perception::{OBJECT_TOO_CLOSE, ObjectKind as WireKind, SceneEstimate, SceneStatus};
+use homearm_ipc_types::perception::{
+    CameraView, OBJECT_TOO_CLOSE, ObjectKind as WireKind, SceneEstimate, SceneStatus,
+};
 
 /// A cut object (part of it nearer than the sensor's range) is assumed this much taller than
 /// seen, so that planners keep clear of its unseen top.
 pub const CUT_EXTRA_HEIGHT_M: f64 = 0.15;
 
+/// The columns over unseen parts of a table are this tall: the tallest object we pick (a
+/// bottle, 0.28 m) and a little more.
+pub const UNSEEN_HEIGHT_M: f64 = 0.3;
+/// A table's top is divided into cells about this wide to tell what the camera saw.
+pub const UNSEEN_CELL_M: f64 = 0.03;
+
 /// `base` with its objects replaced by those of `est`; `None` unless the estimate is usable
-/// (status `Ok`). With `grow_cut` (for collision worlds; not for grasping, which needs the seen
-/// size), objects flagged as cut are [`CUT_EXTRA_HEIGHT_M`] taller.
-pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, grow_cut: bool) -> Option<Scene> {
+/// (status `Ok`). With `conservative` (for collision worlds; not for grasping, which needs the
+/// seen size), objects flagged as cut are [`CUT_EXTRA_HEIGHT_M`] taller and the tables' unseen
+/// parts are columns ([`unseen_columns`]).
+pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, conservative: bool) -> Option<Scene> {
+    let grow_cut = conservative;
     if est.status != SceneStatus::Ok as u32 {
         return None;
     }
@@ -56,10 +67,132 @@ pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, grow_cut: bool)
             }
         })
         .collect();
+    let unseen = if conservative {
+        unseen_columns(base, &est.view)
+    } else {
+        Vec::new()
+    };
     Some(Scene {
         objects,
+        unseen,
         ..base.clone()
     })
+}
+
+/// The parts of each table's and counter's top in `base` that `view` does not cover, as boxes
+/// standing on the top, [`UNSEEN_HEIGHT_M`] tall: an object there (out of the image, or beyond
+/// the depth range) would not have been seen. A cell of the top (about [`UNSEEN_CELL_M`]) is
+/// unseen when its centre is; the cells are merged into rectangles. None when the view is not
+/// known (`width` 0).
+///
+/// The strip of a table nearer than the sensor's minimum range (for our robot a few centimetres
+/// along the near edge, where every reach passes over the edge) is not assumed occupied: a
+/// column there would stand where the forearm must go to any grasp. Objects reaching into the
+/// near range from beyond it are seen in part, flagged cut and grown instead.
+pub fn unseen_columns(base: &Scene, view: &CameraView) -> Vec<(String, BoxShape)> {
+    if view.width == 0 {
+        return Vec::new();
+    }
+    let q = view.base_from_camera_quat;
+    let base_from_camera = Isometry3::from_parts(
+        Translation3::from(Vector3::from(view.base_from_camera_position)),
+        UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])),
+    );
+    let camera_from_base = base_from_camera.inverse();
+    let base_from_world = base.world_from_base.inverse();
+    let tops = base
+        .file
+        .surfaces
+        .iter()
+        .filter(|s| matches!(s.kind, SurfaceKind::Table | SurfaceKind::Counter));
+    let mut out = Vec::new();
+    for s in tops {
+        let base_from_top = base_from_world
+            * Isometry3::from_parts(
+                Translation3::new(s.center[0], s.center[1], s.height),
+                yaw(s.yaw_deg),
+            );
+        let n = s.size.map(|l| ((l / UNSEEN_CELL_M).ceil() as usize).max(1));
+        let step = [s.size[0] / n[0] as f64, s.size[1] / n[1] as f64];
+        // The centre of cells [i0, i1) x [j0, j1) on the top, in the top's frame.
+        let centre = |i0: usize, i1: usize, j0: usize, j1: usize| {
+            Point3::new(
+                (i0 + i1) as f64 * step[0] / 2.0 - s.size[0] / 2.0,
+                (j0 + j1) as f64 * step[1] / 2.0 - s.size[1] / 2.0,
+                0.0,
+            )
+        };
+        let unseen = |i: usize, j: usize| {
+            !sees(
+                view,
+                &(camera_from_base * base_from_top * centre(i, i + 1, j, j + 1)),
+            )
+        };
+        for [i0, i1, j0, j1] in merge_cells(n, unseen) {
+            let c = centre(i0, i1, j0, j1);
+            out.push((
+                s.name.clone(),
+                BoxShape {
+                    base_from_box: base_from_top * Isometry3::translation(c.x, c.y, UNSEEN_HEIGHT_M / 2.0),
+                    half_extents: Vector3::new(
+                        (i1 - i0) as f64 * step[0] / 2.0,
+                        (j1 - j0) as f64 * step[1] / 2.0,
+                        UNSEEN_HEIGHT_M / 2.0,
+                    ),
+                },
+            ));
+        }
+    }
+    out
+}
+
+/// Whether a point (camera frame) is in the image of `v`, not beyond its depth range (the near
+/// range is not held against it: see [`unseen_columns`]).
+fn sees(v: &CameraView, p: &Point3<f64>) -> bool {
+    let u = v.fx * p.x / p.z + v.cx;
+    let w = v.fy * p.y / p.z + v.cy;
+    p.z > 0.0
+        && p.z <= v.max_depth_m
+        && (-0.5..=v.width as f64 - 0.5).contains(&u)
+        && (-0.5..=v.height as f64 - 0.5).contains(&w)
+}
+
+/// Rectangles `[i0, i1, j0, j1]` (half-open) covering exactly the cells of an `n[0] x n[1]` grid
+/// where `set(i, j)`: each row's runs along j, a run extended over the following rows that have
+/// the same run.
+fn merge_cells(n: [usize; 2], set: impl Fn(usize, usize) -> bool) -> Vec<[usize; 4]> {
+    let mut done = Vec::new();
+    let mut open: Vec<[usize; 4]> = Vec::new();
+    for i in 0..n[0] {
+        let mut runs = Vec::new();
+        let mut j = 0;
+        while j < n[1] {
+            if set(i, j) {
+                let j0 = j;
+                while j < n[1] && set(i, j) {
+                    j += 1;
+                }
+                runs.push((j0, j));
+            } else {
+                j += 1;
+            }
+        }
+        let mut next = Vec::with_capacity(runs.len());
+        for (j0, j1) in runs {
+            match open.iter().position(|r| r[2] == j0 && r[3] == j1) {
+                Some(k) => {
+                    let mut r = open.swap_remove(k);
+                    r[1] = i + 1;
+                    next.push(r);
+                }
+                None => next.push([i, i + 1, j0, j1]),
+            }
+        }
+        done.append(&mut open);
+        open = next;
+    }
+    done.append(&mut open);
+    done
 }
 
 /// The name of the scene box whose top is nearest below or at `bottom` under `xy` (the surface
@@ -83,11 +216,118 @@ mod tests {
     use super::*;
     use homearm_ipc_types::Payload;
 
-    #[test]
-    fn objects_are_replaced_and_cut_ones_grown() {
+    /// Our robot's camera as it looks at a table (waist upright, neck at 0.75 rad), 640 x 480,
+    /// 59 x 46 degrees.
+    fn robot_view() -> CameraView {
+        let f = |px: f64, deg: f64| (px / 2.0) / (deg.to_radians() / 2.0).tan();
+        CameraView {
+            base_from_camera_position: [0.1136, 0.0, 1.1899],
+            base_from_camera_quat: [0.64839, -0.64839, 0.28212, -0.28212],
+            fx: f(640.0, 59.0),
+            fy: f(480.0, 46.0),
+            cx: 319.5,
+            cy: 239.5,
+            min_depth_m: 0.5,
+            max_depth_m: 2.5,
+            width: 640,
+            height: 480,
+        }
+    }
+
+    fn kitchen_table() -> Scene {
         let dir =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenes/kitchen_table.toml");
-        let base = Scene::load(&dir).unwrap();
+        Scene::load(&dir).unwrap()
+    }
+
+    #[test]
+    fn merged_cells_cover_exactly_the_set_ones() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..50 {
+            let n = [rng.random_range(1..12), rng.random_range(1..12)];
+            let set: Vec<Vec<bool>> = (0..n[0])
+                .map(|_| (0..n[1]).map(|_| rng.random_bool(0.4)).collect())
+                .collect();
+            let mut covered = vec![vec![0; n[1]]; n[0]];
+            for [i0, i1, j0, j1] in merge_cells(n, |i, j| set[i][j]) {
+                assert!(i0 < i1 && j0 < j1);
+                for row in &mut covered[i0..i1] {
+                    for c in &mut row[j0..j1] {
+                        *c += 1;
+                    }
+                }
+            }
+            for i in 0..n[0] {
+                for j in 0..n[1] {
+                    assert_eq!(covered[i][j], set[i][j] as i32, "cell {i},{j} of {n:?}");
+                }
+            }
+        }
+        // Rows with the same run are one rectangle.
+        assert_eq!(merge_cells([4, 5], |_, j| j >= 3), vec![[0, 4, 3, 5]]);
+    }
+
+    #[test]
+    fn the_tables_unseen_corners_are_columns_and_the_rest_is_free() {
+        let scene = kitchen_table();
+        assert!(
+            unseen_columns(&scene, &CameraView::default()).is_empty(),
+            "no view, nothing assumed"
+        );
+        let columns = unseen_columns(&scene, &robot_view());
+        assert!(!columns.is_empty());
+        let inside = |p: Point3<f64>| {
+            columns.iter().any(|(_, b)| {
+                let l = b.base_from_box.inverse_transform_point(&p);
+                (0..3).all(|k| l[k].abs() <= b.half_extents[k])
+            })
+        };
+        // The table's top is at 0.74, x 0.38 to 1.18, y -0.7 to 0.7. The image (59 degrees wide)
+        // covers a wedge of it, |y| up to 0.28 at the near edge and 0.6 at the far one; the
+        // sides beyond are unseen.
+        assert!(inside(Point3::new(0.45, -0.55, 0.80)) && inside(Point3::new(0.45, 0.55, 0.80)));
+        assert!(inside(Point3::new(0.45, -0.55, 0.74 + UNSEEN_HEIGHT_M - 0.01)));
+        assert!(!inside(Point3::new(0.45, -0.55, 0.74 + UNSEEN_HEIGHT_M + 0.01)));
+        for x in [0.40, 0.6, 0.8, 1.0, 1.15] {
+            assert!(!inside(Point3::new(x, 0.0, 0.8)), "x {x} is seen");
+        }
+        assert!(!inside(Point3::new(0.45, -0.25, 0.8)) && !inside(Point3::new(1.1, -0.55, 0.8)));
+        assert!(inside(Point3::new(1.1, -0.65, 0.8)));
+        for (name, b) in &columns {
+            assert_eq!(name, "table");
+            let c = b.base_from_box.translation.vector;
+            assert!((c.z - b.half_extents.z - 0.74).abs() < 1e-9, "stands on the top");
+            assert!(c.x - b.half_extents.x >= 0.38 - 1e-9 && c.x + b.half_extents.x <= 1.18 + 1e-9);
+            assert!(c.y.abs() + b.half_extents.y <= 0.7 + 1e-9);
+        }
+        // A few rectangles, not a cell each.
+        assert!(columns.len() < 60, "{} columns", columns.len());
+    }
+
+    #[test]
+    fn unseen_columns_only_in_collision_worlds() {
+        let base = kitchen_table();
+        let mut est = SceneEstimate::boxed_zeroed();
+        est.view = robot_view();
+        assert!(
+            !with_perceived_objects(&base, &est, true)
+                .unwrap()
+                .unseen
+                .is_empty()
+        );
+        assert!(
+            with_perceived_objects(&base, &est, false)
+                .unwrap()
+                .unseen
+                .is_empty()
+        );
+        assert!(base.unseen.is_empty(), "a scene file sees everything");
+    }
+
+    #[test]
+    fn objects_are_replaced_and_cut_ones_grown() {
+        let base = kitchen_table();
         let mut est = SceneEstimate::boxed_zeroed();
         assert!(
             with_perceived_objects(&base, &est, true).is_some(),

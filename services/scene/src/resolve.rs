@@ -97,6 +97,7 @@ pub(super) fn resolve(f: SceneFile, file: &str) -> Result<Scene, SceneError> {
         world_from_base,
         boxes,
         objects,
+        unseen: Vec::new(),
     })
 }
 
