@@ -386,21 +386,7 @@ mod tests {
         let mut poses = vec![homearm_urdf::Pose::identity(); robot.model.links.len()];
         robot.model.forward_kinematics(&q, &mut poses);
         let camera = robot.model.require_link("camera_optical_frame").unwrap();
-        let pose = homearm_urdf::geometry::to_isometry(&poses[camera]);
-        let r = pose.rotation;
-        let f = |px: f64, deg: f64| (px / 2.0) / (deg.to_radians() / 2.0).tan();
-        homearm_ipc_types::perception::CameraView {
-            base_from_camera_position: pose.translation.vector.into(),
-            base_from_camera_quat: [r.i, r.j, r.k, r.w],
-            fx: f(640.0, 59.0),
-            fy: f(480.0, 46.0),
-            cx: 319.5,
-            cy: 239.5,
-            min_depth_m: 0.5,
-            max_depth_m: 2.5,
-            width: 640,
-            height: 480,
-        }
+        homearm_scene::perceived::r200_view(&homearm_urdf::geometry::to_isometry(&poses[camera]))
     }
 
     /// The camera does not see the table's right side, over which the hand stands at wing: the

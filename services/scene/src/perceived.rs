@@ -79,6 +79,26 @@ pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, conservative: b
     })
 }
 
+/// The view of an R200-like camera (640 x 480, 59 x 46 degrees, the sim's default) at
+/// `base_from_camera`, with perception's default depth range (0.5-2.5 m): what perception
+/// reports for the sim's frames.
+pub fn r200_view(base_from_camera: &Isometry3<f64>) -> CameraView {
+    let f = |px: f64, deg: f64| (px / 2.0) / (deg.to_radians() / 2.0).tan();
+    let r = base_from_camera.rotation;
+    CameraView {
+        base_from_camera_position: base_from_camera.translation.vector.into(),
+        base_from_camera_quat: [r.i, r.j, r.k, r.w],
+        fx: f(640.0, 59.0),
+        fy: f(480.0, 46.0),
+        cx: 319.5,
+        cy: 239.5,
+        min_depth_m: 0.5,
+        max_depth_m: 2.5,
+        width: 640,
+        height: 480,
+    }
+}
+
 /// The parts of each table's and counter's top in `base` that `view` does not cover, as boxes
 /// standing on the top, [`UNSEEN_HEIGHT_M`] tall: an object there (out of the image, or beyond
 /// the depth range) would not have been seen. A cell of the top (about [`UNSEEN_CELL_M`]) is
@@ -216,22 +236,13 @@ mod tests {
     use super::*;
     use homearm_ipc_types::Payload;
 
-    /// Our robot's camera as it looks at a table (waist upright, neck at 0.75 rad), 640 x 480,
-    /// 59 x 46 degrees.
+    /// Our robot's camera as it looks at a table (waist upright, neck at 0.75 rad).
     fn robot_view() -> CameraView {
-        let f = |px: f64, deg: f64| (px / 2.0) / (deg.to_radians() / 2.0).tan();
-        CameraView {
-            base_from_camera_position: [0.1136, 0.0, 1.1899],
-            base_from_camera_quat: [0.64839, -0.64839, 0.28212, -0.28212],
-            fx: f(640.0, 59.0),
-            fy: f(480.0, 46.0),
-            cx: 319.5,
-            cy: 239.5,
-            min_depth_m: 0.5,
-            max_depth_m: 2.5,
-            width: 640,
-            height: 480,
-        }
+        let q = [0.64839, -0.64839, 0.28212, -0.28212];
+        r200_view(&Isometry3::from_parts(
+            Translation3::new(0.1136, 0.0, 1.1899),
+            UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])),
+        ))
     }
 
     fn kitchen_table() -> Scene {
