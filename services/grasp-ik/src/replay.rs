@@ -51,18 +51,15 @@ impl GraspReplay {
 
     /// The scene a request is answered in: the obstacles as the planner pool sees them (objects
     /// cut by the sensor's minimum range grown upward, so goals are free in the planner's world
-    /// too; the tables' unseen parts not assumed occupied), with the target (`object`) as estimated, a cut one made as tall as puts its grasp
-    /// just below the top seen.
+    /// too), with the target (`object`) as estimated, a cut one made as tall as puts its grasp
+    /// just below the top seen. Not the tables' unseen parts, which only the planners take as
+    /// occupied (`homearm_scene::perceived::planning_scene`).
     fn scene_for(&self, object: Option<u32>, scene_seq: u64) -> Scene {
         use homearm_scene::perceived::with_perceived_objects;
         let Some(e) = self.estimates.named(scene_seq) else {
             return self.base_scene.clone();
         };
         let mut scene = with_perceived_objects(&self.base_scene, e, true).expect("kept only when usable");
-        // The arm at a grasp (and the final approach there) may stand where the camera did not
-        // see: the planners lower the unseen columns around their goals, and keep the way there
-        // clear of them.
-        scene.unseen.clear();
         let n = (e.n_objects as usize).min(e.objects.len());
         let target = object.and_then(|id| e.objects[..n].iter().find(|o| o.id == id));
         if let Some(t) = target {

@@ -143,11 +143,12 @@ impl PoolMember {
             self.q_default.clone()
         };
         let method = self.method.clone();
-        // Perception's objects, with cut ones grown (what members plan in) and as seen.
+        // Perception's objects, with cut ones grown and the unseen table as columns (what members
+        // plan in), and as seen.
         let perceived = self.estimate_for(r.scene_seq).and_then(|e| {
-            use homearm_scene::perceived::with_perceived_objects;
+            use homearm_scene::perceived::{planning_scene, with_perceived_objects};
             Some((
-                with_perceived_objects(&self.scene, e, true)?,
+                planning_scene(&self.scene, e)?,
                 with_perceived_objects(&self.scene, e, false)?,
             ))
         });
@@ -394,7 +395,7 @@ mod tests {
     /// wing plans), and kept at full height where the arm neither starts nor ends.
     #[test]
     fn unseen_columns_are_lowered_where_the_arm_starts_or_ends() {
-        use homearm_scene::perceived::{UNSEEN_HEIGHT_M, with_perceived_objects};
+        use homearm_scene::perceived::{UNSEEN_HEIGHT_M, planning_scene, with_perceived_objects};
         let robot = Robot::from_settings(&config("robot.toml")).unwrap();
         let settings = PlannerSettings::load(&config("planner.toml")).unwrap();
         let scene = Scene::load(&config("scenes/kitchen_table.toml")).unwrap();
@@ -405,7 +406,7 @@ mod tests {
         e.view = robot_view(&robot);
         let hang = robot.named_config("right_arm", "hang").unwrap().to_vec();
         let wing = robot.named_config("right_arm", "wing").unwrap().to_vec();
-        let grown = with_perceived_objects(&scene, &e, true).unwrap();
+        let grown = planning_scene(&scene, &e).unwrap();
         let seen = with_perceived_objects(&scene, &e, false).unwrap();
         let p = m.planner(Group::RightArm).unwrap();
         let full = Scene {

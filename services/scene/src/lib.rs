@@ -12,7 +12,7 @@ pub mod show;
 
 use std::path::Path;
 
-use nalgebra::{Isometry3, Point2, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Isometry3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -182,6 +182,17 @@ pub const ROBOT_BASE_RADIUS_M: f64 = 0.25;
 
 fn yaw(deg: f64) -> UnitQuaternion<f64> {
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians())
+}
+
+impl Surface {
+    /// The surface's own frame in the scene frame: on the floor under its footprint's centre,
+    /// yawed.
+    fn world_from_surface(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(self.center[0], self.center[1], 0.0),
+            yaw(self.yaw_deg),
+        )
+    }
 }
 
 /// A 2D footprint for overlap tests.

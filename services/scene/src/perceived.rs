@@ -1,11 +1,11 @@
 //! The scene as perception sees it, for the services that plan in it (grasp/IK, the planner
 //! pool): the static geometry of a scene file (table slabs, walls) with its objects replaced by
-//! the estimate's, under their track ids; for collision worlds, the parts of the tables the
-//! camera did not see are assumed occupied.
+//! the estimate's, under their track ids; for the planners, the parts of the tables the camera
+//! did not see are assumed occupied.
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::{BoxShape, ObjectKind, PlacedObject, Scene, SurfaceKind, yaw};
+use crate::{BoxShape, ObjectKind, PlacedObject, Scene, SurfaceKind};
 use homearm_ipc_types::Payload as _;
 use homearm_ipc_types::perception::{
     CameraView, OBJECT_TOO_CLOSE, ObjectKind as WireKind, SceneEstimate, SceneStatus,
@@ -21,12 +21,19 @@ pub const UNSEEN_HEIGHT_M: f64 = 0.3;
 /// A table's top is divided into cells about this wide to tell what the camera saw.
 pub const UNSEEN_CELL_M: f64 = 0.03;
 
+/// A pose from a wire position and quaternion (x, y, z, w).
+fn pose(position: &[f64; 3], quat_xyzw: &[f64; 4]) -> Isometry3<f64> {
+    let q = quat_xyzw;
+    Isometry3::from_parts(
+        Translation3::from(Vector3::from(*position)),
+        UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])),
+    )
+}
+
 /// `base` with its objects replaced by those of `est`; `None` unless the estimate is usable
-/// (status `Ok`). With `conservative` (for collision worlds; not for grasping, which needs the
-/// seen size), objects flagged as cut are [`CUT_EXTRA_HEIGHT_M`] taller and the tables' unseen
-/// parts are columns ([`unseen_columns`]).
-pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, conservative: bool) -> Option<Scene> {
-    let grow_cut = conservative;
+/// (status `Ok`). With `grow_cut` (for collision worlds; not for grasping, which needs the seen
+/// size), objects flagged as cut are [`CUT_EXTRA_HEIGHT_M`] taller.
+pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, grow_cut: bool) -> Option<Scene> {
     if est.status != SceneStatus::Ok as u32 {
         return None;
     }
@@ -34,10 +41,8 @@ pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, conservative: b
     let objects = est.objects[..n]
         .iter()
         .map(|o| {
-            let q = o.quat;
-            let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]));
-            let mut pose =
-                Isometry3::from_parts(Translation3::from(nalgebra::Vector3::from(o.position)), rot);
+            let mut pose = pose(&o.position, &o.quat);
+            let rot = pose.rotation;
             let cylinder = o.kind == WireKind::Cylinder as u32;
             let mut dims = if cylinder {
                 [o.dimensions[0], o.dimensions[1], 0.0]
@@ -67,16 +72,20 @@ pub fn with_perceived_objects(base: &Scene, est: &SceneEstimate, conservative: b
             }
         })
         .collect();
-    let unseen = if conservative {
-        unseen_columns(base, &est.view)
-    } else {
-        Vec::new()
-    };
     Some(Scene {
         objects,
-        unseen,
         ..base.clone()
     })
+}
+
+/// The world the planner pool plans in for `est`: its objects with cut ones grown, and the
+/// tables' unseen parts as columns ([`unseen_columns`]); `None` unless the estimate is usable.
+/// (grasp-ik checks its goals without the columns: an arm reaching anything near the image's
+/// edge stands in them at the grasp, and the planners lower them around their goals.)
+pub fn planning_scene(base: &Scene, est: &SceneEstimate) -> Option<Scene> {
+    let mut scene = with_perceived_objects(base, est, true)?;
+    scene.unseen = unseen_columns(base, &est.view);
+    Some(scene)
 }
 
 /// The view of an R200-like camera (640 x 480, 59 x 46 degrees, the sim's default) at
@@ -113,12 +122,7 @@ pub fn unseen_columns(base: &Scene, view: &CameraView) -> Vec<(String, BoxShape)
     if view.width == 0 {
         return Vec::new();
     }
-    let q = view.base_from_camera_quat;
-    let base_from_camera = Isometry3::from_parts(
-        Translation3::from(Vector3::from(view.base_from_camera_position)),
-        UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])),
-    );
-    let camera_from_base = base_from_camera.inverse();
+    let camera_from_base = pose(&view.base_from_camera_position, &view.base_from_camera_quat).inverse();
     let base_from_world = base.world_from_base.inverse();
     let tops = base
         .file
@@ -127,11 +131,8 @@ pub fn unseen_columns(base: &Scene, view: &CameraView) -> Vec<(String, BoxShape)
         .filter(|s| matches!(s.kind, SurfaceKind::Table | SurfaceKind::Counter));
     let mut out = Vec::new();
     for s in tops {
-        let base_from_top = base_from_world
-            * Isometry3::from_parts(
-                Translation3::new(s.center[0], s.center[1], s.height),
-                yaw(s.yaw_deg),
-            );
+        let base_from_top =
+            base_from_world * s.world_from_surface() * Isometry3::translation(0.0, 0.0, s.height);
         let n = s.size.map(|l| ((l / UNSEEN_CELL_M).ceil() as usize).max(1));
         let step = [s.size[0] / n[0] as f64, s.size[1] / n[1] as f64];
         // The centre of cells [i0, i1) x [j0, j1) on the top, in the top's frame.
@@ -238,10 +239,9 @@ mod tests {
 
     /// Our robot's camera as it looks at a table (waist upright, neck at 0.75 rad).
     fn robot_view() -> CameraView {
-        let q = [0.64839, -0.64839, 0.28212, -0.28212];
-        r200_view(&Isometry3::from_parts(
-            Translation3::new(0.1136, 0.0, 1.1899),
-            UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])),
+        r200_view(&pose(
+            &[0.1136, 0.0, 1.1899],
+            &[0.64839, -0.64839, 0.28212, -0.28212],
         ))
     }
 
@@ -317,22 +317,25 @@ mod tests {
     }
 
     #[test]
-    fn unseen_columns_only_in_collision_worlds() {
+    fn unseen_columns_only_in_the_planners_world() {
         let base = kitchen_table();
         let mut est = SceneEstimate::boxed_zeroed();
         est.view = robot_view();
-        assert!(
-            !with_perceived_objects(&base, &est, true)
-                .unwrap()
-                .unseen
-                .is_empty()
+        let planning = planning_scene(&base, &est).unwrap();
+        assert!(!planning.unseen.is_empty());
+        assert_eq!(
+            planning.objects,
+            with_perceived_objects(&base, &est, true).unwrap().objects
         );
-        assert!(
-            with_perceived_objects(&base, &est, false)
-                .unwrap()
-                .unseen
-                .is_empty()
-        );
+        for grow_cut in [true, false] {
+            assert!(
+                with_perceived_objects(&base, &est, grow_cut)
+                    .unwrap()
+                    .unseen
+                    .is_empty(),
+                "grasp-ik's worlds have none"
+            );
+        }
         assert!(base.unseen.is_empty(), "a scene file sees everything");
     }
 

@@ -167,8 +167,7 @@ fn check_surface(
 /// block, a shelf's side panels and boards, a wall.
 fn surface_boxes(s: &Surface, base_from_world: &Isometry3<f64>, boxes: &mut Vec<(String, BoxShape)>) {
     let half = Vector2::new(s.size[0] / 2.0, s.size[1] / 2.0);
-    let world_from_surface =
-        Isometry3::from_parts(Translation3::new(s.center[0], s.center[1], 0.0), yaw(s.yaw_deg));
+    let world_from_surface = s.world_from_surface();
     let mut add = |x: f64, y: f64, z: f64, hx: f64, hy: f64, hz: f64| {
         let pose = base_from_world * world_from_surface * Isometry3::translation(x, y, z);
         boxes.push((
