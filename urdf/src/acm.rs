@@ -23,6 +23,8 @@ pub enum AllowedReason {
     Always,
     /// Declared by the robot's SRDF (`disable_collisions`).
     Declared,
+    /// An object held in a hand, and a link of the hand holding it.
+    Holding,
 }
 
 /// Options of [`AllowedCollisionMatrix::compute`].
@@ -198,6 +200,47 @@ impl AllowedCollisionMatrix {
         };
         m.rebuild_index().expect("pairs name links of the model");
         m
+    }
+
+    /// The matrix for `model`, this one's model with links added after its own (a held object:
+    /// [`RobotModel::with_fixed_link`]): the same pairs, and `extra` (link indices of `model`)
+    /// allowed for [`AllowedReason::Holding`].
+    pub fn extended(&self, model: &RobotModel, extra: &[(usize, usize)]) -> Result<Self, ModelError> {
+        let n = self.links.len();
+        if model.links.len() < n
+            || model.links[..n]
+                .iter()
+                .zip(&self.links)
+                .any(|(l, name)| &l.name != name)
+        {
+            return Err(ModelError::lookup(format!(
+                "robot '{}' does not extend the model the allowed-collision matrix is for",
+                model.name
+            )));
+        }
+        let name = |i: usize| {
+            model
+                .links
+                .get(i)
+                .map(|l| l.name.clone())
+                .ok_or_else(|| ModelError::lookup(format!("robot '{}' has no link {i}", model.name)))
+        };
+        let mut pairs = self.pairs.clone();
+        for &(a, b) in extra {
+            pairs.push(AllowedPair {
+                a: name(a)?,
+                b: name(b)?,
+                reason: AllowedReason::Holding,
+            });
+        }
+        let mut m = Self {
+            fingerprint: self.fingerprint,
+            links: model.links.iter().map(|l| l.name.clone()).collect(),
+            pairs,
+            allowed: Vec::new(),
+        };
+        m.rebuild_index()?;
+        Ok(m)
     }
 
     fn rebuild_index(&mut self) -> Result<(), ModelError> {

@@ -166,6 +166,61 @@ impl RobotModel {
         self.joint_by_name.get(name).copied()
     }
 
+    /// This model with one more link, `name`, fixed to link `parent` at `parent_from_link` and
+    /// carrying `collision`: an object held in a hand, moving with it. Its index is the old
+    /// link count (no other link or joint index changes, so chains and configurations stay
+    /// valid); it has no mass.
+    pub fn with_fixed_link(
+        &self,
+        parent: usize,
+        name: &str,
+        parent_from_link: Pose,
+        collision: Vec<CollisionShape>,
+    ) -> Result<Self, ModelError> {
+        if parent >= self.links.len() {
+            return Err(ModelError::lookup(format!(
+                "robot '{}' has no link {parent} to fix '{name}' to",
+                self.name
+            )));
+        }
+        if self.link_by_name.contains_key(name) || self.joint_by_name.contains_key(name) {
+            return Err(ModelError::lookup(format!(
+                "robot '{}' already has a link or joint '{name}'",
+                self.name
+            )));
+        }
+        let mut m = self.clone();
+        let (link, joint) = (m.links.len(), m.joints.len());
+        m.joints.push(Joint {
+            name: name.to_string(),
+            kind: JointKind::Fixed,
+            parent,
+            child: link,
+            parent_from_joint: parent_from_link,
+            axis: Vector3::z_axis(),
+            limits: Limits {
+                lower: 0.0,
+                upper: 0.0,
+                velocity: 0.0,
+                effort: 0.0,
+            },
+            mimic: None,
+            variable: None,
+        });
+        m.links[parent].child_joints.push(joint);
+        m.links.push(Link {
+            name: name.to_string(),
+            parent_joint: Some(joint),
+            child_joints: Vec::new(),
+            collision,
+            mass: 0.0,
+            com: Vector3::zeros(),
+        });
+        m.link_by_name.insert(name.to_string(), link);
+        m.joint_by_name.insert(name.to_string(), joint);
+        Ok(m)
+    }
+
     /// Looks a link up by name, with an error listing what exists.
     pub fn require_link(&self, name: &str) -> Result<usize, ModelError> {
         self.link_index(name).ok_or_else(|| {

@@ -416,3 +416,71 @@ fn gravity_torques_match_the_virtual_work_of_the_potential_energy() {
     let j1 = m.joints[arm.joints[0]].variable.unwrap();
     assert!(tau[j1].abs() > 8.0 && tau[j1].abs() < 15.0, "{}", tau[j1]);
 }
+
+/// A held object as a link fixed to the tool: the model's old indices stay, forward kinematics
+/// carries it with the tool, and the extended matrix keeps the old pairs and allows the given
+/// ones; a duplicate name, an unknown parent and a matrix of another model are errors.
+#[test]
+fn a_fixed_link_moves_with_its_parent_and_extends_the_matrix() {
+    use homearm_urdf::{CollisionShape, Pose};
+    let robot = ours();
+    let m = &robot.model;
+    let tool = m.require_link("right_tool_link").unwrap();
+    let offset = Pose::translation(0.0, 0.0, 0.05);
+    let shape = CollisionShape::new(
+        Pose::identity(),
+        Geometry::Cylinder {
+            radius: 0.03,
+            half_length: 0.06,
+        },
+    )
+    .unwrap();
+    let held = m
+        .with_fixed_link(tool, "held_object", offset, vec![shape.clone()])
+        .unwrap();
+    assert_eq!(held.links.len(), m.links.len() + 1);
+    assert_eq!(held.dof(), m.dof());
+    let h = held.require_link("held_object").unwrap();
+    assert_eq!(h, m.links.len());
+    for (a, b) in m.links.iter().zip(&held.links) {
+        assert_eq!(a.name, b.name);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let q: Vec<f64> = m.variable_limits().iter().map(|l| l.sample(&mut rng)).collect();
+    let (old, new) = (m.link_poses(&q), held.link_poses(&q));
+    for (a, b) in old.iter().zip(&new) {
+        assert_relative_eq!(a.translation.vector, b.translation.vector, epsilon = FK_TOL);
+    }
+    let expected = old[tool] * offset;
+    assert_relative_eq!(
+        new[h].translation.vector,
+        expected.translation.vector,
+        epsilon = FK_TOL
+    );
+    assert!(
+        m.with_fixed_link(tool, "right_tool_link", offset, vec![])
+            .is_err()
+    );
+    assert!(m.with_fixed_link(m.links.len(), "x", offset, vec![]).is_err());
+
+    let acm = AllowedCollisionMatrix::compute(
+        m,
+        &AcmOptions {
+            samples: 200,
+            seed: 1,
+        },
+    );
+    let finger = m.require_link("right_finger_a_distal_link").unwrap();
+    let forearm = m.require_link("right_forearm_link").unwrap();
+    let ext = acm.extended(&held, &[(h, finger)]).unwrap();
+    for a in 0..m.links.len() {
+        for b in 0..m.links.len() {
+            assert_eq!(ext.is_allowed(a, b), acm.is_allowed(a, b));
+        }
+    }
+    assert!(ext.is_allowed(h, finger) && ext.is_allowed(finger, h));
+    assert!(!ext.is_allowed(h, forearm));
+    assert!(ext.pairs.iter().any(|p| p.reason == AllowedReason::Holding));
+    assert!(acm.extended(&panda().model, &[]).is_err(), "another robot");
+    assert!(acm.extended(&held, &[(h, h + 1)]).is_err(), "no such link");
+}
