@@ -32,10 +32,43 @@ pub const LATEST_SCENE: u64 = 0;
 /// `scene_seq`: plan among the objects of the member's scene file.
 pub const SCENE_FILE: u64 = u64::MAX;
 
+/// What the planned group's hand holds: nothing, a cylinder or a box.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeldKind {
+    None = 0,
+    Cylinder = 1,
+    Box = 2,
+}
+
+impl HeldKind {
+    pub const MAX: u32 = 2;
+}
+
+/// An object in the planned group's hand: while held it moves with the hand and is planned as
+/// part of the robot (against the world and the robot's other links; not the hand's).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("homearm::HeldObject::v1")]
+pub struct HeldObject {
+    /// A [`HeldKind`] code.
+    pub kind: u32,
+    /// The object's id in the scene the request plans in, left out of the world while held
+    /// ([`crate::perception::NO_OBJECT`]: it is not there).
+    pub object_id: u32,
+    /// Cylinder: radius, height, 0 (perception's convention; its axis the object frame's z);
+    /// box: full extents along x, y, z. Metres, positive.
+    pub dimensions: [f64; 3],
+    /// The object's centre in the frame of the group's tip link (the tool), metres.
+    pub tip_from_object_position: [f64; 3],
+    /// Its orientation there (x, y, z, w).
+    pub tip_from_object_quat: crate::wire::Quat,
+}
+
 /// Plan from `start` to the first reachable of the ranked `goals` before the deadline.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::PlanRequest::v3")]
+#[type_name("homearm::PlanRequest::v4")]
 pub struct PlanRequest {
     pub header: Header,
     pub request_id: u64,
@@ -62,9 +95,11 @@ pub struct PlanRequest {
     /// The whole robot's configuration (model joint order) around the planned group, whose own
     /// joints `start` overrides: where the other arm, the waist and the neck are.
     pub robot: [f64; crate::sim::MAX_JOINTS],
+    /// What the group's hand holds (kind [`HeldKind::None`]: nothing).
+    pub held: HeldObject,
 }
 
-payload!(PlanRequest, "homearm::PlanRequest::v3", |s, c| {
+payload!(PlanRequest, "homearm::PlanRequest::v4", |s, c| {
     c.code("group", s.group, crate::command::Group::MAX)?;
     c.code("planner", s.planner, PlannerKind::MAX)?;
     let j = c.len("n_joints", s.n_joints, MAX_GOAL_JOINTS)?;
@@ -74,6 +109,20 @@ payload!(PlanRequest, "homearm::PlanRequest::v3", |s, c| {
     c.finite("robot", &s.robot[..r])?;
     for (i, g) in s.goals[..n].iter().enumerate() {
         c.finite(&format!("goals[{i}]"), &g[..j])?;
+    }
+    let h = &s.held;
+    c.code("held.kind", h.kind, HeldKind::MAX)?;
+    if h.kind != HeldKind::None as u32 {
+        c.finite("held.dimensions", &h.dimensions)?;
+        let used = if h.kind == HeldKind::Cylinder as u32 { 2 } else { 3 };
+        if h.dimensions[..used].iter().any(|d| *d <= 0.0) {
+            return Err(c.err(
+                "held.dimensions",
+                "a cylinder's radius and height, a box's three extents, must be > 0",
+            ));
+        }
+        c.finite("held.tip_from_object_position", &h.tip_from_object_position)?;
+        c.unit_quat("held.tip_from_object_quat", &h.tip_from_object_quat)?;
     }
     Ok(())
 });

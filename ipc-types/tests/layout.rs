@@ -236,7 +236,7 @@ fn grasp_and_plan_payloads() {
     );
     let _ = layout!(
         PlanRequest,
-        "homearm::PlanRequest::v3",
+        "homearm::PlanRequest::v4",
         8,
         [
             Header,
@@ -251,8 +251,15 @@ fn grasp_and_plan_payloads() {
             u32,
             u32,
             u32,
-            [f64; 32]
+            [f64; 32],
+            HeldObject
         ]
+    );
+    let _ = layout!(
+        HeldObject,
+        "homearm::HeldObject::v1",
+        8,
+        [u32, u32, [f64; 3], [f64; 3], [f64; 4]]
     );
     let _ = layout!(
         PlanResult,

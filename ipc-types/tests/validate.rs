@@ -155,3 +155,28 @@ fn service_names_live_under_the_prefix() {
     assert!(ServiceNames::valid_prefix("homearm-test_3"));
     assert!(!ServiceNames::valid_prefix("a/b") && !ServiceNames::valid_prefix(""));
 }
+
+#[test]
+fn a_held_object_needs_a_kind_positive_sizes_and_a_rigid_pose() {
+    let mut r = PlanRequest::boxed_zeroed();
+    assert!(r.validate().is_ok(), "zeroed: nothing held");
+    r.held.dimensions[0] = f64::NAN;
+    assert!(r.validate().is_ok(), "nothing held: its fields are not looked at");
+    r.held.kind = HeldKind::Cylinder as u32;
+    assert_eq!(field_of(&*r), "held.dimensions[0]");
+    r.held.dimensions = [0.03, -0.12, 0.0];
+    assert_eq!(field_of(&*r), "held.dimensions");
+    r.held.dimensions = [0.03, 0.12, 0.0];
+    assert_eq!(field_of(&*r), "held.tip_from_object_quat");
+    r.held.tip_from_object_quat = [0.0, 0.0, 0.0, 1.0];
+    assert!(r.validate().is_ok(), "a cylinder's third size is unused");
+    r.held.kind = HeldKind::Box as u32;
+    assert_eq!(field_of(&*r), "held.dimensions");
+    r.held.dimensions[2] = 0.05;
+    assert!(r.validate().is_ok());
+    r.held.tip_from_object_position[1] = f64::INFINITY;
+    assert_eq!(field_of(&*r), "held.tip_from_object_position[1]");
+    r.held.tip_from_object_position[1] = 0.0;
+    r.held.kind = 3;
+    assert_eq!(field_of(&*r), "held.kind");
+}

@@ -6,6 +6,7 @@
 
 pub mod banded;
 pub mod birrt;
+pub mod held;
 pub mod learn;
 pub mod member;
 pub mod plan;

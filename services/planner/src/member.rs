@@ -7,13 +7,14 @@ use std::time::Duration;
 use homearm_collision::CollisionWorld;
 use homearm_ipc_types::command::Group;
 use homearm_ipc_types::perception::SceneEstimate;
-use homearm_ipc_types::plan::{PlanRequest, PlanResult, SCENE_FILE};
+use homearm_ipc_types::plan::{HeldObject, PlanRequest, PlanResult, SCENE_FILE};
 use homearm_ipc_types::replay::{ReplayError, ReplayMessage, ReplayService};
 use homearm_ipc_types::{Header, Payload, Source};
 use homearm_scene::Scene;
 use homearm_scene::perceived::Estimates;
 use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
 
+use crate::held::{HELD_LINK, Held, holding, without_held};
 use crate::plan::{Method, Planner, PlannerError};
 use crate::settings::PlannerSettings;
 use crate::termination::Termination;
@@ -35,6 +36,9 @@ pub struct PoolMember {
     /// the neck at the table.
     q_default: Vec<f64>,
     planners: BTreeMap<u32, Planner>,
+    /// The planner of the last request with a held object: its group, the held object's wire
+    /// fields (Debug: exact), and the planner with the object fixed to the hand.
+    holding: Option<(u32, String, Planner)>,
     seq: u64,
 }
 
@@ -72,6 +76,7 @@ impl PoolMember {
             seed_index,
             q_default,
             planners: BTreeMap::new(),
+            holding: None,
             seq: 0,
         };
         m.planner(Group::RightArm)?;
@@ -92,6 +97,32 @@ impl PoolMember {
         Ok(self.planners.get_mut(&(group as u32)).expect("inserted"))
     }
 
+    /// The planner for `group` with `held` in its hand (`None`: the group's own planner).
+    fn planner_holding(
+        &mut self,
+        group: Group,
+        held: Option<(&Held, &HeldObject)>,
+    ) -> Result<&mut Planner, PlannerError> {
+        let Some((held, wire)) = held else {
+            return self.planner(group);
+        };
+        let key = format!("{wire:?}");
+        let cached = matches!(&self.holding, Some((g, k, _)) if *g == group as u32 && *k == key);
+        if !cached {
+            let (robot, acm) = holding(&self.robot, &self.acm, group.name(), held)?;
+            let p = Planner::new(
+                &robot,
+                &acm,
+                group.name(),
+                CollisionWorld::from_scene(&self.scene, None),
+                &self.q_default,
+                self.settings.clone(),
+            )?;
+            self.holding = Some((group as u32, key, p));
+        }
+        Ok(&mut self.holding.as_mut().expect("set").2)
+    }
+
     /// The planner codes this member answers, as its heartbeats announce them.
     pub fn answers_mask(&self) -> u32 {
         wire::answers_mask(&self.method, &self.settings)
@@ -105,6 +136,7 @@ impl PoolMember {
         self.seq = 0;
         self.estimates.clear();
         self.planners.clear();
+        self.holding = None;
         if let Some(e) = latest {
             self.observe_scene(e);
         }
@@ -153,16 +185,27 @@ impl PoolMember {
             ))
         });
         let file_scene = self.scene.clone();
-        let p = self.planner(group)?;
+        let held = Held::from_wire(&r.held);
+        let p = self.planner_holding(group, held.as_ref().map(|h| (h, &r.held)))?;
         let (start, goals) = wire::request_states(r);
         let mut q_base = q_default;
         if start.len() == p.checker.chain.dof() {
             p.checker.chain.scatter(&start, &mut q_base);
         }
         p.set_base(&q_base);
+        // A held object is left out of the world where it is at the start (in the hand).
+        let held_at_start = held
+            .as_ref()
+            .and_then(|h| Some((h, p.link_pose_at(&start, HELD_LINK)?)));
+        let strip = |mut s: Scene| {
+            if let Some((h, pose)) = &held_at_start {
+                without_held(&mut s, h, pose);
+            }
+            s
+        };
         let scene = match perceived {
-            Some((grown, seen)) => p.ungrow_around(&start, &goals, &grown, &seen),
-            None => file_scene,
+            Some((grown, seen)) => p.ungrow_around(&start, &goals, &strip(grown), &strip(seen)),
+            None => strip(file_scene),
         };
         // The target is in the world too: the open hand must not touch it before the grasp
         // (grasp-ik's goals keep clear of it).
@@ -334,6 +377,31 @@ mod tests {
             outcome(&mut m, &r),
             homearm_ipc_types::plan::PlanOutcome::GoalInCollision as u32
         );
+        let _ = std::fs::remove_dir_all(cache);
+    }
+
+    /// A request's held object is planned with: hang to wing succeeds with nothing held and
+    /// with a small box in the hand; a held board 1.2 m long is in collision where it hangs.
+    /// The member keeps one holding planner, made anew when the held object changes.
+    #[test]
+    fn requests_plan_with_the_held_object() {
+        use homearm_ipc_types::plan::HeldKind;
+        let robot = Robot::from_settings(&config("robot.toml")).unwrap();
+        let settings = PlannerSettings::load(&config("planner.toml")).unwrap();
+        let scene = Scene::load(&config("scenes/kitchen_table.toml")).unwrap();
+        let cache = std::env::temp_dir().join(format!("homearm-member-held-{}", std::process::id()));
+        let mut m = PoolMember::new(robot, settings, scene, "straight", &cache).unwrap();
+        let mut r = request(&m, None);
+        let mut outcome = |r: &PlanRequest| m.answer(r, 0).unwrap().expect("answers").outcome;
+        assert_eq!(outcome(&r), PlanOutcome::Success as u32);
+        r.held.kind = HeldKind::Box as u32;
+        r.held.object_id = homearm_ipc_types::perception::NO_OBJECT;
+        r.held.tip_from_object_quat = [0.0, 0.0, 0.0, 1.0];
+        r.held.dimensions = [0.04, 0.04, 0.04];
+        assert!(r.validate().is_ok());
+        assert_eq!(outcome(&r), PlanOutcome::Success as u32);
+        r.held.dimensions = [1.2, 0.04, 0.04];
+        assert_eq!(outcome(&r), PlanOutcome::StartInCollision as u32);
         let _ = std::fs::remove_dir_all(cache);
     }
 

@@ -237,6 +237,9 @@ pub enum PlannerError {
     /// A pool member asked to run a seed the settings do not have.
     #[error("--seed '{given}': accepted birrt, {accepted}")]
     UnknownSeed { given: String, accepted: String },
+    /// A held object that cannot be planned with.
+    #[error("held object: {0}")]
+    Held(String),
 }
 
 impl Planner {
@@ -318,6 +321,18 @@ impl Planner {
     /// Holds the joints outside the group at `q_base` (model variables) from now on.
     pub fn set_base(&mut self, q_base: &[f64]) {
         self.checker.set_base(q_base);
+    }
+
+    /// Where link `name` is with the group at `q` (the rest of the robot as last set); `None`
+    /// for a link the model lacks or a `q` of the wrong length.
+    pub fn link_pose_at(&self, q: &[f64], name: &str) -> Option<homearm_urdf::Pose> {
+        let link = self.checker.model.link_index(name)?;
+        if q.len() != self.checker.chain.dof() {
+            return None;
+        }
+        let mut ws = self.checker.workspace();
+        self.checker.set_configuration(q, &mut ws);
+        Some(ws.poses[link])
     }
 
     /// `grown` (a perceived scene whose cut objects were assumed taller than `seen` shows them,

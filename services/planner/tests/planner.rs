@@ -527,3 +527,92 @@ fn the_arm_with_the_waist_plans_with_every_seed() {
         );
     }
 }
+
+/// The smallest clearance from the world over `traj` (each segment in 20 steps) for `p`'s
+/// checker.
+fn world_clearance_along(p: &Planner, traj: &[Vec<f64>]) -> f64 {
+    let mut ws = p.checker.workspace();
+    let mut least = f64::INFINITY;
+    for w in traj.windows(2) {
+        for k in 0..=20 {
+            let f = k as f64 / 20.0;
+            let q: Vec<f64> = w[0].iter().zip(&w[1]).map(|(a, b)| a + (b - a) * f).collect();
+            p.checker.set_configuration(&q, &mut ws);
+            least = least.min(p.checker.clearances(&ws, 1.0).world_m);
+        }
+    }
+    least
+}
+
+/// A carry whose straight motion would sweep the held bottle (hanging 12 cm under the tool)
+/// through a block the arm itself passes over: planned with the bottle in the hand, the path
+/// keeps the bottle clear of it; planned without, the same request takes a path on which the
+/// bottle hits it.
+#[test]
+fn a_carry_plans_the_held_object_around_a_second_one() {
+    use homearm_planner::held::{HELD_LINK, Held, holding};
+    use homearm_urdf::{Geometry, Pose};
+    let r = robot();
+    // The second joint swings the hand sideways at about 0.85 m: y -0.40 to -0.17 m.
+    let turned = |d: f64| {
+        let mut q = natural(&r);
+        q[1] += d;
+        q
+    };
+    let (start, goal) = (turned(0.45), turned(-0.1));
+    let probe = planner(&r, CollisionWorld::default(), PlannerSettings::default());
+    let tip = |q: &[f64]| probe.link_pose_at(q, "right_tool_link").unwrap();
+    let at_start = tip(&start);
+    // Upright in the world, its centre at the tool.
+    let upright = Pose::from_parts(at_start.translation, nalgebra::Rotation3::identity());
+    let held = Held {
+        geometry: Geometry::Cylinder {
+            radius: 0.03,
+            half_length: 0.12,
+        },
+        tip_from_object: at_start.inverse() * upright,
+        object_id: homearm_ipc_types::perception::NO_OBJECT,
+    };
+    // A block under the tool halfway, its top 8 cm below it: in the bottle's way, not the hand's.
+    let mid = tip(&turned(0.175)).translation.vector;
+    let mut world = CollisionWorld::default();
+    world.add_box(
+        "block".into(),
+        &Isometry3::translation(mid.x, mid.y, mid.z - 0.13),
+        Vector3::new(0.04, 0.04, 0.05),
+    );
+    let (robot_h, acm_h) = holding(&r, &acm(&r), GROUP, &held).unwrap();
+    let with = Planner::new(
+        &robot_h,
+        &acm_h,
+        GROUP,
+        world.clone(),
+        &q_base(&r),
+        PlannerSettings::default(),
+    )
+    .unwrap();
+    let without = planner(&r, world, PlannerSettings::default());
+    let term = || Termination::after(Duration::from_secs(5));
+    let method = Method::TrajOpt {
+        seed: "straight".into(),
+    };
+    let bare = without.plan(&start, std::slice::from_ref(&goal), &method, &term());
+    assert_eq!(bare.outcome, Outcome::Success, "{}", bare.detail);
+    let bare_q = bare.trajectory.unwrap().q;
+    assert!(
+        world_clearance_along(&without, &bare_q) > 0.0,
+        "the arm alone passes the block"
+    );
+    assert!(
+        world_clearance_along(&with, &bare_q) < 0.0,
+        "that path sweeps the bottle through it"
+    );
+    let carried = with.plan(&start, std::slice::from_ref(&goal), &method, &term());
+    assert_eq!(carried.outcome, Outcome::Success, "{}", carried.detail);
+    let q = carried.trajectory.unwrap().q;
+    assert!(world_clearance_along(&with, &q) > 0.0, "the bottle kept clear");
+    // The bottle stays where the hand holds it.
+    let bottle = with.link_pose_at(q.last().unwrap(), HELD_LINK).unwrap();
+    let expected = tip(q.last().unwrap()) * held.tip_from_object;
+    assert!((bottle.translation.vector - expected.translation.vector).norm() < 1e-12);
+}
