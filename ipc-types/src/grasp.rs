@@ -38,7 +38,7 @@ impl GoalChoice {
 /// Ask grasp/IK for ranked goal configurations.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("homearm::GraspRequest::v4")]
+#[type_name("homearm::GraspRequest::v5")]
 pub struct GraspRequest {
     pub header: Header,
     pub request_id: u64,
@@ -68,6 +68,9 @@ pub struct GraspRequest {
     /// The robot's configuration (model joint order) the asker saw: what the goals are solved
     /// from and checked with (the other arm, the neck), so live and replay answer the same.
     pub robot: [f64; crate::sim::MAX_JOINTS],
+    /// What the arm's hand holds, checked with the goals as part of the robot (kind
+    /// [`crate::plan::HeldKind::None`]: nothing).
+    pub held: crate::plan::HeldObject,
 }
 
 /// Capacity of the ranked goal list.
@@ -75,7 +78,7 @@ pub const MAX_IK_GOALS: usize = 16;
 /// Capacity of joints in a goal configuration.
 pub const MAX_GOAL_JOINTS: usize = 8;
 
-payload!(GraspRequest, "homearm::GraspRequest::v4", |s, c| {
+payload!(GraspRequest, "homearm::GraspRequest::v5", |s, c| {
     c.code("target_kind", s.target_kind, TargetKind::MAX)?;
     c.code("arm", s.arm, crate::sim::Arm::MAX)?;
     c.code("goal_choice", s.goal_choice, GoalChoice::MAX)?;
@@ -87,7 +90,7 @@ payload!(GraspRequest, "homearm::GraspRequest::v4", |s, c| {
     if s.target_kind == TargetKind::Pose as u32 {
         c.unit_quat("target_quat", &s.target_quat)?;
     }
-    Ok(())
+    s.held.check(&c)
 });
 
 /// Outcome of a grasp request.

@@ -65,6 +65,31 @@ pub struct HeldObject {
     pub tip_from_object_quat: crate::wire::Quat,
 }
 
+impl HeldObject {
+    /// Its fields as part of a payload's validation (the field names `held.*`): nothing is
+    /// looked at when nothing is held.
+    pub(crate) fn check(&self, c: &crate::wire::Check) -> Result<(), crate::wire::ValidationError> {
+        c.code("held.kind", self.kind, HeldKind::MAX)?;
+        if self.kind == HeldKind::None as u32 {
+            return Ok(());
+        }
+        c.finite("held.dimensions", &self.dimensions)?;
+        let used = if self.kind == HeldKind::Cylinder as u32 {
+            2
+        } else {
+            3
+        };
+        if self.dimensions[..used].iter().any(|d| *d <= 0.0) {
+            return Err(c.err(
+                "held.dimensions",
+                "a cylinder's radius and height, a box's three extents, must be > 0",
+            ));
+        }
+        c.finite("held.tip_from_object_position", &self.tip_from_object_position)?;
+        c.unit_quat("held.tip_from_object_quat", &self.tip_from_object_quat)
+    }
+}
+
 /// Plan from `start` to the first reachable of the ranked `goals` before the deadline.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -110,21 +135,7 @@ payload!(PlanRequest, "homearm::PlanRequest::v4", |s, c| {
     for (i, g) in s.goals[..n].iter().enumerate() {
         c.finite(&format!("goals[{i}]"), &g[..j])?;
     }
-    let h = &s.held;
-    c.code("held.kind", h.kind, HeldKind::MAX)?;
-    if h.kind != HeldKind::None as u32 {
-        c.finite("held.dimensions", &h.dimensions)?;
-        let used = if h.kind == HeldKind::Cylinder as u32 { 2 } else { 3 };
-        if h.dimensions[..used].iter().any(|d| *d <= 0.0) {
-            return Err(c.err(
-                "held.dimensions",
-                "a cylinder's radius and height, a box's three extents, must be > 0",
-            ));
-        }
-        c.finite("held.tip_from_object_position", &h.tip_from_object_position)?;
-        c.unit_quat("held.tip_from_object_quat", &h.tip_from_object_quat)?;
-    }
-    Ok(())
+    s.held.check(&c)
 });
 
 /// What a planning attempt ended with.

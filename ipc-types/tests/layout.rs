@@ -209,7 +209,7 @@ fn perception_payloads() {
 fn grasp_and_plan_payloads() {
     let _ = layout!(
         GraspRequest,
-        "homearm::GraspRequest::v4",
+        "homearm::GraspRequest::v5",
         8,
         [
             Header,
@@ -225,7 +225,8 @@ fn grasp_and_plan_payloads() {
             u64,
             u32,
             u32,
-            [f64; homearm_ipc_types::sim::MAX_JOINTS]
+            [f64; homearm_ipc_types::sim::MAX_JOINTS],
+            HeldObject
         ]
     );
     let _ = layout!(

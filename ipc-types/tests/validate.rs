@@ -179,4 +179,13 @@ fn a_held_object_needs_a_kind_positive_sizes_and_a_rigid_pose() {
     r.held.tip_from_object_position[1] = 0.0;
     r.held.kind = 3;
     assert_eq!(field_of(&*r), "held.kind");
+    // Grasp requests carry one too, checked the same way.
+    let mut g = GraspRequest::boxed_zeroed();
+    assert!(g.validate().is_ok());
+    g.held = r.held;
+    assert_eq!(field_of(&*g), "held.kind");
+    g.held.kind = HeldKind::Box as u32;
+    assert!(g.validate().is_ok());
+    g.held.tip_from_object_quat = [0.0, 0.0, 0.0, 2.0];
+    assert_eq!(field_of(&*g), "held.tip_from_object_quat");
 }

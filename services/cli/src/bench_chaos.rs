@@ -273,6 +273,7 @@ fn disturbed_pick(
         arm: None,
         trace: None,
         stages,
+        place_at: None,
     };
     let (tx, stages) = std::sync::mpsc::channel();
     let (done_tx, done) = std::sync::mpsc::channel();

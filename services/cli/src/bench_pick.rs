@@ -162,6 +162,7 @@ pub fn bench_pick(
                 arm: None,
                 trace: None,
                 stages: None,
+                place_at: None,
             },
         );
         down(&sys, Duration::from_secs(10))?;

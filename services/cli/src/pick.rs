@@ -45,6 +45,20 @@ pub struct PickOptions {
     /// Told each stage (one of [`STAGES`]) as the pick enters it (the chaos bench kills a
     /// service at a stage).
     pub stages: Option<std::sync::mpsc::Sender<&'static str>>,
+    /// Where to set the object down after the lift (`--place-at`), base frame.
+    pub place_at: Option<[f64; 3]>,
+}
+
+/// `--place-at x,y,z`: the spot (base frame, metres) the placed object's bottom centre should
+/// rest on.
+pub fn parse_place_at(text: &str) -> Result<[f64; 3], crate::InputError> {
+    let v = crate::problems_cli::parse_values("--place-at", text)?;
+    <[f64; 3]>::try_from(v.as_slice()).map_err(|_| {
+        crate::InputError(format!(
+            "--place-at '{text}': accepted three numbers x,y,z (metres, the robot's base frame), got {}",
+            v.len()
+        ))
+    })
 }
 
 /// The ports of one pick.
@@ -212,6 +226,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         deadline_ms: o.deadline.as_millis() as u64,
         members: trajopt_members(system, &model),
         id_base: (std::process::id() as u64) << 32,
+        place_at: o.place_at,
     };
     let ports = Ports::new(system)?;
     let mut trace = o.trace.as_ref().map(|_| Trace {

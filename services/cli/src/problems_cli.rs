@@ -434,7 +434,7 @@ pub fn plot(path: &Path, report: &BenchProblemsReport) -> Result<(), crate::plot
 }
 
 /// Comma-separated finite numbers of a flag.
-fn parse_values(flag: &str, text: &str) -> Result<Vec<f64>, InputError> {
+pub fn parse_values(flag: &str, text: &str) -> Result<Vec<f64>, InputError> {
     text.split(',')
         .map(|v| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
         .collect::<Option<Vec<f64>>>()

@@ -2,6 +2,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use homearm_collision::held::{HELD_LINK, Held, holding, without_held};
 use homearm_ipc_types::grasp::{
     GoalChoice as WireChoice, GraspRequest, GraspStatus, IkGoals, MAX_GOAL_JOINTS, MAX_IK_GOALS, TargetKind,
 };
@@ -15,6 +16,8 @@ const POSITION_TARGET_RADIUS_M: f64 = 0.035;
 const POSITION_TARGET_HEIGHT_M: f64 = 0.2;
 
 /// Answers one request against `scene` with the robot at `q_full`, filling `out` (status, goals).
+/// A held object is checked with the goals as part of the arm, and left out of `scene` where
+/// it is now.
 pub fn answer(grasper: &Grasper, scene: &Scene, req: &GraspRequest, q_full: &[f64], out: &mut IkGoals) {
     out.request_id = req.request_id;
     out.n_goals = 0;
@@ -23,6 +26,42 @@ pub fn answer(grasper: &Grasper, scene: &Scene, req: &GraspRequest, q_full: &[f6
     } else {
         Side::Right
     };
+    if let Some(held) = Held::from_wire(&req.held) {
+        match holding_grasper(grasper, scene, side, &held, q_full) {
+            Ok((g, s)) => answer_with(&g, &s, req, side, q_full, out),
+            Err(_) => out.status = GraspStatus::InvalidRequest as u32,
+        }
+        return;
+    }
+    answer_with(grasper, scene, req, side, q_full, out);
+}
+
+/// `grasper` with `held` in `side`'s hand, and `scene` without it (where it is at `q_full`).
+fn holding_grasper(
+    grasper: &Grasper,
+    scene: &Scene,
+    side: Side,
+    held: &Held,
+    q_full: &[f64],
+) -> Result<(Grasper, Scene), homearm_collision::held::HeldError> {
+    let (robot, acm) = holding(&grasper.robot, &grasper.acm, side.group(), held)?;
+    let link = robot.model.require_link(HELD_LINK)?;
+    let mut scene = scene.clone();
+    if q_full.len() == robot.model.dof() {
+        without_held(&mut scene, held, &robot.model.link_poses(q_full)[link]);
+    }
+    let options = grasper.options;
+    Ok((Grasper { robot, acm, options }, scene))
+}
+
+fn answer_with(
+    grasper: &Grasper,
+    scene: &Scene,
+    req: &GraspRequest,
+    side: Side,
+    q_full: &[f64],
+    out: &mut IkGoals,
+) {
     let choice = if req.goal_choice == WireChoice::Random as u32 {
         GoalChoice::Random(req.request_id)
     } else {

@@ -552,3 +552,56 @@ fn every_goal_approach_keeps_the_arm_off_itself_and_the_scene() {
         "{checked} goals, {stepped} steps checked"
     );
 }
+
+/// The kitchen bottle in the hand as grasped, lifted and carried over a free spot of the table:
+/// the pose holding it upright 8 cm above the spot has goals, checked with the bottle as part of
+/// the arm (the bottle's own estimate left out); a bottle 60 cm tall held that way does not fit
+/// there (it would stand in the table).
+#[test]
+fn a_held_bottle_over_a_free_spot_gets_goals() {
+    use homearm_ipc_types::Payload;
+    use homearm_ipc_types::grasp::{GraspRequest, GraspStatus, IkGoals, TargetKind};
+    use homearm_ipc_types::plan::HeldKind;
+    use nalgebra::{UnitQuaternion, Vector3};
+    let (g, q) = setup();
+    let scene = Scene::load(&repo().join("config/scenes/kitchen_table.toml")).unwrap();
+    let chain = g.robot.group("right_arm").unwrap();
+    let a = g
+        .request(&scene, 1, Side::Right, GoalChoice::Natural, &q)
+        .unwrap();
+    let (_, best) = a.ranked_goals(1)[0];
+    let grasp = chain.fk(&best.q);
+    let bottle = scene.objects.iter().find(|o| o.id == 1).unwrap();
+    let bottom = bottle.base_from_object.translation.vector - Vector3::z() * bottle.dimensions[1] / 2.0;
+    let bottom_in_tool = grasp.inverse() * nalgebra::Point3::from(bottom);
+    let spot = Vector3::new(0.50, -0.08, 0.74);
+    let above = spot + Vector3::z() * 0.08 - grasp.rotation * bottom_in_tool.coords;
+    let mut r = GraspRequest::boxed_zeroed();
+    r.request_id = 3;
+    r.target_kind = TargetKind::Pose as u32;
+    r.target_position = above.into();
+    let rq = UnitQuaternion::from_rotation_matrix(&grasp.rotation);
+    r.target_quat = [rq.i, rq.j, rq.k, rq.w];
+    r.max_goals = 8;
+    let object = grasp.inverse() * nalgebra::Point3::from(bottle.base_from_object.translation.vector);
+    let turn = UnitQuaternion::from_rotation_matrix(
+        &(grasp.rotation.inverse() * bottle.base_from_object.rotation.to_rotation_matrix()),
+    );
+    r.held.kind = HeldKind::Cylinder as u32;
+    r.held.object_id = 1;
+    r.held.dimensions = [bottle.dimensions[0], bottle.dimensions[1], 0.0];
+    r.held.tip_from_object_position = object.coords.into();
+    r.held.tip_from_object_quat = [turn.i, turn.j, turn.k, turn.w];
+    assert!(r.validate().is_ok());
+    // The robot as at the grasp: the bottle in the hand is where the scene has it.
+    let mut q_grasp = q.clone();
+    chain.scatter(&best.q, &mut q_grasp);
+    let mut out = IkGoals::boxed_zeroed();
+    homearm_grasp_ik::wire::answer(&g, &scene, &r, &q_grasp, &mut out);
+    assert_eq!(out.status, GraspStatus::Ok as u32);
+    assert!(out.n_goals > 0);
+    let mut tall = r.clone();
+    tall.held.dimensions[1] = 0.6;
+    homearm_grasp_ik::wire::answer(&g, &scene, &tall, &q_grasp, &mut out);
+    assert_eq!(out.status, GraspStatus::NoIkSolution as u32);
+}

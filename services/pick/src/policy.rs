@@ -14,9 +14,9 @@ use serde::{Deserialize, Serialize};
 use homearm_grasp_ik::ik::{IkOptions, IkSolver};
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::command::{Group, HandCommand, HandMode, JointTrajectory, MAX_TRAJ_POINTS};
-use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, MAX_IK_GOALS, TargetKind};
+use homearm_ipc_types::grasp::{GoalChoice, GraspRequest, GraspStatus, IkGoals, MAX_IK_GOALS, TargetKind};
 use homearm_ipc_types::perception::{ObjectEstimate, SceneEstimate, SceneStatus};
-use homearm_ipc_types::plan::{LATEST_SCENE, PlanRequest, PlannerKind};
+use homearm_ipc_types::plan::{HeldObject, LATEST_SCENE, PlanRequest, PlannerKind};
 use homearm_ipc_types::sim::{Arm, ExecutionState, GroundTruth, HandRange};
 use homearm_perception::cloud::rigid_pose;
 use homearm_planner::pool::{PoolAsk, RaceTally};
@@ -26,6 +26,8 @@ use homearm_planner::{Method, Outcome};
 use homearm_urdf::Robot;
 
 use crate::io::{Command, Event, Input, Io, Kind, Wants};
+
+mod place;
 use crate::report::{ModelError, PickOutcome, PickReport, TargetChoice, arm_group, arm_name, select_targets};
 
 /// Finger closure of the open hand (the sim's fully splayed), rad.
@@ -113,6 +115,10 @@ pub struct PickStart {
     pub members: Vec<String>,
     /// The first id of this pick's requests and trajectories (the next ones count up).
     pub id_base: u64,
+    /// Where to set the object down after the lift: the spot its bottom centre should rest on,
+    /// base frame (`None`: the pick ends holding it).
+    #[serde(default)]
+    pub place_at: Option<[f64; 3]>,
 }
 
 /// An arm as its `--arm` name (`right`, `left`; null: either).
@@ -243,6 +249,8 @@ struct Pick {
     /// The sim's collision-fault count in the first trajectory status the pick saw, and in the
     /// latest.
     collision_count: std::cell::Cell<Option<(u32, u32)>>,
+    /// The object in the hand, for the planners (set once it is lifted, cleared at release).
+    held: Option<HeldObject>,
 }
 
 async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
@@ -263,6 +271,7 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         tipped_objects: Vec::new(),
         disturbed_objects: Vec::new(),
         sim_step_us: None,
+        place: None,
     };
     let mut p = match Pick::new(io, model, start) {
         Ok(p) => p,
@@ -341,6 +350,7 @@ impl Pick {
             initial_truth: None,
             target_truth_id: None,
             collision_count: std::cell::Cell::new(None),
+            held: None,
         })
     }
 
@@ -625,14 +635,31 @@ impl Pick {
     /// Ranked goals for an object of the latest estimate, each with its grasp pose's index (its
     /// approach angle) and how far its approach tilts below horizontal, degrees.
     async fn grasp(&mut self, object: &ObjectEstimate) -> Step<Vec<GraspGoal>> {
-        let q = self.robot_q().await?;
-        let id = self.fresh_id();
         let mut r = GraspRequest::boxed_zeroed();
-        r.header.source_stamp_ns = self.now();
-        r.request_id = id;
         r.target_kind = TargetKind::Object as u32;
         r.object_id = object.id;
         r.target_position = object.position;
+        let answer = self
+            .ik_goals(r, &format!("object {}", object.id))
+            .await
+            .map_err(|why| (PickOutcome::NoReachableGrasp, why))?;
+        Ok(answer.goals[..answer.n_goals as usize]
+            .iter()
+            .map(|g| GraspGoal {
+                q: g.q[..g.n_joints as usize].to_vec(),
+                grasp_index: g.grasp_index,
+                tilt_deg: tilt_deg(&g.grasp_position, &g.grasp_quat),
+            })
+            .collect())
+    }
+
+    /// grasp-ik's answer to `r` (its target set) for the picking arm from the robot as it is
+    /// now; an answer without goals is an error naming `what` was asked.
+    async fn ik_goals(&mut self, mut r: Box<GraspRequest>, what: &str) -> Result<Box<IkGoals>, String> {
+        let q = self.robot_q().await.map_err(|e| e.1)?;
+        let id = self.fresh_id();
+        r.header.source_stamp_ns = self.now();
+        r.request_id = id;
         r.arm = self.arm as u32;
         r.with_torso = self.torso as u32;
         r.goal_choice = GoalChoice::Natural as u32;
@@ -642,6 +669,9 @@ impl Pick {
         // The robot as the pick saw it: the goals are solved from it.
         r.n_robot = q.len() as u32;
         r.robot[..q.len()].copy_from_slice(&q);
+        if let Some(h) = self.held {
+            r.held = h;
+        }
         self.io.send(Command::Grasp(r));
         let answer = self
             .wait(Kind::Goals as u32, ANSWER_WAIT_NS, |i| match i {
@@ -649,10 +679,7 @@ impl Pick {
                 _ => None,
             })
             .await
-            .ok_or((
-                PickOutcome::NoReachableGrasp,
-                "grasp-ik did not answer".to_string(),
-            ))?;
+            .ok_or_else(|| "grasp-ik did not answer".to_string())?;
         if answer.status != GraspStatus::Ok as u32 || answer.n_goals == 0 {
             let why = if answer.status == GraspStatus::Ok as u32 {
                 "no goals"
@@ -660,23 +687,12 @@ impl Pick {
                 GraspStatus::describe(answer.status)
             };
             let waist = if self.torso { " and the waist" } else { "" };
-            return Err((
-                PickOutcome::NoReachableGrasp,
-                format!(
-                    "grasp-ik, object {} with the {} arm{waist}: {why}",
-                    object.id,
-                    arm_name(self.arm)
-                ),
+            return Err(format!(
+                "grasp-ik, {what} with the {} arm{waist}: {why}",
+                arm_name(self.arm)
             ));
         }
-        Ok(answer.goals[..answer.n_goals as usize]
-            .iter()
-            .map(|g| GraspGoal {
-                q: g.q[..g.n_joints as usize].to_vec(),
-                grasp_index: g.grasp_index,
-                tilt_deg: tilt_deg(&g.grasp_position, &g.grasp_quat),
-            })
-            .collect())
+        Ok(answer)
     }
 
     /// Whether every goal of an answer approaches steeper than grasp-ik's first tilted try (its
@@ -712,6 +728,9 @@ impl Pick {
         let deadline_ns = self.start.deadline_ms * 1_000_000;
         let mut r = PlanRequest::boxed_zeroed();
         ask.fill(id, kind, deadline_ns, &mut r);
+        if let Some(h) = self.held {
+            r.held = h;
+        }
         r.header.source_stamp_ns = self.now();
         self.io.send(Command::Plan(r));
         let began = self.now();
@@ -1069,7 +1088,12 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
             .await
             .map_err(|(o, d)| (o, format!("{why}; backing off: {d}")))?;
     };
-    lift(p, report, &before).await
+    let grasp_tool = p.chain.fk(&p.arm_q().await?);
+    lift(p, report, &before).await?;
+    match p.start.place_at {
+        Some(spot) => place::place(p, report, &target, &grasp_tool, Vector3::from(spot)).await,
+        None => Ok(()),
+    }
 }
 
 /// Lifts by [`LIFT_M`] and checks with the ground truth that the held object rose with the hand.

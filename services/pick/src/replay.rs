@@ -183,6 +183,7 @@ mod tests {
             deadline_ms: 100,
             members: vec!["wing".into()],
             id_base: 7,
+            place_at: None,
         };
         let json = serde_json::to_vec(&start).unwrap();
         assert!(String::from_utf8_lossy(&json).contains("\"arm\":\"left\""));

@@ -36,6 +36,7 @@ struct ShownPick<'a> {
     tipped_objects: &'a [u32],
     disturbed_objects: &'a [crate::disturb::Disturbed],
     sim_step_us: Option<StepCost>,
+    place: Option<Placed>,
     detail: &'a str,
 }
 
@@ -80,6 +81,7 @@ impl<'a> ShownPick<'a> {
             tipped_objects: &r.tipped_objects,
             disturbed_objects: &r.disturbed_objects,
             sim_step_us: r.sim_step_us,
+            place: r.place,
             detail: &r.detail,
         }
     }
@@ -171,6 +173,10 @@ pub enum PickOutcome {
     TargetDisturbed,
     /// The sim (the hardware) restarted during the pick: its messages came from a new process.
     HardwareRestarted,
+    /// Placing: no reachable pose above the spot (or none planned to).
+    NoPlaceFound,
+    /// Placing: the ground truth says the object does not rest at the spot upright.
+    PlaceMissed,
 }
 
 impl PickOutcome {
@@ -187,12 +193,14 @@ impl PickOutcome {
             Self::Collision => "Collision",
             Self::TargetDisturbed => "TargetDisturbed",
             Self::HardwareRestarted => "HardwareRestarted",
+            Self::NoPlaceFound => "NoPlaceFound",
+            Self::PlaceMissed => "PlaceMissed",
         }
     }
 }
 
 /// The stages timed, in order.
-pub const STAGES: [&str; 8] = [
+pub const STAGES: [&str; 9] = [
     "perceive",
     "grasp_ik",
     "plan",
@@ -201,6 +209,7 @@ pub const STAGES: [&str; 8] = [
     "approach",
     "grasp",
     "lift",
+    "place",
 ];
 
 /// What a pick reports.
@@ -235,6 +244,22 @@ pub struct PickReport {
     /// The sim's step cost during the pick, as its joint states' stamps show it (filled by the
     /// adapter that received them; `None` when not measured: a sim not in real time).
     pub sim_step_us: Option<StepCost>,
+    /// Where the object was set down, when the pick was asked to place it and got that far.
+    pub place: Option<Placed>,
+}
+
+/// Where a placed object came to rest, by the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Placed {
+    /// The spot asked for: where the object's bottom centre should rest, base frame.
+    pub spot: [f64; 3],
+    /// The object's centre at rest (ground truth), base frame.
+    pub rest_position: [f64; 3],
+    /// How far its bottom centre rests from the spot, metres (its height from the ground
+    /// truth's centre less its true half height, measured before the pick).
+    pub off_m: f64,
+    /// How far it tilts from upright, degrees.
+    pub tilt_deg: f64,
 }
 
 /// Percentiles of the sim's step cost (joints, hands, physics, sensors), us.

@@ -339,6 +339,7 @@ impl World {
             deadline_ms: 500,
             members: vec!["wing".into()],
             id_base: 1 << 32,
+            place_at: None,
         };
         let (mut policy, out) = PickPolicy::new(model(), start, self.now);
         out.into_iter().for_each(|c| self.answer(c));

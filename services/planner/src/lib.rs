@@ -6,7 +6,6 @@
 
 pub mod banded;
 pub mod birrt;
-pub mod held;
 pub mod learn;
 pub mod member;
 pub mod plan;

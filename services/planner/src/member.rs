@@ -14,11 +14,11 @@ use homearm_scene::Scene;
 use homearm_scene::perceived::Estimates;
 use homearm_urdf::{AcmOptions, AllowedCollisionMatrix, Robot};
 
-use crate::held::{HELD_LINK, Held, holding, without_held};
 use crate::plan::{Method, Planner, PlannerError};
 use crate::settings::PlannerSettings;
 use crate::termination::Termination;
 use crate::wire;
+use homearm_collision::held::{HELD_LINK, Held, holding, without_held};
 
 /// A pool member: its method, and a pre-loaded planner per group it has seen.
 pub struct PoolMember {

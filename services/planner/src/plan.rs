@@ -238,8 +238,8 @@ pub enum PlannerError {
     #[error("--seed '{given}': accepted birrt, {accepted}")]
     UnknownSeed { given: String, accepted: String },
     /// A held object that cannot be planned with.
-    #[error("held object: {0}")]
-    Held(String),
+    #[error(transparent)]
+    Held(#[from] homearm_collision::held::HeldError),
 }
 
 impl Planner {

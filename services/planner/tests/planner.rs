@@ -550,7 +550,7 @@ fn world_clearance_along(p: &Planner, traj: &[Vec<f64>]) -> f64 {
 /// bottle hits it.
 #[test]
 fn a_carry_plans_the_held_object_around_a_second_one() {
-    use homearm_planner::held::{HELD_LINK, Held, holding};
+    use homearm_collision::held::{HELD_LINK, Held, holding};
     use homearm_urdf::{Geometry, Pose};
     let r = robot();
     // The second joint swings the hand sideways at about 0.85 m: y -0.40 to -0.17 m.

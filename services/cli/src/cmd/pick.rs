@@ -19,6 +19,10 @@ pub struct Pick {
     /// Planning time allowed (default: config/planner.toml's default_deadline_ms).
     #[arg(long)]
     deadline_ms: Option<u64>,
+    /// After the lift, set the object down upright with its bottom centre on this spot (x,y,z
+    /// in the robot's base frame, metres: z the surface's height) and check it rests there.
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    place_at: Option<String>,
     /// Write the pick's trace to this MCAP file (its inputs as the policy took them, and what it
     /// published): `homearm replay FILE --service pick --check` replays it.
     #[arg(long, value_name = "FILE")]
@@ -39,6 +43,7 @@ impl Pick {
             object,
             arm,
             deadline_ms,
+            place_at,
             record,
             plot,
             json,
@@ -46,6 +51,7 @@ impl Pick {
         use homearm_cli::pick;
         let target = pick::TargetChoice::parse(object.as_deref()).map_err(InputError::from)?;
         let arm = pick::parse_arm(arm.as_deref()).map_err(InputError::from)?;
+        let place_at = place_at.as_deref().map(pick::parse_place_at).transpose()?;
         let dir = robot_cli::config_dir(cfg);
         let deadline = planning_deadline(&dir, deadline_ms)?;
         let sys = system.load(cfg)?;
@@ -60,6 +66,7 @@ impl Pick {
             arm,
             trace: trace.clone(),
             stages: None,
+            place_at,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
         if let (Some(path), Some(trace)) = (&plot, &trace) {

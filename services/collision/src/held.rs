@@ -1,7 +1,8 @@
-//! Planning with an object in the hand. While held, the object is a link of the robot fixed to
-//! the group's tip ([`HELD_LINK`]): every planner and the validation check it against the world
-//! and against the robot's own links like any other link, but for the hand holding it (the
-//! links moving with the tip: palm, fingers, palm sensors). Its place in the world is left out.
+//! An object in the hand. While held, it is a link of the robot fixed to the group's tip
+//! ([`HELD_LINK`]): grasp/IK's goal checks, every planner and the validation check it against
+//! the world and against the robot's own links like any other link, but for the hand holding
+//! it (the links moving with the tip: palm, fingers, palm sensors). Its place in the world is
+//! left out.
 
 use homearm_ipc_types::perception::NO_OBJECT;
 use homearm_ipc_types::plan::{HeldKind, HeldObject};
@@ -9,7 +10,16 @@ use homearm_scene::Scene;
 use homearm_urdf::{AllowedCollisionMatrix, CollisionShape, Geometry, Pose, Robot};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::plan::PlannerError;
+/// Why a held object cannot be modelled.
+#[derive(Debug, thiserror::Error)]
+pub enum HeldError {
+    /// The robot's group, or the link it would become.
+    #[error(transparent)]
+    Model(#[from] homearm_urdf::ModelError),
+    /// Its shape (zero or negative sizes).
+    #[error("held object: its shape is degenerate")]
+    Shape,
+}
 
 /// The name of the link a held object becomes.
 pub const HELD_LINK: &str = "held_object";
@@ -73,12 +83,10 @@ pub fn holding(
     acm: &AllowedCollisionMatrix,
     group: &str,
     held: &Held,
-) -> Result<(Robot, AllowedCollisionMatrix), PlannerError> {
+) -> Result<(Robot, AllowedCollisionMatrix), HeldError> {
     let chain = robot.group(group)?;
     let m = &robot.model;
-    let shape = held
-        .shape()
-        .ok_or_else(|| PlannerError::Held("the held object's shape is degenerate".into()))?;
+    let shape = held.shape().ok_or(HeldError::Shape)?;
     let model = m.with_fixed_link(chain.tip, HELD_LINK, held.tip_from_object, vec![shape])?;
     let link = model.require_link(HELD_LINK)?;
     // The hand: the child of the group's last moving joint and everything below it.

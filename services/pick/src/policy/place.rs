@@ -1,0 +1,302 @@
+//! Setting the held object down (`homearm pick --place-at`): the pool plans, with the object in
+//! the hand as part of the robot, to a pose that holds it upright above the spot; the hand
+//! lowers it until its bottom is just over the spot, opens, backs off and goes to ready; the
+//! ground truth says whether the object rests there, upright.
+
+use homearm_urdf::Pose;
+use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
+
+use homearm_ipc_types::Payload;
+use homearm_ipc_types::grasp::{GraspRequest, MAX_IK_GOALS, TargetKind};
+use homearm_ipc_types::perception::{ObjectEstimate, ObjectKind};
+use homearm_ipc_types::plan::{HeldKind, HeldObject};
+use homearm_ipc_types::sim::GroundTruth;
+
+use super::{Pick, RETREAT_M, Step, TRUTH_WAIT_NS, go_ready, stage};
+use crate::report::{PickOutcome, PickReport, Placed};
+
+/// The object is carried to this high over its spot before it is lowered, metres.
+pub const PREPLACE_M: f64 = 0.08;
+/// The hand opens with the object's bottom this high over the spot, metres.
+const RELEASE_M: f64 = 0.005;
+/// A place succeeds when the object's bottom centre rests within this of the spot, metres,
+/// and it tilts less than [`UPRIGHT_TOL_DEG`].
+pub const PLACE_TOL_M: f64 = 0.02;
+pub const UPRIGHT_TOL_DEG: f64 = 11.0;
+/// Turns of the hand about the vertical tried for the pose above the spot (an upright object
+/// stands the same whatever the turn), rad, in order; goals of the first few that reach.
+const PLACE_YAWS_RAD: [f64; 7] = [0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05];
+
+/// The held object for the planners: the estimate's shape, at its pose relative to the tool
+/// when the hand closed on it (`base_from_tool`).
+pub fn held_object(target: &ObjectEstimate, base_from_tool: &Pose) -> HeldObject {
+    let object = object_pose(target);
+    let tip_from_object = base_from_tool.inverse() * object;
+    let r = UnitQuaternion::from_rotation_matrix(&tip_from_object.rotation);
+    let cylinder = target.kind == ObjectKind::Cylinder as u32;
+    HeldObject {
+        kind: if cylinder {
+            HeldKind::Cylinder
+        } else {
+            HeldKind::Box
+        } as u32,
+        object_id: target.id,
+        dimensions: if cylinder {
+            [target.dimensions[0], target.dimensions[1], 0.0]
+        } else {
+            target.dimensions
+        },
+        tip_from_object_position: tip_from_object.translation.vector.into(),
+        tip_from_object_quat: [r.i, r.j, r.k, r.w],
+    }
+}
+
+/// An estimate's pose (validated: its quaternion is a unit one).
+fn object_pose(o: &ObjectEstimate) -> Pose {
+    let q = o.quat;
+    Pose::from_parts(
+        Vector3::from(o.position).into(),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]))
+            .to_rotation_matrix(),
+    )
+}
+
+/// The estimate's bottom centre (its centre less half its height along its axis), base frame.
+pub fn bottom_of(o: &ObjectEstimate) -> Vector3<f64> {
+    let h = if o.kind == ObjectKind::Cylinder as u32 {
+        o.dimensions[1]
+    } else {
+        o.dimensions[2]
+    };
+    (object_pose(o) * Point3::new(0.0, 0.0, -h / 2.0)).coords
+}
+
+/// The tool pose that holds the object, whose bottom centre is `bottom_in_tool` in the tool
+/// frame, with that bottom `above` metres over `spot`: the tool as at `base_from_tool` turned
+/// by `yaw` about the vertical (an upright object stays upright).
+pub fn tool_above(
+    base_from_tool: &Pose,
+    bottom_in_tool: &Vector3<f64>,
+    spot: &Vector3<f64>,
+    above: f64,
+    yaw: f64,
+) -> Pose {
+    let rotation = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw) * base_from_tool.rotation;
+    let bottom = spot + Vector3::z() * above;
+    Pose::from_parts((bottom - rotation * bottom_in_tool).into(), rotation)
+}
+
+/// Where object `id` of `truth` rests against `spot`: `half_height` is its true half height
+/// (its centre's height over its support before the pick). `None` when it is not in `truth`.
+pub fn placed(truth: &GroundTruth, id: u32, spot: &Vector3<f64>, half_height: f64) -> Option<Placed> {
+    let k = (0..truth.n_objects as usize).find(|&k| truth.ids[k] == id)?;
+    let q = truth.quats[k];
+    let r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+    let axis = r * Vector3::z();
+    let centre = Vector3::from(truth.positions[k]);
+    let bottom = centre - axis * half_height;
+    Some(Placed {
+        spot: (*spot).into(),
+        rest_position: truth.positions[k],
+        off_m: (bottom - spot).norm(),
+        tilt_deg: axis.z.clamp(-1.0, 1.0).acos().to_degrees(),
+    })
+}
+
+/// Places the object the hand holds (the pick's `target`, grasped with the tool at
+/// `grasp_tool`) on `spot`.
+pub(super) async fn place(
+    p: &mut Pick,
+    report: &mut PickReport,
+    target: &ObjectEstimate,
+    grasp_tool: &Pose,
+    spot: Vector3<f64>,
+) -> Step<()> {
+    let t0 = p.begin("place");
+    let held_truth = p.truth().await?.held[p.arm as usize];
+    p.held = Some(held_object(target, grasp_tool));
+    let bottom_in_tool = grasp_tool.inverse() * bottom_of(target);
+    let here = p.chain.fk(&p.arm_q().await?);
+    let goals = goals_above(p, &here, &bottom_in_tool, &spot).await?;
+    let planned = p.plan(&goals, None).await.map_err(|(_, why)| {
+        (
+            PickOutcome::NoPlaceFound,
+            format!("no plan to above the spot: {why}"),
+        )
+    })?;
+    p.execute(&planned.trajectory).await?;
+    // Down until the bottom is just over the spot.
+    let tool = p.chain.fk(&p.arm_q().await?);
+    let drop = (tool * bottom_in_tool).z - spot.z - RELEASE_M;
+    p.move_tool(
+        &Vector3::new(0.0, 0.0, -drop),
+        1.0,
+        PickOutcome::PlaceMissed,
+        false,
+    )
+    .await?;
+    p.open_hand().await?;
+    p.held = None;
+    let axis = p.chain.fk(&p.arm_q().await?).rotation * Vector3::z();
+    p.move_tool(&(-axis * RETREAT_M), 0.0, PickOutcome::PlaceMissed, false)
+        .await?;
+    stage(report, "place", t0, p.now());
+    report.returned_to_ready = go_ready(p, PickOutcome::PlaceMissed).await.is_ok();
+    check(p, report, held_truth, target, &spot).await
+}
+
+/// grasp-ik's goals for the tool above the spot, over the turns of [`PLACE_YAWS_RAD`] until
+/// [`MAX_IK_GOALS`] are found.
+async fn goals_above(
+    p: &mut Pick,
+    here: &Pose,
+    bottom_in_tool: &Vector3<f64>,
+    spot: &Vector3<f64>,
+) -> Step<Vec<Vec<f64>>> {
+    let mut goals = Vec::new();
+    let mut why = Vec::new();
+    for yaw in PLACE_YAWS_RAD {
+        let pose = tool_above(here, bottom_in_tool, spot, PREPLACE_M, yaw);
+        let mut r = GraspRequest::boxed_zeroed();
+        r.target_kind = TargetKind::Pose as u32;
+        r.target_position = pose.translation.vector.into();
+        let q = UnitQuaternion::from_rotation_matrix(&pose.rotation);
+        r.target_quat = [q.i, q.j, q.k, q.w];
+        match p
+            .ik_goals(r, &format!("the pose above the spot turned {yaw:.2} rad"))
+            .await
+        {
+            Ok(a) => goals.extend(
+                a.goals[..a.n_goals as usize]
+                    .iter()
+                    .map(|g| g.q[..g.n_joints as usize].to_vec()),
+            ),
+            Err(e) => why.push(e),
+        }
+        if goals.len() >= MAX_IK_GOALS {
+            break;
+        }
+    }
+    goals.truncate(MAX_IK_GOALS);
+    if goals.is_empty() {
+        return Err((
+            PickOutcome::NoPlaceFound,
+            format!(
+                "no reachable pose above ({:.3}, {:.3}, {:.3}): {}",
+                spot.x,
+                spot.y,
+                spot.z,
+                why.first().map_or("", String::as_str)
+            ),
+        ));
+    }
+    Ok(goals)
+}
+
+/// Whether the placed object (the ground truth's `id`) rests on the spot, upright.
+async fn check(
+    p: &Pick,
+    report: &mut PickReport,
+    id: u32,
+    target: &ObjectEstimate,
+    spot: &Vector3<f64>,
+) -> Step<()> {
+    let (Some(before), Some(now)) = (&p.initial_truth, p.truth_within(TRUTH_WAIT_NS).await) else {
+        return Err((PickOutcome::PlaceMissed, "no ground truth from the sim".into()));
+    };
+    // Its true half height: its centre over its support (the estimate's bottom) before the pick.
+    let start_z = (0..before.n_objects as usize)
+        .find(|&k| before.ids[k] == id)
+        .map(|k| before.positions[k][2]);
+    let (Some(z0), Some(rest)) = (start_z, placed(&now, id, spot, 0.0)) else {
+        return Err((
+            PickOutcome::PlaceMissed,
+            format!("object {id} is not in the ground truth"),
+        ));
+    };
+    let half = z0 - bottom_of(target).z;
+    let rest = placed(&now, id, spot, half).unwrap_or(rest);
+    report.place = Some(rest);
+    if rest.off_m > PLACE_TOL_M || rest.tilt_deg > UPRIGHT_TOL_DEG {
+        return Err((
+            PickOutcome::PlaceMissed,
+            format!(
+                "object {id} rests {:.3} m from the spot, tilted {:.0} deg (accepted: {PLACE_TOL_M} m, {UPRIGHT_TOL_DEG} deg)",
+                rest.off_m, rest.tilt_deg
+            ),
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cylinder_at(x: f64, y: f64, z: f64) -> ObjectEstimate {
+        let mut o = homearm_ipc_types::perception::SceneEstimate::boxed_zeroed().objects[0];
+        o.id = 4;
+        o.kind = ObjectKind::Cylinder as u32;
+        o.position = [x, y, z];
+        o.quat = [0.0, 0.0, 0.0, 1.0];
+        o.dimensions = [0.03, 0.12, 0.0];
+        o
+    }
+
+    /// The held object's pose in the tool frame, and the tool pose above a spot, put the
+    /// object's bottom where asked, whatever the turn.
+    #[test]
+    fn the_tool_above_a_spot_holds_the_bottom_over_it() {
+        let o = cylinder_at(0.6, -0.2, 0.80);
+        assert!((bottom_of(&o) - Vector3::new(0.6, -0.2, 0.74)).norm() < 1e-12);
+        // A tool beside the object's axis, pointing along +x and tilted a little.
+        let tool = Pose::from_parts(
+            Vector3::new(0.58, -0.2, 0.81).into(),
+            Rotation3::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.1),
+        );
+        let h = held_object(&o, &tool);
+        assert_eq!(h.kind, HeldKind::Cylinder as u32);
+        assert_eq!(h.dimensions, [0.03, 0.12, 0.0]);
+        let q = h.tip_from_object_quat;
+        let back = tool
+            * Pose::from_parts(
+                Vector3::from(h.tip_from_object_position).into(),
+                UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]))
+                    .to_rotation_matrix(),
+            );
+        assert!((back.translation.vector - Vector3::from(o.position)).norm() < 1e-12);
+        let bottom_in_tool = tool.inverse() * bottom_of(&o);
+        let spot = Vector3::new(0.7, 0.1, 0.74);
+        for yaw in PLACE_YAWS_RAD {
+            let t = tool_above(&tool, &bottom_in_tool, &spot, PREPLACE_M, yaw);
+            let b = t * bottom_in_tool;
+            assert!(
+                (b - (spot + Vector3::z() * PREPLACE_M)).norm() < 1e-12,
+                "yaw {yaw}"
+            );
+            // Only turned about the vertical: the tool's tilt is the same.
+            let tilt = |r: &Rotation3<f64>| (r * Vector3::z()).z;
+            assert!((tilt(&t.rotation) - tilt(&tool.rotation)).abs() < 1e-12);
+        }
+    }
+
+    /// The ground truth's object against the spot: how far its bottom rests, how far it tilts.
+    #[test]
+    fn a_placed_object_is_measured_against_its_spot() {
+        let mut g = GroundTruth::boxed_zeroed();
+        g.n_objects = 2;
+        g.ids[..2].copy_from_slice(&[3, 9]);
+        g.positions[1] = [0.7, 0.11, 0.80];
+        g.quats[1] = [0.0, 0.0, 0.0, 1.0];
+        let spot = Vector3::new(0.7, 0.1, 0.74);
+        let p = placed(&g, 9, &spot, 0.06).unwrap();
+        assert!((p.off_m - 0.01).abs() < 1e-9 && p.tilt_deg.abs() < 1e-9);
+        assert!(placed(&g, 5, &spot, 0.06).is_none());
+        // Lying on its side.
+        let side = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+        g.quats[1] = [side.i, side.j, side.k, side.w];
+        g.positions[1] = [0.7, 0.1, 0.77];
+        let p = placed(&g, 9, &spot, 0.06).unwrap();
+        assert!((p.tilt_deg - 90.0).abs() < 1e-6 && p.off_m > PLACE_TOL_M);
+    }
+}
