@@ -62,13 +62,13 @@ fn object_pose(o: &ObjectEstimate) -> Pose {
 }
 
 /// The estimate's bottom centre (its centre less half its height along its axis), base frame.
-pub fn bottom_of(o: &ObjectEstimate) -> Vector3<f64> {
+pub fn bottom_of(o: &ObjectEstimate) -> Point3<f64> {
     let h = if o.kind == ObjectKind::Cylinder as u32 {
         o.dimensions[1]
     } else {
         o.dimensions[2]
     };
-    (object_pose(o) * Point3::new(0.0, 0.0, -h / 2.0)).coords
+    object_pose(o) * Point3::new(0.0, 0.0, -h / 2.0)
 }
 
 /// The tool pose that holds the object, whose bottom centre is `bottom_in_tool` in the tool
@@ -76,14 +76,14 @@ pub fn bottom_of(o: &ObjectEstimate) -> Vector3<f64> {
 /// by `yaw` about the vertical (an upright object stays upright).
 pub fn tool_above(
     base_from_tool: &Pose,
-    bottom_in_tool: &Vector3<f64>,
+    bottom_in_tool: &Point3<f64>,
     spot: &Vector3<f64>,
     above: f64,
     yaw: f64,
 ) -> Pose {
     let rotation = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw) * base_from_tool.rotation;
     let bottom = spot + Vector3::z() * above;
-    Pose::from_parts((bottom - rotation * bottom_in_tool).into(), rotation)
+    Pose::from_parts((bottom - rotation * bottom_in_tool.coords).into(), rotation)
 }
 
 /// Where object `id` of `truth` rests against `spot`: `half_height` is its true half height
@@ -150,7 +150,7 @@ pub(super) async fn place(
 async fn goals_above(
     p: &mut Pick,
     here: &Pose,
-    bottom_in_tool: &Vector3<f64>,
+    bottom_in_tool: &Point3<f64>,
     spot: &Vector3<f64>,
 ) -> Step<Vec<Vec<f64>>> {
     let mut goals = Vec::new();
@@ -248,7 +248,7 @@ mod tests {
     #[test]
     fn the_tool_above_a_spot_holds_the_bottom_over_it() {
         let o = cylinder_at(0.6, -0.2, 0.80);
-        assert!((bottom_of(&o) - Vector3::new(0.6, -0.2, 0.74)).norm() < 1e-12);
+        assert!((bottom_of(&o) - Point3::new(0.6, -0.2, 0.74)).norm() < 1e-12);
         // A tool beside the object's axis, pointing along +x and tilted a little.
         let tool = Pose::from_parts(
             Vector3::new(0.58, -0.2, 0.81).into(),
@@ -271,9 +271,12 @@ mod tests {
             let t = tool_above(&tool, &bottom_in_tool, &spot, PREPLACE_M, yaw);
             let b = t * bottom_in_tool;
             assert!(
-                (b - (spot + Vector3::z() * PREPLACE_M)).norm() < 1e-12,
+                (b.coords - (spot + Vector3::z() * PREPLACE_M)).norm() < 1e-12,
                 "yaw {yaw}"
             );
+            // The tool keeps its place beside the object: as far from the bottom as at the grasp.
+            let reach = (tool.translation.vector - bottom_of(&o).coords).norm();
+            assert!(((t.translation.vector - b.coords).norm() - reach).abs() < 1e-12);
             // Only turned about the vertical: the tool's tilt is the same.
             let tilt = |r: &Rotation3<f64>| (r * Vector3::z()).z;
             assert!((tilt(&t.rotation) - tilt(&tool.rotation)).abs() < 1e-12);
