@@ -97,6 +97,44 @@ fn pick_lifts_the_bottle_through_the_processes() {
     );
 }
 
+/// `--place-at`: the bottle is carried (planned with it in the hand) and set down on a free
+/// spot of the kitchen table; the ground truth has it resting there upright, and nothing else
+/// moved. The trace replays to the same decisions.
+#[test]
+fn pick_places_the_bottle_on_a_free_spot() {
+    let dir = Scratch::new(&unique_prefix("place-trace"));
+    let trace = dir.0.join("place.mcap");
+    let v = lifts(
+        "place",
+        "config/scenes/kitchen_table.toml",
+        &[
+            "--place-at",
+            "0.50,-0.08,0.74",
+            "--record",
+            trace.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(v["object"]["label"], "bottle", "{v}");
+    let place = &v["place"];
+    assert!(place["off_m"].as_f64().unwrap() <= 0.02, "rests on the spot: {v}");
+    assert!(place["tilt_deg"].as_f64().unwrap() <= 11.0, "upright: {v}");
+    assert!(v["stages_ms"]["place"].as_f64().is_some(), "{v}");
+    assert_eq!(v["returned_to_ready"], true, "{v}");
+    assert_eq!(v["collision_faults"], 0, "{v}");
+    assert_eq!(v["disturbed_objects"], serde_json::json!([]), "{v}");
+    let config = repo().join("config");
+    let out = homearm(&[
+        "--config",
+        config.to_str().unwrap(),
+        "replay",
+        trace.to_str().unwrap(),
+        "--service",
+        "pick",
+        "--check",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
 /// An object only the left arm reaches is picked with the left arm (the right is tried first),
 /// and the right arm's own configuration is what the left arm's plan avoids.
 #[test]
@@ -293,6 +331,10 @@ fn pick_bad_arguments_exit_2() {
         &["pick", "--bogus"],
         &["pick", "--record", "/nonexistent/trace.mcap"],
         &["pick", "--record", "trace.txt"],
+        &["pick", "--place-at", "0.5,-0.1"],
+        &["pick", "--place-at", "0.5,x,0.74"],
+        &["pick", "--place-at", "0.5,-0.1,0.74,1"],
+        &["pick", "--place-at", "0.5,nan,0.74"],
         &["bench", "pick", "--scenes", "0"],
         &["bench", "pick", "--objects", "0"],
         &["bench", "pick", "--object", "teapot"],
