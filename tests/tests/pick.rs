@@ -135,6 +135,24 @@ fn pick_places_the_bottle_on_a_free_spot() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// `--place-on table`: a free spot of the table the camera saw clear, the nearest to where the
+/// bottle is carried from; it rests there upright.
+#[test]
+fn pick_places_the_bottle_on_a_free_spot_of_the_table() {
+    let v = lifts(
+        "place-on",
+        "config/scenes/kitchen_table.toml",
+        &["--place-on", "table"],
+    );
+    let place = &v["place"];
+    let spot: Vec<f64> = serde_json::from_value(place["spot"].clone()).unwrap();
+    assert!((spot[2] - 0.74).abs() < 1e-9, "on the table's top: {v}");
+    assert!(place["off_m"].as_f64().unwrap() <= 0.02, "rests on the spot: {v}");
+    assert!(place["tilt_deg"].as_f64().unwrap() <= 11.0, "upright: {v}");
+    assert_eq!(v["collision_faults"], 0, "{v}");
+    assert_eq!(v["disturbed_objects"], serde_json::json!([]), "{v}");
+}
+
 /// An object only the left arm reaches is picked with the left arm (the right is tried first),
 /// and the right arm's own configuration is what the left arm's plan avoids.
 #[test]
@@ -335,6 +353,8 @@ fn pick_bad_arguments_exit_2() {
         &["pick", "--place-at", "0.5,x,0.74"],
         &["pick", "--place-at", "0.5,-0.1,0.74,1"],
         &["pick", "--place-at", "0.5,nan,0.74"],
+        &["pick", "--place-on", "shelf"],
+        &["pick", "--place-on", "table", "--place-at", "0.5,-0.1,0.74"],
         &["bench", "pick", "--scenes", "0"],
         &["bench", "pick", "--objects", "0"],
         &["bench", "pick", "--object", "teapot"],

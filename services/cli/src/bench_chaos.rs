@@ -274,6 +274,7 @@ fn disturbed_pick(
         trace: None,
         stages,
         place_at: None,
+        place_on: None,
     };
     let (tx, stages) = std::sync::mpsc::channel();
     let (done_tx, done) = std::sync::mpsc::channel();

@@ -163,6 +163,7 @@ pub fn bench_pick(
                 trace: None,
                 stages: None,
                 place_at: None,
+                place_on: None,
             },
         );
         down(&sys, Duration::from_secs(10))?;

@@ -47,6 +47,22 @@ pub struct PickOptions {
     pub stages: Option<std::sync::mpsc::Sender<&'static str>>,
     /// Where to set the object down after the lift (`--place-at`), base frame.
     pub place_at: Option<[f64; 3]>,
+    /// Or on a free spot of this top (`--place-on`).
+    pub place_on: Option<homearm_scene::Top>,
+}
+
+/// `--place-on NAME`: the top of that table or counter of `scene` (the system's).
+pub fn parse_place_on(name: &str, scene: &Path) -> Result<homearm_scene::Top, crate::InputError> {
+    let s = homearm_scene::Scene::load(scene).map_err(|e| crate::InputError(e.to_string()))?;
+    let tops = s.tops();
+    tops.iter().find(|t| t.name == name).cloned().ok_or_else(|| {
+        let names: Vec<&str> = tops.iter().map(|t| t.name.as_str()).collect();
+        crate::InputError(format!(
+            "--place-on '{name}': {} has no table or counter of that name; accepted: {}",
+            scene.display(),
+            names.join(", ")
+        ))
+    })
 }
 
 /// `--place-at x,y,z`: the spot (base frame, metres) the placed object's bottom centre should
@@ -227,6 +243,7 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         members: trajopt_members(system, &model),
         id_base: (std::process::id() as u64) << 32,
         place_at: o.place_at,
+        place_on: o.place_on.clone(),
     };
     let ports = Ports::new(system)?;
     let mut trace = o.trace.as_ref().map(|_| Trace {

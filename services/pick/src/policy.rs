@@ -119,6 +119,9 @@ pub struct PickStart {
     /// base frame (`None`: the pick ends holding it).
     #[serde(default)]
     pub place_at: Option<[f64; 3]>,
+    /// Or on a free spot of this top (the one nearest the object's carry seen clear).
+    #[serde(default)]
+    pub place_on: Option<homearm_scene::Top>,
 }
 
 /// An arm as its `--arm` name (`right`, `left`; null: either).
@@ -1090,10 +1093,12 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
     };
     let grasp_tool = p.chain.fk(&p.arm_q().await?);
     lift(p, report, &before).await?;
-    match p.start.place_at {
-        Some(spot) => place::place(p, report, &target, &grasp_tool, Vector3::from(spot)).await,
-        None => Ok(()),
-    }
+    let to = match (p.start.place_at, &p.start.place_on) {
+        (Some(spot), _) => place::PlaceTarget::At(Vector3::from(spot)),
+        (None, Some(top)) => place::PlaceTarget::On(top.clone()),
+        (None, None) => return Ok(()),
+    };
+    place::place(p, report, &target, &grasp_tool, to).await
 }
 
 /// Lifts by [`LIFT_M`] and checks with the ground truth that the held object rose with the hand.

@@ -184,6 +184,7 @@ mod tests {
             members: vec!["wing".into()],
             id_base: 7,
             place_at: None,
+            place_on: None,
         };
         let json = serde_json::to_vec(&start).unwrap();
         assert!(String::from_utf8_lossy(&json).contains("\"arm\":\"left\""));

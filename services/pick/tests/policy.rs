@@ -340,6 +340,7 @@ impl World {
             members: vec!["wing".into()],
             id_base: 1 << 32,
             place_at: None,
+            place_on: None,
         };
         let (mut policy, out) = PickPolicy::new(model(), start, self.now);
         out.into_iter().for_each(|c| self.answer(c));

@@ -184,6 +184,50 @@ fn yaw(deg: f64) -> UnitQuaternion<f64> {
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians())
 }
 
+/// The top of a table or counter, where things are set down; base frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Top {
+    /// The surface's name in its scene.
+    pub name: String,
+    /// The top's centre, at its height.
+    pub position: [f64; 3],
+    /// The turn of its sides (x along `size[0]`) about the vertical, rad.
+    pub yaw_rad: f64,
+    /// Its extents along its x and y, metres.
+    pub size: [f64; 2],
+}
+
+impl Top {
+    /// The top's frame: its centre at its height, x and y along its sides.
+    pub fn base_from_top(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.position)),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw_rad),
+        )
+    }
+}
+
+impl Scene {
+    /// The tops of its tables and counters, in the base frame.
+    pub fn tops(&self) -> Vec<Top> {
+        let base_from_world = self.world_from_base.inverse();
+        self.file
+            .surfaces
+            .iter()
+            .filter(|s| matches!(s.kind, SurfaceKind::Table | SurfaceKind::Counter))
+            .map(|s| {
+                let t = base_from_world * s.world_from_surface() * Isometry3::translation(0.0, 0.0, s.height);
+                Top {
+                    name: s.name.clone(),
+                    position: t.translation.vector.into(),
+                    yaw_rad: t.rotation.euler_angles().2,
+                    size: s.size,
+                }
+            })
+            .collect()
+    }
+}
+
 impl Surface {
     /// The surface's own frame in the scene frame: on the floor under its footprint's centre,
     /// yawed.

@@ -5,7 +5,7 @@
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::{BoxShape, ObjectKind, PlacedObject, Scene, SurfaceKind};
+use crate::{BoxShape, ObjectKind, PlacedObject, Scene};
 use homearm_ipc_types::Payload as _;
 use homearm_ipc_types::perception::{
     CameraView, OBJECT_TOO_CLOSE, ObjectKind as WireKind, SceneEstimate, SceneStatus,
@@ -123,16 +123,9 @@ pub fn unseen_columns(base: &Scene, view: &CameraView) -> Vec<(String, BoxShape)
         return Vec::new();
     }
     let camera_from_base = pose(&view.base_from_camera_position, &view.base_from_camera_quat).inverse();
-    let base_from_world = base.world_from_base.inverse();
-    let tops = base
-        .file
-        .surfaces
-        .iter()
-        .filter(|s| matches!(s.kind, SurfaceKind::Table | SurfaceKind::Counter));
     let mut out = Vec::new();
-    for s in tops {
-        let base_from_top =
-            base_from_world * s.world_from_surface() * Isometry3::translation(0.0, 0.0, s.height);
+    for s in base.tops() {
+        let base_from_top = s.base_from_top();
         let n = s.size.map(|l| ((l / UNSEEN_CELL_M).ceil() as usize).max(1));
         let step = [s.size[0] / n[0] as f64, s.size[1] / n[1] as f64];
         // The centre of cells [i0, i1) x [j0, j1) on the top, in the top's frame.
@@ -165,6 +158,16 @@ pub fn unseen_columns(base: &Scene, view: &CameraView) -> Vec<(String, BoxShape)
         }
     }
     out
+}
+
+/// Whether `view` sees the point `p` of the base frame: in its image, within its depth range
+/// (the near range included).
+pub fn in_view(view: &CameraView, p: &Point3<f64>) -> bool {
+    if view.width == 0 {
+        return false;
+    }
+    let c = pose(&view.base_from_camera_position, &view.base_from_camera_quat).inverse() * p;
+    sees(view, &c) && c.z >= view.min_depth_m
 }
 
 /// Whether a point (camera frame) is in the image of `v`, not beyond its depth range (the near
@@ -314,6 +317,25 @@ mod tests {
         }
         // A few rectangles, not a cell each.
         assert!(columns.len() < 60, "{} columns", columns.len());
+        // What the columns leave free is what the camera sees.
+        let view = robot_view();
+        assert!(in_view(&view, &Point3::new(0.8, 0.0, 0.74)));
+        assert!(
+            !in_view(&view, &Point3::new(0.45, -0.55, 0.74)),
+            "beside the image"
+        );
+        assert!(
+            !in_view(&view, &Point3::new(0.40, 0.0, 0.95)),
+            "nearer than the range"
+        );
+        assert!(
+            !in_view(&CameraView::default(), &Point3::new(0.8, 0.0, 0.74)),
+            "no view"
+        );
+        let tops = scene.tops();
+        assert_eq!(tops.len(), 1, "the wall is no top");
+        assert_eq!(tops[0].name, "table");
+        assert_eq!((tops[0].position, tops[0].size), ([0.78, 0.0, 0.74], [0.8, 1.4]));
     }
 
     #[test]

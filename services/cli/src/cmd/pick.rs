@@ -23,6 +23,10 @@ pub struct Pick {
     /// in the robot's base frame, metres: z the surface's height) and check it rests there.
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     place_at: Option<String>,
+    /// After the lift, set the object down on a free spot of this table or counter of the
+    /// scene (one the camera saw clear, nearest the object first).
+    #[arg(long, value_name = "SURFACE", conflicts_with = "place_at")]
+    place_on: Option<String>,
     /// Write the pick's trace to this MCAP file (its inputs as the policy took them, and what it
     /// published): `homearm replay FILE --service pick --check` replays it.
     #[arg(long, value_name = "FILE")]
@@ -44,6 +48,7 @@ impl Pick {
             arm,
             deadline_ms,
             place_at,
+            place_on,
             record,
             plot,
             json,
@@ -55,6 +60,18 @@ impl Pick {
         let dir = robot_cli::config_dir(cfg);
         let deadline = planning_deadline(&dir, deadline_ms)?;
         let sys = system.load(cfg)?;
+        let place_on = match &place_on {
+            Some(name) => {
+                let file = scene
+                    .clone()
+                    .or_else(|| pick::system_scene(&sys))
+                    .ok_or_else(|| {
+                        InputError("--place-on: the system runs no scene to look the surface up in".into())
+                    })?;
+                Some(pick::parse_place_on(name, &file)?)
+            }
+            None => None,
+        };
         homearm_cli::check_output("--record", record.as_deref(), Some("mcap"))?;
         homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
         // The picture is drawn from the pick's trace: a scratch one when none is asked for.
@@ -67,6 +84,7 @@ impl Pick {
             trace: trace.clone(),
             stages: None,
             place_at,
+            place_on,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
         if let (Some(path), Some(trace)) = (&plot, &trace) {

@@ -8,9 +8,11 @@ use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
 
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::grasp::{GraspRequest, MAX_IK_GOALS, TargetKind};
-use homearm_ipc_types::perception::{ObjectEstimate, ObjectKind};
+use homearm_ipc_types::perception::{CameraView, ObjectEstimate, ObjectKind, SceneEstimate};
 use homearm_ipc_types::plan::{HeldKind, HeldObject};
 use homearm_ipc_types::sim::GroundTruth;
+use homearm_scene::Top;
+use homearm_scene::perceived::in_view;
 
 use super::{Pick, RETREAT_M, Step, TRUTH_WAIT_NS, go_ready, stage};
 use crate::report::{PickOutcome, PickReport, Placed};
@@ -26,6 +28,12 @@ pub const UPRIGHT_TOL_DEG: f64 = 11.0;
 /// Turns of the hand about the vertical tried for the pose above the spot (an upright object
 /// stands the same whatever the turn), rad, in order; goals of the first few that reach.
 const PLACE_YAWS_RAD: [f64; 7] = [0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05];
+/// Free spots on a top are looked for on a grid this fine, metres, keeping the object this far
+/// inside the top's edges and from the footprints of the objects perceived, metres.
+const SPOT_STEP_M: f64 = 0.04;
+const SPOT_MARGIN_M: f64 = 0.03;
+/// Spots tried, nearest first, before NoPlaceFound.
+const MAX_SPOTS: usize = 6;
 
 /// The held object for the planners: the estimate's shape, at its pose relative to the tool
 /// when the hand closed on it (`base_from_tool`).
@@ -103,27 +111,47 @@ pub fn placed(truth: &GroundTruth, id: u32, spot: &Vector3<f64>, half_height: f6
     })
 }
 
+/// Where to set the object down: a spot, or a free one on a top.
+pub enum PlaceTarget {
+    At(Vector3<f64>),
+    On(Top),
+}
+
 /// Places the object the hand holds (the pick's `target`, grasped with the tool at
-/// `grasp_tool`) on `spot`.
+/// `grasp_tool`) at `to`.
 pub(super) async fn place(
     p: &mut Pick,
     report: &mut PickReport,
     target: &ObjectEstimate,
     grasp_tool: &Pose,
-    spot: Vector3<f64>,
+    to: PlaceTarget,
 ) -> Step<()> {
     let t0 = p.begin("place");
     let held_truth = p.truth().await?.held[p.arm as usize];
-    p.held = Some(held_object(target, grasp_tool));
+    let held = held_object(target, grasp_tool);
+    p.held = Some(held);
     let bottom_in_tool = grasp_tool.inverse() * bottom_of(target);
     let here = p.chain.fk(&p.arm_q().await?);
-    let goals = goals_above(p, &here, &bottom_in_tool, &spot).await?;
-    let planned = p.plan(&goals, None).await.map_err(|(_, why)| {
-        (
-            PickOutcome::NoPlaceFound,
-            format!("no plan to above the spot: {why}"),
-        )
-    })?;
+    let spots = match to {
+        PlaceTarget::At(spot) => vec![spot],
+        PlaceTarget::On(top) => {
+            let est = p.perceive().await?;
+            let centre = (here * grasp_tool.inverse() * object_pose(target))
+                .translation
+                .vector;
+            let others = footprints(&est, target.id, &centre, held_radius(&held));
+            let from = here * bottom_in_tool;
+            let spots = free_spots(&top, footprint_radius(target), &others, &est.view, &from.coords);
+            if spots.is_empty() {
+                return Err((
+                    PickOutcome::NoPlaceFound,
+                    format!("no free spot seen on {}", top.name),
+                ));
+            }
+            spots
+        }
+    };
+    let (spot, planned) = plan_above(p, &here, &bottom_in_tool, &spots).await?;
     p.execute(&planned.trajectory).await?;
     // Down until the bottom is just over the spot.
     let tool = p.chain.fk(&p.arm_q().await?);
@@ -143,6 +171,110 @@ pub(super) async fn place(
     stage(report, "place", t0, p.now());
     report.returned_to_ready = go_ready(p, PickOutcome::PlaceMissed).await.is_ok();
     check(p, report, held_truth, target, &spot).await
+}
+
+/// The first of `spots` (up to [`MAX_SPOTS`]) with goals above it that the pool plans to, and
+/// its plan.
+async fn plan_above(
+    p: &mut Pick,
+    here: &Pose,
+    bottom_in_tool: &Point3<f64>,
+    spots: &[Vector3<f64>],
+) -> Step<(Vector3<f64>, super::Planned)> {
+    let mut why = Vec::new();
+    for spot in spots.iter().take(MAX_SPOTS) {
+        let goals = match goals_above(p, here, bottom_in_tool, spot).await {
+            Ok(g) => g,
+            Err((_, e)) => {
+                why.push(e);
+                continue;
+            }
+        };
+        match p.plan(&goals, None).await {
+            Ok(planned) => return Ok((*spot, planned)),
+            Err((_, e)) => why.push(format!("no plan to above the spot: {e}")),
+        }
+    }
+    Err((PickOutcome::NoPlaceFound, why.join("; ")))
+}
+
+/// Radius of the held object's bounding sphere.
+fn held_radius(h: &HeldObject) -> f64 {
+    let d = h.dimensions;
+    if h.kind == HeldKind::Cylinder as u32 {
+        d[0].hypot(d[1] / 2.0)
+    } else {
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() / 2.0
+    }
+}
+
+/// The radius of an estimate's footprint on its surface.
+fn footprint_radius(o: &ObjectEstimate) -> f64 {
+    if o.kind == ObjectKind::Cylinder as u32 {
+        o.dimensions[0]
+    } else {
+        o.dimensions[0].hypot(o.dimensions[1]) / 2.0
+    }
+}
+
+/// The footprints (centre, radius) of `est`'s objects but the held one: `held_id`, and any
+/// centred within `reach` (+ [`homearm_collision::held::SELF_VIEW_MARGIN_M`]) of `held_at`
+/// (perception's view of it in the hand).
+fn footprints(
+    est: &SceneEstimate,
+    held_id: u32,
+    held_at: &Vector3<f64>,
+    reach: f64,
+) -> Vec<(Vector3<f64>, f64)> {
+    let n = (est.n_objects as usize).min(est.objects.len());
+    est.objects[..n]
+        .iter()
+        .filter(|o| o.id != held_id)
+        .filter(|o| {
+            (Vector3::from(o.position) - held_at).norm() > reach + homearm_collision::held::SELF_VIEW_MARGIN_M
+        })
+        .map(|o| (Vector3::from(o.position), footprint_radius(o)))
+        .collect()
+}
+
+/// Free spots on `top` for an object of footprint radius `radius`: points of a grid of
+/// [`SPOT_STEP_M`] on it, inside its edges by the radius and [`SPOT_MARGIN_M`], clear of every
+/// footprint in `others` (centre, radius; base frame) by the two radii and the margin, and whose
+/// footprint `view` saw (where the camera did not look, something may stand); nearest `from`
+/// first.
+pub fn free_spots(
+    top: &Top,
+    radius: f64,
+    others: &[(Vector3<f64>, f64)],
+    view: &CameraView,
+    from: &Vector3<f64>,
+) -> Vec<Vector3<f64>> {
+    let frame = top.base_from_top();
+    let inset = radius + SPOT_MARGIN_M;
+    let (hx, hy) = (top.size[0] / 2.0 - inset, top.size[1] / 2.0 - inset);
+    if hx < 0.0 || hy < 0.0 {
+        return Vec::new();
+    }
+    let steps = |h: f64| (h / SPOT_STEP_M).floor() as i64;
+    let mut spots = Vec::new();
+    for i in -steps(hx)..=steps(hx) {
+        for j in -steps(hy)..=steps(hy) {
+            let spot = frame * Point3::new(i as f64 * SPOT_STEP_M, j as f64 * SPOT_STEP_M, 0.0);
+            let clear = others.iter().all(|(c, r)| {
+                let d = spot.coords - c;
+                d.x.hypot(d.y) > radius + r + SPOT_MARGIN_M
+            });
+            let seen = (0..4).all(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_2;
+                in_view(view, &(spot + Vector3::new(a.cos(), a.sin(), 0.0) * radius))
+            });
+            if clear && seen {
+                spots.push(spot.coords);
+            }
+        }
+    }
+    spots.sort_by(|a, b| (a - from).norm().total_cmp(&(b - from).norm()));
+    spots
 }
 
 /// grasp-ik's goals for the tool above the spot, over the turns of [`PLACE_YAWS_RAD`] until
@@ -281,6 +413,51 @@ mod tests {
             let tilt = |r: &Rotation3<f64>| (r * Vector3::z()).z;
             assert!((tilt(&t.rotation) - tilt(&tool.rotation)).abs() < 1e-12);
         }
+    }
+
+    /// Free spots on the kitchen table as our neck camera sees it: on the grid, inside the
+    /// edges, clear of the other objects' footprints, in view; nearest first.
+    #[test]
+    fn free_spots_keep_clear_of_objects_edges_and_the_unseen() {
+        let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let robot = homearm_urdf::Robot::from_settings(&repo.join("config/robot.toml")).unwrap();
+        let q = robot.default_configuration().unwrap();
+        let poses = robot.model.link_poses(&q);
+        let camera = robot.model.require_link("camera_optical_frame").unwrap();
+        let view = homearm_scene::perceived::r200_view(&homearm_urdf::geometry::to_isometry(&poses[camera]));
+        let scene = homearm_scene::Scene::load(&repo.join("config/scenes/kitchen_table.toml")).unwrap();
+        let top = scene.tops().remove(0);
+        let can = (Vector3::new(0.66, -0.02, 0.80), 0.033);
+        let from = Vector3::new(0.6, 0.1, 0.74);
+        let r = 0.035;
+        let spots = free_spots(&top, r, &[can], &view, &from);
+        assert!(spots.len() > 50, "{} spots", spots.len());
+        for (k, s) in spots.iter().enumerate() {
+            assert!((s.z - 0.74).abs() < 1e-9, "on the top");
+            assert!(s.x - r - SPOT_MARGIN_M >= 0.38 - 1e-9 && s.x + r + SPOT_MARGIN_M <= 1.18 + 1e-9);
+            assert!(s.y.abs() + r + SPOT_MARGIN_M <= 0.7 + 1e-9);
+            let d = s - can.0;
+            assert!(d.x.hypot(d.y) > r + can.1 + SPOT_MARGIN_M, "clear of the can");
+            assert!(in_view(&view, &Point3::from(*s)));
+            if k > 0 {
+                assert!((s - from).norm() >= (spots[k - 1] - from).norm(), "nearest first");
+            }
+        }
+        // Beside the image (the table's near corners) is no spot.
+        assert!(spots.iter().all(|s| !(s.x < 0.5 && s.y.abs() > 0.4)));
+        assert!((spots[0] - from).norm() < SPOT_STEP_M, "the grid point nearest");
+        let tiny = Top {
+            size: [0.05, 0.05],
+            ..top.clone()
+        };
+        assert!(
+            free_spots(&tiny, r, &[], &view, &from).is_empty(),
+            "too small for it"
+        );
+        assert!(
+            free_spots(&top, r, &[], &CameraView::default(), &from).is_empty(),
+            "nothing seen"
+        );
     }
 
     /// The ground truth's object against the spot: how far its bottom rests, how far it tilts.
