@@ -63,6 +63,8 @@ pub struct HeldObject {
     pub tip_from_object_position: [f64; 3],
     /// Its orientation there (x, y, z, w).
     pub tip_from_object_quat: crate::wire::Quat,
+    /// Its mass, kg (0: unknown; the planners then take the arm as unloaded).
+    pub mass_kg: f64,
 }
 
 impl HeldObject {
@@ -86,7 +88,12 @@ impl HeldObject {
             ));
         }
         c.finite("held.tip_from_object_position", &self.tip_from_object_position)?;
-        c.unit_quat("held.tip_from_object_quat", &self.tip_from_object_quat)
+        c.unit_quat("held.tip_from_object_quat", &self.tip_from_object_quat)?;
+        c.finite("held.mass_kg", &[self.mass_kg])?;
+        if self.mass_kg < 0.0 {
+            return Err(c.err("held.mass_kg", "a mass must be >= 0"));
+        }
+        Ok(())
     }
 }
 

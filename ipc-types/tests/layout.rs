@@ -260,7 +260,7 @@ fn grasp_and_plan_payloads() {
         HeldObject,
         "homearm::HeldObject::v1",
         8,
-        [u32, u32, [f64; 3], [f64; 3], [f64; 4]]
+        [u32, u32, [f64; 3], [f64; 3], [f64; 4], f64]
     );
     let _ = layout!(
         PlanResult,

@@ -177,6 +177,10 @@ fn a_held_object_needs_a_kind_positive_sizes_and_a_rigid_pose() {
     r.held.tip_from_object_position[1] = f64::INFINITY;
     assert_eq!(field_of(&*r), "held.tip_from_object_position[1]");
     r.held.tip_from_object_position[1] = 0.0;
+    r.held.mass_kg = -0.1;
+    assert_eq!(field_of(&*r), "held.mass_kg");
+    r.held.mass_kg = 0.3;
+    assert!(r.validate().is_ok());
     r.held.kind = 3;
     assert_eq!(field_of(&*r), "held.kind");
     // Grasp requests carry one too, checked the same way.

@@ -19,7 +19,7 @@ pub use acm::{AcmOptions, AllowedCollisionMatrix};
 pub use chain::{Chain, ChainState};
 pub use error::ModelError;
 pub use geometry::{CollisionShape, Geometry};
-pub use model::{Joint, JointKind, Limits, Link, RobotModel};
+pub use model::{FULL_LOAD_SPEED_SHARE, Joint, JointKind, Limits, Link, RobotModel};
 pub use parse::LoadOptions;
 pub use srdf::Srdf;
 /// Where computed robot data is cached (allowed-collision matrices): `$XDG_CACHE_HOME/homearm`,

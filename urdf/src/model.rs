@@ -72,6 +72,11 @@ pub struct Mimic {
     pub offset: f64,
 }
 
+/// The joints' torque-speed line: at its full torque limit (the URDF effort) a joint turns at
+/// this share of its no-load speed (the URDF velocity); the paper's gearboxes run 120 deg/s
+/// unloaded and 30 deg/s at full load.
+pub const FULL_LOAD_SPEED_SHARE: f64 = 0.25;
+
 /// One joint of the tree.
 #[derive(Debug, Clone)]
 pub struct Joint {
@@ -167,15 +172,16 @@ impl RobotModel {
     }
 
     /// This model with one more link, `name`, fixed to link `parent` at `parent_from_link` and
-    /// carrying `collision`: an object held in a hand, moving with it. Its index is the old
-    /// link count (no other link or joint index changes, so chains and configurations stay
-    /// valid); it has no mass.
+    /// carrying `collision` and `mass` (kg, at the link's origin): an object held in a hand,
+    /// moving with it. Its index is the old link count (no other link or joint index changes, so
+    /// chains and configurations stay valid).
     pub fn with_fixed_link(
         &self,
         parent: usize,
         name: &str,
         parent_from_link: Pose,
         collision: Vec<CollisionShape>,
+        mass: f64,
     ) -> Result<Self, ModelError> {
         if parent >= self.links.len() {
             return Err(ModelError::lookup(format!(
@@ -213,7 +219,7 @@ impl RobotModel {
             parent_joint: Some(joint),
             child_joints: Vec::new(),
             collision,
-            mass: 0.0,
+            mass: mass.max(0.0),
             com: Vector3::zeros(),
         });
         m.link_by_name.insert(name.to_string(), link);
@@ -284,6 +290,41 @@ impl RobotModel {
         let mut out = vec![Pose::identity(); self.links.len()];
         self.forward_kinematics(q, &mut out);
         out
+    }
+
+    /// Joint torques (forces for prismatic joints, per configuration variable) that hold a force
+    /// `force` applied at `point` on link `link` (both in the root frame, the link poses
+    /// `world_from_link`): e.g. the weight of an object the link holds. The sign convention is
+    /// [`gravity_torques`](Self::gravity_torques)'s.
+    pub fn point_load_torques(
+        &self,
+        world_from_link: &[Pose],
+        link: usize,
+        point: &Vector3<f64>,
+        force: &Vector3<f64>,
+    ) -> Vec<f64> {
+        let mut tau = vec![0.0; self.dof()];
+        let mut l = link;
+        while let Some(ji) = self.links[l].parent_joint {
+            let j = &self.joints[ji];
+            l = j.parent;
+            let (var, mult) = match (j.variable, j.mimic) {
+                (Some(v), _) => (v, 1.0),
+                (None, Some(m)) => match self.joints[m.leader].variable {
+                    Some(v) => (v, m.multiplier),
+                    None => continue,
+                },
+                _ => continue,
+            };
+            let frame = world_from_link[j.parent] * j.parent_from_joint;
+            let axis = frame.rotation * j.axis.into_inner();
+            tau[var] += mult
+                * match j.kind {
+                    JointKind::Prismatic => -axis.dot(force),
+                    _ => -axis.dot(&(point - frame.translation.vector).cross(force)),
+                };
+        }
+        tau
     }
 
     /// Joint torques (forces for prismatic joints) that hold the robot against gravity at the

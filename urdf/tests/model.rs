@@ -436,7 +436,7 @@ fn a_fixed_link_moves_with_its_parent_and_extends_the_matrix() {
     )
     .unwrap();
     let held = m
-        .with_fixed_link(tool, "held_object", offset, vec![shape.clone()])
+        .with_fixed_link(tool, "held_object", offset, vec![shape.clone()], 0.4)
         .unwrap();
     assert_eq!(held.links.len(), m.links.len() + 1);
     assert_eq!(held.dof(), m.dof());
@@ -458,10 +458,21 @@ fn a_fixed_link_moves_with_its_parent_and_extends_the_matrix() {
         epsilon = FK_TOL
     );
     assert!(
-        m.with_fixed_link(tool, "right_tool_link", offset, vec![])
+        m.with_fixed_link(tool, "right_tool_link", offset, vec![], 0.0)
             .is_err()
     );
-    assert!(m.with_fixed_link(m.links.len(), "x", offset, vec![]).is_err());
+    assert!(
+        m.with_fixed_link(m.links.len(), "x", offset, vec![], 0.0)
+            .is_err()
+    );
+    // Its mass loads the joints above it as a point load at its origin does.
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    let extra = m.point_load_torques(&old, tool, &expected.translation.vector, &(g * 0.4));
+    let (with, without) = (held.gravity_torques(&new, &g), m.gravity_torques(&old, &g));
+    for v in 0..m.dof() {
+        assert_relative_eq!(with[v] - without[v], extra[v], epsilon = 1e-9);
+    }
+    assert!(extra.iter().any(|t| t.abs() > 0.1), "the shoulder feels 0.4 kg");
 
     let acm = AllowedCollisionMatrix::compute(
         m,

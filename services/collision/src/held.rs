@@ -37,6 +37,8 @@ pub struct Held {
     pub tip_from_object: Pose,
     /// Its id in the world it was taken from ([`NO_OBJECT`]: none).
     pub object_id: u32,
+    /// Its mass, kg (at its centre; 0: unknown).
+    pub mass_kg: f64,
 }
 
 impl Held {
@@ -62,6 +64,7 @@ impl Held {
                 rotation.to_rotation_matrix(),
             ),
             object_id: h.object_id,
+            mass_kg: h.mass_kg,
         })
     }
 
@@ -87,7 +90,13 @@ pub fn holding(
     let chain = robot.group(group)?;
     let m = &robot.model;
     let shape = held.shape().ok_or(HeldError::Shape)?;
-    let model = m.with_fixed_link(chain.tip, HELD_LINK, held.tip_from_object, vec![shape])?;
+    let model = m.with_fixed_link(
+        chain.tip,
+        HELD_LINK,
+        held.tip_from_object,
+        vec![shape],
+        held.mass_kg,
+    )?;
     let link = model.require_link(HELD_LINK)?;
     // The hand: the child of the group's last moving joint and everything below it.
     let hand = chain.joints.last().map_or(chain.tip, |&j| m.joints[j].child);
@@ -137,6 +146,7 @@ mod tests {
             dimensions,
             tip_from_object_position: [0.0, 0.0, 0.05],
             tip_from_object_quat: [0.0, 0.0, 0.0, 1.0],
+            mass_kg: 0.3,
         }
     }
 
@@ -148,7 +158,7 @@ mod tests {
             matches!(c.geometry, Geometry::Cylinder { radius, half_length } if radius == 0.03 && half_length == 0.1)
         );
         assert_eq!(c.tip_from_object.translation.vector, Vector3::new(0.0, 0.0, 0.05));
-        assert_eq!(c.object_id, 7);
+        assert_eq!((c.object_id, c.mass_kg), (7, 0.3));
         let b = Held::from_wire(&wire(HeldKind::Box, [0.1, 0.2, 0.3])).unwrap();
         assert!(
             matches!(b.geometry, Geometry::Box { half_extents } if half_extents == Vector3::new(0.05, 0.1, 0.15))

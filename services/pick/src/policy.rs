@@ -81,10 +81,12 @@ pub struct PickModel {
     /// grasp-ik's first tilted try (degrees) when it has steeper ones after it: answers steeper
     /// than this are a last resort (see `Pick::steep`).
     pub gentle_tilt_deg: Option<f64>,
+    /// The objects' densities by label (config/sim.toml's): a held object's mass.
+    pub physics: homearm_sim::physics::PhysicsParams,
 }
 
 impl PickModel {
-    /// From a configuration folder's robot.toml, planner.toml and grasp.toml.
+    /// From a configuration folder's robot.toml, planner.toml, grasp.toml and sim.toml.
     pub fn load(config_dir: &Path) -> Result<Self, ModelError> {
         let e = |e: &dyn std::fmt::Display| ModelError(e.to_string());
         let robot = Robot::from_settings(&config_dir.join("robot.toml")).map_err(|x| e(&x))?;
@@ -92,10 +94,13 @@ impl PickModel {
         let grasp = homearm_grasp_ik::settings::load(&config_dir.join("grasp.toml")).map_err(|x| e(&x))?;
         let gentle_tilt_deg = (grasp.tilted_approach_deg > 0.0 && grasp.tilted_approach_tries > 1)
             .then_some(grasp.tilted_approach_deg);
+        let sim =
+            homearm_sim::settings::SimSettings::load(&config_dir.join("sim.toml")).map_err(|x| e(&x))?;
         Ok(Self {
             robot,
             settings,
             gentle_tilt_deg,
+            physics: sim.params,
         })
     }
 }

@@ -481,25 +481,74 @@ impl Planner {
         }
     }
 
+    /// The joint speed limits and timing settings for `path`: the planner's own, unless the
+    /// group holds an object of some mass ([`homearm_collision::held::HELD_LINK`]). Then each
+    /// joint's speed falls along the joints' torque-speed line by the share of its torque limit
+    /// the object's weight takes at most along the path (a payload at the full limit leaves
+    /// [`homearm_urdf::FULL_LOAD_SPEED_SHARE`] of the speed), and the acceleration limit by the
+    /// least such factor: what the arm follows unloaded it follows as well loaded.
+    pub fn loaded_limits(&self, path: &[Vec<f64>]) -> (Vec<f64>, crate::settings::TimingSettings) {
+        let m = &self.checker.model;
+        let limits = self.settings.timing;
+        let Some(link) = m
+            .link_index(homearm_collision::held::HELD_LINK)
+            .filter(|&l| m.links[l].mass > 0.0)
+        else {
+            return (self.vmax.clone(), limits);
+        };
+        let weight = nalgebra::Vector3::new(0.0, 0.0, -9.81) * m.links[link].mass;
+        let joints = &self.checker.chain.joints;
+        let mut share = vec![0.0f64; joints.len()];
+        let mut ws = self.checker.workspace();
+        for q in path {
+            self.checker.set_configuration(q, &mut ws);
+            let at = ws.poses[link].translation.vector;
+            let tau = m.point_load_torques(&ws.poses, link, &at, &weight);
+            for (k, &j) in joints.iter().enumerate() {
+                let (Some(v), effort) = (m.joints[j].variable, m.joints[j].limits.effort) else {
+                    continue;
+                };
+                if effort > 0.0 {
+                    share[k] = share[k].max(tau[v].abs() / effort);
+                }
+            }
+        }
+        let floor = homearm_urdf::FULL_LOAD_SPEED_SHARE;
+        let factor: Vec<f64> = share
+            .iter()
+            .map(|s| (1.0 - (1.0 - floor) * s).clamp(floor, 1.0))
+            .collect();
+        let vmax = self.vmax.iter().zip(&factor).map(|(v, f)| v * f).collect();
+        let least = factor.iter().copied().fold(1.0, f64::min);
+        (
+            vmax,
+            crate::settings::TimingSettings {
+                accel_limit: limits.accel_limit * least,
+                ..limits
+            },
+        )
+    }
+
     /// Time-parameterises and validates a path; the plan on success.
     fn finish_path(&self, path: &[Vec<f64>], goal_index: usize, plan: &mut Plan) -> Result<(), String> {
         const BUDGET: usize = homearm_ipc_types::command::MAX_TRAJ_POINTS;
         let s = &self.settings;
+        let (vmax, limits) = self.loaded_limits(path);
         let prof = &mut plan.profile;
         let mut check = |tr: &Timed| {
             timed(&mut prof.validate_ms, || {
-                timing::validate(&self.checker, tr, &self.vmax, &s.timing, &s.validation)
+                timing::validate(&self.checker, tr, &vmax, &limits, &s.validation)
             })
         };
         let mut tr = timed(&mut prof.timing_ms, || {
-            timing::parameterize(path, &self.vmax, &s.timing, BUDGET)
+            timing::parameterize(path, &vmax, &limits, BUDGET)
         });
         let mut checks = check(&tr);
         if !checks.valid && path.len() > 2 {
             // The rounded corners touched something: stop at the corners instead (exactly the
             // path that was checked), if the point budget allows.
             let stops = timed(&mut prof.timing_ms, || {
-                timing::parameterize_with_stops(path, &self.vmax, &s.timing, BUDGET)
+                timing::parameterize_with_stops(path, &vmax, &limits, BUDGET)
             });
             if stops.t.len() <= BUDGET {
                 let c = check(&stops);

@@ -572,6 +572,7 @@ fn a_carry_plans_the_held_object_around_a_second_one() {
         },
         tip_from_object: at_start.inverse() * upright,
         object_id: homearm_ipc_types::perception::NO_OBJECT,
+        mass_kg: 0.3,
     };
     // A block under the tool halfway, its top 8 cm below it: in the bottle's way, not the hand's.
     let mid = tip(&turned(0.175)).translation.vector;
@@ -615,4 +616,77 @@ fn a_carry_plans_the_held_object_around_a_second_one() {
     let bottle = with.link_pose_at(q.last().unwrap(), HELD_LINK).unwrap();
     let expected = tip(q.last().unwrap()) * held.tip_from_object;
     assert!((bottle.translation.vector - expected.translation.vector).norm() < 1e-12);
+}
+
+/// A held object's weight slows the planned motion (its torque takes a share of each joint's
+/// limit, and the torque-speed line leaves less speed): the same carry with 2 kg in the hand
+/// takes longer than with a weightless one, whose timing is the arm's own.
+#[test]
+fn a_loaded_carry_is_timed_slower() {
+    use homearm_collision::held::{Held, holding};
+    use homearm_urdf::{Geometry, Pose};
+    let r = robot();
+    let (start, goal) = (natural(&r), swung(&r, 0.6));
+    let held = |mass_kg: f64| Held {
+        geometry: Geometry::Cylinder {
+            radius: 0.03,
+            half_length: 0.05,
+        },
+        tip_from_object: Pose::translation(0.0, 0.0, 0.02),
+        object_id: homearm_ipc_types::perception::NO_OBJECT,
+        mass_kg,
+    };
+    let method = Method::TrajOpt {
+        seed: "straight".into(),
+    };
+    let plan = |mass: f64| {
+        let (rh, ah) = holding(&r, &acm(&r), GROUP, &held(mass)).unwrap();
+        let p = Planner::new(
+            &rh,
+            &ah,
+            GROUP,
+            CollisionWorld::default(),
+            &q_base(&r),
+            PlannerSettings::default(),
+        )
+        .unwrap();
+        let out = p.plan(
+            &start,
+            std::slice::from_ref(&goal),
+            &method,
+            &Termination::after(Duration::from_secs(5)),
+        );
+        assert_eq!(out.outcome, Outcome::Success, "{}", out.detail);
+        let t = out.trajectory.unwrap();
+        let (vmax, limits) = p.loaded_limits(&t.q);
+        (t, vmax, limits, p.vmax.clone())
+    };
+    let bare = planner(&r, CollisionWorld::default(), PlannerSettings::default());
+    let unloaded = bare.plan(
+        &start,
+        std::slice::from_ref(&goal),
+        &method,
+        &Termination::after(Duration::from_secs(5)),
+    );
+    let (light, v0, l0, own) = plan(0.0);
+    assert_eq!(
+        (v0, l0),
+        (own, PlannerSettings::default().timing),
+        "weightless: the arm's own limits"
+    );
+    assert_eq!(
+        light.t.last(),
+        unloaded.trajectory.unwrap().t.last(),
+        "timed as without it"
+    );
+    let (heavy, v2, l2, own) = plan(2.0);
+    assert!(v2.iter().zip(&own).all(|(a, b)| a <= b) && v2.iter().zip(&own).any(|(a, b)| a < &(b * 0.95)));
+    assert!(l2.accel_limit < PlannerSettings::default().timing.accel_limit);
+    let (a, b) = (light.t.last().unwrap(), heavy.t.last().unwrap());
+    assert!(b > a, "loaded {b} s, unloaded {a} s");
+    for qd in &heavy.qd {
+        for (v, m) in qd.iter().zip(&v2) {
+            assert!(v.abs() <= m * (1.0 + 1e-9), "within the loaded speed limits");
+        }
+    }
 }

@@ -35,7 +35,7 @@ impl JointParams {
             torque_limit_nm: effort,
             clutch_slip_nm: 1.25 * effort,
             speed_unloaded,
-            speed_full_load: speed_unloaded / 4.0,
+            speed_full_load: speed_unloaded * homearm_urdf::FULL_LOAD_SPEED_SHARE,
             lower,
             upper,
         }

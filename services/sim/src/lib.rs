@@ -427,6 +427,12 @@ impl Sim {
         std::mem::take(&mut self.faults)
     }
 
+    /// The torque each joint (configuration variable) must hold against gravity now: the
+    /// robot's links and what its hands hold.
+    pub fn gravity_load(&self) -> &[f64] {
+        &self.gravity
+    }
+
     /// Link poses (base frame) at the current state.
     pub fn link_poses(&self) -> &[Pose] {
         &self.poses
@@ -436,16 +442,41 @@ impl Sim {
         let q = self.q();
         self.robot.model.forward_kinematics(&q, &mut self.poses);
         self.gravity = self.robot.model.gravity_torques(&self.poses, &G);
-        // Carried objects follow the hand.
+        // Carried objects follow the hand, and weigh on its arm.
         for h in 0..2 {
             if let Some((id, hand_from_object)) = self.hands[h].holding {
-                let p = self.poses[self.hands[h].hand_link];
-                let base_from_hand = to_isometry(&p);
-                if let Some(o) = self.objects.iter_mut().find(|o| o.id == id) {
-                    o.base_from_object = base_from_hand * hand_from_object;
+                let link = self.hands[h].hand_link;
+                let base_from_hand = to_isometry(&self.poses[link]);
+                let Some(k) = self.objects.iter().position(|o| o.id == id) else {
+                    continue;
+                };
+                self.objects[k].base_from_object = base_from_hand * hand_from_object;
+                let at = self.objects[k].base_from_object.translation.vector;
+                let weight = G * self.object_mass(k);
+                let load = self
+                    .robot
+                    .model
+                    .point_load_torques(&self.poses, link, &at, &weight);
+                for (g, t) in self.gravity.iter_mut().zip(load) {
+                    *g += t;
                 }
             }
         }
+    }
+
+    /// Object `k`'s mass: its rigid body's with physics, else its volume at its label's
+    /// default density.
+    fn object_mass(&self, k: usize) -> f64 {
+        if let Some(ph) = &self.physics {
+            return ph.mass(k);
+        }
+        let o = &self.objects[k];
+        let d = o.dimensions;
+        let volume = match o.kind {
+            homearm_scene::ObjectKind::Cylinder => std::f64::consts::PI * d[0] * d[0] * d[1],
+            homearm_scene::ObjectKind::Box => d[0] * d[1] * d[2],
+        };
+        physics::PhysicsParams::default().density(&o.label) * volume
     }
 
     /// A smooth move of `group` from where the sim is to `to` (the group's joint values) in

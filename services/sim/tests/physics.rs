@@ -269,3 +269,48 @@ fn a_weak_grip_lets_a_lifted_can_slip() {
     );
     assert!(s.take_faults().iter().any(|f| f.code == fault::SLIPPED));
 }
+
+/// A held object weighs on the arm: lifted the same way, the arm holding the can holds more
+/// torque against gravity than the one whose hand left it behind, by the can's weight at its
+/// distance from each joint (the sim's gravity load; the joint efforts at rest show it only
+/// within the joints' stiction).
+#[test]
+fn a_held_can_weighs_on_the_arm() {
+    let lifted = |close: bool| {
+        let r = robot();
+        let q0 = r.both_arms_at("wing", homearm_urdf::DEFAULT_NECK_RAD).unwrap();
+        let p = tool_at(&r, &q0);
+        let mut s = sim_in(pedestal([p.x, p.y], 0.3, p.z - 0.06, CAN), "wing");
+        s.set_physics(Some(PhysicsParams::default()), None);
+        run(&mut s, 200);
+        if close {
+            s.command_hand(Arm::Right, HandMode::Close, 1.4);
+        }
+        run(&mut s, 1500);
+        let (to, _) = wing_moved(&s.robot, true, 0.6);
+        let t = trajectory(&s, Group::RightArm, &to, 1.5);
+        s.command_trajectory(&t).unwrap();
+        run(&mut s, 2000);
+        s
+    };
+    let (held, free) = (lifted(true), lifted(false));
+    assert_eq!((truth(&held).held[0], truth(&free).held[0]), (1, 0));
+    let m = &held.robot.model;
+    let poses = m.link_poses(&held.q());
+    let hand = m.require_link("right_hand_link").unwrap();
+    let centre = Vector3::from(truth(&held).positions[0]);
+    let mass = PhysicsParams::default().density("can") * std::f64::consts::PI * 0.033 * 0.033 * 0.12;
+    let weight = Vector3::new(0.0, 0.0, -9.81 * mass);
+    let load = m.point_load_torques(&poses, hand, &centre, &weight);
+    assert!(load.iter().any(|t| t.abs() > 0.5), "{load:?}");
+    for (v, t) in load.iter().enumerate() {
+        let more = held.gravity_load()[v] - free.gravity_load()[v];
+        // The arms stand alike (the fingers apart: the held one closed around the can).
+        let finger = m.joints[m.variables[v]].name.contains("finger");
+        assert!(
+            finger || (more - t).abs() < 0.05,
+            "{}: {more} N m more, the can's weight {t}",
+            m.joints[m.variables[v]].name
+        );
+    }
+}

@@ -36,8 +36,8 @@ const SPOT_MARGIN_M: f64 = 0.03;
 const MAX_SPOTS: usize = 6;
 
 /// The held object for the planners: the estimate's shape, at its pose relative to the tool
-/// when the hand closed on it (`base_from_tool`).
-pub fn held_object(target: &ObjectEstimate, base_from_tool: &Pose) -> HeldObject {
+/// when the hand closed on it (`base_from_tool`), of mass `mass_kg`.
+pub fn held_object(target: &ObjectEstimate, base_from_tool: &Pose, mass_kg: f64) -> HeldObject {
     let object = object_pose(target);
     let tip_from_object = base_from_tool.inverse() * object;
     let r = UnitQuaternion::from_rotation_matrix(&tip_from_object.rotation);
@@ -56,7 +56,19 @@ pub fn held_object(target: &ObjectEstimate, base_from_tool: &Pose) -> HeldObject
         },
         tip_from_object_position: tip_from_object.translation.vector.into(),
         tip_from_object_quat: [r.i, r.j, r.k, r.w],
+        mass_kg,
     }
+}
+
+/// An estimate's mass at its label's density (`physics`' table, the sim's), kg.
+pub fn object_mass(physics: &homearm_sim::physics::PhysicsParams, o: &ObjectEstimate) -> f64 {
+    let d = o.dimensions;
+    let volume = if o.kind == ObjectKind::Cylinder as u32 {
+        std::f64::consts::PI * d[0] * d[0] * d[1]
+    } else {
+        d[0] * d[1] * d[2]
+    };
+    physics.density(o.label.as_str().unwrap_or("")) * volume
 }
 
 /// An estimate's pose (validated: its quaternion is a unit one).
@@ -128,7 +140,7 @@ pub(super) async fn place(
 ) -> Step<()> {
     let t0 = p.begin("place");
     let held_truth = p.truth().await?.held[p.arm as usize];
-    let held = held_object(target, grasp_tool);
+    let held = held_object(target, grasp_tool, object_mass(&p.model.physics, target));
     p.held = Some(held);
     let bottom_in_tool = grasp_tool.inverse() * bottom_of(target);
     let here = p.chain.fk(&p.arm_q().await?);
@@ -386,7 +398,7 @@ mod tests {
             Vector3::new(0.58, -0.2, 0.81).into(),
             Rotation3::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.1),
         );
-        let h = held_object(&o, &tool);
+        let h = held_object(&o, &tool, 0.2);
         assert_eq!(h.kind, HeldKind::Cylinder as u32);
         assert_eq!(h.dimensions, [0.03, 0.12, 0.0]);
         let q = h.tip_from_object_quat;
