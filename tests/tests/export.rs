@@ -116,6 +116,11 @@ fn check_tf(all: &[(String, u64, Vec<u8>)], robot: &Robot) -> usize {
             .map(|t| t.child_frame_id.as_str())
             .filter(|c| *c != homearm_cli::view::CAMERA_FRAME)
             .collect();
+        if children.is_empty() && n == 0 {
+            // A depth frame before the view's first joint state: the camera's frame alone, so
+            // the image has a place (view.rs). Seen live under load.
+            continue;
+        }
         assert_eq!(children, links, "every link at every /tf");
         if let Some(l) = last {
             assert!(stamp - l >= homearm_cli::view::TF_PERIOD_NS, "at most 100 Hz");
