@@ -314,6 +314,8 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
     if let Err((outcome, detail)) = result {
         (report.outcome, report.detail) = (outcome, detail);
         p.hand(HandMode::Open, OPEN_RAD);
+        // Whatever the hand held is let go: the way back is planned without it.
+        p.held = None;
         report.returned_to_ready = go_ready(&mut p, outcome).await.is_ok();
     }
     report.collision_faults = p.collisions();
