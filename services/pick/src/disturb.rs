@@ -25,7 +25,7 @@ pub struct Disturbed {
 }
 
 /// An object's pose in a ground-truth message: position and z axis (its up).
-fn pose(g: &GroundTruth, id: u32) -> Option<(Vector3<f64>, Vector3<f64>)> {
+pub fn pose(g: &GroundTruth, id: u32) -> Option<(Vector3<f64>, Vector3<f64>)> {
     let k = (0..(g.n_objects as usize).min(g.ids.len())).find(|&k| g.ids[k] == id)?;
     let [x, y, z, w] = g.quats[k];
     let q = Quaternion::new(w, x, y, z);

@@ -26,9 +26,9 @@ use homearm_planner::{Method, Outcome};
 use homearm_urdf::Robot;
 
 use crate::io::{Command, Event, Input, Io, Kind, Wants};
+use crate::report::{ModelError, PickOutcome, PickReport, TargetChoice, arm_group, arm_name, select_targets};
 
 mod place;
-use crate::report::{ModelError, PickOutcome, PickReport, TargetChoice, arm_group, arm_name, select_targets};
 
 /// Finger closure of the open hand (the sim's fully splayed), rad.
 const OPEN_RAD: f64 = homearm_sim::FINGER_OPEN;

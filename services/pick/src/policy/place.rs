@@ -6,6 +6,7 @@
 use homearm_urdf::Pose;
 use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
 
+use homearm_collision::held::Held;
 use homearm_ipc_types::Payload;
 use homearm_ipc_types::grasp::{GraspRequest, MAX_IK_GOALS, TargetKind};
 use homearm_ipc_types::perception::{CameraView, ObjectEstimate, ObjectKind, SceneEstimate};
@@ -109,15 +110,11 @@ pub fn tool_above(
 /// Where object `id` of `truth` rests against `spot`: `half_height` is its true half height
 /// (its centre's height over its support before the pick). `None` when it is not in `truth`.
 pub fn placed(truth: &GroundTruth, id: u32, spot: &Vector3<f64>, half_height: f64) -> Option<Placed> {
-    let k = (0..truth.n_objects as usize).find(|&k| truth.ids[k] == id)?;
-    let q = truth.quats[k];
-    let r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
-    let axis = r * Vector3::z();
-    let centre = Vector3::from(truth.positions[k]);
+    let (centre, axis) = crate::disturb::pose(truth, id)?;
     let bottom = centre - axis * half_height;
     Some(Placed {
         spot: (*spot).into(),
-        rest_position: truth.positions[k],
+        rest_position: centre.into(),
         off_m: (bottom - spot).norm(),
         tilt_deg: axis.z.clamp(-1.0, 1.0).acos().to_degrees(),
     })
@@ -151,7 +148,8 @@ pub(super) async fn place(
             let centre = (here * grasp_tool.inverse() * object_pose(target))
                 .translation
                 .vector;
-            let others = footprints(&est, target.id, &centre, held_radius(&held));
+            let reach = Held::from_wire(&held).map_or(0.0, |h| h.bounding_radius());
+            let others = footprints(&est, target.id, &centre, reach);
             let from = here * bottom_in_tool;
             let spots = free_spots(&top, footprint_radius(target), &others, &est.view, &from.coords);
             if spots.is_empty() {
@@ -208,16 +206,6 @@ async fn plan_above(
         }
     }
     Err((PickOutcome::NoPlaceFound, why.join("; ")))
-}
-
-/// Radius of the held object's bounding sphere.
-fn held_radius(h: &HeldObject) -> f64 {
-    let d = h.dimensions;
-    if h.kind == HeldKind::Cylinder as u32 {
-        d[0].hypot(d[1] / 2.0)
-    } else {
-        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() / 2.0
-    }
 }
 
 /// The radius of an estimate's footprint on its surface.
@@ -349,17 +337,14 @@ async fn check(
         return Err((PickOutcome::PlaceMissed, "no ground truth from the sim".into()));
     };
     // Its true half height: its centre over its support (the estimate's bottom) before the pick.
-    let start_z = (0..before.n_objects as usize)
-        .find(|&k| before.ids[k] == id)
-        .map(|k| before.positions[k][2]);
-    let (Some(z0), Some(rest)) = (start_z, placed(&now, id, spot, 0.0)) else {
+    let rest = crate::disturb::pose(before, id)
+        .and_then(|(start, _)| placed(&now, id, spot, start.z - bottom_of(target).z));
+    let Some(rest) = rest else {
         return Err((
             PickOutcome::PlaceMissed,
             format!("object {id} is not in the ground truth"),
         ));
     };
-    let half = z0 - bottom_of(target).z;
-    let rest = placed(&now, id, spot, half).unwrap_or(rest);
     report.place = Some(rest);
     if rest.off_m > PLACE_TOL_M || rest.tilt_deg > UPRIGHT_TOL_DEG {
         return Err((
