@@ -63,6 +63,33 @@ fn check_and_generate() {
         .success()
     );
     assert!(homearm(&["scene", "check", f.to_str().unwrap()]).status.success());
+    // A bin beside the table by default; `--bin false` leaves it out.
+    let text = std::fs::read_to_string(&f).unwrap();
+    assert!(text.contains("kind = \"bin\""), "{text}");
+    let no_bin = String::from_utf8(
+        homearm(&[
+            "scene",
+            "generate",
+            "--seed",
+            "5",
+            "--objects",
+            "6",
+            "--bin",
+            "false",
+        ])
+        .stdout,
+    )
+    .unwrap();
+    assert!(
+        no_bin.contains("kind = \"table\"") && !no_bin.contains("kind = \"bin\""),
+        "{no_bin}"
+    );
+    assert_eq!(
+        homearm(&["scene", "generate", "--seed", "5", "--bin", "maybe"])
+            .status
+            .code(),
+        Some(2)
+    );
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "name = \"x\"\n[[object]]\nid = 1\nlabel = \"a\"\nkind = \"cylinder\"\nposition = [0.5, 0]\nradius = 0.03\nheight = 0.1\n").unwrap();
     let out = homearm(&["scene", "check", bad.to_str().unwrap()]);

@@ -56,6 +56,10 @@ pub enum SurfaceKind {
     Shelf,
     /// A thin vertical slab from the floor to `height`; objects cannot stand on it.
     Wall,
+    /// An open-topped box on the floor (or on the table or counter named by `on`): a bottom and
+    /// four walls `thickness` thick, its rim `height` above what it stands on; objects stand on
+    /// its bottom, inside the walls.
+    Bin,
 }
 
 /// A supporting surface or an obstacle, axis-aligned in its own yawed frame.
@@ -78,6 +82,9 @@ pub struct Surface {
     /// Heights of the lower boards of a shelf (the top board is at `height`).
     #[serde(default)]
     pub levels: Vec<f64>,
+    /// A bin only: the table or counter it stands on (default: the floor).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub on: Option<String>,
 }
 
 fn default_thickness() -> f64 {
@@ -207,7 +214,44 @@ impl Top {
     }
 }
 
+/// A bin of a scene, base frame: its inner bottom (where things land, inside the walls) and the
+/// height of its rim.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Bin {
+    /// The inner bottom: its centre at the bottom's top face, its extents inside the walls.
+    pub floor: Top,
+    /// The rim's height, base frame z.
+    pub rim_z: f64,
+}
+
 impl Scene {
+    /// Its bins, in the base frame.
+    pub fn bins(&self) -> Vec<Bin> {
+        let base_from_world = self.world_from_base.inverse();
+        self.file
+            .surfaces
+            .iter()
+            .filter(|s| s.kind == SurfaceKind::Bin)
+            .map(|s| {
+                let z0 = resolve::standing_height(s, &self.file);
+                let t = base_from_world
+                    * s.world_from_surface()
+                    * Isometry3::translation(0.0, 0.0, z0 + s.thickness);
+                let rim =
+                    base_from_world * s.world_from_surface() * nalgebra::Point3::new(0.0, 0.0, z0 + s.height);
+                Bin {
+                    floor: Top {
+                        name: s.name.clone(),
+                        position: t.translation.vector.into(),
+                        yaw_rad: t.rotation.euler_angles().2,
+                        size: [s.size[0] - 2.0 * s.thickness, s.size[1] - 2.0 * s.thickness],
+                    },
+                    rim_z: rim.z,
+                }
+            })
+            .collect()
+    }
+
     /// The tops of its tables and counters, in the base frame.
     pub fn tops(&self) -> Vec<Top> {
         let base_from_world = self.world_from_base.inverse();
@@ -415,6 +459,7 @@ pub fn generate(seed: u64, objects: usize) -> Result<Scene, SceneError> {
         thickness: 0.04,
         yaw_deg: 0.0,
         levels: Vec::new(),
+        on: None,
     };
     let front = table_x - 0.4;
     let mut placed: Vec<Object> = Vec::new();
@@ -500,4 +545,34 @@ pub fn generate(seed: u64, objects: usize) -> Result<Scene, SceneError> {
         objects: placed,
     };
     Scene::from_file(file, &format!("generated (seed {seed})"))
+}
+
+/// The bin [`with_bin`] adds: beside the robot's right, in front of its base and clear of it,
+/// below and before the table's near edge (where the right hand reaches down into it and the
+/// camera, looking at the table, does not take it for an object); scene frame of a robot at the
+/// origin facing +x.
+pub const GENERATED_BIN: ([f64; 2], [f64; 2], f64) = ([0.18, -0.55], [0.26, 0.30], 0.60);
+
+/// `scene` with a bin named `bin` ([`GENERATED_BIN`]: centre, footprint, rim height) on the
+/// floor, in the base's frame wherever the base stands.
+pub fn with_bin(scene: Scene) -> Result<Scene, SceneError> {
+    let mut file = scene.file;
+    let (c, size, height) = GENERATED_BIN;
+    let w = Isometry3::from_parts(
+        Translation3::from(Vector3::from(file.base_pose.position)),
+        yaw(file.base_pose.yaw_deg),
+    ) * nalgebra::Point3::new(c[0], c[1], 0.0);
+    file.surfaces.push(Surface {
+        name: "bin".into(),
+        kind: SurfaceKind::Bin,
+        center: [w.x, w.y],
+        size,
+        height,
+        thickness: 0.01,
+        yaw_deg: file.base_pose.yaw_deg,
+        levels: Vec::new(),
+        on: None,
+    });
+    let name = file.name.clone();
+    Scene::from_file(file, &name)
 }

@@ -59,7 +59,8 @@ pub(super) fn resolve(f: SceneFile, file: &str) -> Result<Scene, SceneError> {
             return Err(ck.err(field("name"), "must be non-empty and unique".into()));
         }
         let footprint = check_surface(s, &f.base_pose, &field, &ck)?;
-        surface_boxes(s, &base_from_world, &mut boxes);
+        check_bin_support(s, &f, &field, &ck)?;
+        surface_boxes(s, standing_height(s, &f), &base_from_world, &mut boxes);
         surfaces.push(footprint);
     }
     let mut ids = BTreeSet::new();
@@ -163,13 +164,82 @@ fn check_surface(
     Ok(fp)
 }
 
+/// The height a surface stands at, scene frame: a bin's on the top of the surface it is `on`,
+/// everything else on the floor (checked by [`check_bin_support`]).
+pub(super) fn standing_height(s: &Surface, f: &SceneFile) -> f64 {
+    s.on.as_ref()
+        .and_then(|n| f.surfaces.iter().find(|o| &o.name == n))
+        .map_or(0.0, |o| o.height)
+}
+
+/// A surface's rim or top height over the floor, scene frame.
+fn top_height(s: &Surface, f: &SceneFile) -> f64 {
+    standing_height(s, f) + s.height
+}
+
+/// A bin has room inside its walls; only a bin stands `on` something, and that is a table or
+/// counter of the scene whose top holds the bin's footprint.
+fn check_bin_support(
+    s: &Surface,
+    f: &SceneFile,
+    field: &dyn Fn(&str) -> String,
+    ck: &Checks,
+) -> Result<(), SceneError> {
+    if s.kind == SurfaceKind::Bin && s.size.iter().any(|l| *l < 2.0 * s.thickness + 0.02) {
+        return Err(ck.err(
+            field("size"),
+            format!(
+                "{:?} leaves less than 0.02 m inside walls {} m thick",
+                s.size, s.thickness
+            ),
+        ));
+    }
+    let Some(name) = &s.on else {
+        return Ok(());
+    };
+    if s.kind != SurfaceKind::Bin {
+        return Err(ck.err(field("on"), "only a bin stands on another surface".into()));
+    }
+    let Some(under) = f.surfaces.iter().find(|o| &o.name == name) else {
+        return Err(ck.err(field("on"), format!("'{name}' is not a surface of this scene")));
+    };
+    if !matches!(under.kind, SurfaceKind::Table | SurfaceKind::Counter) {
+        return Err(ck.err(
+            field("on"),
+            format!(
+                "'{name}' is a {:?}: a bin stands on a table, a counter or the floor",
+                under.kind
+            ),
+        ));
+    }
+    let fp = Footprint::Rect {
+        c: Point2::new(s.center[0], s.center[1]),
+        half: Vector2::new(s.size[0] / 2.0, s.size[1] / 2.0),
+        yaw: s.yaw_deg.to_radians(),
+    };
+    if !fp.inside_rect(
+        Point2::new(under.center[0], under.center[1]),
+        Vector2::new(under.size[0] / 2.0, under.size[1] / 2.0),
+        under.yaw_deg.to_radians(),
+        0.0,
+    ) {
+        return Err(ck.err(field("center"), format!("the bin overhangs the edge of '{name}'")));
+    }
+    Ok(())
+}
+
 /// The boxes a surface is made of, in the base frame: a table's top and legs, a counter's
-/// block, a shelf's side panels and boards, a wall.
-fn surface_boxes(s: &Surface, base_from_world: &Isometry3<f64>, boxes: &mut Vec<(String, BoxShape)>) {
+/// block, a shelf's side panels and boards, a wall, a bin's bottom and walls (standing at `z0`).
+fn surface_boxes(
+    s: &Surface,
+    z0: f64,
+    base_from_world: &Isometry3<f64>,
+    boxes: &mut Vec<(String, BoxShape)>,
+) {
     let half = Vector2::new(s.size[0] / 2.0, s.size[1] / 2.0);
     let world_from_surface = s.world_from_surface();
     let mut add = |x: f64, y: f64, z: f64, hx: f64, hy: f64, hz: f64| {
-        let pose = base_from_world * world_from_surface * Isometry3::translation(x, y, z);
+        let pose = base_from_world * world_from_surface * Isometry3::translation(x, y, z0 + z);
         boxes.push((
             s.name.clone(),
             BoxShape {
@@ -205,6 +275,14 @@ fn surface_boxes(s: &Surface, base_from_world: &Isometry3<f64>, boxes: &mut Vec<
             }
         }
         SurfaceKind::Wall => add(0.0, 0.0, s.height / 2.0, half.x, half.y, s.height / 2.0),
+        SurfaceKind::Bin => {
+            let (w, hz) = (t / 2.0, s.height / 2.0);
+            add(0.0, 0.0, w, half.x, half.y, w);
+            add(half.x - w, 0.0, hz, w, half.y, hz);
+            add(-half.x + w, 0.0, hz, w, half.y, hz);
+            add(0.0, half.y - w, hz, half.x - t, w, hz);
+            add(0.0, -half.y + w, hz, half.x - t, w, hz);
+        }
     }
 }
 
@@ -241,7 +319,7 @@ fn place_object(
     let (footprint, dims, height) = object_shape(o, field, ck)?;
     let support = support_of(o, f, surfaces, &footprint, field, ck)?;
     let s = &f.surfaces[support];
-    let top = surface_top(o, s, field, ck)?;
+    let top = surface_top(o, s, f, field, ck)?;
     if o.position.len() == 3 {
         let dz = o.position[2] - top;
         if dz.abs() > SUPPORT_TOL_M {
@@ -369,10 +447,10 @@ fn support_of(
     let Footprint::Rect { c, half, yaw: syaw } = surfaces[support] else {
         unreachable!("surface footprints are rectangles")
     };
-    let inset = if s.kind == SurfaceKind::Shelf {
-        Vector2::new(half.x, half.y - s.thickness)
-    } else {
-        half
+    let inset = match s.kind {
+        SurfaceKind::Shelf => Vector2::new(half.x, half.y - s.thickness),
+        SurfaceKind::Bin => half.add_scalar(-s.thickness),
+        _ => half,
     };
     if !fp.inside_rect(c, inset, syaw, 0.0) {
         return Err(ck.err(
@@ -383,10 +461,11 @@ fn support_of(
     Ok(support)
 }
 
-/// The height the object stands at: the surface's top, or a shelf's level.
+/// The height the object stands at: the surface's top, a shelf's level, a bin's bottom.
 fn surface_top(
     o: &Object,
     s: &Surface,
+    f: &SceneFile,
     field: &dyn Fn(&str) -> String,
     ck: &Checks,
 ) -> Result<f64, SceneError> {
@@ -401,12 +480,13 @@ fn surface_top(
             Ok(s.levels.get(l).copied().unwrap_or(s.height))
         }
         (_, Some(_)) => Err(ck.err(field("level"), "only objects on a shelf have a level".into())),
+        (SurfaceKind::Bin, None) => Ok(standing_height(s, f) + s.thickness),
         (_, None) => Ok(s.height),
     }
 }
 
-/// The object overlaps no object already on the same support, and stands inside no wall, counter
-/// or shelf taller than its support.
+/// The object overlaps no object already on the same support, and stands inside no wall, counter,
+/// shelf or bin taller than its support.
 #[allow(clippy::too_many_arguments)]
 fn check_clear(
     fp: &Footprint,
@@ -426,9 +506,9 @@ fn check_clear(
     for (other, ps) in f.surfaces.iter().zip(surfaces) {
         let solid = matches!(
             other.kind,
-            SurfaceKind::Wall | SurfaceKind::Counter | SurfaceKind::Shelf
+            SurfaceKind::Wall | SurfaceKind::Counter | SurfaceKind::Shelf | SurfaceKind::Bin
         );
-        if other.name != s.name && solid && fp.overlaps(ps, 0.0) && other.height > top {
+        if other.name != s.name && solid && fp.overlaps(ps, 0.0) && top_height(other, f) > top {
             return Err(ck.err(
                 field("position"),
                 format!("the object is inside '{}'", other.name),

@@ -160,3 +160,115 @@ fn bad_scenes_name_the_file_and_field() {
         .to_string();
     assert!(e.contains("/no/such/scene.toml"));
 }
+
+/// The kitchen table's bin: a bottom and four walls on the floor, its inner bottom and rim in
+/// the base frame; objects stand inside it, on its bottom.
+#[test]
+fn a_bin_is_a_bottom_and_four_walls_that_objects_stand_in() {
+    let s = Scene::load(&scenes_dir().join("kitchen_table.toml")).unwrap();
+    let bins = s.bins();
+    assert_eq!(bins.len(), 1);
+    let b = &bins[0];
+    assert_eq!(b.floor.name, "bin");
+    assert!((b.rim_z - 0.60).abs() < 1e-12);
+    assert!(
+        (b.floor.position[2] - 0.01).abs() < 1e-12,
+        "on the bottom, 1 cm thick"
+    );
+    assert!((b.floor.size[0] - 0.24).abs() < 1e-12 && (b.floor.size[1] - 0.28).abs() < 1e-12);
+    let parts: Vec<_> = s.boxes.iter().filter(|(n, _)| n == "bin").collect();
+    assert_eq!(parts.len(), 5, "a bottom and four walls");
+    for (_, p) in &parts {
+        let top = p.base_from_box.translation.z + p.half_extents.z;
+        assert!(top <= 0.60 + 1e-12, "nothing above the rim");
+        assert!(
+            p.base_from_box.translation.z - p.half_extents.z >= -1e-12,
+            "on the floor"
+        );
+    }
+    assert!(s.tops().iter().all(|t| t.name != "bin"), "a bin is no top");
+    // A bin on the table, a can inside it; generated scenes get the standard one.
+    let text = r#"
+name = "bin_on_table"
+[[surface]]
+name = "table"
+kind = "table"
+center = [0.8, 0.0]
+size = [0.8, 1.2]
+height = 0.74
+[[surface]]
+name = "tray"
+kind = "bin"
+on = "table"
+center = [0.6, 0.3]
+size = [0.3, 0.2]
+height = 0.08
+[[object]]
+id = 1
+label = "can"
+kind = "cylinder"
+surface = "tray"
+position = [0.6, 0.3]
+radius = 0.03
+height = 0.1
+"#;
+    let s = Scene::parse(text, "tray.toml").unwrap();
+    let b = &s.bins()[0];
+    assert!((b.rim_z - 0.82).abs() < 1e-12 && (b.floor.position[2] - 0.78).abs() < 1e-12);
+    assert!(
+        (s.objects[0].support_z - 0.78).abs() < 1e-12,
+        "on the bin's bottom"
+    );
+    let again = Scene::parse(&s.to_toml(), "again.toml").unwrap();
+    assert_eq!(again.bins(), s.bins(), "written and read back");
+    let g = homearm_scene::with_bin(homearm_scene::generate(3, 10).unwrap()).unwrap();
+    assert_eq!(g.bins().len(), 1);
+    assert_eq!(g.objects, homearm_scene::generate(3, 10).unwrap().objects);
+}
+
+#[test]
+fn bad_bins_name_the_field() {
+    let table = "name = \"b\"\n[[surface]]\nname = \"table\"\nkind = \"table\"\ncenter = [0.8, 0.0]\nsize = [0.8, 1.2]\nheight = 0.74\n";
+    let bin = |extra: &str| {
+        let text = format!(
+            "{table}[[surface]]\nname = \"bin\"\nkind = \"bin\"\nsize = [0.3, 0.2]\nheight = 0.1\n{extra}\n"
+        );
+        Scene::parse(&text, "bins.toml").unwrap_err().to_string()
+    };
+    let cases: [(&str, &[&str]); 6] = [
+        (
+            "center = [0.6, 0.3]\non = \"sofa\"",
+            &["surface[1] ('bin').on", "'sofa' is not a surface"],
+        ),
+        (
+            "center = [0.6, 0.3]\non = \"bin\"",
+            &["('bin').on", "a bin stands on a table, a counter or the floor"],
+        ),
+        (
+            "center = [1.15, 0.3]\non = \"table\"",
+            &["('bin').center", "overhangs the edge of 'table'"],
+        ),
+        (
+            "center = [0.6, 0.3]\nthickness = 0.095",
+            &["('bin').size", "inside walls 0.095 m thick"],
+        ),
+        ("center = [0.0, 0.0]", &["('bin').center", "robot's base"]),
+        (
+            "center = [0.6, 0.3]\non = \"table\"\n[[object]]\nid = 1\nlabel = \"can\"\nkind = \"cylinder\"\nsurface = \"table\"\nposition = [0.6, 0.3]\nradius = 0.03\nheight = 0.1",
+            &["object[0]", "inside 'bin'"],
+        ),
+    ];
+    for (extra, needles) in cases {
+        let e = bin(extra);
+        for n in needles {
+            assert!(e.contains(n), "'{n}' not in: {e}");
+        }
+    }
+    let e = Scene::parse(
+        &format!("{table}[[surface]]\nname = \"w\"\nkind = \"wall\"\ncenter = [1.4, 0.0]\nsize = [0.1, 2.0]\nheight = 2.0\non = \"table\"\n"),
+        "bins.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("('w').on") && e.contains("only a bin"), "{e}");
+}

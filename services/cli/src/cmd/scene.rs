@@ -63,6 +63,10 @@ pub struct Generate {
     seed: u64,
     #[arg(long, default_value_t = 8)]
     objects: usize,
+    /// Put a bin (named `bin`) on the floor beside the table, at the robot's right, for
+    /// `homearm tidy` and `pick --place-into bin`; `--bin false` leaves it out.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set, value_name = "true|false")]
+    bin: bool,
     /// Write it here (default: stdout).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -70,13 +74,21 @@ pub struct Generate {
 
 impl Generate {
     pub fn run(self, _cfg: Option<&Path>) -> Result<(), Failure> {
-        let Self { seed, objects, out } = self;
+        let Self {
+            seed,
+            objects,
+            bin,
+            out,
+        } = self;
         if objects == 0 || objects > 30 {
             return Err(InputError(format!("--objects {objects}: accepted 1..=30")).into());
         }
-        let scene = homearm_scene::generate(seed, objects).map_err(|e| Failure::Failed(e.to_string()))?;
+        let mut scene = homearm_scene::generate(seed, objects).map_err(|e| Failure::Failed(e.to_string()))?;
+        if bin {
+            scene = homearm_scene::with_bin(scene).map_err(|e| Failure::Failed(e.to_string()))?;
+        }
         let text = format!(
-            "# homearm scene generate --seed {seed} --objects {objects}\n{}",
+            "# homearm scene generate --seed {seed} --objects {objects} --bin {bin}\n{}",
             scene.to_toml()
         );
         match out {
