@@ -23,6 +23,8 @@ fn generated_scene(tag: &str, seed: u64) -> (Scratch, std::path::PathBuf) {
         &seed.to_string(),
         "--objects",
         "10",
+        "--bin",
+        "false",
         "--out",
         scene.to_str().unwrap(),
     ]);
@@ -149,6 +151,27 @@ fn pick_places_the_bottle_on_a_free_spot_of_the_table() {
     assert!((spot[2] - 0.74).abs() < 1e-9, "on the table's top: {v}");
     assert!(place["off_m"].as_f64().unwrap() <= 0.02, "rests on the spot: {v}");
     assert!(place["tilt_deg"].as_f64().unwrap() <= 11.0, "upright: {v}");
+    assert_eq!(v["collision_faults"], 0, "{v}");
+    assert_eq!(v["disturbed_objects"], serde_json::json!([]), "{v}");
+}
+
+/// `--place-into bin`: the bottle is carried to over the kitchen table's bin and dropped in; the
+/// ground truth has it inside the bin's walls, below its rim, and nothing hit or moved.
+#[test]
+fn pick_drops_the_bottle_into_the_bin() {
+    let v = lifts(
+        "place-into",
+        "config/scenes/kitchen_table.toml",
+        &["--place-into", "bin"],
+    );
+    let place = &v["place"];
+    assert_eq!(place["in_bin"], true, "{v}");
+    let rest: Vec<f64> = serde_json::from_value(place["rest_position"].clone()).unwrap();
+    assert!(rest[2] < 0.6, "below the rim: {v}");
+    assert!(
+        (0.05..0.31).contains(&rest[0]) && (-0.70..-0.40).contains(&rest[1]),
+        "within the bin's footprint: {v}"
+    );
     assert_eq!(v["collision_faults"], 0, "{v}");
     assert_eq!(v["disturbed_objects"], serde_json::json!([]), "{v}");
 }
@@ -355,6 +378,8 @@ fn pick_bad_arguments_exit_2() {
         &["pick", "--place-at", "0.5,nan,0.74"],
         &["pick", "--place-on", "shelf"],
         &["pick", "--place-on", "table", "--place-at", "0.5,-0.1,0.74"],
+        &["pick", "--place-into", "table"],
+        &["pick", "--place-into", "bin", "--place-on", "table"],
         &["bench", "pick", "--scenes", "0"],
         &["bench", "pick", "--objects", "0"],
         &["bench", "pick", "--object", "teapot"],

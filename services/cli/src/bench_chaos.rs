@@ -275,6 +275,9 @@ fn disturbed_pick(
         stages,
         place_at: None,
         place_on: None,
+        place_into: None,
+        bin_taken: Vec::new(),
+        relay_on: None,
     };
     let (tx, stages) = std::sync::mpsc::channel();
     let (done_tx, done) = std::sync::mpsc::channel();

@@ -164,6 +164,9 @@ pub fn bench_pick(
                 stages: None,
                 place_at: None,
                 place_on: None,
+                place_into: None,
+                bin_taken: Vec::new(),
+                relay_on: None,
             },
         );
         down(&sys, Duration::from_secs(10))?;

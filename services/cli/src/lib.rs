@@ -26,6 +26,7 @@ pub mod reserved;
 pub mod robot_cli;
 pub mod seeds_cli;
 pub mod system;
+pub mod tidy;
 pub mod traffic;
 pub mod view;
 

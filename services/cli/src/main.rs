@@ -54,6 +54,12 @@ enum Command {
     /// 10 cm lift, checked in the sim's ground truth. Exit 0 when lifted, 1 on any other outcome,
     /// 2 on unusable arguments or files.
     Pick(cmd::pick::Pick),
+    /// Tidy the table: pick every graspable object (nearest first, each reachable by some arm)
+    /// and drop it into the scene's bin, until nothing graspable is left or 3 picks in a row
+    /// fail; each object's outcome and stage times, the totals. Exit 0 when no pick failed (a
+    /// relay to the other arm is no failure), nothing was knocked over and no collision fault
+    /// was raised, 1 otherwise, 2 on unusable arguments or files.
+    Tidy(cmd::tidy::Tidy),
     /// Inverse kinematics.
     #[command(subcommand)]
     Ik(cmd::robot::IkCommand),
@@ -89,6 +95,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Grasp(c) => c.run(cfg),
         Command::Plan(c) => c.run(cfg),
         Command::Pick(c) => c.run(cfg),
+        Command::Tidy(c) => c.run(cfg),
         Command::Problems(c) => c.run(cfg),
         Command::Seeds(c) => c.run(cfg),
         Command::Ik(c) => c.run(cfg),

@@ -49,6 +49,34 @@ pub struct PickOptions {
     pub place_at: Option<[f64; 3]>,
     /// Or on a free spot of this top (`--place-on`).
     pub place_on: Option<homearm_scene::Top>,
+    /// Or into this bin (`--place-into`).
+    pub place_into: Option<homearm_scene::Bin>,
+    /// Footprints in the bin already taken (x, y, z, radius; base frame): a tidy's earlier drops.
+    pub bin_taken: Vec<[f64; 4]>,
+    /// With `place_into`: the top to set the object down on nearer the bin when the arm holding
+    /// it does not reach the bin (a tidy's relay to the other arm).
+    pub relay_on: Option<homearm_scene::Top>,
+}
+
+/// `--place-into NAME`: that bin of `scene` (the system's).
+pub fn parse_place_into(name: &str, scene: &Path) -> Result<homearm_scene::Bin, crate::InputError> {
+    let s = homearm_scene::Scene::load(scene).map_err(|e| crate::InputError(e.to_string()))?;
+    let bins = s.bins();
+    bins.iter()
+        .find(|b| b.floor.name == name)
+        .cloned()
+        .ok_or_else(|| {
+            let names: Vec<&str> = bins.iter().map(|b| b.floor.name.as_str()).collect();
+            crate::InputError(format!(
+                "--place-into '{name}': {} has no bin of that name; accepted: {}",
+                scene.display(),
+                if names.is_empty() {
+                    "none (the scene has no bin)".to_string()
+                } else {
+                    names.join(", ")
+                }
+            ))
+        })
 }
 
 /// `--place-on NAME`: the top of that table or counter of `scene` (the system's).
@@ -244,6 +272,9 @@ pub fn pick(system: &System, config_dir: &Path, o: &PickOptions) -> Result<PickR
         id_base: (std::process::id() as u64) << 32,
         place_at: o.place_at,
         place_on: o.place_on.clone(),
+        place_into: o.place_into.clone(),
+        bin_taken: o.bin_taken.clone(),
+        relay_on: o.relay_on.clone(),
     };
     let ports = Ports::new(system)?;
     let mut trace = o.trace.as_ref().map(|_| Trace {
@@ -323,6 +354,17 @@ pub fn pick_with_system(
     scene: Option<&Path>,
     o: &PickOptions,
 ) -> Result<PickReport, LifecycleError> {
+    on_system(system, scene, |sys| {
+        pick(sys, config_dir, o).map_err(|e| LifecycleError::Failed(e.to_string()))
+    })
+}
+
+/// Runs `f` on the running system, or on one it starts (on `scene` when given) and stops after.
+pub fn on_system<T>(
+    system: &System,
+    scene: Option<&Path>,
+    f: impl FnOnce(&System) -> Result<T, LifecycleError>,
+) -> Result<T, LifecycleError> {
     let running = crate::lifecycle::running_supervisor(system).is_some();
     if let Some(s) = scene {
         homearm_scene::Scene::load(s).map_err(|e| LifecycleError::Input(InputError(e.to_string())))?;
@@ -341,7 +383,7 @@ pub fn pick_with_system(
     if !running {
         crate::lifecycle::up_detached(&sys, STARTUP)?;
     }
-    let r = pick(&sys, config_dir, o).map_err(|e| LifecycleError::Failed(e.to_string()));
+    let r = f(&sys);
     if !running {
         crate::lifecycle::down(&sys, Duration::from_secs(10))?;
     }

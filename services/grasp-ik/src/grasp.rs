@@ -151,6 +151,16 @@ pub fn box_grasp_depth(width: f64) -> Option<f64> {
     (depth >= MIN_BOX_GRASP_DEPTH_M).then_some(depth)
 }
 
+/// Whether an object fits the open hand: a cylinder (`footprint[0]` its radius) by its radius,
+/// a box (footprint `[x, y]`) by its narrower side.
+pub fn fits_open_hand(cylinder: bool, footprint: [f64; 2]) -> bool {
+    if cylinder {
+        cylinder_fits_open_hand(footprint[0])
+    } else {
+        box_grasp_depth(footprint[0].min(footprint[1])).is_some()
+    }
+}
+
 /// Whether an upright cylinder of `radius` fits the open hand when the tool point is on its
 /// axis (the cylinder grasp): the open fingers' V must stay [`FINGER_CLEARANCE_M`] outside the
 /// cylinder at every depth between its front and its axis (up to about 4.6 cm).

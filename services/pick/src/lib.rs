@@ -14,10 +14,11 @@ mod io;
 mod policy;
 pub mod replay;
 mod report;
+pub mod tidy;
 
 pub use io::{Command, Event, Input, Kind, OUTPUT_TOPICS, Restart, Wants, input_topic};
 pub use policy::{PickModel, PickPolicy, PickStart, READY_STAGE};
 pub use report::{
     BadOption, ModelError, NoTarget, PickOutcome, PickReport, STAGES, StepCost, TargetChoice, arm_name,
-    parse_arm, select_targets,
+    fits_open_hand, parse_arm, select_targets,
 };

@@ -29,6 +29,7 @@ use crate::io::{Command, Event, Input, Io, Kind, Wants};
 use crate::report::{ModelError, PickOutcome, PickReport, TargetChoice, arm_group, arm_name, select_targets};
 
 mod place;
+pub(crate) use place::{footprint_radius, inside_bin};
 
 /// Finger closure of the open hand (the sim's fully splayed), rad.
 const OPEN_RAD: f64 = homearm_sim::FINGER_OPEN;
@@ -127,6 +128,17 @@ pub struct PickStart {
     /// Or on a free spot of this top (the one nearest the object's carry seen clear).
     #[serde(default)]
     pub place_on: Option<homearm_scene::Top>,
+    /// Or dropped into this bin, from just over its rim.
+    #[serde(default)]
+    pub place_into: Option<homearm_scene::Bin>,
+    /// Footprints (x, y, z, radius; base frame) in the bin already taken by objects put there
+    /// before (a tidy's earlier picks): its spots are chosen clear of them while any is.
+    #[serde(default)]
+    pub bin_taken: Vec<[f64; 4]>,
+    /// With `place_into`: where the arm holding the object does not reach the bin, set it down
+    /// on a free spot of this top nearest the bin instead (outcome `Relayed`).
+    #[serde(default)]
+    pub relay_on: Option<homearm_scene::Top>,
 }
 
 /// An arm as its `--arm` name (`right`, `left`; null: either).
@@ -259,6 +271,10 @@ struct Pick {
     collision_count: std::cell::Cell<Option<(u32, u32)>>,
     /// The object in the hand, for the planners (set once it is lifted, cleared at release).
     held: Option<HeldObject>,
+    /// The hand's closure when it took hold (the fingers stopped on the object; an
+    /// underactuated finger that missed it goes on closing, and the model, whose fingers move
+    /// together, would have all of them closed through the object and on each other).
+    grip_rad: std::cell::Cell<Option<f64>>,
 }
 
 async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
@@ -280,6 +296,8 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         disturbed_objects: Vec::new(),
         sim_step_us: None,
         place: None,
+        target_true_id: None,
+        truth_at_end: None,
     };
     let mut p = match Pick::new(io, model, start) {
         Ok(p) => p,
@@ -325,10 +343,18 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
             .into_iter()
             .filter(|&i| i != 0)
             .collect();
+        // A target dropped into a bin may come to rest on its side: that is no knocking over.
+        let tipped_except = if p.start.place_into.is_some() {
+            &except[..]
+        } else {
+            &[held][..]
+        };
         (report.disturbed_objects, report.tipped_objects) =
-            crate::disturb::disturbed(before, &after, &[held]);
+            crate::disturb::disturbed(before, &after, tipped_except);
         report.disturbed_objects.retain(|d| !except.contains(&d.id));
+        report.truth_at_end = Some(after);
     }
+    report.target_true_id = p.target_truth_id;
     report
 }
 
@@ -361,6 +387,7 @@ impl Pick {
             target_truth_id: None,
             collision_count: std::cell::Cell::new(None),
             held: None,
+            grip_rad: Default::default(),
         })
     }
 
@@ -473,7 +500,16 @@ impl Pick {
                 format!("joint state of {} joints, the model has {dof}", s.len),
             ));
         }
-        Ok(s.position[..s.len as usize].to_vec())
+        let mut q = s.position[..s.len as usize].to_vec();
+        // Holding: the planning model's fingers as they closed on the object.
+        if let (Some(_), Some(grip)) = (self.held, self.grip_rad.get()) {
+            let m = &self.model.robot.model;
+            let name = format!("{}_finger_a_proximal_joint", crate::report::arm_name(self.arm));
+            if let Some(v) = m.require_joint(&name).ok().and_then(|j| m.joints[j].variable) {
+                q[v] = q[v].min(grip);
+            }
+        }
+        Ok(q)
     }
 
     /// Waits for a joint state the sim published just now (not one a sim that died since left
@@ -596,6 +632,7 @@ impl Pick {
                 _ => None,
             })
             .await;
+        self.grip_rad.set(held.map(|_| closure));
         Ok(if held.is_some() { None } else { Some(closure) })
     }
 
@@ -1100,10 +1137,11 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
     };
     let grasp_tool = p.chain.fk(&p.arm_q().await?);
     lift(p, report, &before).await?;
-    let to = match (p.start.place_at, &p.start.place_on) {
-        (Some(spot), _) => place::PlaceTarget::At(Vector3::from(spot)),
-        (None, Some(top)) => place::PlaceTarget::On(top.clone()),
-        (None, None) => return Ok(()),
+    let to = match (p.start.place_at, &p.start.place_on, &p.start.place_into) {
+        (Some(spot), _, _) => place::PlaceTarget::At(Vector3::from(spot)),
+        (None, Some(top), _) => place::PlaceTarget::On(top.clone()),
+        (None, None, Some(bin)) => place::PlaceTarget::Into(bin.clone()),
+        (None, None, None) => return Ok(()),
     };
     place::place(p, report, &target, &grasp_tool, to).await
 }

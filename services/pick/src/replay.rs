@@ -185,6 +185,9 @@ mod tests {
             id_base: 7,
             place_at: None,
             place_on: None,
+            place_into: None,
+            bin_taken: Vec::new(),
+            relay_on: None,
         };
         let json = serde_json::to_vec(&start).unwrap();
         assert!(String::from_utf8_lossy(&json).contains("\"arm\":\"left\""));

@@ -37,6 +37,7 @@ struct ShownPick<'a> {
     disturbed_objects: &'a [crate::disturb::Disturbed],
     sim_step_us: Option<StepCost>,
     place: Option<Placed>,
+    target_true_id: Option<u32>,
     detail: &'a str,
 }
 
@@ -82,6 +83,7 @@ impl<'a> ShownPick<'a> {
             disturbed_objects: &r.disturbed_objects,
             sim_step_us: r.sim_step_us,
             place: r.place,
+            target_true_id: r.target_true_id,
             detail: &r.detail,
         }
     }
@@ -135,6 +137,23 @@ pub enum TargetChoice {
     Label(String),
     /// A perception track id.
     Id(u32),
+    /// Any object that fits the open hand (a cylinder by its radius, a box by its narrower
+    /// side), nearest first, but these track ids and those centred within
+    /// [`SKIP_NEAR_M`] (horizontally) of these points, base frame (a tidy's objects that
+    /// failed: perception may track one set back down under a new id).
+    Any { skip: Vec<u32>, near: Vec<[f64; 3]> },
+}
+
+/// See [`TargetChoice::Any`], m.
+pub const SKIP_NEAR_M: f64 = 0.05;
+
+/// Whether an estimate fits the open hand: a cylinder by its radius, a box by its narrower
+/// footprint side (what `homearm tidy` counts as graspable).
+pub fn fits_open_hand(o: &ObjectEstimate) -> bool {
+    homearm_grasp_ik::grasp::fits_open_hand(
+        o.kind == ObjectKind::Cylinder as u32,
+        [o.dimensions[0], o.dimensions[1]],
+    )
 }
 
 impl TargetChoice {
@@ -177,6 +196,9 @@ pub enum PickOutcome {
     NoPlaceFound,
     /// Placing: the ground truth says the object does not rest at the spot upright.
     PlaceMissed,
+    /// Into a bin this arm does not reach: the object was set down on the relay top (a free
+    /// spot nearest the bin) for the other arm to take it on (`homearm tidy`).
+    Relayed,
 }
 
 impl PickOutcome {
@@ -195,6 +217,7 @@ impl PickOutcome {
             Self::HardwareRestarted => "HardwareRestarted",
             Self::NoPlaceFound => "NoPlaceFound",
             Self::PlaceMissed => "PlaceMissed",
+            Self::Relayed => "Relayed",
         }
     }
 }
@@ -246,6 +269,11 @@ pub struct PickReport {
     pub sim_step_us: Option<StepCost>,
     /// Where the object was set down, when the pick was asked to place it and got that far.
     pub place: Option<Placed>,
+    /// The ground truth's id of the object picked (or last tried), when it was matched.
+    pub target_true_id: Option<u32>,
+    /// The sim's ground truth at the pick's end (not shown: `homearm tidy` reads what ended in
+    /// the bin from it).
+    pub truth_at_end: Option<Box<homearm_ipc_types::sim::GroundTruth>>,
 }
 
 /// Where a placed object came to rest, by the ground truth.
@@ -260,6 +288,9 @@ pub struct Placed {
     pub off_m: f64,
     /// How far it tilts from upright, degrees.
     pub tilt_deg: f64,
+    /// Dropped into a bin: whether it rests inside the bin's walls, below its rim (`None` for
+    /// a spot on a surface).
+    pub in_bin: Option<bool>,
 }
 
 /// Percentiles of the sim's step cost (joints, hands, physics, sensors), us.
@@ -343,6 +374,11 @@ pub fn select_targets(est: &SceneEstimate, choice: &TargetChoice) -> Result<Vec<
             TargetChoice::Nearest => {
                 o.kind == ObjectKind::Cylinder as u32 && cylinder_fits_open_hand(o.dimensions[0])
             }
+            TargetChoice::Any { skip, near } => {
+                let p = Vector3::from(o.position);
+                let close = |n: &[f64; 3]| (p - Vector3::from(*n)).xy().norm() < SKIP_NEAR_M;
+                !skip.contains(&o.id) && !near.iter().any(close) && fits_open_hand(o)
+            }
         })
         .copied()
         .collect();
@@ -355,6 +391,9 @@ pub fn select_targets(est: &SceneEstimate, choice: &TargetChoice) -> Result<Vec<
         TargetChoice::Id(id) => format!("no object with track id {id}; seen: {}", seen()),
         TargetChoice::Label(l) => format!("no object labelled '{l}'; seen: {}", seen()),
         TargetChoice::Nearest => format!("no graspable cylinder; seen: {}", seen()),
+        TargetChoice::Any { skip, .. } => {
+            format!("nothing graspable left (skipping {skip:?}); seen: {}", seen())
+        }
     }))
 }
 

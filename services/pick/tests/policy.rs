@@ -341,6 +341,9 @@ impl World {
             id_base: 1 << 32,
             place_at: None,
             place_on: None,
+            place_into: None,
+            bin_taken: Vec::new(),
+            relay_on: None,
         };
         let (mut policy, out) = PickPolicy::new(model(), start, self.now);
         out.into_iter().for_each(|c| self.answer(c));

@@ -24,6 +24,11 @@ pub enum BenchCommand {
     /// scenes, each on a freshly started system: success rate, failure reasons, stage latencies,
     /// and the time from a depth frame's capture to a plan ready.
     Pick(PickBench),
+    /// `homearm tidy` on generated scenes (with a bin beside the table), each on a freshly
+    /// started system: of the objects that fit the open hand and some arm reaches (ground
+    /// truth), the share that ended in the bin; objects per minute, collisions, objects knocked
+    /// over.
+    Tidy(TidyBench),
     /// Picks on generated scenes, each on a freshly started system with one service (the sim,
     /// perception, grasp-ik, a planner member or the supervisor) `kill -9`ed at a random moment
     /// of a random stage: outcomes per victim and stage, time until the system is whole again,
@@ -59,6 +64,7 @@ impl BenchCommand {
             Self::Table2(c) => c.run(cfg),
             Self::Perception(c) => c.run(cfg),
             Self::Pick(c) => c.run(cfg),
+            Self::Tidy(c) => c.run(cfg),
             Self::Chaos(c) => c.run(cfg),
             Self::Depth(c) => c.run(cfg),
             Self::Sim(c) => c.run(cfg),
@@ -385,6 +391,52 @@ impl PickBench {
         let bar = progress_bar(scenes, "picks");
         let report = homearm_cli::bench_pick::bench_pick(&sys, &dir, &o, |r| {
             bar.set_message(r.map_or("skipped", |r| r.name()));
+            bar.inc(1)
+        })?;
+        bar.finish_and_clear();
+        print_report(&report, json);
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct TidyBench {
+    #[command(flatten)]
+    system: SystemArg,
+    #[command(flatten)]
+    generated: GeneratedScenes,
+    /// Planning time allowed per plan (default: config/planner.toml's default_deadline_ms).
+    #[arg(long)]
+    deadline_ms: Option<u64>,
+    #[arg(long)]
+    json: bool,
+}
+
+impl TidyBench {
+    pub fn run(self, cfg: Option<&Path>) -> Result<(), Failure> {
+        let Self {
+            system,
+            generated:
+                GeneratedScenes {
+                    scenes,
+                    seed,
+                    objects,
+                },
+            deadline_ms,
+            json,
+        } = self;
+        let dir = robot_cli::config_dir(cfg);
+        let deadline = planning_deadline(&dir, deadline_ms)?;
+        let sys = system.load(cfg)?;
+        let o = homearm_cli::tidy::BenchOptions {
+            scenes,
+            seed,
+            objects,
+            deadline,
+        };
+        let bar = progress_bar(scenes, "scenes");
+        let report = homearm_cli::tidy::bench_tidy(&sys, &dir, &o, |r| {
+            bar.set_message(format!("{}/{} in the bin", r.in_bin.len(), r.graspable.len()));
             bar.inc(1)
         })?;
         bar.finish_and_clear();

@@ -13,6 +13,7 @@ pub mod robot;
 pub mod scene;
 pub mod seeds;
 pub mod system;
+pub mod tidy;
 
 pub(crate) use std::path::{Path, PathBuf};
 

@@ -27,6 +27,11 @@ pub struct Pick {
     /// scene (one the camera saw clear, nearest the object first).
     #[arg(long, value_name = "SURFACE", conflicts_with = "place_at")]
     place_on: Option<String>,
+    /// After the lift, drop the object into this bin of the scene (released just over its rim)
+    /// and check it rests inside; where the arm holding it does not reach the bin, it is set
+    /// down on the scene's table nearer the middle instead (outcome Relayed).
+    #[arg(long, value_name = "BIN", conflicts_with_all = ["place_at", "place_on"])]
+    place_into: Option<String>,
     /// Write the pick's trace to this MCAP file (its inputs as the policy took them, and what it
     /// published): `homearm replay FILE --service pick --check` replays it.
     #[arg(long, value_name = "FILE")]
@@ -49,6 +54,7 @@ impl Pick {
             deadline_ms,
             place_at,
             place_on,
+            place_into,
             record,
             plot,
             json,
@@ -60,17 +66,24 @@ impl Pick {
         let dir = robot_cli::config_dir(cfg);
         let deadline = planning_deadline(&dir, deadline_ms)?;
         let sys = system.load(cfg)?;
+        let scene_file = |flag: &str| {
+            scene.clone().or_else(|| pick::system_scene(&sys)).ok_or_else(|| {
+                InputError(format!(
+                    "{flag}: the system runs no scene to look the surface up in"
+                ))
+            })
+        };
         let place_on = match &place_on {
-            Some(name) => {
-                let file = scene
-                    .clone()
-                    .or_else(|| pick::system_scene(&sys))
-                    .ok_or_else(|| {
-                        InputError("--place-on: the system runs no scene to look the surface up in".into())
-                    })?;
-                Some(pick::parse_place_on(name, &file)?)
-            }
+            Some(name) => Some(pick::parse_place_on(name, &scene_file("--place-on")?)?),
             None => None,
+        };
+        // Into a bin the arm holding the object does not reach: set down on the scene's table
+        // nearer the middle, for the other arm (outcome Relayed).
+        let (place_into, relay_on) = match &place_into {
+            Some(name) => homearm_cli::tidy::choose_bin(&scene_file("--place-into")?, Some(name))
+                .map_err(|e| InputError(e.0.replace("--into", "--place-into")))
+                .map(|(b, t)| (Some(b), t))?,
+            None => (None, None),
         };
         homearm_cli::check_output("--record", record.as_deref(), Some("mcap"))?;
         homearm_cli::check_output("--plot", plot.as_deref(), Some("png"))?;
@@ -85,6 +98,9 @@ impl Pick {
             stages: None,
             place_at,
             place_on,
+            place_into,
+            bin_taken: Vec::new(),
+            relay_on,
         };
         let r = pick::pick_with_system(&sys, &dir, scene.as_deref(), &o)?;
         if let (Some(path), Some(trace)) = (&plot, &trace) {

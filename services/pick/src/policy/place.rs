@@ -12,27 +12,34 @@ use homearm_ipc_types::grasp::{GraspRequest, MAX_IK_GOALS, TargetKind};
 use homearm_ipc_types::perception::{CameraView, ObjectEstimate, ObjectKind, SceneEstimate};
 use homearm_ipc_types::plan::{HeldKind, HeldObject};
 use homearm_ipc_types::sim::GroundTruth;
-use homearm_scene::Top;
 use homearm_scene::perceived::in_view;
+use homearm_scene::{Bin, Top};
 
-use super::{Pick, RETREAT_M, Step, TRUTH_WAIT_NS, go_ready, stage};
+use super::{Outcome, Pick, RETREAT_M, Step, TRUTH_WAIT_NS, go_ready, stage};
 use crate::report::{PickOutcome, PickReport, Placed};
 
 /// The object is carried to this high over its spot before it is lowered, metres.
 pub const PREPLACE_M: f64 = 0.08;
 /// The hand opens with the object's bottom this high over the spot, metres.
 const RELEASE_M: f64 = 0.005;
+/// Into a bin the pool plans straight to the object's bottom this high over the rim, and the
+/// hand opens there (the camera does not see into the bin: the object drops in), metres.
+const RIM_CLEAR_M: f64 = 0.04;
 /// A place succeeds when the object's bottom centre rests within this of the spot, metres,
 /// and it tilts less than [`UPRIGHT_TOL_DEG`].
 pub const PLACE_TOL_M: f64 = 0.02;
 pub const UPRIGHT_TOL_DEG: f64 = 11.0;
 /// Turns of the hand about the vertical tried for the pose above the spot (an upright object
-/// stands the same whatever the turn), rad, in order; goals of the first few that reach.
-const PLACE_YAWS_RAD: [f64; 7] = [0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05];
+/// stands the same whatever the turn), rad, in order; goals of the first few that reach (a
+/// bin beside the robot takes the hand turned outwards by 1-1.4 rad).
+const PLACE_YAWS_RAD: [f64; 9] = [0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05, 1.4, -1.4];
 /// Free spots on a top are looked for on a grid this fine, metres, keeping the object this far
 /// inside the top's edges and from the footprints of the objects perceived, metres.
 const SPOT_STEP_M: f64 = 0.04;
 const SPOT_MARGIN_M: f64 = 0.03;
+/// A relay spot is looked for nearest this far in from the top's edge nearest the robot, on its
+/// midline, metres.
+const RELAY_INSET_M: f64 = 0.14;
 /// Spots tried, nearest first, before NoPlaceFound.
 const MAX_SPOTS: usize = 6;
 
@@ -117,13 +124,28 @@ pub fn placed(truth: &GroundTruth, id: u32, spot: &Vector3<f64>, half_height: f6
         rest_position: centre.into(),
         off_m: (bottom - spot).norm(),
         tilt_deg: axis.z.clamp(-1.0, 1.0).acos().to_degrees(),
+        in_bin: None,
     })
 }
 
-/// Where to set the object down: a spot, or a free one on a top.
+/// Whether a point (base frame) lies inside `bin`: within its walls, over its bottom, below its
+/// rim.
+pub fn inside_bin(bin: &Bin, p: &Vector3<f64>) -> bool {
+    let l = bin
+        .floor
+        .base_from_top()
+        .inverse_transform_point(&Point3::from(*p));
+    l.x.abs() <= bin.floor.size[0] / 2.0
+        && l.y.abs() <= bin.floor.size[1] / 2.0
+        && l.z >= -1e-3
+        && p.z <= bin.rim_z
+}
+
+/// Where to set the object down: a spot, a free one on a top, or into a bin.
 pub enum PlaceTarget {
     At(Vector3<f64>),
     On(Top),
+    Into(Bin),
 }
 
 /// Places the object the hand holds (the pick's `target`, grasped with the tool at
@@ -139,61 +161,239 @@ pub(super) async fn place(
     let held_truth = p.truth().await?.held[p.arm as usize];
     let held = held_object(target, grasp_tool, object_mass(&p.model.physics, target));
     p.held = Some(held);
-    let bottom_in_tool = grasp_tool.inverse() * bottom_of(target);
-    let here = p.chain.fk(&p.arm_q().await?);
-    let spots = match to {
-        PlaceTarget::At(spot) => vec![spot],
-        PlaceTarget::On(top) => {
-            let est = p.perceive().await?;
-            let centre = (here * grasp_tool.inverse() * object_pose(target))
-                .translation
-                .vector;
-            let reach = Held::from_wire(&held).map_or(0.0, |h| h.bounding_radius());
-            let others = footprints(&est, target.id, &centre, reach);
-            let from = here * bottom_in_tool;
-            let spots = free_spots(&top, footprint_radius(target), &others, &est.view, &from.coords);
-            if spots.is_empty() {
-                return Err((
-                    PickOutcome::NoPlaceFound,
-                    format!("no free spot seen on {}", top.name),
-                ));
+    let c = Carry {
+        bottom_in_tool: grasp_tool.inverse() * bottom_of(target),
+        here: p.chain.fk(&p.arm_q().await?),
+        radius: footprint_radius(target),
+        held_truth,
+        t0,
+    };
+    let from = (c.here * c.bottom_in_tool).coords;
+    // The spots, the bottom's height over a spot planned to, and at the release.
+    let (spots, above, release) = match &to {
+        PlaceTarget::At(spot) => (vec![*spot], PREPLACE_M, RELEASE_M),
+        PlaceTarget::On(top) => match seen_free(p, top, target, grasp_tool, &c, &from).await {
+            Ok(spots) => (spots, PREPLACE_M, RELEASE_M),
+            Err(e) => {
+                put_back(p, &c).await?;
+                return Err(e);
             }
-            spots
+        },
+        PlaceTarget::Into(bin) => (
+            bin_spots(bin, c.radius, &p.start.bin_taken, &from),
+            RIM_CLEAR_M,
+            RIM_CLEAR_M,
+        ),
+    };
+    let (spot, planned) = match plan_above(p, &c.here, &c.bottom_in_tool, &spots, above).await {
+        Ok(found) => found,
+        Err(e) => {
+            if let (PlaceTarget::Into(bin), Some(top)) = (&to, p.start.relay_on.clone()) {
+                return relay(p, report, target, grasp_tool, &c, bin, &top, e.1).await;
+            }
+            put_back(p, &c).await?;
+            return Err(e);
         }
     };
-    let (spot, planned) = plan_above(p, &here, &bottom_in_tool, &spots).await?;
+    set_down(p, report, &c, &spot, &planned, release).await?;
+    match &to {
+        PlaceTarget::Into(bin) => check_in_bin(p, report, held_truth, &spot, bin).await,
+        _ => check(p, report, held_truth, target, &spot).await,
+    }
+}
+
+/// The carried object as the place needs it.
+struct Carry {
+    /// Its bottom centre in the tool frame.
+    bottom_in_tool: Point3<f64>,
+    /// The tool where the place began.
+    here: Pose,
+    /// Its footprint's radius.
+    radius: f64,
+    /// Its id in the ground truth.
+    held_truth: u32,
+    /// When the place began.
+    t0: u64,
+}
+
+/// Free spots on `top` in a fresh estimate, nearest `from` first; NoPlaceFound when none.
+async fn seen_free(
+    p: &mut Pick,
+    top: &Top,
+    target: &ObjectEstimate,
+    grasp_tool: &Pose,
+    c: &Carry,
+    from: &Vector3<f64>,
+) -> Step<Vec<Vector3<f64>>> {
+    let est = p
+        .perceive()
+        .await
+        .map_err(|(_, e)| (PickOutcome::NoPlaceFound, format!("{} not seen: {e}", top.name)))?;
+    let centre = (c.here * grasp_tool.inverse() * object_pose(target))
+        .translation
+        .vector;
+    let reach = p
+        .held
+        .as_ref()
+        .and_then(Held::from_wire)
+        .map_or(0.0, |h| h.bounding_radius());
+    let others = footprints(&est, target.id, &centre, reach);
+    let spots = free_spots(top, c.radius, &others, Some(&est.view), from);
+    if spots.is_empty() {
+        return Err((
+            PickOutcome::NoPlaceFound,
+            format!("no free spot seen on {}", top.name),
+        ));
+    }
+    Ok(spots)
+}
+
+/// Executes the plan to over `spot`, lowers the object's bottom to `release` over it, opens,
+/// backs off and goes to ready.
+async fn set_down(
+    p: &mut Pick,
+    report: &mut PickReport,
+    c: &Carry,
+    spot: &Vector3<f64>,
+    planned: &super::Planned,
+    release: f64,
+) -> Step<()> {
     p.execute(&planned.trajectory).await?;
-    // Down until the bottom is just over the spot.
     let tool = p.chain.fk(&p.arm_q().await?);
-    let drop = (tool * bottom_in_tool).z - spot.z - RELEASE_M;
-    p.move_tool(
-        &Vector3::new(0.0, 0.0, -drop),
-        1.0,
-        PickOutcome::PlaceMissed,
-        false,
-    )
-    .await?;
+    let drop = (tool * c.bottom_in_tool).z - spot.z - release;
+    if drop > 1e-3 {
+        p.move_tool(
+            &Vector3::new(0.0, 0.0, -drop),
+            1.0,
+            PickOutcome::PlaceMissed,
+            false,
+        )
+        .await?;
+    }
     p.open_hand().await?;
     p.held = None;
     let axis = p.chain.fk(&p.arm_q().await?).rotation * Vector3::z();
     p.move_tool(&(-axis * RETREAT_M), 0.0, PickOutcome::PlaceMissed, false)
         .await?;
-    stage(report, "place", t0, p.now());
+    stage(report, "place", c.t0, p.now());
     report.returned_to_ready = go_ready(p, PickOutcome::PlaceMissed).await.is_ok();
-    check(p, report, held_truth, target, &spot).await
+    Ok(())
 }
 
-/// The first of `spots` (up to [`MAX_SPOTS`]) with goals above it that the pool plans to, and
-/// its plan.
+/// The bin is out of this arm's reach (`why`): the object is set down on a free spot of `top`
+/// nearest the robot's midline in front of it (where both arms reach), checked there, and the
+/// pick ends `Relayed`.
+#[allow(clippy::too_many_arguments)]
+async fn relay(
+    p: &mut Pick,
+    report: &mut PickReport,
+    target: &ObjectEstimate,
+    grasp_tool: &Pose,
+    c: &Carry,
+    bin: &Bin,
+    top: &Top,
+    why: String,
+) -> Step<()> {
+    let toward = relay_point(top);
+    let found = match seen_free(p, top, target, grasp_tool, c, &toward).await {
+        Ok(spots) => plan_above(p, &c.here, &c.bottom_in_tool, &spots, PREPLACE_M).await,
+        Err(e) => Err(e),
+    };
+    let (spot, planned) = match found {
+        Ok(f) => f,
+        Err((outcome, e)) => {
+            put_back(p, c).await?;
+            return Err((outcome, format!("{why}; no relay spot on {}: {e}", top.name)));
+        }
+    };
+    set_down(p, report, c, &spot, &planned, RELEASE_M).await?;
+    check(p, report, c.held_truth, target, &spot).await?;
+    Err((
+        PickOutcome::Relayed,
+        format!(
+            "set down on {} at ({:.3}, {:.3}), nearer '{}': {why}",
+            top.name, spot.x, spot.y, bin.floor.name
+        ),
+    ))
+}
+
+/// Where on `top` both arms reach best: on the robot's midline (base y = 0),
+/// [`RELAY_INSET_M`] in from the top's edge nearest the robot.
+pub fn relay_point(top: &Top) -> Vector3<f64> {
+    let frame = top.base_from_top();
+    let near_x = [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)]
+        .iter()
+        .map(|(a, b)| (frame * Point3::new(a * top.size[0] / 2.0, b * top.size[1] / 2.0, 0.0)).x)
+        .fold(f64::INFINITY, f64::min);
+    Vector3::new(near_x + RELAY_INSET_M, 0.0, top.position[2])
+}
+
+/// No place for the object: the hand lowers it back to where the lift began, lets go where it
+/// was picked (not dropped from the height it was carried at) and backs off.
+async fn put_back(p: &mut Pick, c: &Carry) -> Step<()> {
+    let z = p.chain.fk(&p.arm_q().await?).translation.vector.z;
+    let down = z - (c.here.translation.vector.z - super::LIFT_M);
+    p.move_tool(
+        &Vector3::new(0.0, 0.0, -down),
+        0.5,
+        PickOutcome::NoPlaceFound,
+        true,
+    )
+    .await?;
+    p.open_hand().await?;
+    p.held = None;
+    let axis = p.chain.fk(&p.arm_q().await?).rotation * Vector3::z();
+    p.move_tool(&(-axis * RETREAT_M), 0.0, PickOutcome::NoPlaceFound, false)
+        .await
+}
+
+/// Spots over `bin` for an object of footprint radius `radius`, at its rim's height: on the
+/// grid of [`free_spots`] over its inner bottom, clear of `taken` (x, y, z, radius) while any
+/// spot is, else all of them (things pile up in a bin); nearest `from` first.
+pub fn bin_spots(bin: &Bin, radius: f64, taken: &[[f64; 4]], from: &Vector3<f64>) -> Vec<Vector3<f64>> {
+    let taken: Vec<(Vector3<f64>, f64)> = taken
+        .iter()
+        .map(|t| (Vector3::new(t[0], t[1], t[2]), t[3]))
+        .collect();
+    let mut spots = free_spots(&bin.floor, radius, &taken, None, from);
+    if spots.is_empty() {
+        spots = free_spots(&bin.floor, radius, &[], None, from);
+    }
+    for s in &mut spots {
+        s.z = bin.rim_z;
+    }
+    spots
+}
+
+/// The first of `spots` (up to [`MAX_SPOTS`]) with goals holding the object's bottom `above`
+/// it that the pool plans to, and its plan.
 async fn plan_above(
     p: &mut Pick,
     here: &Pose,
     bottom_in_tool: &Point3<f64>,
     spots: &[Vector3<f64>],
+    above: f64,
 ) -> Step<(Vector3<f64>, super::Planned)> {
     let mut why = Vec::new();
+    let mut raised = false;
     for spot in spots.iter().take(MAX_SPOTS) {
-        let goals = match goals_above(p, here, bottom_in_tool, spot).await {
+        // A start too close to something for the pool (a far reach with the waist bent leaves
+        // the forearm low over the table's edge): once, higher by the lift again.
+        if !raised && p.plan_outcome == Some(Outcome::StartInCollision) {
+            raised = true;
+            p.move_tool(
+                &Vector3::new(0.0, 0.0, super::LIFT_M),
+                0.5,
+                PickOutcome::NoPlaceFound,
+                true,
+            )
+            .await?;
+        }
+        // Goals and plans in a fresh estimate: grasp-ik and the pool keep the last second of
+        // estimates, and one no longer kept would be answered in the latest, not the one named.
+        // (With the waist bent the camera may see no table: then in the last one taken.)
+        let _ = p.perceive().await;
+        let goals = match goals_above(p, here, bottom_in_tool, spot, above).await {
             Ok(g) => g,
             Err((_, e)) => {
                 why.push(e);
@@ -209,7 +409,7 @@ async fn plan_above(
 }
 
 /// The radius of an estimate's footprint on its surface.
-fn footprint_radius(o: &ObjectEstimate) -> f64 {
+pub fn footprint_radius(o: &ObjectEstimate) -> f64 {
     if o.kind == ObjectKind::Cylinder as u32 {
         o.dimensions[0]
     } else {
@@ -240,13 +440,13 @@ fn footprints(
 /// Free spots on `top` for an object of footprint radius `radius`: points of a grid of
 /// [`SPOT_STEP_M`] on it, inside its edges by the radius and [`SPOT_MARGIN_M`], clear of every
 /// footprint in `others` (centre, radius; base frame) by the two radii and the margin, and whose
-/// footprint `view` saw (where the camera did not look, something may stand); nearest `from`
-/// first.
+/// footprint `view` saw when given (where the camera did not look, something may stand);
+/// nearest `from` first.
 pub fn free_spots(
     top: &Top,
     radius: f64,
     others: &[(Vector3<f64>, f64)],
-    view: &CameraView,
+    view: Option<&CameraView>,
     from: &Vector3<f64>,
 ) -> Vec<Vector3<f64>> {
     let frame = top.base_from_top();
@@ -264,9 +464,11 @@ pub fn free_spots(
                 let d = spot.coords - c;
                 d.x.hypot(d.y) > radius + r + SPOT_MARGIN_M
             });
-            let seen = (0..4).all(|k| {
-                let a = k as f64 * std::f64::consts::FRAC_PI_2;
-                in_view(view, &(spot + Vector3::new(a.cos(), a.sin(), 0.0) * radius))
+            let seen = view.is_none_or(|view| {
+                (0..4).all(|k| {
+                    let a = k as f64 * std::f64::consts::FRAC_PI_2;
+                    in_view(view, &(spot + Vector3::new(a.cos(), a.sin(), 0.0) * radius))
+                })
             });
             if clear && seen {
                 spots.push(spot.coords);
@@ -284,11 +486,12 @@ async fn goals_above(
     here: &Pose,
     bottom_in_tool: &Point3<f64>,
     spot: &Vector3<f64>,
+    above: f64,
 ) -> Step<Vec<Vec<f64>>> {
     let mut goals = Vec::new();
     let mut why = Vec::new();
     for yaw in PLACE_YAWS_RAD {
-        let pose = tool_above(here, bottom_in_tool, spot, PREPLACE_M, yaw);
+        let pose = tool_above(here, bottom_in_tool, spot, above, yaw);
         let mut r = GraspRequest::boxed_zeroed();
         r.target_kind = TargetKind::Pose as u32;
         r.target_position = pose.translation.vector.into();
@@ -352,6 +555,41 @@ async fn check(
             format!(
                 "object {id} rests {:.3} m from the spot, tilted {:.0} deg (accepted: {PLACE_TOL_M} m, {UPRIGHT_TOL_DEG} deg)",
                 rest.off_m, rest.tilt_deg
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Whether the dropped object (the ground truth's `id`) rests inside `bin`.
+async fn check_in_bin(
+    p: &Pick,
+    report: &mut PickReport,
+    id: u32,
+    spot: &Vector3<f64>,
+    bin: &Bin,
+) -> Step<()> {
+    let Some(now) = p.truth_within(TRUTH_WAIT_NS).await else {
+        return Err((PickOutcome::PlaceMissed, "no ground truth from the sim".into()));
+    };
+    let Some(mut rest) = placed(&now, id, spot, 0.0) else {
+        return Err((
+            PickOutcome::PlaceMissed,
+            format!("object {id} is not in the ground truth"),
+        ));
+    };
+    let inside = inside_bin(bin, &Vector3::from(rest.rest_position));
+    // How far its centre came to rest from the spot's vertical.
+    rest.off_m = (Vector3::from(rest.rest_position) - spot).xy().norm();
+    rest.in_bin = Some(inside);
+    report.place = Some(rest);
+    if !inside {
+        let c = rest.rest_position;
+        return Err((
+            PickOutcome::PlaceMissed,
+            format!(
+                "object {id} came to rest at ({:.3}, {:.3}, {:.3}), not inside '{}'",
+                c[0], c[1], c[2], bin.floor.name
             ),
         ));
     }
@@ -427,7 +665,7 @@ mod tests {
         let can = (Vector3::new(0.66, -0.02, 0.80), 0.033);
         let from = Vector3::new(0.6, 0.1, 0.74);
         let r = 0.035;
-        let spots = free_spots(&top, r, &[can], &view, &from);
+        let spots = free_spots(&top, r, &[can], Some(&view), &from);
         assert!(spots.len() > 50, "{} spots", spots.len());
         for (k, s) in spots.iter().enumerate() {
             assert!((s.z - 0.74).abs() < 1e-9, "on the top");
@@ -448,13 +686,53 @@ mod tests {
             ..top.clone()
         };
         assert!(
-            free_spots(&tiny, r, &[], &view, &from).is_empty(),
+            free_spots(&tiny, r, &[], Some(&view), &from).is_empty(),
             "too small for it"
         );
         assert!(
-            free_spots(&top, r, &[], &CameraView::default(), &from).is_empty(),
+            free_spots(&top, r, &[], Some(&CameraView::default()), &from).is_empty(),
             "nothing seen"
         );
+    }
+
+    /// Spots over the kitchen table's bin are at its rim, inside its walls by the object's
+    /// radius and the margin, clear of what was dropped there before while anything is; a
+    /// point is inside the bin within its walls and below its rim.
+    #[test]
+    fn bin_spots_keep_inside_the_walls_and_clear_of_earlier_drops() {
+        let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let scene = homearm_scene::Scene::load(&repo.join("config/scenes/kitchen_table.toml")).unwrap();
+        let bin = scene.bins().remove(0);
+        let (r, from) = (0.035, Vector3::new(0.3, -0.4, 0.9));
+        let all = bin_spots(&bin, r, &[], &from);
+        assert!(all.len() >= 9, "{} spots", all.len());
+        for s in &all {
+            assert!((s.z - bin.rim_z).abs() < 1e-12, "at the rim");
+            let l = bin.floor.base_from_top().inverse_transform_point(&Point3::new(
+                s.x,
+                s.y,
+                bin.floor.position[2],
+            ));
+            assert!(l.x.abs() + r + SPOT_MARGIN_M <= bin.floor.size[0] / 2.0 + 1e-9);
+            assert!(l.y.abs() + r + SPOT_MARGIN_M <= bin.floor.size[1] / 2.0 + 1e-9);
+            assert!(inside_bin(&bin, &Vector3::new(s.x, s.y, 0.3)));
+        }
+        let first = all[0];
+        let taken = [[first.x, first.y, bin.floor.position[2], 0.04]];
+        let clear = bin_spots(&bin, r, &taken, &from);
+        assert!(!clear.is_empty() && clear.len() < all.len());
+        assert!(
+            clear
+                .iter()
+                .all(|s| (s - first).xy().norm() > r + 0.04 + SPOT_MARGIN_M)
+        );
+        // A full bin: every spot again.
+        let full: Vec<[f64; 4]> = all.iter().map(|s| [s.x, s.y, s.z, 0.1]).collect();
+        assert_eq!(bin_spots(&bin, r, &full, &from), all);
+        let c = Vector3::from(bin.floor.position);
+        assert!(!inside_bin(&bin, &(c + Vector3::z() * 0.7)), "above the rim");
+        assert!(!inside_bin(&bin, &(c + Vector3::new(0.2, 0.0, 0.1))), "beside it");
+        assert!(!inside_bin(&bin, &(c - Vector3::z() * 0.05)), "under it");
     }
 
     /// The ground truth's object against the spot: how far its bottom rests, how far it tilts.
