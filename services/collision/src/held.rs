@@ -98,12 +98,7 @@ pub fn holding(
         held.mass_kg,
     )?;
     let link = model.require_link(HELD_LINK)?;
-    // The hand: the child of the group's last moving joint and everything below it.
-    let hand = chain.joints.last().map_or(chain.tip, |&j| m.joints[j].child);
-    let pairs: Vec<(usize, usize)> = (0..m.links.len())
-        .filter(|&l| l == hand || m.path(hand, l).is_ok())
-        .map(|l| (link, l))
-        .collect();
+    let pairs: Vec<(usize, usize)> = hand_links(robot, group)?.into_iter().map(|l| (link, l)).collect();
     let acm = acm.extended(&model, &pairs)?;
     Ok((
         Robot {
@@ -112,6 +107,31 @@ pub fn holding(
         },
         acm,
     ))
+}
+
+/// The links of `group`'s hand: the child of its last moving joint and everything below it
+/// (palm, fingers, palm sensors).
+pub fn hand_links(robot: &Robot, group: &str) -> Result<Vec<usize>, HeldError> {
+    let chain = robot.group(group)?;
+    let m = &robot.model;
+    let hand = chain.joints.last().map_or(chain.tip, |&j| m.joints[j].child);
+    Ok((0..m.links.len())
+        .filter(|&l| l == hand || m.path(hand, l).is_ok())
+        .collect())
+}
+
+/// The height of the lowest point of `links`' collision geometry at configuration `q`
+/// (model variables), by each shape's bounding box: at most the true lowest point.
+pub fn lowest_z(robot: &Robot, q: &[f64], links: &[usize]) -> f64 {
+    let poses = robot.model.link_poses(q);
+    links
+        .iter()
+        .flat_map(|&l| robot.model.links[l].collision.iter().map(move |c| (l, c)))
+        .map(|(l, c)| {
+            let pose = homearm_urdf::geometry::to_parry_pose(&(poses[l] * c.link_from_shape));
+            c.parry.compute_aabb(&pose).mins.z
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// `scene` without the held object: the object `held.object_id`, and any other whose centre is
@@ -196,5 +216,36 @@ mod tests {
         assert_eq!(gone, vec![7, 30]);
         let left: Vec<u32> = scene.objects.iter().map(|o| o.id).collect();
         assert_eq!(left, vec![31, 32]);
+    }
+
+    /// The hand is the links below the group's last joint (the fingers, not the forearm), and
+    /// its lowest point lies between its shapes' bounding spheres' bottoms and their centres.
+    #[test]
+    fn the_hands_lowest_point_is_bracketed_by_its_shapes() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let robot = Robot::from_settings(&dir.join("robot.toml")).unwrap();
+        let hand = hand_links(&robot, "right_arm").unwrap();
+        let name = |l: usize| robot.model.links[l].name.as_str();
+        assert!(hand.iter().any(|&l| name(l).contains("right_finger")));
+        assert!(
+            !hand
+                .iter()
+                .any(|&l| name(l).contains("left") || name(l).contains("forearm"))
+        );
+        let q = robot
+            .both_arms_at("wing", homearm_urdf::DEFAULT_NECK_RAD)
+            .unwrap();
+        let poses = robot.model.link_poses(&q);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::INFINITY);
+        for &l in &hand {
+            for c in &robot.model.links[l].collision {
+                let z = (poses[l] * c.link_from_shape).translation.vector.z;
+                lo = lo.min(z - c.bounding_radius);
+                hi = hi.min(z);
+            }
+        }
+        let z = lowest_z(&robot, &q, &hand);
+        assert!(lo <= z && z <= hi, "{lo} <= {z} <= {hi}");
+        assert_eq!(lowest_z(&robot, &q, &[]), f64::INFINITY);
     }
 }

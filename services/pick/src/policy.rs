@@ -317,7 +317,9 @@ async fn pick(io: Io, model: PickModel, start: PickStart) -> PickReport {
         None => result,
     };
     report.sim_restarts_at_rest = p.io.restarts_at_rest();
-    (report.arm, report.torso) = (p.arm, p.torso);
+    // (A carry may straighten the waist: the pick bent it.)
+    report.arm = p.arm;
+    report.torso |= p.torso;
     // A collision fault in any stage fails the pick, whatever the stage made of it.
     let result = match result {
         Ok(()) if p.collisions() > 0 => Err((
@@ -502,14 +504,32 @@ impl Pick {
         }
         let mut q = s.position[..s.len as usize].to_vec();
         // Holding: the planning model's fingers as they closed on the object.
-        if let (Some(_), Some(grip)) = (self.held, self.grip_rad.get()) {
-            let m = &self.model.robot.model;
-            let name = format!("{}_finger_a_proximal_joint", crate::report::arm_name(self.arm));
-            if let Some(v) = m.require_joint(&name).ok().and_then(|j| m.joints[j].variable) {
-                q[v] = q[v].min(grip);
-            }
+        if let (Some(_), Some(grip), Some(v)) = (self.held, self.grip_rad.get(), self.finger_var()) {
+            q[v] = q[v].min(grip);
         }
         Ok(q)
+    }
+
+    /// The model variable of the picking hand's fingers (they move together in the model).
+    fn finger_var(&self) -> Option<usize> {
+        let m = &self.model.robot.model;
+        let name = format!("{}_finger_a_proximal_joint", crate::report::arm_name(self.arm));
+        m.require_joint(&name).ok().and_then(|j| m.joints[j].variable)
+    }
+
+    /// The lowest point of the picking hand at `q` (model variables), with its fingers as they
+    /// are and opened (opening swings them out): what must clear a surface before it lets go.
+    fn hand_lowest_z(&self, q: &[f64]) -> f64 {
+        use homearm_collision::held::{hand_links, lowest_z};
+        let robot = &self.model.robot;
+        let Ok(links) = hand_links(robot, self.group().name()) else {
+            return f64::NEG_INFINITY;
+        };
+        let mut open = q.to_vec();
+        if let Some(v) = self.finger_var() {
+            open[v] = OPEN_RAD;
+        }
+        lowest_z(robot, q, &links).min(lowest_z(robot, &open, &links))
     }
 
     /// Waits for a joint state the sim published just now (not one a sim that died since left
@@ -912,8 +932,63 @@ async fn go_ready(p: &mut Pick, outcome: PickOutcome) -> Step<()> {
         let axis = p.chain.fk(&here).rotation * Vector3::z();
         let _ = p.move_tool(&(-axis * RETREAT_M), 0.0, outcome, false).await;
     }
-    let planned = p.plan(std::slice::from_ref(&ready), None).await?;
+    let planned = match p.plan(std::slice::from_ref(&ready), None).await {
+        // Stopped against something (a collision fault holds the arm where it touched): up by
+        // the lift, as far as it goes, and once more.
+        Err(_) if p.plan_outcome == Some(Outcome::StartInCollision) => {
+            let _ = p
+                .move_tool(&Vector3::new(0.0, 0.0, LIFT_M), 0.0, outcome, true)
+                .await;
+            p.plan(std::slice::from_ref(&ready), None).await?
+        }
+        r => r?,
+    };
     p.execute(&planned.trajectory).await
+}
+
+/// A pick begins upright, each arm at hang or ready: an arm a failed pick left elsewhere (a
+/// collision fault holds it where it touched) and a bent waist go to ready first, so that the
+/// survey's camera sees the table past them.
+async fn start_upright(p: &mut Pick) -> Step<()> {
+    let outcome = PickOutcome::ExecutionFailed;
+    for arm in [Arm::Right, Arm::Left] {
+        // The arm with the waist: the waist first, then the arm's joints.
+        p.set_arm(arm, true)?;
+        let q = p.arm_q().await?;
+        let mut at_rest = false;
+        for name in ["hang", "wing"] {
+            let rest = p.named(name, outcome)?;
+            at_rest |= q[1..]
+                .iter()
+                .zip(&rest[1..])
+                .all(|(a, b)| (a - b).abs() < HANG_TOL_RAD);
+        }
+        let bent = q[0].abs() > READY_TOL_RAD;
+        if !at_rest || bent {
+            p.set_arm(arm, bent)?;
+            p.hand(HandMode::Open, OPEN_RAD);
+            go_ready(p, outcome).await?;
+        }
+    }
+    p.set_arm(p.start.arm.unwrap_or(Arm::Right), false)
+}
+
+/// Bending the waist moves the other arm too: from ready its hand would go down into the table
+/// (and the palm-servoed approach and lift are not planned); it hangs beside the body first.
+async fn other_arm_hangs(p: &mut Pick) -> Step<()> {
+    let arm = p.arm;
+    let other = match arm {
+        Arm::Right => Arm::Left,
+        Arm::Left => Arm::Right,
+    };
+    p.set_arm(other, false)?;
+    let hang = p.named("hang", PickOutcome::ExecutionFailed)?;
+    let q = p.arm_q().await?;
+    if q.iter().zip(&hang).any(|(a, b)| (a - b).abs() > HANG_TOL_RAD) {
+        let planned = p.plan(std::slice::from_ref(&hang), None).await?;
+        p.execute(&planned.trajectory).await?;
+    }
+    p.set_arm(arm, true)
 }
 
 /// Adds the time since `t0_ns` to a stage (a retried grasp runs some stages twice).
@@ -1082,7 +1157,11 @@ fn missed(closure: f64) -> String {
 }
 
 async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
+    start_upright(p).await?;
     let (target, survey_goals) = survey(p, report).await?;
+    if p.torso {
+        other_arm_hangs(p).await?;
+    }
     p.target_truth_id = p
         .initial_truth
         .as_ref()
@@ -1137,6 +1216,7 @@ async fn run(p: &mut Pick, report: &mut PickReport) -> Step<()> {
     };
     let grasp_tool = p.chain.fk(&p.arm_q().await?);
     lift(p, report, &before).await?;
+    report.torso = p.torso;
     let to = match (p.start.place_at, &p.start.place_on, &p.start.place_into) {
         (Some(spot), _, _) => place::PlaceTarget::At(Vector3::from(spot)),
         (None, Some(top), _) => place::PlaceTarget::On(top.clone()),

@@ -22,6 +22,8 @@ use crate::report::{PickOutcome, PickReport, Placed};
 pub const PREPLACE_M: f64 = 0.08;
 /// The hand opens with the object's bottom this high over the spot, metres.
 const RELEASE_M: f64 = 0.005;
+/// The hand (fingers opened too) stays this high over the surface it sets an object on, m.
+const HAND_CLEAR_M: f64 = 0.01;
 /// Into a bin the pool plans straight to the object's bottom this high over the rim, and the
 /// hand opens there (the camera does not see into the bin: the object drops in), metres.
 const RIM_CLEAR_M: f64 = 0.04;
@@ -33,6 +35,11 @@ pub const UPRIGHT_TOL_DEG: f64 = 11.0;
 /// stands the same whatever the turn), rad, in order; goals of the first few that reach (a
 /// bin beside the robot takes the hand turned outwards by 1-1.4 rad).
 const PLACE_YAWS_RAD: [f64; 9] = [0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05, 1.4, -1.4];
+/// Into a bin the object need not stand: where no upright hold over a spot reaches, the hand's
+/// approach pitches down by these, rad, in order (a low bin beside the body is reached from
+/// above), the object's bottom raised by its footprint's radius x sin(pitch) (its lowest edge
+/// keeps the height over the rim).
+const BIN_PITCHES_RAD: [f64; 3] = [0.0, 0.45, 0.9];
 /// Free spots on a top are looked for on a grid this fine, metres, keeping the object this far
 /// inside the top's edges and from the footprints of the objects perceived, metres.
 const SPOT_STEP_M: f64 = 0.04;
@@ -101,15 +108,21 @@ pub fn bottom_of(o: &ObjectEstimate) -> Point3<f64> {
 
 /// The tool pose that holds the object, whose bottom centre is `bottom_in_tool` in the tool
 /// frame, with that bottom `above` metres over `spot`: the tool as at `base_from_tool` turned
-/// by `yaw` about the vertical (an upright object stays upright).
+/// by `yaw` about the vertical (an upright object stays upright), then its approach pitched
+/// down by `pitch` (the object tilts as much; a vertical approach is not pitched).
 pub fn tool_above(
     base_from_tool: &Pose,
     bottom_in_tool: &Point3<f64>,
     spot: &Vector3<f64>,
     above: f64,
     yaw: f64,
+    pitch: f64,
 ) -> Pose {
-    let rotation = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw) * base_from_tool.rotation;
+    let mut rotation = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw) * base_from_tool.rotation;
+    let side = Vector3::z().cross(&(rotation * Vector3::z()));
+    if pitch != 0.0 && side.norm() > 1e-6 {
+        rotation = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(side), pitch) * rotation;
+    }
     let bottom = spot + Vector3::z() * above;
     Pose::from_parts((bottom - rotation * bottom_in_tool.coords).into(), rotation)
 }
@@ -161,19 +174,22 @@ pub(super) async fn place(
     let held_truth = p.truth().await?.held[p.arm as usize];
     let held = held_object(target, grasp_tool, object_mass(&p.model.physics, target));
     p.held = Some(held);
+    let lifted = straighten(p).await?;
     let c = Carry {
         bottom_in_tool: grasp_tool.inverse() * bottom_of(target),
         here: p.chain.fk(&p.arm_q().await?),
         radius: footprint_radius(target),
         held_truth,
         t0,
+        lifted,
     };
     let from = (c.here * c.bottom_in_tool).coords;
-    // The spots, the bottom's height over a spot planned to, and at the release.
-    let (spots, above, release) = match &to {
-        PlaceTarget::At(spot) => (vec![*spot], PREPLACE_M, RELEASE_M),
+    // The spots, the bottom's height over a spot planned to, and at the release (into a bin:
+    // where the plan ends).
+    let (spots, over, release) = match &to {
+        PlaceTarget::At(spot) => (vec![*spot], upright(PREPLACE_M), Some(RELEASE_M)),
         PlaceTarget::On(top) => match seen_free(p, top, target, grasp_tool, &c, &from).await {
-            Ok(spots) => (spots, PREPLACE_M, RELEASE_M),
+            Ok(spots) => (spots, upright(PREPLACE_M), Some(RELEASE_M)),
             Err(e) => {
                 put_back(p, &c).await?;
                 return Err(e);
@@ -181,11 +197,14 @@ pub(super) async fn place(
         },
         PlaceTarget::Into(bin) => (
             bin_spots(bin, c.radius, &p.start.bin_taken, &from),
-            RIM_CLEAR_M,
-            RIM_CLEAR_M,
+            Over {
+                above: RIM_CLEAR_M,
+                pitches: &BIN_PITCHES_RAD,
+            },
+            None,
         ),
     };
-    let (spot, planned) = match plan_above(p, &c.here, &c.bottom_in_tool, &spots, above).await {
+    let (spot, planned) = match plan_above(p, &c, &spots, over).await {
         Ok(found) => found,
         Err(e) => {
             if let (PlaceTarget::Into(bin), Some(top)) = (&to, p.start.relay_on.clone()) {
@@ -214,6 +233,28 @@ struct Carry {
     held_truth: u32,
     /// When the place began.
     t0: u64,
+    /// Where the lift ended, when the carry began by straightening the waist from there: the
+    /// torso group's configuration and the tool's pose.
+    lifted: Option<(Vec<f64>, Pose)>,
+}
+
+/// With the waist bent (a far reach), the carry starts upright: the arm with the waist takes
+/// the held object to ready (the waist straight, the camera on the table again), and the arm
+/// alone places from there. Returns where the lift ended; `None` (and the waist stays bent)
+/// when the pick is not bending it or no way to ready is found.
+async fn straighten(p: &mut Pick) -> Step<Option<(Vec<f64>, Pose)>> {
+    if !p.torso {
+        return Ok(None);
+    }
+    let q = p.arm_q().await?;
+    let tool = p.chain.fk(&q);
+    let ready = p.named("wing", PickOutcome::NoPlaceFound)?;
+    let Ok(planned) = p.plan(std::slice::from_ref(&ready), None).await else {
+        return Ok(None);
+    };
+    p.execute(&planned.trajectory).await?;
+    p.set_arm(p.arm, false)?;
+    Ok(Some((q, tool)))
 }
 
 /// Free spots on `top` in a fresh estimate, nearest `from` first; NoPlaceFound when none.
@@ -248,7 +289,8 @@ async fn seen_free(
     Ok(spots)
 }
 
-/// Executes the plan to over `spot`, lowers the object's bottom to `release` over it, opens,
+/// Executes the plan to over `spot`, lowers the object's bottom to `release` over it (if
+/// given), opens,
 /// backs off and goes to ready.
 async fn set_down(
     p: &mut Pick,
@@ -256,15 +298,20 @@ async fn set_down(
     c: &Carry,
     spot: &Vector3<f64>,
     planned: &super::Planned,
-    release: f64,
+    release: Option<f64>,
 ) -> Step<()> {
     p.execute(&planned.trajectory).await?;
-    let tool = p.chain.fk(&p.arm_q().await?);
-    let drop = (tool * c.bottom_in_tool).z - spot.z - release;
+    let q = p.robot_q().await?;
+    let tool = p.chain.fk(&p.chain.gather(&q));
+    // Down to the release height, or as far as the hand keeps clear of the surface (a steep
+    // grasp holds the object with a finger under its bottom; the object then drops the rest).
+    let room = p.hand_lowest_z(&q) - spot.z - HAND_CLEAR_M;
+    let drop = release.map_or(0.0, |r| ((tool * c.bottom_in_tool).z - spot.z - r).min(room));
     if drop > 1e-3 {
+        // As far as the arm lowers it: the check says whether it landed.
         p.move_tool(
             &Vector3::new(0.0, 0.0, -drop),
-            1.0,
+            0.0,
             PickOutcome::PlaceMissed,
             false,
         )
@@ -296,7 +343,7 @@ async fn relay(
 ) -> Step<()> {
     let toward = relay_point(top);
     let found = match seen_free(p, top, target, grasp_tool, c, &toward).await {
-        Ok(spots) => plan_above(p, &c.here, &c.bottom_in_tool, &spots, PREPLACE_M).await,
+        Ok(spots) => plan_above(p, c, &spots, upright(PREPLACE_M)).await,
         Err(e) => Err(e),
     };
     let (spot, planned) = match found {
@@ -306,7 +353,7 @@ async fn relay(
             return Err((outcome, format!("{why}; no relay spot on {}: {e}", top.name)));
         }
     };
-    set_down(p, report, c, &spot, &planned, RELEASE_M).await?;
+    set_down(p, report, c, &spot, &planned, Some(RELEASE_M)).await?;
     check(p, report, c.held_truth, target, &spot).await?;
     Err((
         PickOutcome::Relayed,
@@ -331,8 +378,19 @@ pub fn relay_point(top: &Top) -> Vector3<f64> {
 /// No place for the object: the hand lowers it back to where the lift began, lets go where it
 /// was picked (not dropped from the height it was carried at) and backs off.
 async fn put_back(p: &mut Pick, c: &Carry) -> Step<()> {
+    let mut lift_end = c.here;
+    if let Some((q, tool)) = &c.lifted {
+        // Back to where the waist was straightened from.
+        p.set_arm(p.arm, true)?;
+        let planned = p
+            .plan(std::slice::from_ref(q), None)
+            .await
+            .map_err(|(_, e)| (PickOutcome::NoPlaceFound, format!("no way back to the lift: {e}")))?;
+        p.execute(&planned.trajectory).await?;
+        lift_end = *tool;
+    }
     let z = p.chain.fk(&p.arm_q().await?).translation.vector.z;
-    let down = z - (c.here.translation.vector.z - super::LIFT_M);
+    let down = z - (lift_end.translation.vector.z - super::LIFT_M);
     p.move_tool(
         &Vector3::new(0.0, 0.0, -down),
         0.5,
@@ -365,17 +423,33 @@ pub fn bin_spots(bin: &Bin, radius: f64, taken: &[[f64; 4]], from: &Vector3<f64>
     spots
 }
 
-/// The first of `spots` (up to [`MAX_SPOTS`]) with goals holding the object's bottom `above`
-/// it that the pool plans to, and its plan.
+/// How the object is held over a spot: its bottom `above` metres over it, the hand's approach
+/// pitched down by one of `pitches` (see [`tool_above`]).
+#[derive(Clone, Copy)]
+struct Over {
+    above: f64,
+    pitches: &'static [f64],
+}
+
+/// Upright, `above` over the spot.
+const fn upright(above: f64) -> Over {
+    Over {
+        above,
+        pitches: &[0.0],
+    }
+}
+
+/// The first of `spots` (up to [`MAX_SPOTS`]) with goals holding the carried object over it
+/// as `over` says that the pool plans to, and its plan.
 async fn plan_above(
     p: &mut Pick,
-    here: &Pose,
-    bottom_in_tool: &Point3<f64>,
+    c: &Carry,
     spots: &[Vector3<f64>],
-    above: f64,
+    over: Over,
 ) -> Step<(Vector3<f64>, super::Planned)> {
     let mut why = Vec::new();
     let mut raised = false;
+    let mut bent_tried = false;
     for spot in spots.iter().take(MAX_SPOTS) {
         // A start too close to something for the pool (a far reach with the waist bent leaves
         // the forearm low over the table's edge): once, higher by the lift again.
@@ -393,7 +467,17 @@ async fn plan_above(
         // estimates, and one no longer kept would be answered in the latest, not the one named.
         // (With the waist bent the camera may see no table: then in the last one taken.)
         let _ = p.perceive().await;
-        let goals = match goals_above(p, here, bottom_in_tool, spot, above).await {
+        let mut found = goals_above(p, c, spot, over).await;
+        // Out of the arm's reach: once, with the waist bending too (a low bin beside the body).
+        if found.is_err() && !p.torso && !bent_tried {
+            bent_tried = true;
+            p.set_arm(p.arm, true)?;
+            found = goals_above(p, c, spot, over).await;
+            if found.is_err() {
+                p.set_arm(p.arm, false)?;
+            }
+        }
+        let goals = match found {
             Ok(g) => g,
             Err((_, e)) => {
                 why.push(e);
@@ -481,24 +565,26 @@ pub fn free_spots(
 
 /// grasp-ik's goals for the tool above the spot, over the turns of [`PLACE_YAWS_RAD`] until
 /// [`MAX_IK_GOALS`] are found.
-async fn goals_above(
-    p: &mut Pick,
-    here: &Pose,
-    bottom_in_tool: &Point3<f64>,
-    spot: &Vector3<f64>,
-    above: f64,
-) -> Step<Vec<Vec<f64>>> {
+async fn goals_above(p: &mut Pick, c: &Carry, spot: &Vector3<f64>, over: Over) -> Step<Vec<Vec<f64>>> {
     let mut goals = Vec::new();
     let mut why = Vec::new();
-    for yaw in PLACE_YAWS_RAD {
-        let pose = tool_above(here, bottom_in_tool, spot, above, yaw);
+    let holds = over
+        .pitches
+        .iter()
+        .flat_map(|&pitch| PLACE_YAWS_RAD.iter().map(move |&yaw| (pitch, yaw)));
+    for (pitch, yaw) in holds {
+        let above = over.above + c.radius * pitch.sin().abs();
+        let pose = tool_above(&c.here, &c.bottom_in_tool, spot, above, yaw, pitch);
         let mut r = GraspRequest::boxed_zeroed();
         r.target_kind = TargetKind::Pose as u32;
         r.target_position = pose.translation.vector.into();
         let q = UnitQuaternion::from_rotation_matrix(&pose.rotation);
         r.target_quat = [q.i, q.j, q.k, q.w];
         match p
-            .ik_goals(r, &format!("the pose above the spot turned {yaw:.2} rad"))
+            .ik_goals(
+                r,
+                &format!("the pose above the spot turned {yaw:.2} rad, pitched {pitch:.2}"),
+            )
             .await
         {
             Ok(a) => goals.extend(
@@ -634,20 +720,35 @@ mod tests {
         assert!((back.translation.vector - Vector3::from(o.position)).norm() < 1e-12);
         let bottom_in_tool = tool.inverse() * bottom_of(&o);
         let spot = Vector3::new(0.7, 0.1, 0.74);
-        for yaw in PLACE_YAWS_RAD {
-            let t = tool_above(&tool, &bottom_in_tool, &spot, PREPLACE_M, yaw);
+        let elevation = |r: &Rotation3<f64>| (r * Vector3::z()).z.asin();
+        for (pitch, yaw) in BIN_PITCHES_RAD
+            .iter()
+            .flat_map(|&pitch| PLACE_YAWS_RAD.iter().map(move |&yaw| (pitch, yaw)))
+        {
+            let t = tool_above(&tool, &bottom_in_tool, &spot, PREPLACE_M, yaw, pitch);
             let b = t * bottom_in_tool;
             assert!(
                 (b.coords - (spot + Vector3::z() * PREPLACE_M)).norm() < 1e-12,
-                "yaw {yaw}"
+                "yaw {yaw} pitch {pitch}"
             );
             // The tool keeps its place beside the object: as far from the bottom as at the grasp.
             let reach = (tool.translation.vector - bottom_of(&o).coords).norm();
             assert!(((t.translation.vector - b.coords).norm() - reach).abs() < 1e-12);
-            // Only turned about the vertical: the tool's tilt is the same.
-            let tilt = |r: &Rotation3<f64>| (r * Vector3::z()).z;
-            assert!((tilt(&t.rotation) - tilt(&tool.rotation)).abs() < 1e-12);
+            // Turned about the vertical, then the approach pitched down by as much as asked.
+            let down = elevation(&tool.rotation) - elevation(&t.rotation);
+            assert!(
+                (down - pitch).abs() < 1e-9,
+                "yaw {yaw}: pitched {down}, not {pitch}"
+            );
         }
+        // A vertical approach is not pitched (no side to pitch it about).
+        let from_above = Pose::from_parts(
+            Vector3::new(0.6, -0.2, 0.9).into(),
+            Rotation3::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
+        );
+        let flat = tool_above(&from_above, &bottom_in_tool, &spot, PREPLACE_M, 0.3, 0.0);
+        let pitched = tool_above(&from_above, &bottom_in_tool, &spot, PREPLACE_M, 0.3, 0.9);
+        assert!((flat.rotation.matrix() - pitched.rotation.matrix()).norm() < 1e-12);
     }
 
     /// Free spots on the kitchen table as our neck camera sees it: on the grid, inside the
