@@ -218,6 +218,9 @@ pub struct TidyRun {
     pub duration_s: f64,
     /// Outcome name per pick, in order.
     pub outcomes: Vec<&'static str>,
+    /// Per pick, in order: the true target's id (0: unknown), the arm (and "+waist"), and the
+    /// outcome's detail (empty for a success).
+    pub details: Vec<String>,
 }
 
 impl fmt::Display for TidyBenchReport {
@@ -336,11 +339,23 @@ pub fn bench_tidy(
             stopped: r.stopped,
             duration_s: r.duration_s,
             outcomes: r.picks.iter().map(|p| p.outcome.name()).collect(),
+            details: r.picks.iter().map(pick_detail).collect(),
         };
         progress(&run);
         runs.push(run);
     }
     Ok(summary(o, runs, tidy_s, in_bin_total))
+}
+
+/// A pick as a bench run lists it: "target N, ARM[+waist]: detail".
+fn pick_detail(p: &PickReport) -> String {
+    format!(
+        "target {}, {}{}: {}",
+        p.target_true_id.unwrap_or(0),
+        homearm_pick::arm_name(p.arm),
+        if p.torso { "+waist" } else { "" },
+        p.detail
+    )
 }
 
 fn summary(o: &BenchOptions, runs: Vec<TidyRun>, tidy_s: f64, in_bin_total: usize) -> TidyBenchReport {

@@ -44,9 +44,14 @@ const BIN_PITCHES_RAD: [f64; 3] = [0.0, 0.45, 0.9];
 /// inside the top's edges and from the footprints of the objects perceived, metres.
 const SPOT_STEP_M: f64 = 0.04;
 const SPOT_MARGIN_M: f64 = 0.03;
-/// A relay spot is looked for nearest this far in from the top's edge nearest the robot, on its
-/// midline, metres.
-const RELAY_INSET_M: f64 = 0.14;
+/// A relay spot is looked for nearest this far in from the top's edge nearest the robot, and
+/// this far to the robot's right of its midline (the right arm, which reaches the bin, picks it
+/// up next), metres. Measured with `homearm grasp` (a glass alone on the table of `scene generate
+/// --seed 2`, near edge 0.37 m from the base): both
+/// arms have goals at 0.45 m from the base, y -0.1..0.1; at 0.55 m both only at y 0 (the right
+/// arm for y <= 0).
+const RELAY_INSET_M: f64 = 0.08;
+const RELAY_RIGHT_M: f64 = 0.05;
 /// Spots tried, nearest first, before NoPlaceFound.
 const MAX_SPOTS: usize = 6;
 
@@ -364,7 +369,7 @@ async fn relay(
     ))
 }
 
-/// Where on `top` both arms reach best: on the robot's midline (base y = 0),
+/// Where on `top` both arms reach best: [`RELAY_RIGHT_M`] right of the robot's midline,
 /// [`RELAY_INSET_M`] in from the top's edge nearest the robot.
 pub fn relay_point(top: &Top) -> Vector3<f64> {
     let frame = top.base_from_top();
@@ -372,7 +377,7 @@ pub fn relay_point(top: &Top) -> Vector3<f64> {
         .iter()
         .map(|(a, b)| (frame * Point3::new(a * top.size[0] / 2.0, b * top.size[1] / 2.0, 0.0)).x)
         .fold(f64::INFINITY, f64::min);
-    Vector3::new(near_x + RELAY_INSET_M, 0.0, top.position[2])
+    Vector3::new(near_x + RELAY_INSET_M, -RELAY_RIGHT_M, top.position[2])
 }
 
 /// No place for the object: the hand lowers it back to where the lift began, lets go where it
