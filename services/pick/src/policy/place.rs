@@ -758,6 +758,34 @@ mod tests {
 
     /// Free spots on the kitchen table as our neck camera sees it: on the grid, inside the
     /// edges, clear of the other objects' footprints, in view; nearest first.
+    /// The relay point: in from the top's edge nearest the robot, right of the midline, at the
+    /// top's height, whichever way the top is turned.
+    #[test]
+    fn the_relay_point_is_in_from_the_near_edge_right_of_the_midline() {
+        // A 0.8 x 1.4 m top centred 0.8 m ahead: its nearest point is 0.4 m ahead of the base;
+        // turned a quarter, 0.1 m; turned 0.3 rad, 0.8 - (0.4 cos 0.3 + 0.7 sin 0.3).
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        for (yaw, near_x) in [
+            (0.0, 0.4),
+            (std::f64::consts::FRAC_PI_2, 0.1),
+            (0.3, 0.8 - (0.4 * c + 0.7 * s)),
+        ] {
+            let top = Top {
+                name: "table".into(),
+                position: [0.8, 0.1, 0.74],
+                yaw_rad: yaw,
+                size: [0.8, 1.4],
+            };
+            let p = relay_point(&top);
+            assert!(
+                (p.x - (near_x + RELAY_INSET_M)).abs() < 1e-9,
+                "yaw {yaw}: {}",
+                p.x
+            );
+            assert_eq!((p.y, p.z), (-RELAY_RIGHT_M, 0.74));
+        }
+    }
+
     #[test]
     fn free_spots_keep_clear_of_objects_edges_and_the_unseen() {
         let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
