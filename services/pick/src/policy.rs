@@ -924,7 +924,7 @@ async fn go_ready(p: &mut Pick, outcome: PickOutcome) -> Step<()> {
     let ready = p.named("wing", outcome)?;
     let hang = p.named("hang", outcome)?;
     let here = p.arm_q().await?;
-    let near = |q: &[f64], tol: f64| here.iter().zip(q).all(|(a, b)| (a - b).abs() < tol);
+    let near = |q: &[f64], tol: f64| within(&here, q, tol);
     if near(&ready, READY_TOL_RAD) {
         return Ok(());
     }
@@ -946,6 +946,11 @@ async fn go_ready(p: &mut Pick, outcome: PickOutcome) -> Step<()> {
     p.execute(&planned.trajectory).await
 }
 
+/// Whether every joint of `q` is within `tol` of `of`'s.
+fn within(q: &[f64], of: &[f64], tol: f64) -> bool {
+    q.iter().zip(of).all(|(a, b)| (a - b).abs() < tol)
+}
+
 /// A pick begins upright, each arm at hang or ready: an arm a failed pick left elsewhere (a
 /// collision fault holds it where it touched) and a bent waist go to ready first, so that the
 /// survey's camera sees the table past them.
@@ -958,10 +963,7 @@ async fn start_upright(p: &mut Pick) -> Step<()> {
         let mut at_rest = false;
         for name in ["hang", "wing"] {
             let rest = p.named(name, outcome)?;
-            at_rest |= q[1..]
-                .iter()
-                .zip(&rest[1..])
-                .all(|(a, b)| (a - b).abs() < HANG_TOL_RAD);
+            at_rest |= within(&q[1..], &rest[1..], HANG_TOL_RAD);
         }
         let bent = q[0].abs() > READY_TOL_RAD;
         if !at_rest || bent {
@@ -984,7 +986,7 @@ async fn other_arm_hangs(p: &mut Pick) -> Step<()> {
     p.set_arm(other, false)?;
     let hang = p.named("hang", PickOutcome::ExecutionFailed)?;
     let q = p.arm_q().await?;
-    if q.iter().zip(&hang).any(|(a, b)| (a - b).abs() > HANG_TOL_RAD) {
+    if !within(&q, &hang, HANG_TOL_RAD) {
         let planned = p.plan(std::slice::from_ref(&hang), None).await?;
         p.execute(&planned.trajectory).await?;
     }
